@@ -1,0 +1,48 @@
+# Two commands for a fresh machine:  `make demo`  and  `make test`.
+PYTHON ?= python3
+VENV   ?= .venv
+PY      = $(VENV)/bin/python
+PIP     = $(VENV)/bin/pip
+STAMP   = $(VENV)/.installed
+BUILD  ?= build
+
+.PHONY: venv install fmus demo test test-fast lint bench report clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml requirements.txt
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --quiet --upgrade pip
+	$(PIP) install --quiet -r requirements.txt
+	$(PIP) install --quiet -e . --no-deps
+	touch $(STAMP)
+
+install: $(STAMP)
+
+# The FMUs and the SSP are rebuilt whenever a model, an adapter or the builder changes.
+FMU_SOURCES = build_fmus.py $(wildcard fmus/*.py fmus/shim/*.c src/gyrostab/*.py src/gyrostab/data/*.toml)
+$(BUILD)/GyroStabilizer.ssp: $(STAMP) $(FMU_SOURCES)
+	$(PY) build_fmus.py --out $(BUILD)
+
+fmus: $(BUILD)/GyroStabilizer.ssp
+
+demo: fmus
+	$(PY) -m cosim run $(BUILD)/GyroStabilizer.ssp --out results/demo
+
+test: fmus
+	$(PY) -m pytest -q
+
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not slow and not fmu and not interop"
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+bench: fmus
+	$(PY) bench/run_all.py
+
+report: fmus
+	$(PY) -m cosim report --out results/report
+
+clean:
+	rm -rf $(BUILD) results .pytest_cache

@@ -1,0 +1,111 @@
+"""Block descriptors: one object per model block, used by every consumer.
+
+A block module (``ship``, ``gyro``, ``motor``, ``sensor``, ``controller``, ``wave``) exposes
+pure functions in python-control's convention and bundles them in a module constant
+``BLOCK``. The FMU adapters (``fmus/``), the monolithic reference simulation
+(:mod:`gyrostab.reference`) and the linear design model (:mod:`gyrostab.analysis`) all go
+through this one descriptor, so there is exactly one implementation of each equation.
+
+Conventions
+-----------
+* ``x`` is a 1-D float array of states in the order of ``state_names``; ``u`` a 1-D float
+  array of inputs in the order of ``input_names``; the result of ``outputs`` is a 1-D array in
+  the order of ``output_names``. Names are the FMU variable names.
+* ``p`` is the block's validated :class:`~gyrostab.params.BlockParams` record.
+* All quantities are SI, angles in radians.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from .params import BlockParams
+
+__all__ = ["ContinuousBlock", "DiscreteBlock", "SourceBlock"]
+
+Array = np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class ContinuousBlock:
+    """A continuous-time block ``dx/dt = f(t, x, u, p)``, ``y = g(t, x, u, p)``.
+
+    Attributes
+    ----------
+    name : str
+        Block name (``"ship"``); also the SSP instance name.
+    params : type
+        The block's :class:`BlockParams` subclass.
+    state_names, input_names, output_names : tuple of str
+        Signal names (FMU variable names for inputs/outputs).
+    initial_state : callable ``(p) -> x0``
+    derivatives : callable ``(t, x, u, p) -> dx/dt``
+    outputs : callable ``(t, x, u, p) -> y``
+    step : callable ``(t, x, u, p, h) -> x(t + h)``
+        Advance the state over one communication step with ``u`` held constant (zero-order
+        hold), as an FMU does in ``do_step``. Blocks provide an exact discretisation where the
+        dynamics are linear and a sub-stepped integrator otherwise
+        (:func:`gyrostab.integrate.rk4_step`).
+    """
+
+    name: str
+    params: type[BlockParams]
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    initial_state: Callable[[Any], Array]
+    derivatives: Callable[[float, Array, Array, Any], Array]
+    outputs: Callable[[float, Array, Array, Any], Array]
+    step: Callable[[float, Array, Array, Any, float], Array]
+
+
+@dataclasses.dataclass(frozen=True)
+class DiscreteBlock:
+    """A sampled block: ``x[n+1] = update(t_n, x[n], u(t_n), p, rng)``, ``y = outputs(...)``.
+
+    The block samples its inputs at ``t_n = n * sample_period(p)`` and its output is held
+    (zero-order hold) until the next sample. Random numbers (sensor noise) come only from the
+    ``rng`` argument, a :class:`numpy.random.Generator` owned by the caller, and each update
+    draws a fixed number of variates, so two callers seeded alike see identical noise.
+
+    Attributes
+    ----------
+    name, params, state_names, input_names, output_names
+        As for :class:`ContinuousBlock`.
+    initial_state : callable ``(p) -> x0``
+    update : callable ``(t, x, u, p, rng) -> x_next``
+    outputs : callable ``(t, x, p) -> y``
+        Output computed from the state after the update (no direct feedthrough besides what
+        the update stored).
+    sample_period : callable ``(p) -> float``
+        Sampling period [s].
+    """
+
+    name: str
+    params: type[BlockParams]
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    initial_state: Callable[[Any], Array]
+    update: Callable[[float, Array, Array, Any, np.random.Generator], Array]
+    outputs: Callable[[float, Array, Any], Array]
+    sample_period: Callable[[Any], float]
+
+
+@dataclasses.dataclass(frozen=True)
+class SourceBlock:
+    """A signal source with no inputs and no states: ``y = outputs(t, p)``.
+
+    ``outputs`` must accept a scalar ``t`` (returns a 1-D array of length
+    ``len(output_names)``) and may be called repeatedly; implementations cache whatever
+    they precompute from ``p`` (e.g. random phases of a wave realisation).
+    """
+
+    name: str
+    params: type[BlockParams]
+    output_names: tuple[str, ...]
+    outputs: Callable[[float, Any], Array]
