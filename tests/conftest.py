@@ -1,0 +1,45 @@
+"""Shared fixtures.
+
+``built_dir`` gives the directory holding the six built FMUs and ``GyroStabilizer.ssp``. It uses
+``build/`` when ``make fmus`` has produced an up-to-date build there, and otherwise builds into a
+session temporary directory, so ``python -m pytest`` works from a fresh clone too.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import pathlib
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+FMU_NAMES = ("Wave", "Ship", "Gyro", "Motor", "Sensor", "Controller")
+
+
+def _sources_mtime() -> float:
+    paths = [ROOT / "build_fmus.py"]
+    for pattern in ("fmus/**/*.py", "fmus/**/*.c", "src/gyrostab/**/*.py", "src/gyrostab/data/*"):
+        paths.extend(ROOT.glob(pattern))
+    return max(p.stat().st_mtime for p in paths if p.exists())
+
+
+def _load_builder():
+    spec = importlib.util.spec_from_file_location("build_fmus", ROOT / "build_fmus.py")
+    module = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="session")
+def built_dir(tmp_path_factory) -> pathlib.Path:
+    """Directory with ``<Name>.fmu`` for the six blocks and ``GyroStabilizer.ssp``."""
+    default = pathlib.Path(os.environ.get("GYROSTAB_BUILD", ROOT / "build"))
+    ssp = default / "GyroStabilizer.ssp"
+    fresh = ssp.exists() and all((default / f"{n}.fmu").exists() for n in FMU_NAMES)
+    if fresh and ssp.stat().st_mtime >= _sources_mtime():
+        return default
+    out = tmp_path_factory.mktemp("build")
+    _load_builder().build_all(out, verbose=False)
+    return out
