@@ -1,0 +1,427 @@
+"""Ship roll block: one-degree-of-freedom roll dynamics of the ship (the rig's body 1).
+
+Equations
+---------
+Three models share one state vector ``x = [roll, roll_rate]`` (φ = θ1 [rad], φ' [rad/s]) and
+one input pair ``u = [tau_wave, tau_gyro]`` [N.m]; the outputs are
+``[roll, roll_rate, roll_acc]``. Roll is positive starboard down (docs/ARCHITECTURE.md).
+
+``model = "linear"`` (thesis eq 2.16, physics.md §1.1)::
+
+    I44 φ'' + B44 φ' + C44 φ = τ_wave + τ_gyro
+
+``inertia`` is the *total* roll inertia (I44 + A44 of eq 2.16; the rig has no added mass).
+
+``model = "nonlinear"`` (thesis eqs 2.10-2.15)::
+
+    I44 φ'' + B_L φ' + B_N φ'^3 + C44 · GZ(φ)/GM = τ_wave + τ_gyro
+    GZ(φ) = GM φ + C3 φ^3 + C5 φ^5,
+    C3 = 4/θv^4 (3 A - GM θv^2),  C5 = -3/θv^6 (4 A - GM θv^2)
+
+The thesis writes the restoring term ``g m GZ(φ)``; we scale it by ``C44/GM`` instead so that
+the small-angle stiffness equals ``stiffness`` exactly (for a free-floating ship
+C44 = m g GM and both readings coincide). The quintic vanishes at φ = θv and encloses the area
+A = ``gz_area`` between 0 and θv, as eqs 2.14/2.15 are built to do.
+
+``model = "rig"`` (thesis eq 4.9, the test rig's full equation about the metacentre axis)::
+
+    I_rig φ'' + B44 φ' + C_rig sin φ = τ_wave + τ_gyro
+
+With the rig's geometry (Table 3.2: r21 = g33, r12 = g23) the cos φ and cos θ2 gravity terms
+and the φ'^2 term of eq 4.9 vanish identically, leaving the pendulum restoring moment
+``g[(m2 + m3) r11 + m1 g11] sin φ`` = ``stiffness · sin φ``. The gyroscopic term
+θ2'θ3'(...) cos θ2 of eq 4.9 is *not* included here: it enters through ``tau_gyro`` (the gyro
+block), so it is never counted twice. Known simplification: the ship has no precession input,
+so the inertia is evaluated at θ2 = 0 (the sin²θ2 (J333 + J233 − J311 − J211) variation, at most
+−6 % at θ2 = 90°) and the 2 φ' θ2' sin θ2 cos θ2 (...) Coriolis term are neglected.
+
+Discretisation
+--------------
+:func:`step` is exact for the linear model (zero-order-hold discretisation through
+:func:`scipy.linalg.expm`, cached per ``(params, h)``) and classical RK4 with sub-steps no
+longer than ``max_substep`` for the two nonlinear models. Both hold ``u`` constant over the
+step, as an FMU ``do_step`` does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.linalg import expm
+
+from .block import ContinuousBlock
+from .errors import InputError, ModelError
+from .integrate import substeps
+from .params import BlockParams, param
+from .units import G
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .parameters import RigGeometry
+
+__all__ = [
+    "BLOCK",
+    "ShipParams",
+    "derivatives",
+    "outputs",
+    "step",
+    "initial_state",
+    "roll_acceleration",
+    "restoring_moment",
+    "gz_coefficients",
+    "rig_inertia",
+    "rig_stiffness",
+    "estimate_from_size",
+    "natural_frequency",
+    "damping_ratio",
+]
+
+MODELS = ("linear", "nonlinear", "rig")
+
+
+@dataclasses.dataclass(frozen=True)
+class ShipParams(BlockParams):
+    """Parameters of the ship roll block (SI units, radians).
+
+    Cross-field rule: the quintic GZ curve (eqs 2.12-2.15) built from ``gm``,
+    ``vanishing_angle`` and ``gz_area`` must be positive on (0, θv), i.e. describe a stable
+    ship up to its angle of vanishing stability.
+    """
+
+    block = "ship"
+
+    model: str = param(
+        "",
+        "Roll model: linear (eq 2.16), nonlinear (eqs 2.10-2.15), rig (eq 4.9)",
+        kind="string",
+        choices=MODELS,
+    )
+    inertia: float = param(
+        "kg.m2", "Total roll inertia I44 + A44 (eq 2.16; eq 4.11 for the rig)",
+        minimum=0.0, exclusive_minimum=True,
+    )
+    damping: float = param(
+        "N.m.s/rad", "Linear roll damping B44 = B_L (eqs 2.11, 2.16)", minimum=0.0
+    )
+    stiffness: float = param(
+        "N.m/rad", "Small-angle restoring coefficient C44 (eqs 2.16, 2.20, 4.13)",
+        minimum=0.0, exclusive_minimum=True,
+    )
+    damping_cubic: float = param(
+        "N.m.s3/rad3", "Cubic roll damping B_N (eq 2.11, nonlinear model only)", minimum=0.0
+    )
+    gm: float = param(
+        "m", "Metacentric height GM = C1 of the GZ curve (eq 2.13, nonlinear model only)",
+        minimum=0.0, exclusive_minimum=True,
+    )
+    vanishing_angle: float = param(
+        "rad", "Angle of vanishing stability θv (eqs 2.14-2.15, nonlinear model only)",
+        minimum=0.0, exclusive_minimum=True, maximum=math.pi,
+    )
+    gz_area: float = param(
+        "m.rad", "Area A under the GZ curve from 0 to θv (eqs 2.14-2.15, nonlinear only)",
+        minimum=0.0, exclusive_minimum=True,
+    )
+    initial_roll: float = param(
+        "rad", "Initial roll angle φ(0), positive starboard down", minimum=-math.pi,
+        maximum=math.pi,
+    )
+    initial_roll_rate: float = param("rad/s", "Initial roll rate φ'(0)")
+    max_substep: float = param(
+        "s", "Largest RK4 sub-step inside one communication step (nonlinear models)",
+        minimum=0.0, exclusive_minimum=True,
+    )
+
+    def _check(self) -> None:
+        c3, c5 = gz_coefficients(self.gm, self.vanishing_angle, self.gz_area)
+        theta = np.linspace(0.0, self.vanishing_angle, 401)[1:-1]
+        gz = self.gm * theta + c3 * theta**3 + c5 * theta**5
+        if np.any(gz <= 0.0):
+            raise self._fail(
+                "gz_area",
+                self.gz_area,
+                f"the quintic GZ curve (gm = {self.gm:g} m, vanishing_angle = "
+                f"{self.vanishing_angle:g} rad) is not positive on (0, vanishing_angle); "
+                f"use an area between about gm*θv²/4 and gm*θv²/2",
+            )
+
+
+# ---------------------------------------------------------------------------- equations
+def gz_coefficients(gm: float, vanishing_angle: float, gz_area: float) -> tuple[float, float]:
+    """Cubic and quintic coefficients of the righting-arm curve (thesis eqs 2.14, 2.15).
+
+    Parameters
+    ----------
+    gm : float
+        Metacentric height GM = C1 [m].
+    vanishing_angle : float
+        Angle of vanishing stability θv [rad].
+    gz_area : float
+        Area under GZ(φ) from 0 to θv [m·rad].
+
+    Returns
+    -------
+    c3 : float
+        C3 = 4/θv⁴ (3A − GM θv²) [m/rad³].
+    c5 : float
+        C5 = −3/θv⁶ (4A − GM θv²) [m/rad⁵].
+    """
+    tv2 = vanishing_angle * vanishing_angle
+    c3 = 4.0 / (tv2 * tv2) * (3.0 * gz_area - gm * tv2)
+    c5 = -3.0 / (tv2 * tv2 * tv2) * (4.0 * gz_area - gm * tv2)
+    return c3, c5
+
+
+@functools.lru_cache(maxsize=64)
+def _normalised_gz(p: ShipParams) -> tuple[float, float]:
+    """C3/GM and C5/GM, so that C44·GZ(φ)/GM = C44 (φ + c3n φ³ + c5n φ⁵)."""
+    c3, c5 = gz_coefficients(p.gm, p.vanishing_angle, p.gz_area)
+    return c3 / p.gm, c5 / p.gm
+
+
+def restoring_moment(roll: float, p: ShipParams) -> float:
+    """Hydrostatic (or pendulum) restoring moment of the selected model [N·m].
+
+    ``linear``: C44 φ (eq 2.16). ``nonlinear``: C44 GZ(φ)/GM (eqs 2.10, 2.12).
+    ``rig``: C44 sin φ (eq 4.9 with the Table 3.2 geometry). It acts against the roll, so it
+    appears with a minus sign in :func:`roll_acceleration`.
+    """
+    if p.model == "linear":
+        return p.stiffness * roll
+    if p.model == "rig":
+        return p.stiffness * math.sin(roll)
+    c3n, c5n = _normalised_gz(p)
+    r2 = roll * roll
+    return p.stiffness * roll * (1.0 + r2 * (c3n + c5n * r2))
+
+
+def roll_acceleration(roll: float, roll_rate: float, torque: float, p: ShipParams) -> float:
+    """Roll acceleration φ'' [rad/s²] for the total external moment ``torque`` [N·m].
+
+    Implements ``φ'' = (τ − B_L φ' − B_N φ'³ − M_restoring(φ)) / I44`` (eqs 2.10/2.16/4.9);
+    ``B_N`` is used by the nonlinear model only.
+    """
+    damping = p.damping * roll_rate
+    if p.model == "nonlinear":
+        damping += p.damping_cubic * roll_rate * roll_rate * roll_rate
+    return (torque - damping - restoring_moment(roll, p)) / p.inertia
+
+
+def _total_torque(t: float, u: np.ndarray) -> float:
+    tau_wave = float(u[0])
+    tau_gyro = float(u[1])
+    if not math.isfinite(tau_wave):
+        raise InputError("ship", "tau_wave", tau_wave, t)
+    if not math.isfinite(tau_gyro):
+        raise InputError("ship", "tau_gyro", tau_gyro, t)
+    return tau_wave + tau_gyro
+
+
+def initial_state(p: ShipParams) -> np.ndarray:
+    """``[initial_roll, initial_roll_rate]``."""
+    return np.array([p.initial_roll, p.initial_roll_rate], dtype=float)
+
+
+def derivatives(t: float, x: np.ndarray, u: np.ndarray, p: ShipParams) -> np.ndarray:
+    """``dx/dt = [φ', φ'']`` for ``x = [φ, φ']`` and ``u = [τ_wave, τ_gyro]``.
+
+    Raises
+    ------
+    InputError
+        If an input is NaN or infinite.
+    """
+    torque = _total_torque(t, u)
+    roll = float(x[0])
+    roll_rate = float(x[1])
+    return np.array([roll_rate, roll_acceleration(roll, roll_rate, torque, p)])
+
+
+def outputs(t: float, x: np.ndarray, u: np.ndarray, p: ShipParams) -> np.ndarray:
+    """``[roll, roll_rate, roll_acc]``; ``roll_acc`` has direct feedthrough of the inputs."""
+    torque = _total_torque(t, u)
+    roll = float(x[0])
+    roll_rate = float(x[1])
+    return np.array([roll, roll_rate, roll_acceleration(roll, roll_rate, torque, p)])
+
+
+@functools.lru_cache(maxsize=64)
+def _zoh_coefficients(p: ShipParams, h: float) -> tuple[float, ...]:
+    """Exact ZOH discretisation of the linear model: ``x+ = Ad x + Bd τ``.
+
+    Uses the augmented-matrix identity ``expm([[A, B], [0, 0]] h) = [[Ad, Bd], [0, 1]]``.
+    Returns ``(a11, a12, a21, a22, b1, b2)`` as Python floats for scalar stepping.
+    """
+    aug = np.zeros((3, 3))
+    aug[0, 1] = 1.0
+    aug[1, 0] = -p.stiffness / p.inertia
+    aug[1, 1] = -p.damping / p.inertia
+    aug[1, 2] = 1.0 / p.inertia
+    phi = expm(aug * h)
+    return (
+        float(phi[0, 0]), float(phi[0, 1]), float(phi[1, 0]), float(phi[1, 1]),
+        float(phi[0, 2]), float(phi[1, 2]),
+    )
+
+
+def step(t: float, x: np.ndarray, u: np.ndarray, p: ShipParams, h: float) -> np.ndarray:
+    """Advance the roll state from ``t`` to ``t + h`` with ``u`` held constant.
+
+    Exact (to rounding) for ``model = "linear"``; RK4 with
+    ``ceil(h / max_substep)`` equal sub-steps otherwise (global error O(max_substep⁴)).
+
+    Raises
+    ------
+    InputError
+        If an input is NaN or infinite.
+    ModelError
+        If the state becomes non-finite (e.g. the nonlinear ship capsized past θv and
+        diverged).
+    """
+    torque = _total_torque(t, u)
+    roll = float(x[0])
+    roll_rate = float(x[1])
+    if p.model == "linear":
+        a11, a12, a21, a22, b1, b2 = _zoh_coefficients(p, float(h))
+        new_roll = a11 * roll + a12 * roll_rate + b1 * torque
+        new_rate = a21 * roll + a22 * roll_rate + b2 * torque
+    else:
+        n = substeps(h, p.max_substep)
+        dt = h / n
+        half = 0.5 * dt
+        acc = roll_acceleration
+        for _ in range(n):
+            k1r, k1v = roll_rate, acc(roll, roll_rate, torque, p)
+            k2r = roll_rate + half * k1v
+            k2v = acc(roll + half * k1r, k2r, torque, p)
+            k3r = roll_rate + half * k2v
+            k3v = acc(roll + half * k2r, k3r, torque, p)
+            k4r = roll_rate + dt * k3v
+            k4v = acc(roll + dt * k3r, k4r, torque, p)
+            roll += dt / 6.0 * (k1r + 2.0 * k2r + 2.0 * k3r + k4r)
+            roll_rate += dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+        new_roll, new_rate = roll, roll_rate
+    if not (math.isfinite(new_roll) and math.isfinite(new_rate)):
+        raise ModelError(f"ship: state became non-finite at t = {t + h:.6g} s")
+    return np.array([new_roll, new_rate])
+
+
+# ---------------------------------------------------------------------------- helpers
+def natural_frequency(p: ShipParams) -> float:
+    """Undamped small-angle natural roll frequency ω44 = √(C44/I44) [rad/s] (eq 2.19)."""
+    return math.sqrt(p.stiffness / p.inertia)
+
+
+def damping_ratio(p: ShipParams) -> float:
+    """Linear damping ratio β_d = B44 / (2√(C44 I44)) (eq 2.21 solved for β_d)."""
+    return p.damping / (2.0 * math.sqrt(p.stiffness * p.inertia))
+
+
+def rig_inertia(rig: RigGeometry) -> float:
+    """Theoretical roll inertia of the test rig about the metacentre axis (thesis eq 4.11).
+
+    ``I44 = (m3 + m2) r11² + m1 g11² + J1₁₁ + J3₁₁ + J2₁₁`` with Tables 3.1/3.2; gives
+    0.86185 kg·m² (the thesis's Table 5.5 prints 0.8615, 0.04 % lower).
+
+    Parameters
+    ----------
+    rig : RigGeometry
+        Masses [kg], inertia tensors [kg·m²] and lengths [m] (:func:`gyrostab.parameters.rig`).
+    """
+    return (
+        (rig.m3 + rig.m2) * rig.r11**2
+        + rig.m1 * rig.g11**2
+        + rig.J1[0][0]
+        + rig.J3[0][0]
+        + rig.J2[0][0]
+    )
+
+
+def rig_stiffness(rig: RigGeometry, g: float = G) -> float:
+    """Theoretical pendulum stiffness of the test rig (thesis eq 4.13).
+
+    ``C44 = g [(m2 + m3) r11 + m1 g11]``. We use standard gravity g = 9.80665 m/s²
+    (:data:`gyrostab.units.G`): C44 = 30.954 N·m/rad; with g = 9.81 it would be 30.965
+    (+0.034 %). The thesis's Table 5.5 prints 30.94 (our value is 0.045 % higher).
+
+    Parameters
+    ----------
+    rig : RigGeometry
+        Rig masses [kg] and lengths [m].
+    g : float
+        Gravitational acceleration [m/s²].
+    """
+    return g * ((rig.m2 + rig.m3) * rig.r11 + rig.m1 * rig.g11)
+
+
+def estimate_from_size(
+    mass: float,
+    beam: float,
+    gm: float,
+    natural_frequency: float | None = None,
+    damping_ratio: float = 0.1,
+) -> dict[str, float]:
+    """Estimate roll coefficients from a ship's size (thesis eqs 2.17-2.21).
+
+    ``I44 = m (0.4 B)²`` (2.17), ``A44 = 0.3 I44`` (2.18),
+    ``C44 = ω44² (I44 + A44)`` (2.19) if ``natural_frequency`` is given, else
+    ``C44 = m g GM`` (2.20), and ``B44 = 2 β_d √(C44 (I44 + A44))`` (2.21).
+
+    Parameters
+    ----------
+    mass : float
+        Displacement mass m [kg], > 0.
+    beam : float
+        Beam L_BM [m], > 0.
+    gm : float
+        Transverse metacentric height GM [m], > 0.
+    natural_frequency : float, optional
+        Undamped natural roll frequency ω44 [rad/s].
+    damping_ratio : float
+        Roll damping ratio β_d (thesis: "generally around 0.1").
+
+    Returns
+    -------
+    dict
+        ``{"inertia": I44 + A44, "damping": B44, "stiffness": C44, "gm": GM}`` in SI units,
+        ready for ``ShipParams.replace(**result)``.
+
+    Raises
+    ------
+    ParameterError
+        If an argument is not positive (``damping_ratio`` may be 0).
+    """
+    from .errors import ParameterError
+
+    for name, value in (("mass", mass), ("beam", beam), ("gm", gm)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ParameterError("ship", name, value, "must be a finite number > 0")
+    if natural_frequency is not None and not (
+        math.isfinite(natural_frequency) and natural_frequency > 0
+    ):
+        raise ParameterError("ship", "natural_frequency", natural_frequency, "must be > 0")
+    if not (math.isfinite(damping_ratio) and damping_ratio >= 0):
+        raise ParameterError("ship", "damping_ratio", damping_ratio, "must be >= 0")
+    rigid_inertia = mass * (0.4 * beam) ** 2
+    total_inertia = 1.3 * rigid_inertia  # I44 + A44 with A44 = 0.3 I44
+    if natural_frequency is not None:
+        stiffness = natural_frequency**2 * total_inertia
+    else:
+        stiffness = mass * G * gm
+    damping = 2.0 * damping_ratio * math.sqrt(stiffness * total_inertia)
+    return {"inertia": total_inertia, "damping": damping, "stiffness": stiffness, "gm": gm}
+
+
+BLOCK = ContinuousBlock(
+    name="ship",
+    params=ShipParams,
+    state_names=("roll", "roll_rate"),
+    input_names=("tau_wave", "tau_gyro"),
+    output_names=("roll", "roll_rate", "roll_acc"),
+    initial_state=initial_state,
+    derivatives=derivatives,
+    outputs=outputs,
+    step=step,
+)
