@@ -1,0 +1,27 @@
+"""C shim that makes the pythonfmu FMUs loadable by non-Python FMI hosts (see ``build.py``).
+
+Usage from ``build_fmus.py`` on an unzipped FMU directory::
+
+    from fmus.shim import compile_shim
+    compile_shim(fmu_dir, "Ship")      # True, or False + RuntimeWarning without a C compiler
+"""
+
+from .build import (
+    PythonRuntime,
+    ShimError,
+    compile_shim,
+    find_compiler,
+    is_shimmed,
+    python_runtime,
+    shim_fmu_archive,
+)
+
+__all__ = [
+    "PythonRuntime",
+    "ShimError",
+    "compile_shim",
+    "find_compiler",
+    "is_shimmed",
+    "python_runtime",
+    "shim_fmu_archive",
+]

@@ -1,0 +1,433 @@
+/*
+ * gyrostab FMU shim: makes a pythonfmu 0.7.0 FMU loadable by hosts that do not embed Python
+ * (C/C++ masters such as the ecos CLI, libcosim's cosim-cli, the FMI compliance checker).
+ *
+ * Installed as binaries/linux64/<id>.so by fmus/shim/build.py; pythonfmu's own binary is renamed
+ * to binaries/linux64/<id>_pythonfmu.so (SHIM_TARGET_NAME). On the first fmi2Instantiate the shim
+ *
+ *   1. makes the Python C API global: if dlsym(RTLD_DEFAULT, "Py_IsInitialized") is NULL it
+ *      dlopen()s libpython RTLD_NOW|RTLD_GLOBAL, from $GYROSTAB_LIBPYTHON, then the build-time
+ *      path SHIM_LIBPYTHON_PATH, then the soname SHIM_LIBPYTHON_SONAME. (pythonfmu's binary
+ *      leaves every Py* symbol undefined and does not list libpython as NEEDED; `patchelf
+ *      --add-needed` is not enough because C extension modules imported later, e.g. numpy, look
+ *      the API up in the global scope.)
+ *   2. initialises the interpreter if nobody has (PyConfig API; program name = the build
+ *      environment's python, $GYROSTAB_PYTHON overrides it, so that venv's site-packages
+ *      resolve; Python's signal handlers are NOT installed), then releases the GIL. In a Python
+ *      host (fmpy in CPython) the API is already global and initialised and nothing is done.
+ *   3. dlopen()s the renamed pythonfmu binary found next to itself (dladdr) and resolves every
+ *      fmi2* function of the FMI 2.0 co-simulation API once; each exported fmi2* here forwards.
+ *   4. keeps ONE persistent Python thread state per host thread. pythonfmu wraps every call in
+ *      PyGILState_Ensure/Release; on a thread Python does not know, that creates and destroys a
+ *      PyThreadState each call. On such a thread's first call the shim does PyGILState_Ensure()
+ *      + PyEval_SaveThread() and keeps the state until the thread ends (pthread key destructor),
+ *      so pythonfmu's own Ensure/Release only take and drop the GIL. $GYROSTAB_SHIM_PERSISTENT=0
+ *      turns this off (used by bench/bench_shim.py to measure the difference).
+ *   5. avoids pythonfmu's exit-time use-after-free (PythonFMU pythonfmu-export/src/pythonfmu/
+ *      PySlaveInstance.cpp, 0.7.0): the interpreter owner is a namespace-scope
+ *      `std::shared_ptr<PyState> pyState`, whose destructor is registered with __cxa_atexit when
+ *      the library is loaded, and `__attribute__((destructor)) onLibraryUnload()` runs
+ *      `pyState = nullptr` from _dl_fini, i.e. AFTER exit() has already destroyed the
+ *      shared_ptr: the stale control block is released a second time (double free / crash at
+ *      exit). The shim pins itself and the pythonfmu binary (RTLD_NODELETE) and registers an
+ *      atexit handler after loading pythonfmu, so it runs before pythonfmu's static destructors;
+ *      it calls pythonfmu's exported finalizePythonInterpreter() to empty the shared_ptr while it
+ *      is alive, after which the later destructor and onLibraryUnload() see an empty pointer.
+ *      If the shim itself initialised Python it then finalises it (only on the thread that
+ *      initialised it; otherwise the interpreter is left to the OS).
+ *
+ * Environment: GYROSTAB_LIBPYTHON, GYROSTAB_PYTHON (see above), GYROSTAB_SHIM_PERSISTENT=0,
+ * GYROSTAB_SHIM_DEBUG=1 (one line per decision on stderr).
+ *
+ * Build (fmus/shim/build.py does this): cc -shared -fPIC -O2 -fvisibility=hidden
+ *   -I<python include> -DSHIM_TARGET_NAME='"<id>_pythonfmu.so"' ... shim.c -ldl -lpthread
+ * Python.h is used for types only; every Py* function is reached through dlsym, so the shim
+ * has no undefined Py* symbols and loads with RTLD_NOW in any host.
+ */
+#define _GNU_SOURCE
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <dlfcn.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#ifndef SHIM_TARGET_NAME
+#error "define SHIM_TARGET_NAME, e.g. -DSHIM_TARGET_NAME='\"Ship_pythonfmu.so\"'"
+#endif
+#ifndef SHIM_LIBPYTHON_PATH
+#define SHIM_LIBPYTHON_PATH ""
+#endif
+#ifndef SHIM_LIBPYTHON_SONAME
+#define SHIM_LIBPYTHON_SONAME "libpython3.11.so.1.0"
+#endif
+#ifndef SHIM_PYTHON_EXECUTABLE
+#define SHIM_PYTHON_EXECUTABLE ""
+#endif
+
+#define SHIM_EXPORT __attribute__((visibility("default")))
+
+/* ---- FMI 2.0 types (fmi2TypesPlatform.h / fmi2FunctionTypes.h, standard "default" platform) */
+typedef void* fmi2Component;
+typedef void* fmi2ComponentEnvironment;
+typedef void* fmi2FMUstate;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Integer;
+typedef int fmi2Boolean;
+typedef char fmi2Char;
+typedef const fmi2Char* fmi2String;
+typedef char fmi2Byte;
+typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
+typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
+typedef enum {
+    fmi2DoStepStatus, fmi2PendingStatus, fmi2LastSuccessfulTime, fmi2Terminated
+} fmi2StatusKind;
+typedef void (*fmi2CallbackLogger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String,
+                                   fmi2String, ...);
+typedef struct {
+    fmi2CallbackLogger logger;
+    void* (*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void*);
+    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
+    fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
+
+/* ---- every forwarded fmi2 function that returns fmi2Status: X(name, params, args) ---------- */
+#define SHIM_STATUS_FUNCTIONS(X)                                                                  \
+    X(fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]),   \
+      (c, on, n, cat))                                                                            \
+    X(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol,               \
+                            fmi2Real t0, fmi2Boolean stop_defined, fmi2Real t1),                  \
+      (c, tol_defined, tol, t0, stop_defined, t1))                                                \
+    X(fmi2EnterInitializationMode, (fmi2Component c), (c))                                        \
+    X(fmi2ExitInitializationMode, (fmi2Component c), (c))                                         \
+    X(fmi2Terminate, (fmi2Component c), (c))                                                      \
+    X(fmi2Reset, (fmi2Component c), (c))                                                          \
+    X(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]),      \
+      (c, vr, n, v))                                                                              \
+    X(fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n,                  \
+                       fmi2Integer v[]), (c, vr, n, v))                                           \
+    X(fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n,                  \
+                       fmi2Boolean v[]), (c, vr, n, v))                                           \
+    X(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]),  \
+      (c, vr, n, v))                                                                              \
+    X(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n,                     \
+                    const fmi2Real v[]), (c, vr, n, v))                                           \
+    X(fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n,                  \
+                       const fmi2Integer v[]), (c, vr, n, v))                                     \
+    X(fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n,                  \
+                       const fmi2Boolean v[]), (c, vr, n, v))                                     \
+    X(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n,                   \
+                      const fmi2String v[]), (c, vr, n, v))                                       \
+    X(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate* s), (c, s))                                \
+    X(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s))                                 \
+    X(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate* s), (c, s))                               \
+    X(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t* size), (c, s, size))  \
+    X(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[], size_t size),    \
+      (c, s, bytes, size))                                                                        \
+    X(fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte bytes[], size_t size,             \
+                                fmi2FMUstate* s), (c, bytes, size, s))                            \
+    X(fmi2GetDirectionalDerivative, (fmi2Component c, const fmi2ValueReference unknown[],         \
+                                     size_t n_unknown, const fmi2ValueReference known[],          \
+                                     size_t n_known, const fmi2Real dv_known[],                   \
+                                     fmi2Real dv_unknown[]),                                      \
+      (c, unknown, n_unknown, known, n_known, dv_known, dv_unknown))                              \
+    X(fmi2SetRealInputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n,     \
+                                    const fmi2Integer order[], const fmi2Real v[]),               \
+      (c, vr, n, order, v))                                                                       \
+    X(fmi2GetRealOutputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n,    \
+                                     const fmi2Integer order[], fmi2Real v[]),                    \
+      (c, vr, n, order, v))                                                                       \
+    X(fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set_prior),            \
+      (c, t, h, no_set_prior))                                                                    \
+    X(fmi2CancelStep, (fmi2Component c), (c))                                                     \
+    X(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status* v), (c, k, v))         \
+    X(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real* v), (c, k, v))       \
+    X(fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer* v), (c, k, v)) \
+    X(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean* v), (c, k, v)) \
+    X(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String* v), (c, k, v))
+
+typedef const char* (*fn_fmi2GetTypesPlatform)(void);
+typedef const char* (*fn_fmi2GetVersion)(void);
+typedef fmi2Component (*fn_fmi2Instantiate)(fmi2String, fmi2Type, fmi2String, fmi2String,
+                                            const fmi2CallbackFunctions*, fmi2Boolean,
+                                            fmi2Boolean);
+typedef void (*fn_fmi2FreeInstance)(fmi2Component);
+#define SHIM_TYPEDEF(name, params, args) typedef fmi2Status(*fn_##name) params;
+SHIM_STATUS_FUNCTIONS(SHIM_TYPEDEF)
+
+/* The resolved pythonfmu functions (NULL where the binary lacks one). */
+static struct {
+    fn_fmi2GetTypesPlatform fmi2GetTypesPlatform;
+    fn_fmi2GetVersion fmi2GetVersion;
+    fn_fmi2Instantiate fmi2Instantiate;
+    fn_fmi2FreeInstance fmi2FreeInstance;
+#define SHIM_MEMBER(name, params, args) fn_##name name;
+    SHIM_STATUS_FUNCTIONS(SHIM_MEMBER)
+    void (*finalizePythonInterpreter)(void);
+} target;
+
+/* ---- the few Python C API functions the shim needs, all through dlsym --------------------- */
+static struct {
+    __typeof__(Py_IsInitialized)* IsInitialized;
+    __typeof__(PyConfig_InitPythonConfig)* ConfigInitPythonConfig;
+    __typeof__(PyConfig_SetBytesString)* ConfigSetBytesString;
+    __typeof__(PyConfig_Clear)* ConfigClear;
+    __typeof__(Py_InitializeFromConfig)* InitializeFromConfig;
+    __typeof__(PyStatus_Exception)* StatusException;
+    __typeof__(PyEval_SaveThread)* EvalSaveThread;
+    __typeof__(PyEval_RestoreThread)* EvalRestoreThread;
+    __typeof__(PyGILState_Ensure)* GILStateEnsure;
+    __typeof__(PyGILState_GetThisThreadState)* GILStateGetThisThreadState;
+    __typeof__(PyThreadState_Clear)* ThreadStateClear;
+    __typeof__(PyThreadState_DeleteCurrent)* ThreadStateDeleteCurrent;
+    __typeof__(Py_FinalizeEx)* FinalizeEx;
+    int (*IsFinalizing)(void); /* Py_IsFinalizing (3.13+) or _Py_IsFinalizing (3.11/3.12) */
+} py;
+
+static pthread_once_t init_once = PTHREAD_ONCE_INIT;
+static int init_ok = 0;
+static char init_error[1024] = "";
+static int debug_enabled = 0;
+static int persistent_enabled = 1;
+static int we_initialised_python = 0;
+static pthread_t initialising_thread;
+static PyThreadState* initialising_thread_state = NULL;
+static pthread_key_t thread_state_key;
+/* 1 once this thread has a Python thread state that outlives one call (or needs none). */
+static __thread int thread_ready = 0;
+
+static void debug(const char* fmt, ...) {
+    if (!debug_enabled) return;
+    va_list ap;
+    va_start(ap, fmt);
+    fprintf(stderr, "gyrostab-shim[%s]: ", SHIM_TARGET_NAME);
+    vfprintf(stderr, fmt, ap);
+    fputc('\n', stderr);
+    va_end(ap);
+}
+
+static void fail(const char* fmt, ...) {
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(init_error, sizeof init_error, fmt, ap);
+    va_end(ap);
+    fprintf(stderr, "gyrostab-shim[%s]: %s\n", SHIM_TARGET_NAME, init_error);
+}
+
+static int env_flag(const char* name, int fallback) {
+    const char* value = getenv(name);
+    if (value == NULL || value[0] == '\0') return fallback;
+    return !(strcmp(value, "0") == 0 || strcmp(value, "false") == 0 || strcmp(value, "no") == 0);
+}
+
+/* Step 1: make the Python C API global; returns 0 on failure. */
+static int load_libpython(void) {
+    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL) {
+        debug("Python C API already global (Python host or preloaded libpython)");
+        return 1;
+    }
+    const char* candidates[3] = {getenv("GYROSTAB_LIBPYTHON"), SHIM_LIBPYTHON_PATH,
+                                 SHIM_LIBPYTHON_SONAME};
+    for (int i = 0; i < 3; ++i) {
+        if (candidates[i] == NULL || candidates[i][0] == '\0') continue;
+        if (dlopen(candidates[i], RTLD_NOW | RTLD_GLOBAL | RTLD_NODELETE) != NULL) {
+            debug("loaded %s RTLD_GLOBAL", candidates[i]);
+            return 1;
+        }
+        debug("cannot load %s: %s", candidates[i], dlerror());
+    }
+    fail("cannot load libpython (tried $GYROSTAB_LIBPYTHON, '%s', '%s'); set GYROSTAB_LIBPYTHON "
+         "to the shared library of the Python the FMUs were built with",
+         SHIM_LIBPYTHON_PATH, SHIM_LIBPYTHON_SONAME);
+    return 0;
+}
+
+static int resolve_python_api(void) {
+#define PY_SYM(member, symbol)                                          \
+    do {                                                                \
+        *(void**)(&py.member) = dlsym(RTLD_DEFAULT, symbol);            \
+        if (py.member == NULL) {                                        \
+            fail("libpython lacks %s", symbol);                        \
+            return 0;                                                   \
+        }                                                               \
+    } while (0)
+    PY_SYM(IsInitialized, "Py_IsInitialized");
+    PY_SYM(ConfigInitPythonConfig, "PyConfig_InitPythonConfig");
+    PY_SYM(ConfigSetBytesString, "PyConfig_SetBytesString");
+    PY_SYM(ConfigClear, "PyConfig_Clear");
+    PY_SYM(InitializeFromConfig, "Py_InitializeFromConfig");
+    PY_SYM(StatusException, "PyStatus_Exception");
+    PY_SYM(EvalSaveThread, "PyEval_SaveThread");
+    PY_SYM(EvalRestoreThread, "PyEval_RestoreThread");
+    PY_SYM(GILStateEnsure, "PyGILState_Ensure");
+    PY_SYM(GILStateGetThisThreadState, "PyGILState_GetThisThreadState");
+    PY_SYM(ThreadStateClear, "PyThreadState_Clear");
+    PY_SYM(ThreadStateDeleteCurrent, "PyThreadState_DeleteCurrent");
+    PY_SYM(FinalizeEx, "Py_FinalizeEx");
+#undef PY_SYM
+    *(void**)(&py.IsFinalizing) = dlsym(RTLD_DEFAULT, "Py_IsFinalizing");
+    if (py.IsFinalizing == NULL) *(void**)(&py.IsFinalizing) = dlsym(RTLD_DEFAULT, "_Py_IsFinalizing");
+    return 1;
+}
+
+/* Step 2: initialise the interpreter unless the host (or another shim) already did. */
+static int initialise_python(void) {
+    if (py.IsInitialized()) {
+        debug("interpreter already initialised; not re-initialising");
+        return 1;
+    }
+    const char* program = getenv("GYROSTAB_PYTHON");
+    if (program == NULL || program[0] == '\0') program = SHIM_PYTHON_EXECUTABLE;
+    PyConfig config;
+    py.ConfigInitPythonConfig(&config);
+    config.install_signal_handlers = 0; /* the host owns SIGINT & co. */
+    config.parse_argv = 0;
+    if (program[0] != '\0') {
+        PyStatus status = py.ConfigSetBytesString(&config, &config.program_name, program);
+        if (py.StatusException(status)) {
+            py.ConfigClear(&config);
+            fail("cannot set the Python program name to %s", program);
+            return 0;
+        }
+    }
+    PyStatus status = py.InitializeFromConfig(&config);
+    py.ConfigClear(&config);
+    if (py.StatusException(status)) {
+        fail("Py_InitializeFromConfig failed: %s", status.err_msg ? status.err_msg : "?");
+        return 0;
+    }
+    we_initialised_python = 1;
+    initialising_thread = pthread_self();
+    initialising_thread_state = py.EvalSaveThread(); /* release the GIL, keep this thread's state */
+    debug("initialised the interpreter (program name %s)", program[0] ? program : "<default>");
+    return 1;
+}
+
+/* Thread exit: drop the thread state this shim created for that thread. */
+static void release_thread_state(void* state) {
+    if (state == NULL || !py.IsInitialized()) return;
+    if (py.IsFinalizing != NULL && py.IsFinalizing()) return;
+    py.EvalRestoreThread((PyThreadState*)state);
+    py.ThreadStateClear((PyThreadState*)state);
+    py.ThreadStateDeleteCurrent(); /* also releases the GIL */
+}
+
+/* Step 4: one persistent Python thread state per host thread. */
+static inline void ensure_thread_state(void) {
+    if (__builtin_expect(thread_ready, 1)) return;
+    if (!init_ok || !py.IsInitialized()) return; /* decide later, once Python runs */
+    thread_ready = 1;
+    if (!persistent_enabled) return;
+    if (py.GILStateGetThisThreadState() != NULL) return; /* Python knows this thread already */
+    (void)py.GILStateEnsure();                           /* creates the state, counter = 1 */
+    PyThreadState* state = py.EvalSaveThread();          /* release the GIL, keep the state */
+    pthread_setspecific(thread_state_key, state);
+    debug("persistent thread state %p for a new host thread", (void*)state);
+}
+
+/* Step 5: runs at exit() before pythonfmu's static destructors (registered after its dlopen). */
+static void shim_at_exit(void) {
+    if (target.finalizePythonInterpreter != NULL) target.finalizePythonInterpreter();
+    if (we_initialised_python && pthread_equal(pthread_self(), initialising_thread) &&
+        py.IsInitialized() && !(py.IsFinalizing != NULL && py.IsFinalizing())) {
+        PyThreadState* current = py.GILStateGetThisThreadState();
+        py.EvalRestoreThread(current != NULL ? current : initialising_thread_state);
+        py.FinalizeEx();
+        debug("finalised the interpreter at exit");
+    }
+}
+
+/* Step 3 (+ everything else, once per process). */
+static void shim_init(void) {
+    debug_enabled = env_flag("GYROSTAB_SHIM_DEBUG", 0);
+    persistent_enabled = env_flag("GYROSTAB_SHIM_PERSISTENT", 1);
+
+    Dl_info self;
+    if (dladdr((void*)&shim_init, &self) == 0 || self.dli_fname == NULL) {
+        fail("dladdr cannot find the shim's own path");
+        return;
+    }
+    /* Pin the shim: a host's dlclose() must not run shim_at_exit early or unmap its code. */
+    (void)dlopen(self.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
+    char target_path[4096];
+    const char* slash = strrchr(self.dli_fname, '/');
+    int dir_len = slash != NULL ? (int)(slash - self.dli_fname) : 1;
+    const char* dir = slash != NULL ? self.dli_fname : ".";
+    if (snprintf(target_path, sizeof target_path, "%.*s/%s", dir_len, dir, SHIM_TARGET_NAME) >=
+        (int)sizeof target_path) {
+        fail("path too long: %s", self.dli_fname);
+        return;
+    }
+
+    if (!load_libpython() || !resolve_python_api() || !initialise_python()) return;
+    if (pthread_key_create(&thread_state_key, release_thread_state) != 0) {
+        fail("pthread_key_create failed");
+        return;
+    }
+
+    void* handle = dlopen(target_path, RTLD_NOW | RTLD_LOCAL | RTLD_NODELETE);
+    if (handle == NULL) {
+        fail("cannot load the pythonfmu binary %s: %s", target_path, dlerror());
+        return;
+    }
+    debug("loaded %s", target_path);
+#define SHIM_RESOLVE(name) *(void**)(&target.name) = dlsym(handle, #name);
+    SHIM_RESOLVE(fmi2GetTypesPlatform)
+    SHIM_RESOLVE(fmi2GetVersion)
+    SHIM_RESOLVE(fmi2Instantiate)
+    SHIM_RESOLVE(fmi2FreeInstance)
+    SHIM_RESOLVE(finalizePythonInterpreter)
+#define SHIM_RESOLVE_STATUS(name, params, args) SHIM_RESOLVE(name)
+    SHIM_STATUS_FUNCTIONS(SHIM_RESOLVE_STATUS)
+    if (target.fmi2Instantiate == NULL || target.fmi2FreeInstance == NULL) {
+        fail("%s exports no fmi2Instantiate/fmi2FreeInstance", target_path);
+        return;
+    }
+    atexit(shim_at_exit);
+    init_ok = 1;
+}
+
+/* ---- the exported FMI 2.0 API -------------------------------------------------------------- */
+SHIM_EXPORT const char* fmi2GetTypesPlatform(void) {
+    return target.fmi2GetTypesPlatform ? target.fmi2GetTypesPlatform() : "default";
+}
+
+SHIM_EXPORT const char* fmi2GetVersion(void) {
+    return target.fmi2GetVersion ? target.fmi2GetVersion() : "2.0";
+}
+
+SHIM_EXPORT fmi2Component fmi2Instantiate(fmi2String instance_name, fmi2Type fmu_type,
+                                          fmi2String guid, fmi2String resource_location,
+                                          const fmi2CallbackFunctions* functions,
+                                          fmi2Boolean visible, fmi2Boolean logging_on) {
+    pthread_once(&init_once, shim_init);
+    if (!init_ok) {
+        if (functions != NULL && functions->logger != NULL)
+            functions->logger(functions->componentEnvironment, instance_name, fmi2Fatal,
+                              "logStatusFatal", "gyrostab-shim: %s", init_error);
+        return NULL;
+    }
+    ensure_thread_state();
+    return target.fmi2Instantiate(instance_name, fmu_type, guid, resource_location, functions,
+                                  visible, logging_on);
+}
+
+SHIM_EXPORT void fmi2FreeInstance(fmi2Component c) {
+    if (!init_ok) return;
+    ensure_thread_state();
+    target.fmi2FreeInstance(c);
+}
+
+#define SHIM_FORWARD(name, params, args)                              \
+    SHIM_EXPORT fmi2Status name params {                              \
+        if (__builtin_expect(target.name == NULL, 0)) return fmi2Error; \
+        ensure_thread_state();                                        \
+        return target.name args;                                      \
+    }
+SHIM_STATUS_FUNCTIONS(SHIM_FORWARD)
