@@ -1,0 +1,16 @@
+"""FMU script for the ``motor`` block (pythonfmu builds it into ``Motor.fmu``).
+
+Precession motor RE30 + GP32C 159:1 with the ESCON speed loop, integrating the gimbal (thesis
+eqs 4.3-4.8).
+
+All variables, semantics and error handling come from :class:`gyrostab_slave.GyrostabSlave`;
+the equations live in :mod:`gyrostab.motor`.
+"""
+
+from gyrostab_slave import GyrostabSlave
+
+
+class Motor(GyrostabSlave):
+    """Precession motor and gimbal (thesis eqs 4.3-4.8): precession, rate, current, voltage."""
+
+    block_name = "motor"

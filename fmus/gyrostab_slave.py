@@ -1,0 +1,706 @@
+"""Generic pythonfmu adapter: one FMI 2.0 co-simulation slave per gyrostab block.
+
+The six FMU scripts (``Wave.py`` ... ``Controller.py``) are one-line subclasses of
+:class:`GyrostabSlave` naming their block. Everything else is read from the block's
+descriptor (``gyrostab.<block>.BLOCK``) and its parameter dataclass, so this module holds
+**no model equations**: ``do_step`` delegates to ``BLOCK.step`` (continuous blocks), to
+``BLOCK.update`` at the sample instants (discrete blocks), or to ``BLOCK.outputs(t, p)``
+(the source).
+
+FMI variables (value references in this order)
+----------------------------------------------
+* every field of the Params dataclass: causality ``parameter``; Real fields are ``tunable``
+  (a change between steps is validated and takes effect at the next ``do_step``), except
+  initial conditions (``initial_*``) and ``sample_period``, which are ``fixed`` like every
+  Integer / Boolean / String field; start = the block's ``default`` set from
+  :func:`gyrostab.parameters.load`;
+* the inputs and outputs of ``BLOCK.input_names`` / ``BLOCK.output_names``;
+* one ``local`` per block state, named ``state.<state name>``.
+
+Semantics (docs/ARCHITECTURE.md, "FMU semantics")
+------------------------------------------------
+* ``do_step(t, h)`` advances from ``t`` to ``t + h`` with the inputs held; outputs are then
+  the values at ``t + h``. Outputs with direct feedthrough (found by probing ``outputs`` with
+  perturbed inputs at initialisation) are recomputed when an input is set afterwards, so a
+  Gauss-Seidel master sees ``y(t, x, u_new)``.
+* Discrete blocks keep an integer sample index ``k``; every instant ``k * T`` in ``[t, t + h)``
+  triggers one ``BLOCK.update`` with the held inputs (with ``h == T`` that is the single
+  sample at the start of each step); the output is held in between.
+* Parameters are validated when initialisation ends; errors are logged as
+  ``"<block>.<name> = <value>: <reason>"``; a non-finite input is reported naming the input
+  and the time (:class:`gyrostab.errors.InputError`).
+* FMU state get/set copies ALL hidden state (block state, inputs, outputs, parameters, RNG
+  ``Generator`` state, sample index, time) as one pickle; serialisation is that pickle.
+
+Error statuses and pythonfmu 0.7.0
+----------------------------------
+What pythonfmu 0.7.0's C++ layer (``PySlaveInstance.cpp`` / ``fmi2.cpp``) does with Python:
+
+* a Python exception in any callback becomes ``fmi2Fatal`` **and** the C++ instance drops its
+  references to the Python object (``cleanPyObject``) without clearing the pointers, so the
+  later ``fmi2FreeInstance`` decrements them a second time (use-after-free);
+* ``do_step`` returning a false value becomes ``fmi2Discard``; the return value of
+  ``exit_initialization_mode`` is ignored (always ``fmi2OK``);
+* messages queued with :meth:`log` are forwarded to the host's logger only when the host
+  instantiated with ``loggingOn = fmi2True``.
+
+So no Python code can make the plain pythonfmu binary return ``fmi2Error``. This adapter
+therefore never raises from an FMI callback; on a bad parameter / input it logs the message
+with ``Fmi2Status.error`` (category ``logStatusError``), returns ``Fmi2Status.error`` from
+``exit_initialization_mode`` (seen by in-process callers) and ``False`` from ``do_step``
+(``fmi2Discard`` through the plain binary), and refuses every later step. The C shim
+(``fmus/shim``, engineer D2) is asked to turn this into ``fmi2Error``: *during any forwarded
+call, if the pythonfmu binary logged a message with status >= fmi2Error, return that status
+(at least fmi2Error)*; to see those messages the shim instantiates pythonfmu with
+``loggingOn = fmi2True`` and filters for the host itself.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import pickle
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+import numpy as np
+from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Integer, Real, String
+from pythonfmu.enums import Fmi2Initial, Fmi2Status, Fmi2Variability
+
+from gyrostab.block import ContinuousBlock, DiscreteBlock, SourceBlock
+from gyrostab.errors import GyrostabError, InputError, ParameterError
+from gyrostab.params import BlockParams, ParamInfo
+
+__all__ = ["GyrostabSlave", "VariableInfo", "is_tunable"]
+
+#: Relative tolerance (in units of the sample period) when deciding whether a sample instant
+#: k*T lies before t + h. Communication points come from float products / sums, whose
+#: rounding error is ~1e-16 * t; 1e-6 * T is far above that and far below any step size.
+_SAMPLE_TOLERANCE = 1e-6
+
+#: Relative size of the input perturbation used to detect direct feedthrough.
+_PROBE_SIZE = 1e-3
+
+
+def is_tunable(info: ParamInfo) -> bool:
+    """Whether a parameter may change between communication steps.
+
+    Real parameters are tunable, except initial conditions (``initial_*``) and the sample
+    period, which only act at initialisation (a changed sample period would break the
+    integer sample counter). Integer, Boolean and String parameters are structural: fixed.
+    """
+    if info.kind != "real":
+        return False
+    return not (info.name.startswith("initial_") or info.name == "sample_period")
+
+
+class VariableInfo:
+    """Description of one FMI variable of a slave (what ``build_fmus.py`` writes to XML).
+
+    Attributes
+    ----------
+    name : str
+        FMI variable name.
+    value_reference : int
+        FMI value reference.
+    kind : {"real", "integer", "boolean", "string"}
+    causality : {"parameter", "input", "output", "local"}
+    variability : {"fixed", "tunable", "continuous", "discrete"}
+    unit : str
+        SI unit in FMI notation, ``""`` if dimensionless or not a Real.
+    description : str
+    start : object or None
+        Start value (parameters and inputs), ``None`` for calculated variables.
+    minimum, maximum : float or None
+        Range of a parameter.
+    """
+
+    __slots__ = (
+        "name",
+        "value_reference",
+        "kind",
+        "causality",
+        "variability",
+        "unit",
+        "description",
+        "start",
+        "minimum",
+        "maximum",
+    )
+
+    def __init__(self, **fields: Any) -> None:
+        for key in self.__slots__:
+            setattr(self, key, fields.get(key))
+
+    def __repr__(self) -> str:
+        return f"VariableInfo({self.name!r}, vr={self.value_reference}, {self.causality})"
+
+
+# Attributes copied by fmi2GetFMUstate / restored by fmi2SetFMUstate.
+_STATE_ATTRIBUTES = (
+    "_param_values",
+    "_params",
+    "_init_values",
+    "_params_dirty",
+    "_state",
+    "_inputs",
+    "_outputs",
+    "_outputs_stale",
+    "_rng",
+    "_sample_index",
+    "_time",
+    "_start_time",
+    "_initialized",
+    "_failure",
+    "_bad_input",
+    "_pending",
+    "_feedthrough",
+)
+
+
+class GyrostabSlave(Fmi2Slave):
+    """FMI 2.0 co-simulation slave wrapping one gyrostab block.
+
+    Subclasses set :attr:`block_name` (``"ship"``); the class name is the FMU model name.
+    Tests may override :meth:`load_block` and :meth:`default_params` to wrap a stand-in
+    block.
+
+    Parameters
+    ----------
+    **kwargs
+        As passed by pythonfmu (``instance_name``, ``resources``, ...).
+    """
+
+    #: Block name (``BLOCK.name``), also the SSP instance name.
+    block_name: ClassVar[str] = ""
+    author = "gyrostab"
+    version = "0.1.0"
+    license = "MIT"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=180.0, step_size=0.001)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def load_block(cls) -> ContinuousBlock | DiscreteBlock | SourceBlock:
+        """The block descriptor, ``gyrostab.<block_name>.BLOCK``."""
+        return importlib.import_module(f"gyrostab.{cls.block_name}").BLOCK
+
+    @classmethod
+    def default_params(cls) -> BlockParams:
+        """The start values: the ``default`` set of :func:`gyrostab.parameters.load`."""
+        from gyrostab import parameters
+
+        return parameters.load(cls.block_name)
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        block = self.load_block()
+        self.block = block
+        self.params_class: type[BlockParams] = block.params
+        if not self.block_name:
+            type(self).block_name = block.name
+        self.description = (
+            (type(self).__doc__ or "").strip().splitlines()[0]
+            if type(self).__doc__
+            else f"gyrostab block {block.name}"
+        )
+        defaults = self.default_params()
+        self._kind = (
+            "continuous"
+            if isinstance(block, ContinuousBlock)
+            else "discrete"
+            if isinstance(block, DiscreteBlock)
+            else "source"
+        )
+        self.input_names: tuple[str, ...] = tuple(getattr(block, "input_names", ()))
+        self.output_names: tuple[str, ...] = tuple(block.output_names)
+        self.state_names: tuple[str, ...] = tuple(getattr(block, "state_names", ()))
+
+        # ---- run-time state (everything in _STATE_ATTRIBUTES)
+        self._param_values: dict[str, object] = defaults.to_dict()
+        self._params: BlockParams = defaults
+        self._init_values: dict[str, object] = dict(self._param_values)
+        self._params_dirty = False
+        self._inputs = np.zeros(len(self.input_names))
+        self._outputs: list[float] = [0.0] * len(self.output_names)
+        self._outputs_stale = False
+        self._rng: np.random.Generator | None = None
+        self._sample_index = 0
+        self._time = 0.0
+        self._start_time = 0.0
+        self._initialized = False
+        self._failure: str | None = None
+        self._bad_input: tuple[str, float] | None = None
+        self._pending = False  # any of: dirty params, bad input, failure
+        self._feedthrough = False
+        self._state = self._initial_state(defaults)
+
+        # ---- variable registry
+        self.variable_info: list[VariableInfo] = []
+        self._real_get: dict[int, Callable[[], float]] = {}
+        self._real_set: dict[int, Callable[[float], None]] = {}
+        self._int_get: dict[int, Callable[[], int]] = {}
+        self._int_set: dict[int, Callable[[int], None]] = {}
+        self._bool_get: dict[int, Callable[[], bool]] = {}
+        self._bool_set: dict[int, Callable[[bool], None]] = {}
+        self._str_get: dict[int, Callable[[], str]] = {}
+        self._str_set: dict[int, Callable[[str], None]] = {}
+        for info in self.params_class.info():
+            self._register_parameter(info, defaults)
+        for index, name in enumerate(self.input_names):
+            self._register_input(index, name)
+        for index, name in enumerate(self.output_names):
+            self._register_output(index, name)
+        for index, name in enumerate(self.state_names):
+            self._register_state(index, name)
+        self._refresh_outputs(self._start_time)
+
+    # ------------------------------------------------------------------ registration
+    _TYPES: ClassVar[dict[str, type]] = {
+        "real": Real,
+        "integer": Integer,
+        "boolean": Boolean,
+        "string": String,
+    }
+
+    def _add(
+        self,
+        kind: str,
+        getter: Callable[[], Any],
+        setter: Callable[[Any], None] | None,
+        **fields: Any,
+    ) -> None:
+        causality = getattr(Fmi2Causality, fields["causality"])
+        variability = getattr(Fmi2Variability, fields["variability"])
+        initial = None
+        if fields["causality"] in ("output", "local"):
+            initial = Fmi2Initial.calculated
+        var = self._TYPES[kind](
+            fields["name"],
+            causality=causality,
+            variability=variability,
+            initial=initial,
+            description=fields.get("description") or None,
+            getter=getter,
+            setter=setter,
+        )
+        self.register_variable(var, nested=False)
+        vr = var.value_reference
+        table_get, table_set = {
+            "real": (self._real_get, self._real_set),
+            "integer": (self._int_get, self._int_set),
+            "boolean": (self._bool_get, self._bool_set),
+            "string": (self._str_get, self._str_set),
+        }[kind]
+        table_get[vr] = getter
+        if setter is not None:
+            table_set[vr] = setter
+        self.variable_info.append(VariableInfo(value_reference=vr, kind=kind, **fields))
+
+    def _register_parameter(self, info: ParamInfo, defaults: BlockParams) -> None:
+        name = info.name
+        convert: Callable[[Any], Any] = {
+            "real": float,
+            "integer": int,
+            "boolean": bool,
+            "string": str,
+        }[info.kind]
+
+        def getter() -> Any:
+            return convert(self._param_values[name])
+
+        def setter(value: Any) -> None:
+            self._param_values[name] = value
+            self._params_dirty = True
+            self._pending = True
+
+        description = info.description
+        if info.choices:
+            description = f"{description} (one of: {', '.join(info.choices)})"
+        self._add(
+            info.kind,
+            getter,
+            setter,
+            name=name,
+            causality="parameter",
+            variability="tunable" if is_tunable(info) else "fixed",
+            unit=info.unit if info.kind == "real" else "",
+            description=description,
+            start=getattr(defaults, name),
+            minimum=None if info.exclusive_minimum else info.minimum,
+            maximum=info.maximum,
+        )
+
+    def _register_input(self, index: int, name: str) -> None:
+        # self._inputs is looked up at call time: set_fmu_state replaces the array.
+        def getter() -> float:
+            return float(self._inputs[index])
+
+        def setter(value: float) -> None:
+            self._inputs[index] = value
+            if value - value != 0.0:  # NaN or +-inf
+                self._bad_input = (name, value)
+                self._pending = True
+            if self._feedthrough:
+                self._outputs_stale = True
+
+        self._add(
+            "real",
+            getter,
+            setter,
+            name=name,
+            causality="input",
+            variability="continuous",
+            unit=self.signal_unit(name),
+            description=self.signal_description(name, "input"),
+            start=0.0,
+        )
+
+    def _register_output(self, index: int, name: str) -> None:
+        def getter() -> float:
+            if self._outputs_stale:
+                self._refresh_outputs(self._time)
+            return self._outputs[index]
+
+        self._add(
+            "real",
+            getter,
+            None,
+            name=name,
+            causality="output",
+            variability="discrete" if self._kind == "discrete" else "continuous",
+            unit=self.signal_unit(name),
+            description=self.signal_description(name, "output"),
+            start=None,
+        )
+
+    def _register_state(self, index: int, name: str) -> None:
+        def getter() -> float:
+            return float(self._state[index])
+
+        self._add(
+            "real",
+            getter,
+            None,
+            name=f"state.{name}",
+            causality="local",
+            variability="discrete" if self._kind == "discrete" else "continuous",
+            unit=self.signal_unit(name),
+            description=f"internal state {name} of block {self.block.name}",
+            start=None,
+        )
+
+    # ------------------------------------------------------------------ metadata
+    #: Units of the signals (docs/ARCHITECTURE.md table), by variable name.
+    SIGNAL_UNITS: ClassVar[dict[str, str]] = {
+        "tau_wave": "N.m",
+        "tau_gyro": "N.m",
+        "tau_roll": "N.m",
+        "tau_precession": "N.m",
+        "load_torque": "N.m",
+        "roll": "rad",
+        "roll_meas": "rad",
+        "precession": "rad",
+        "precession_meas": "rad",
+        "roll_rate": "rad/s",
+        "roll_rate_meas": "rad/s",
+        "precession_rate": "rad/s",
+        "rate_cmd": "rad/s",
+        "spin_speed": "rad/s",
+        "roll_acc": "rad/s2",
+        "angular_momentum": "N.m.s",
+        "current": "A",
+        "voltage": "V",
+    }
+
+    def signal_unit(self, name: str) -> str:
+        """SI unit of an input/output/state name; ``""`` when not known (dimensionless)."""
+        units = getattr(self.block, "signal_units", None)
+        if isinstance(units, dict) and name in units:
+            return units[name]
+        return self.SIGNAL_UNITS.get(name, "")
+
+    def signal_description(self, name: str, causality: str) -> str:
+        """One-line description of an input or output."""
+        texts = getattr(self.block, "signal_descriptions", None)
+        if isinstance(texts, dict) and name in texts:
+            return texts[name]
+        return f"{causality} {name} of block {self.block.name}"
+
+    # ------------------------------------------------------------------ block calls
+    def _initial_state(self, p: BlockParams) -> np.ndarray:
+        if self._kind == "source":
+            return np.zeros(0)
+        return np.asarray(self.block.initial_state(p), dtype=float)
+
+    def _compute_outputs(self, t: float) -> list[float]:
+        p = self._params
+        if self._kind == "continuous":
+            y = self.block.outputs(t, self._state, self._inputs, p)
+        elif self._kind == "discrete":
+            y = self.block.outputs(t, self._state, p)
+        else:
+            y = self.block.outputs(t, p)
+        return np.asarray(y, dtype=float).tolist()
+
+    def _refresh_outputs(self, t: float) -> None:
+        self._outputs = self._compute_outputs(t)
+        self._outputs_stale = False
+
+    def _probe_feedthrough(self) -> bool:
+        """Whether any output of a continuous block depends directly on its inputs."""
+        if self._kind != "continuous" or not self.input_names:
+            return False
+        base = np.asarray(
+            self.block.outputs(self._time, self._state, self._inputs, self._params), dtype=float
+        )
+        for i in range(len(self.input_names)):
+            u = self._inputs.copy()
+            u[i] += _PROBE_SIZE * max(1.0, abs(u[i]))
+            y = np.asarray(self.block.outputs(self._time, self._state, u, self._params))
+            if not np.array_equal(y, base):
+                return True
+        return False
+
+    # ------------------------------------------------------------------ errors
+    def _fail(self, message: str) -> None:
+        """Log ``message`` as an FMI error and refuse every later step."""
+        self._failure = message
+        self._pending = True
+        self.log(message, status=Fmi2Status.error)
+
+    @property
+    def failure(self) -> str | None:
+        """The message of the error that stopped this instance, or ``None``."""
+        return self._failure
+
+    def _validate(self) -> BlockParams | None:
+        """Build the Params record from the current values; log and return None if invalid."""
+        try:
+            record = self.params_class.from_dict(self._param_values)
+        except ParameterError as error:
+            self._fail(str(error))
+            return None
+        except (TypeError, ValueError) as error:  # should not happen: Params raises the above
+            self._fail(f"{self.block.name}: invalid parameters: {error}")
+            return None
+        return record
+
+    def _apply_pending(self, t: float) -> bool:
+        """Handle parameter changes, bad inputs and failures before a step."""
+        if self._failure is not None:
+            self.log(
+                f"{self.block.name}: instance is in error state ({self._failure}); "
+                f"do_step at t = {t:.6g} s refused",
+                status=Fmi2Status.error,
+            )
+            return False
+        if self._bad_input is not None:
+            name, value = self._bad_input
+            self._fail(str(InputError(self.block.name, name, value, t)))
+            return False
+        if self._params_dirty:
+            for info in self.params_class.info():
+                name = info.name
+                if not is_tunable(info) and self._param_values[name] != self._init_values[name]:
+                    self._fail(
+                        str(
+                            ParameterError(
+                                self.block.name,
+                                name,
+                                self._param_values[name],
+                                "is not tunable: it cannot change after initialisation",
+                            )
+                        )
+                    )
+                    return False
+            record = self._validate()
+            if record is None:
+                return False
+            self._params = record
+            self._params_dirty = False
+        self._pending = False
+        return True
+
+    # ------------------------------------------------------------------ FMI callbacks
+    def setup_experiment(
+        self, start_time: float, stop_time: float | None = None, tolerance: float | None = None
+    ) -> None:
+        """Record the start time [s] (the first sample instant of a discrete block)."""
+        self._start_time = float(start_time)
+        self._time = self._start_time
+
+    def exit_initialization_mode(self) -> Fmi2Status:
+        """Validate the parameters and set the initial state, RNG and outputs.
+
+        Returns
+        -------
+        Fmi2Status
+            ``ok``, or ``error`` after logging ``"<block>.<name> = <value>: <reason>"``
+            (pythonfmu ignores the value; the shim maps the logged error to fmi2Error).
+        """
+        record = self._validate()
+        if record is None:
+            return Fmi2Status.error
+        try:
+            self._params = record
+            self._params_dirty = False
+            self._init_values = dict(self._param_values)
+            self._state = self._initial_state(record)
+            seed = getattr(record, "seed", 0)
+            self._rng = np.random.default_rng(int(seed))
+            if self._kind == "discrete":
+                period = float(self.block.sample_period(record))
+                self._period = period
+                self._sample_index = math.ceil(self._start_time / period - _SAMPLE_TOLERANCE)
+            self._time = self._start_time
+            self._refresh_outputs(self._time)
+            self._feedthrough = self._probe_feedthrough()
+        except GyrostabError as error:
+            self._fail(str(error))
+            return Fmi2Status.error
+        except Exception as error:  # noqa: BLE001 - an exception here would be fmi2Fatal
+            self._fail(f"{self.block.name}: internal error at initialisation: {error!r}")
+            return Fmi2Status.error
+        if self._bad_input is None:
+            self._pending = False
+        self._initialized = True
+        return Fmi2Status.ok
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        """Advance from ``current_time`` to ``current_time + step_size`` [s].
+
+        Returns
+        -------
+        bool
+            True on success; False after logging an error (bad input, invalid tunable
+            parameter, non-finite result, or an earlier error).
+        """
+        if self._pending and not self._apply_pending(current_time):
+            return False
+        end_time = current_time + step_size
+        try:
+            if self._kind == "continuous":
+                self._state = self.block.step(
+                    current_time, self._state, self._inputs, self._params, step_size
+                )
+                y = self.block.outputs(end_time, self._state, self._inputs, self._params)
+                self._outputs = y.tolist() if isinstance(y, np.ndarray) else list(y)
+            elif self._kind == "discrete":
+                period = self._period
+                limit = end_time - _SAMPLE_TOLERANCE * period
+                k = self._sample_index
+                sampled = False
+                while k * period < limit:
+                    self._state = self.block.update(
+                        k * period, self._state, self._inputs, self._params, self._rng
+                    )
+                    k += 1
+                    sampled = True
+                self._sample_index = k
+                if sampled:
+                    y = self.block.outputs((k - 1) * period, self._state, self._params)
+                    self._outputs = y.tolist() if isinstance(y, np.ndarray) else list(y)
+            else:
+                y = self.block.outputs(end_time, self._params)
+                self._outputs = y.tolist() if isinstance(y, np.ndarray) else list(y)
+        except GyrostabError as error:
+            self._fail(str(error))
+            return False
+        except Exception as error:  # noqa: BLE001 - an exception here would be fmi2Fatal
+            self._fail(
+                f"{self.block.name}: internal error in do_step at t = {current_time:.6g} s: "
+                f"{error!r}"
+            )
+            return False
+        self._outputs_stale = False
+        self._time = end_time
+        total = sum(self._outputs)
+        if total - total != 0.0:
+            index = next(i for i, v in enumerate(self._outputs) if not math.isfinite(v))
+            self._fail(
+                f"{self.block.name}.{self.output_names[index]} = {self._outputs[index]!r}"
+                f" at t = {end_time:.6g} s: non-finite output (the model diverged)"
+            )
+            return False
+        return True
+
+    # ------------------------------------------------------------------ fast get/set
+    def _bad_type(self, vr: int, kind: str) -> TypeError:
+        return TypeError(f"Variable with valueReference={vr} is not of type {kind}!")
+
+    def get_real(self, vrs: list[int]) -> list[float]:  # noqa: D102 - FMI callback
+        table = self._real_get
+        try:
+            return [table[vr]() for vr in vrs]
+        except KeyError as error:
+            raise self._bad_type(error.args[0], "Real") from None
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:  # noqa: D102
+        table = self._real_set
+        for vr, value in zip(vrs, values, strict=True):
+            try:
+                table[vr](value)
+            except KeyError:
+                raise self._bad_type(vr, "Real (settable)") from None
+
+    def get_integer(self, vrs: list[int]) -> list[int]:  # noqa: D102
+        try:
+            return [self._int_get[vr]() for vr in vrs]
+        except KeyError as error:
+            raise self._bad_type(error.args[0], "Integer") from None
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:  # noqa: D102
+        for vr, value in zip(vrs, values, strict=True):
+            try:
+                self._int_set[vr](int(value))
+            except KeyError:
+                raise self._bad_type(vr, "Integer") from None
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:  # noqa: D102
+        try:
+            return [self._bool_get[vr]() for vr in vrs]
+        except KeyError as error:
+            raise self._bad_type(error.args[0], "Boolean") from None
+
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:  # noqa: D102
+        for vr, value in zip(vrs, values, strict=True):
+            try:
+                self._bool_set[vr](bool(value))
+            except KeyError:
+                raise self._bad_type(vr, "Boolean") from None
+
+    def get_string(self, vrs: list[int]) -> list[str]:  # noqa: D102
+        try:
+            return [self._str_get[vr]() for vr in vrs]
+        except KeyError as error:
+            raise self._bad_type(error.args[0], "String") from None
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:  # noqa: D102
+        for vr, value in zip(vrs, values, strict=True):
+            try:
+                self._str_set[vr](str(value))
+            except KeyError:
+                raise self._bad_type(vr, "String") from None
+
+    # ------------------------------------------------------------------ FMU state
+    def _get_fmu_state(self) -> bytes:
+        """Snapshot of ALL hidden state as one pickle (FMI ``fmi2GetFMUstate``)."""
+        snapshot = {name: getattr(self, name) for name in _STATE_ATTRIBUTES}
+        if self._kind == "discrete" and self._initialized:
+            snapshot["_period"] = self._period
+        return pickle.dumps(snapshot, protocol=pickle.HIGHEST_PROTOCOL)
+
+    def _set_fmu_state(self, state: bytes) -> None:
+        """Restore a snapshot taken by :meth:`_get_fmu_state` (``fmi2SetFMUstate``)."""
+        for name, value in pickle.loads(state).items():
+            setattr(self, name, value)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: bytes) -> bytes:
+        """Serialised state = the snapshot pickle itself."""
+        return bytes(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> bytes:
+        """Inverse of :meth:`_fmu_state_to_bytes`."""
+        return bytes(state)

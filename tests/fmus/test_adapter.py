@@ -1,0 +1,331 @@
+"""In-process tests of the generic FMU adapter (``fmus/gyrostab_slave.py``), no zip involved.
+
+The adapter is exercised on three tiny stand-in blocks defined here (a continuous first-order
+lag with direct feedthrough, a sampled accumulator with seeded noise, a sine source), whose
+closed forms are known, so these tests do not depend on the real gyrostab blocks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pickle
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pythonfmu.enums import Fmi2Status
+
+from gyrostab.block import ContinuousBlock, DiscreteBlock, SourceBlock
+from gyrostab.params import BlockParams, param
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "fmus"))
+
+from gyrostab_slave import GyrostabSlave  # noqa: E402
+
+
+# ---------------------------------------------------------------------------- stand-in blocks
+@dataclasses.dataclass(frozen=True)
+class LagParams(BlockParams):
+    block = "lag"
+    time_constant: float = param(
+        "s", "tau of dx/dt = (u - x)/tau", minimum=0.0, exclusive_minimum=True
+    )
+    feedthrough: float = param("", "d of y2 = x + d*u")
+    initial_value: float = param("", "x(0)")
+    mode: str = param("", "unused switch", kind="string", choices=("a", "b"))
+
+
+
+def _lag_step(t, x, u, p, h):
+    # exact ZOH solution of dx/dt = (u - x)/tau
+    decay = math.exp(-h / p.time_constant)
+    return np.array([u[0] + (x[0] - u[0]) * decay])
+
+
+LAG = ContinuousBlock(
+    name="lag",
+    params=LagParams,
+    state_names=("value",),
+    input_names=("u",),
+    output_names=("x", "y"),
+    initial_state=lambda p: np.array([p.initial_value]),
+    derivatives=lambda t, x, u, p: np.array([(u[0] - x[0]) / p.time_constant]),
+    outputs=lambda t, x, u, p: np.array([x[0], x[0] + p.feedthrough * u[0]]),
+    step=_lag_step,
+)
+
+LAG_DEFAULT = LagParams(time_constant=0.5, feedthrough=2.0, initial_value=1.0, mode="a")
+
+
+@dataclasses.dataclass(frozen=True)
+class CounterParams(BlockParams):
+    block = "counter"
+    sample_period: float = param("s", "T", minimum=0.0, exclusive_minimum=True)
+    noise: float = param("", "std of the added noise", minimum=0.0)
+    seed: int = param("", "RNG seed", kind="integer", minimum=0)
+
+
+COUNTER = DiscreteBlock(
+    name="counter",
+    params=CounterParams,
+    state_names=("count", "sum"),
+    input_names=("u",),
+    output_names=("count", "sum"),
+    initial_state=lambda p: np.zeros(2),
+    update=lambda t, x, u, p, rng: np.array([x[0] + 1.0, x[1] + u[0] + p.noise * rng.normal()]),
+    outputs=lambda t, x, p: x.copy(),
+    sample_period=lambda p: p.sample_period,
+)
+
+COUNTER_DEFAULT = CounterParams(sample_period=0.002, noise=0.1, seed=7)
+
+
+@dataclasses.dataclass(frozen=True)
+class SineParams(BlockParams):
+    block = "sine"
+    amplitude: float = param("N.m", "A")
+    frequency: float = param("Hz", "f", minimum=0.0)
+
+
+SINE = SourceBlock(
+    name="sine",
+    params=SineParams,
+    output_names=("tau_wave",),
+    outputs=lambda t, p: np.array([p.amplitude * math.sin(2 * math.pi * p.frequency * t)]),
+)
+
+
+class Lag(GyrostabSlave):
+    """Stand-in continuous slave."""
+
+    block_name = "lag"
+
+    @classmethod
+    def load_block(cls):
+        return LAG
+
+    @classmethod
+    def default_params(cls):
+        return LAG_DEFAULT
+
+
+class Counter(GyrostabSlave):
+    """Stand-in discrete slave."""
+
+    block_name = "counter"
+
+    @classmethod
+    def load_block(cls):
+        return COUNTER
+
+    @classmethod
+    def default_params(cls):
+        return COUNTER_DEFAULT
+
+
+class Sine(GyrostabSlave):
+    """Stand-in source slave."""
+
+    block_name = "sine"
+
+    @classmethod
+    def load_block(cls):
+        return SINE
+
+    @classmethod
+    def default_params(cls):
+        return SineParams(amplitude=2.0, frequency=0.5)
+
+
+# ---------------------------------------------------------------------------- helpers
+def vr(slave: GyrostabSlave, name: str) -> int:
+    return next(v.value_reference for v in slave.variable_info if v.name == name)
+
+
+def start(cls, **values) -> GyrostabSlave:
+    slave = cls(instance_name="test")
+    for name, value in values.items():
+        info = next(v for v in slave.variable_info if v.name == name)
+        setter = {
+            "real": slave.set_real,
+            "integer": slave.set_integer,
+            "boolean": slave.set_boolean,
+            "string": slave.set_string,
+        }[info.kind]
+        setter([info.value_reference], [value])
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave._exit_status = slave.exit_initialization_mode()
+    return slave
+
+
+def errors(slave: GyrostabSlave) -> list[str]:
+    return [m.msg for m in slave.log_queue if m.status == Fmi2Status.error]
+
+
+# ---------------------------------------------------------------------------- registration
+def test_variables_follow_the_block_descriptor():
+    slave = Lag(instance_name="x")
+    names = [(v.name, v.causality, v.variability) for v in slave.variable_info]
+    assert names == [
+        ("time_constant", "parameter", "tunable"),
+        ("feedthrough", "parameter", "tunable"),
+        ("initial_value", "parameter", "fixed"),
+        ("mode", "parameter", "fixed"),
+        ("u", "input", "continuous"),
+        ("x", "output", "continuous"),
+        ("y", "output", "continuous"),
+        ("state.value", "local", "continuous"),
+    ]
+    assert [v.value_reference for v in slave.variable_info] == list(range(8))
+    start_values = {v.name: v.start for v in slave.variable_info if v.causality == "parameter"}
+    assert start_values == LAG_DEFAULT.to_dict()
+    assert slave.get_string([vr(slave, "mode")]) == ["a"]
+    # the exclusive minimum cannot be written as FMI min=, so it is left out
+    assert next(v for v in slave.variable_info if v.name == "time_constant").minimum is None
+
+
+def test_type_mismatch_is_a_type_error():
+    slave = Lag(instance_name="x")
+    with pytest.raises(TypeError, match="valueReference=3"):
+        slave.get_real([vr(slave, "mode")])
+
+
+# ---------------------------------------------------------------------------- stepping
+def test_continuous_steps_reproduce_the_block_exactly():
+    slave = start(Lag, u=3.0)
+    h = 1e-3
+    x = LAG.initial_state(LAG_DEFAULT)
+    u_of_k = [3.0, 3.0, -1.0, 0.5, 2.0]
+    for k, u in enumerate(u_of_k):
+        slave.set_real([vr(slave, "u")], [u])
+        assert slave.do_step(k * h, h)
+        x = LAG.step(k * h, x, np.array([u]), LAG_DEFAULT, h)
+        # same code on the same floats: bit-identical
+        assert slave.get_real([vr(slave, "x")]) == [x[0]]
+    # feedthrough: y reflects an input set after the step at once
+    slave.set_real([vr(slave, "u")], [10.0])
+    assert slave.get_real([vr(slave, "y")]) == [x[0] + 2.0 * 10.0]
+    assert slave._feedthrough
+
+
+def test_discrete_block_samples_at_multiples_of_its_period():
+    # T = 2 ms, h = 1 ms: samples at t = 0, 2, 4 ms (start of every other step)
+    slave = start(Counter, noise=0.0)
+    h = 1e-3
+    counts = []
+    for k in range(6):
+        slave.set_real([vr(slave, "u")], [float(k)])
+        assert slave.do_step(k * h, h)
+        counts.append(slave.get_real([vr(slave, "count"), vr(slave, "sum")]))
+    assert counts == [[1, 0], [1, 0], [2, 2], [2, 2], [3, 6], [3, 6]]
+
+
+def test_discrete_block_with_a_step_longer_than_its_period_updates_every_sample():
+    slave = start(Counter, noise=0.0)
+    slave.set_real([vr(slave, "u")], [1.0])
+    assert slave.do_step(0.0, 0.01)  # 5 samples (0, 2, 4, 6, 8 ms) with the held input
+    assert slave.get_real([vr(slave, "count"), vr(slave, "sum")]) == [5.0, 5.0]
+
+
+def test_discrete_sampling_is_robust_to_accumulated_time():
+    # t accumulated by repeated addition drifts by ~1e-16 s; the integer sample index does not
+    slave = start(Counter, noise=0.0, sample_period=1e-3)
+    t = 0.0
+    for _ in range(10_000):
+        assert slave.do_step(t, 1e-4)
+        t += 1e-4
+    # 10 000 steps of 0.1 ms = 1 s = exactly 1000 samples of 1 ms
+    assert slave.get_real([vr(slave, "count")]) == [1000.0]
+
+
+def test_source_outputs_at_end_of_step():
+    slave = start(Sine)
+    assert slave.do_step(0.0, 0.25)
+    assert slave.get_real([0 + 2]) == [2.0 * math.sin(2 * math.pi * 0.5 * 0.25)]
+
+
+# ---------------------------------------------------------------------------- errors
+def test_invalid_parameter_gives_error_status_and_a_named_message():
+    slave = start(Lag, time_constant=-1.0)
+    assert slave._exit_status == Fmi2Status.error
+    assert errors(slave) == ["lag.time_constant = -1.0: must be > 0"]
+    assert slave.do_step(0.0, 1e-3) is False  # refused, not raised
+    assert slave.failure == "lag.time_constant = -1.0: must be > 0"
+
+
+def test_unknown_choice_is_rejected_naming_the_parameter():
+    slave = start(Lag, mode="zzz")
+    assert slave._exit_status == Fmi2Status.error
+    assert errors(slave)[0].startswith("lag.mode = 'zzz': must be one of a, b")
+
+
+def test_nan_input_is_reported_with_name_and_time():
+    slave = start(Lag)
+    assert slave.do_step(0.0, 1e-3)
+    slave.set_real([vr(slave, "u")], [float("nan")])
+    assert slave.do_step(1e-3, 1e-3) is False
+    assert errors(slave) == ["lag.u = nan at t = 0.001 s: input must be finite"]
+
+
+def test_tunable_parameter_takes_effect_at_next_step_and_is_revalidated():
+    slave = start(Lag, u=1.0)
+    assert slave.do_step(0.0, 1e-3)
+    slave.set_real([vr(slave, "feedthrough")], [5.0])
+    assert slave.do_step(1e-3, 1e-3)
+    x, y = slave.get_real([vr(slave, "x"), vr(slave, "y")])
+    assert y == x + 5.0 * 1.0
+    slave.set_real([vr(slave, "time_constant")], [0.0])
+    assert slave.do_step(2e-3, 1e-3) is False
+    assert errors(slave) == ["lag.time_constant = 0.0: must be > 0"]
+
+
+def test_fixed_parameter_cannot_change_after_initialisation():
+    slave = start(Lag)
+    slave.set_real([vr(slave, "initial_value")], [4.0])
+    assert slave.do_step(0.0, 1e-3) is False
+    assert "lag.initial_value = 4.0: is not tunable" in errors(slave)[0]
+
+
+# ---------------------------------------------------------------------------- FMU state
+def _run(slave, t0, n, h, inputs):
+    out = []
+    for k in range(n):
+        if inputs:
+            slave.set_real([vr(slave, "u")], [inputs(t0 + k * h)])
+        assert slave.do_step(t0 + k * h, h)
+        out.append(slave.get_real([v.value_reference for v in slave.variable_info
+                                   if v.causality in ("output", "local")]))
+    return out
+
+
+@pytest.mark.parametrize("cls", [Lag, Counter, Sine])
+def test_state_round_trip_is_bit_identical(cls):
+    h = 1e-3
+    inputs = None if cls is Sine else (lambda t: math.sin(7 * t))
+    slave = start(cls)
+    _run(slave, 0.0, 37, h, inputs)
+    saved = slave._get_fmu_state()
+    first = _run(slave, 37 * h, 50, h, inputs)
+    slave._set_fmu_state(saved)
+    assert _run(slave, 37 * h, 50, h, inputs) == first
+    # through serialisation, into a fresh instance
+    data = cls._fmu_state_to_bytes(saved)
+    other = start(cls)
+    other._set_fmu_state(cls._fmu_state_from_bytes(pickle.loads(pickle.dumps(data))))
+    assert _run(other, 37 * h, 50, h, inputs) == first
+
+
+def test_state_includes_rng_and_tuned_parameters():
+    slave = start(Counter)
+    _run(slave, 0.0, 10, 1e-3, lambda t: 1.0)
+    saved = slave._get_fmu_state()
+    slave.set_real([vr(slave, "noise")], [3.0])
+    noisy = _run(slave, 0.01, 10, 1e-3, lambda t: 1.0)
+    slave._set_fmu_state(saved)
+    restored = _run(slave, 0.01, 10, 1e-3, lambda t: 1.0)
+    assert restored != noisy  # the tuned noise level was rolled back too
+    slave._set_fmu_state(saved)
+    assert _run(slave, 0.01, 10, 1e-3, lambda t: 1.0) == restored
