@@ -1,0 +1,621 @@
+"""Export an SSP as the run-ready files other co-simulation tools want.
+
+:func:`export` takes ``GyroStabilizer.ssp`` (SSP 1.0, as written by ``build_fmus.py``) and writes,
+into one directory::
+
+    GyroStabilizer.ssp            a byte-for-byte copy (libcosim, Ecos, fmpy, OMSimulator)
+    fmus/<Model>.fmu              the FMUs, unpacked from the SSP's resources/
+    OspSystemStructure.xml        the same system for cosim-cli / libcosim ``from_osp_config_file``
+                                  (schema: libcosim data/xsd/OspSystemStructure.xsd, version 0.1)
+    ecos_scenario.xml             Ecos ScenarioConfig: the controller-enable event
+    libcosim_scenario.json        the same event for libcosim's scenario manager
+    ecos_csv_config.xml           Ecos CsvConfig logging the signals the thesis plots
+    README.txt                    the exact command for each engine
+
+The OSP structure carries one named parameter set (``default`` unless asked otherwise) as
+``<InitialValues>``, because the OSP format has no named sets. The controller-enable event is
+the controller parameter ``enable_time`` [s] (``--enable-variable`` overrides the name): the
+scenario files switch the controller on at that time by overriding the variable, which is how a
+user of those tools would script the same experiment.
+
+The SSD is read with literal ``ssd:``/``ssc:``/``ssv:``/``osp:`` prefixes resolved through
+their SSP 1.0 namespace URIs, so any conforming SSP 1.0 file is understood (the engines
+themselves need the literal prefixes; see ``docs/interop.md``).
+
+The CLI hook is :func:`main` (``python -m cosim export SSP --out DIR`` when wired by the CLI
+owner, or ``python -m cosim.export SSP --out DIR`` directly).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import pathlib
+import shutil
+import zipfile
+from collections.abc import Sequence
+
+from lxml import etree
+
+__all__ = [
+    "Component",
+    "Connection",
+    "Experiment",
+    "ParameterValue",
+    "SystemDescription",
+    "export",
+    "main",
+    "osp_system_structure",
+    "read_system",
+]
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+}
+OSP_STRUCTURE_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
+ECOS_SCENARIO_NS = "http://github.com/Ecos-platform/libecos/resources/schema/ScenarioConfig"
+ECOS_CSV_NS = "http://github.com/Ecos-platform/libecos/resources/schema/CsvConfig"
+
+_SSV_KINDS = {"Real": "real", "Integer": "integer", "Boolean": "boolean", "String": "string",
+              "Enumeration": "integer"}
+
+#: Signals logged by the exported Ecos CSV configuration (the thesis's plotted quantities).
+LOGGED_SIGNALS: tuple[str, ...] = (
+    "wave.tau_wave", "ship.roll", "ship.roll_rate", "motor.precession",
+    "motor.precession_rate", "controller.rate_cmd", "gyro.tau_roll",
+)
+
+
+class ExportError(ValueError):
+    """The SSP cannot be read or exported; the message names the file and the element."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ParameterValue:
+    """One parameter of one named set.
+
+    Attributes
+    ----------
+    name : str
+        FMU variable name (``"K_P"``).
+    kind : {"real", "integer", "boolean", "string"}
+        FMI base type.
+    value : float or int or bool or str
+        The value, converted to the Python type of ``kind``.
+    """
+
+    name: str
+    kind: str
+    value: float | int | bool | str
+
+
+@dataclasses.dataclass(frozen=True)
+class Component:
+    """One ``ssd:Component`` of a flat SSP system.
+
+    Attributes
+    ----------
+    name : str
+        Instance name (``"ship"``).
+    source : str
+        FMU path inside the SSP (``"resources/Ship.fmu"``).
+    inputs, outputs : tuple of str
+        Connector names by kind.
+    parameter_sets : dict
+        ``{set name: (ParameterValue, ...)}`` in file order; the first entry is the set libcosim
+        applies when no set is named.
+    step_size_hint : float or None
+        ``osp:StepSizeHint`` value [s], if any.
+    """
+
+    name: str
+    source: str
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    parameter_sets: dict[str, tuple[ParameterValue, ...]]
+    step_size_hint: float | None
+
+
+@dataclasses.dataclass(frozen=True)
+class Connection:
+    """One ``ssd:Connection`` ``start_element.start_connector -> end_element.end_connector``.
+
+    ``factor`` and ``offset`` come from an ``ssc:LinearTransformation`` (1 and 0 without one);
+    the end value is ``factor * start + offset``.
+    """
+
+    start_element: str
+    start_connector: str
+    end_element: str
+    end_connector: str
+    factor: float = 1.0
+    offset: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    """``ssd:DefaultExperiment`` and its OSP algorithm annotation.
+
+    Attributes
+    ----------
+    start_time, stop_time : float or None
+        [s].
+    base_step_size : float or None
+        ``osp:FixedStepAlgorithm baseStepSize`` [s].
+    num_worker_threads : int or None
+        ``osp:FixedStepAlgorithm numWorkerThreads`` (0 = libcosim steps inline on the caller's
+        thread, which pythonfmu FMUs need to be fast).
+    """
+
+    start_time: float | None
+    stop_time: float | None
+    base_step_size: float | None
+    num_worker_threads: int | None
+
+
+@dataclasses.dataclass(frozen=True)
+class SystemDescription:
+    """What the exporters and the interop harness need from an SSP.
+
+    Attributes
+    ----------
+    name : str
+        ``SystemStructureDescription/@name``.
+    components : tuple of Component
+    connections : tuple of Connection
+    experiment : Experiment
+    """
+
+    name: str
+    components: tuple[Component, ...]
+    connections: tuple[Connection, ...]
+    experiment: Experiment
+
+    def component(self, name: str) -> Component:
+        """Return the component called ``name``; raise :class:`ExportError` if there is none."""
+        for comp in self.components:
+            if comp.name == name:
+                return comp
+        raise ExportError(f"{self.name}: no component {name!r} "
+                          f"(have {[c.name for c in self.components]})")
+
+    def parameter_set_names(self) -> tuple[str, ...]:
+        """All set names used by any component, in order of first appearance."""
+        names: dict[str, None] = {}
+        for comp in self.components:
+            names.update(dict.fromkeys(comp.parameter_sets))
+        return tuple(names)
+
+    def parameter_set(self, set_name: str) -> dict[str, tuple[ParameterValue, ...]]:
+        """``{instance: parameters}`` of one named set (components without it are omitted).
+
+        Raises
+        ------
+        ExportError
+            If no component has a set called ``set_name``.
+        """
+        found = {c.name: c.parameter_sets[set_name] for c in self.components
+                 if set_name in c.parameter_sets}
+        if not found:
+            raise ExportError(f"{self.name}: no parameter set {set_name!r} "
+                              f"(have {list(self.parameter_set_names())})")
+        return found
+
+
+def _convert(kind: str, text: str) -> float | int | bool | str:
+    if kind == "real":
+        return float(text)
+    if kind == "integer":
+        return int(text)
+    if kind == "boolean":
+        return text.strip().lower() in ("true", "1")
+    return text
+
+
+def _parse_parameter_set(element: etree._Element, where: str) -> tuple[str, tuple]:
+    set_name = element.get("name", "")
+    values = []
+    for par in element.iterfind("ssv:Parameters/ssv:Parameter", NS):
+        typed = [child for child in par if isinstance(child.tag, str)]
+        if not typed:
+            raise ExportError(f"{where}: parameter {par.get('name')!r} has no value element")
+        ssv_type = etree.QName(typed[0]).localname
+        if ssv_type not in _SSV_KINDS:
+            raise ExportError(f"{where}: parameter {par.get('name')!r} has unsupported type "
+                              f"ssv:{ssv_type}")
+        kind = _SSV_KINDS[ssv_type]
+        values.append(ParameterValue(par.get("name"), kind, _convert(kind, typed[0].get("value"))))
+    return set_name, tuple(values)
+
+
+def _read_member(ssp: pathlib.Path, member: str) -> bytes:
+    if ssp.is_dir():
+        return (ssp / member).read_bytes()
+    with zipfile.ZipFile(ssp) as archive:
+        return archive.read(member)
+
+
+def read_system(ssp_path: str | pathlib.Path) -> SystemDescription:
+    """Read the flat system of an SSP 1.0 archive (or unpacked directory).
+
+    Parameters
+    ----------
+    ssp_path : str or pathlib.Path
+        ``.ssp`` zip file or a directory holding ``SystemStructure.ssd``.
+
+    Returns
+    -------
+    SystemDescription
+        Components with their named parameter sets (inline and ``.ssv`` bindings), the
+        connections with any linear transformation, and the default experiment.
+
+    Raises
+    ------
+    ExportError
+        If the file is missing, is not SSP 1.0, or has a nested system.
+    """
+    ssp = pathlib.Path(ssp_path)
+    if not ssp.exists():
+        raise ExportError(f"{ssp}: no such SSP file or directory")
+    try:
+        root = etree.fromstring(_read_member(ssp, "SystemStructure.ssd"))
+    except (KeyError, FileNotFoundError) as exc:
+        raise ExportError(f"{ssp}: no SystemStructure.ssd at the archive root") from exc
+    if root.tag != f"{{{NS['ssd']}}}SystemStructureDescription":
+        raise ExportError(f"{ssp}: root element is {root.tag}, not ssd:SystemStructureDescription")
+    system = root.find("ssd:System", NS)
+    components = []
+    for comp in system.iterfind("ssd:Elements/*", NS):
+        if etree.QName(comp).localname != "Component":
+            raise ExportError(f"{ssp}: element {comp.get('name')!r} is a nested "
+                              f"{etree.QName(comp).localname}; only flat systems are supported")
+        name = comp.get("name")
+        kinds: dict[str, list[str]] = {"input": [], "output": [], "parameter": []}
+        for con in comp.iterfind("ssd:Connectors/ssd:Connector", NS):
+            kinds.setdefault(con.get("kind"), []).append(con.get("name"))
+        sets: dict[str, tuple[ParameterValue, ...]] = {}
+        for binding in comp.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+            source = binding.get("source")
+            if source:
+                element = etree.fromstring(_read_member(ssp, source))
+                where = f"{ssp}!{source}"
+            else:
+                element = binding.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+                where = f"{ssp}: component {name!r}"
+            if element is None:
+                continue
+            set_name, values = _parse_parameter_set(element, where)
+            sets[set_name] = sets.get(set_name, ()) + values
+        hint = comp.find("ssd:Annotations/ssc:Annotation/osp:StepSizeHint", NS)
+        components.append(Component(
+            name=name, source=comp.get("source"), inputs=tuple(kinds["input"]),
+            outputs=tuple(kinds["output"]), parameter_sets=sets,
+            step_size_hint=None if hint is None else float(hint.get("value"))))
+    connections = []
+    for con in system.iterfind("ssd:Connections/ssd:Connection", NS):
+        lt = con.find("ssc:LinearTransformation", NS)
+        connections.append(Connection(
+            con.get("startElement"), con.get("startConnector"), con.get("endElement"),
+            con.get("endConnector"),
+            factor=1.0 if lt is None else float(lt.get("factor", 1.0)),
+            offset=0.0 if lt is None else float(lt.get("offset", 0.0))))
+    exp = root.find("ssd:DefaultExperiment", NS)
+    algo = None if exp is None else exp.find(
+        "ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
+
+    def _opt(element, attribute, convert):
+        value = None if element is None else element.get(attribute)
+        return None if value is None else convert(value)
+
+    experiment = Experiment(
+        start_time=_opt(exp, "startTime", float), stop_time=_opt(exp, "stopTime", float),
+        base_step_size=_opt(algo, "baseStepSize", float),
+        num_worker_threads=_opt(algo, "numWorkerThreads", int))
+    return SystemDescription(root.get("name", ssp.stem), tuple(components), tuple(connections),
+                             experiment)
+
+
+def _fmt(value: float | int | bool | str) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def osp_system_structure(system: SystemDescription, fmu_dir: str = "fmus",
+                         parameter_set: str = "default", step_size: float | None = None,
+                         stop_time: float | None = None) -> bytes:
+    """The system as an ``OspSystemStructure.xml`` (libcosim / cosim-cli format, version 0.1).
+
+    Parameters
+    ----------
+    system : SystemDescription
+        From :func:`read_system`.
+    fmu_dir : str
+        Directory of the FMUs relative to the XML file; ``<Simulator source>`` is
+        ``<fmu_dir>/<file name of the SSP component's source>``.
+    parameter_set : str
+        Named SSP set written as ``<InitialValues>`` (the OSP format has no named sets).
+    step_size : float, optional
+        ``<BaseStepSize>`` [s]; default the SSD's ``osp:FixedStepAlgorithm baseStepSize``.
+    stop_time : float, optional
+        ``<EndTime>`` [s]; default the SSD's ``DefaultExperiment stopTime``.
+
+    Returns
+    -------
+    bytes
+        UTF-8 XML. Connections with an ``ssc:LinearTransformation`` become an OSP
+        ``<LinearTransformation>`` function with two ``<SignalConnection>``\\ s; plain ones
+        are ``<VariableConnection>``\\ s. A component's ``osp:StepSizeHint`` becomes the
+        simulator's ``stepSize`` attribute (libcosim decimation).
+
+    Raises
+    ------
+    ExportError
+        If ``parameter_set`` does not exist or no base step size is known.
+    """
+    values = system.parameter_set(parameter_set)
+    base_step = step_size if step_size is not None else system.experiment.base_step_size
+    if base_step is None or not base_step > 0:
+        raise ExportError(f"{system.name}: no base step size (give step_size=, or add an "
+                          f"osp:FixedStepAlgorithm annotation); got {base_step!r}")
+    end = stop_time if stop_time is not None else system.experiment.stop_time
+    root = etree.Element(f"{{{OSP_STRUCTURE_NS}}}OspSystemStructure",
+                         nsmap={None: OSP_STRUCTURE_NS}, version="0.1")
+
+    def sub(parent, tag, text=None, **attrs):
+        element = etree.SubElement(parent, f"{{{OSP_STRUCTURE_NS}}}{tag}",
+                                   {k: v for k, v in attrs.items() if v is not None})
+        if text is not None:
+            element.text = text
+        return element
+
+    sub(root, "StartTime", _fmt(float(system.experiment.start_time or 0.0)))
+    if end is not None:
+        sub(root, "EndTime", _fmt(float(end)))
+    sub(root, "BaseStepSize", _fmt(float(base_step)))
+    sub(root, "Algorithm", "fixedStep")
+    simulators = sub(root, "Simulators")
+    osp_types = {"real": "Real", "integer": "Integer", "boolean": "Boolean", "string": "String"}
+    for comp in system.components:
+        hint = None if comp.step_size_hint is None else _fmt(float(comp.step_size_hint))
+        sim = sub(simulators, "Simulator", name=comp.name,
+                  source=f"{fmu_dir}/{pathlib.PurePosixPath(comp.source).name}", stepSize=hint)
+        if values.get(comp.name):
+            initial = sub(sim, "InitialValues")
+            for par in values[comp.name]:
+                iv = sub(initial, "InitialValue", variable=par.name)
+                sub(iv, osp_types[par.kind], value=_fmt(par.value))
+    transformed = [c for c in system.connections if (c.factor, c.offset) != (1.0, 0.0)]
+    if transformed:
+        functions = sub(root, "Functions")
+        for k, con in enumerate(transformed):
+            sub(functions, "LinearTransformation", name=f"lt{k}", factor=_fmt(con.factor),
+                offset=_fmt(con.offset))
+    connections = sub(root, "Connections")
+    for con in system.connections:
+        if con in transformed:
+            k = transformed.index(con)
+            into = sub(connections, "SignalConnection")
+            sub(into, "Variable", simulator=con.start_element, name=con.start_connector)
+            sub(into, "Signal", function=f"lt{k}", name="in")
+            out = sub(connections, "SignalConnection")
+            sub(out, "Variable", simulator=con.end_element, name=con.end_connector)
+            sub(out, "Signal", function=f"lt{k}", name="out")
+        else:
+            vc = sub(connections, "VariableConnection")
+            sub(vc, "Variable", simulator=con.start_element, name=con.start_connector)
+            sub(vc, "Variable", simulator=con.end_element, name=con.end_connector)
+    return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class Event:
+    """A timed variable override in a scenario file.
+
+    Attributes
+    ----------
+    time : float
+        [s] simulation time at which the value is applied (before the step from that time).
+    variable : str
+        ``"instance.name"``.
+    kind : {"real", "integer", "boolean", "string"}
+    value : float or int or bool or str
+    """
+
+    time: float
+    variable: str
+    kind: str
+    value: float | int | bool | str
+
+
+def ecos_scenario(events: Sequence[Event]) -> bytes:
+    """Ecos ``ScenarioConfig`` XML (``ecos simulate --scenarioConfig FILE``) for ``events``.
+
+    Each event is one ``<ecos:action t="...">`` with one ``<ecos:variable id="inst::name">``;
+    Ecos fires an action in the pre-step of the first step whose start time is ``>= t``.
+    """
+    root = etree.Element(f"{{{ECOS_SCENARIO_NS}}}Scenario", nsmap={"ecos": ECOS_SCENARIO_NS})
+    for event in events:
+        action = etree.SubElement(root, f"{{{ECOS_SCENARIO_NS}}}action", t=_fmt(float(event.time)))
+        instance, _, name = event.variable.partition(".")
+        var = etree.SubElement(action, f"{{{ECOS_SCENARIO_NS}}}variable", id=f"{instance}::{name}")
+        etree.SubElement(var, f"{{{ECOS_SCENARIO_NS}}}{event.kind}", value=_fmt(event.value))
+    return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+
+
+def libcosim_scenario(events: Sequence[Event], end: float | None = None) -> str:
+    """libcosim scenario JSON (``execution.load_scenario`` / ``cosim run --scenario FILE``).
+
+    Every event is an ``override`` of ``model``/``variable`` at ``time`` [s]; ``end`` [s] is the
+    scenario's end (libcosim stops applying it there, it does not stop the run).
+    """
+    scenario: dict = {"events": [
+        {"time": float(e.time), "model": e.variable.partition(".")[0],
+         "variable": e.variable.partition(".")[2], "action": "override", "value": e.value}
+        for e in events]}
+    if end is not None:
+        scenario["end"] = float(end)
+    return json.dumps(scenario, indent=2)
+
+
+def ecos_csv_config(signals: Sequence[str] = LOGGED_SIGNALS, decimation: int = 1) -> bytes:
+    """Ecos ``CsvConfig`` XML (``--csvConfig FILE``) logging ``signals`` every ``decimation`` steps.
+
+    Ecos matches variable names within the listed components, and prints each value with
+    ``std::to_string`` (6 decimals: 5e-7 rad resolution on an angle).
+    """
+    root = etree.Element(f"{{{ECOS_CSV_NS}}}CsvConfig", nsmap={"ecos": ECOS_CSV_NS},
+                         decimationFactor=str(int(decimation)))
+    components = etree.SubElement(root, f"{{{ECOS_CSV_NS}}}components")
+    by_instance: dict[str, list[str]] = {}
+    for signal in signals:
+        instance, _, name = signal.partition(".")
+        by_instance.setdefault(instance, []).append(name)
+    for instance, names in by_instance.items():
+        comp = etree.SubElement(components, f"{{{ECOS_CSV_NS}}}component", name=instance)
+        for name in names:
+            etree.SubElement(comp, f"{{{ECOS_CSV_NS}}}variable", name=name)
+    return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+
+
+#: Far beyond any run: libcosim's scenario manager removes its overrides once ``end`` has passed.
+_LIBCOSIM_SCENARIO_END = 1.0e6
+
+
+def _enable_events(system: SystemDescription, parameter_set: str, variable: str,
+                   enable_time: float | None) -> list[Event]:
+    instance, _, name = variable.partition(".")
+    values = {p.name: p for p in system.parameter_set(parameter_set).get(instance, ())}
+    if name not in values:
+        raise ExportError(f"{system.name}: parameter set {parameter_set!r} has no {variable}; "
+                          f"cannot write the controller-enable event")
+    par = values[name]
+    when = float(par.value) if enable_time is None else float(enable_time)
+    if not when >= 0.0:
+        raise ExportError(f"{system.name}: {variable} = {when!r}: enable time must be >= 0 s")
+    return [Event(time=when, variable=variable, kind=par.kind, value=when)]
+
+
+def export(ssp_path: str | pathlib.Path, out_dir: str | pathlib.Path,
+           parameter_set: str = "default", enable_time: float | None = None,
+           enable_variable: str = "controller.enable_time",
+           stop_time: float | None = None) -> dict[str, pathlib.Path]:
+    """Write the run-ready files for other tools (see the module docstring).
+
+    Parameters
+    ----------
+    ssp_path : str or pathlib.Path
+        The SSP 1.0 archive (``build/GyroStabilizer.ssp``).
+    out_dir : str or pathlib.Path
+        Created if missing; existing files of the same names are replaced.
+    parameter_set : str
+        Named set written into ``OspSystemStructure.xml`` and whose controller enable time
+        the scenario files use.
+    enable_time : float, optional
+        [s] time of the controller-enable event; default the set's ``enable_variable``.
+    enable_variable : str
+        ``"instance.parameter"`` the scenario files override (the controller's switch-on
+        time [s]; the controller runs for ``t >= enable_time``).
+    stop_time : float, optional
+        [s] ``<EndTime>`` of the OSP structure; default the SSD's DefaultExperiment stopTime.
+
+    Returns
+    -------
+    dict of str to pathlib.Path
+        ``{"ssp", "osp", "ecos_scenario", "libcosim_scenario", "ecos_csv_config", "readme",
+        "fmus"}`` (``fmus`` is the directory holding the ``.fmu`` files).
+
+    Raises
+    ------
+    ExportError
+        If the SSP cannot be read, has no such set, or the set lacks ``enable_variable``.
+    """
+    ssp = pathlib.Path(ssp_path)
+    system = read_system(ssp)
+    out = pathlib.Path(out_dir)
+    fmu_dir = out / "fmus"
+    fmu_dir.mkdir(parents=True, exist_ok=True)
+    paths = {"ssp": out / ssp.name, "fmus": fmu_dir,
+             "osp": out / "OspSystemStructure.xml",
+             "ecos_scenario": out / "ecos_scenario.xml",
+             "libcosim_scenario": out / "libcosim_scenario.json",
+             "ecos_csv_config": out / "ecos_csv_config.xml",
+             "readme": out / "README.txt"}
+    if ssp.is_dir():
+        raise ExportError(f"{ssp}: export needs the .ssp archive, not an unpacked directory")
+    shutil.copyfile(ssp, paths["ssp"])
+    for comp in system.components:
+        (fmu_dir / pathlib.PurePosixPath(comp.source).name).write_bytes(
+            _read_member(ssp, comp.source))
+    paths["osp"].write_bytes(osp_system_structure(system, "fmus", parameter_set,
+                                                  stop_time=stop_time))
+    events = _enable_events(system, parameter_set, enable_variable, enable_time)
+    paths["ecos_scenario"].write_bytes(ecos_scenario(events))
+    paths["libcosim_scenario"].write_text(libcosim_scenario(events, end=_LIBCOSIM_SCENARIO_END))
+    paths["ecos_csv_config"].write_bytes(ecos_csv_config())
+    step = system.experiment.base_step_size
+    stop = stop_time if stop_time is not None else system.experiment.stop_time
+    paths["readme"].write_text(_README.format(
+        ssp=ssp.name, set=parameter_set, step=step, stop=stop, enable=events[0].time,
+        variable=enable_variable))
+    return paths
+
+
+_README = """\
+Run-ready files exported from {ssp} (parameter set '{set}'; base step {step} s; stop {stop} s).
+The controller-enable event switches {variable} to {enable} s.
+
+libcosim (Python):
+  from libcosimpy.CosimExecution import CosimExecution
+  ex = CosimExecution.from_ssp_file("{ssp}")       # uses the SSD's osp:FixedStepAlgorithm
+  # or: CosimExecution.from_osp_config_file("OspSystemStructure.xml")
+cosim-cli:
+  cosim run OspSystemStructure.xml --duration {stop} --scenario libcosim_scenario.json
+ecos CLI (needs Debian libtbb12; no LD_PRELOAD with the gyrostab shim):
+  ecos simulate --path {ssp} --stepSize {step} --stopTime {stop} --parameterSet {set} \\
+      --csvConfig ecos_csv_config.xml --scenarioConfig ecos_scenario.xml
+fmpy (parameters must be passed by hand, see docs/interop.md):
+  python -m fmpy.ssp.simulate {ssp} --stop-time {stop}
+The FMUs need Python 3.11 with the packages in each FMU's resources/requirements.txt; set
+GYROSTAB_LIBPYTHON to libpython3.11.so if the host cannot find it.
+"""
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m cosim.export SSP --out DIR [--set NAME] [--enable-time T]``."""
+    parser = argparse.ArgumentParser(prog="cosim export", description=export.__doc__.split("\n")[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    return run_from_args(args)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``export`` options to ``parser`` (for the ``python -m cosim`` sub-command)."""
+    parser.add_argument("ssp", help="SSP 1.0 archive, e.g. build/GyroStabilizer.ssp")
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--set", dest="parameter_set", default="default",
+                        help="parameter set for OspSystemStructure.xml and the scenario")
+    parser.add_argument("--enable-time", type=float, default=None,
+                        help="controller-enable time [s] (default: the set's value)")
+    parser.add_argument("--enable-variable", default="controller.enable_time")
+    parser.add_argument("--stop-time", type=float, default=None)
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    """Run :func:`export` from parsed arguments; print the written paths; return 0."""
+    paths = export(args.ssp, args.out, parameter_set=args.parameter_set,
+                   enable_time=args.enable_time, enable_variable=args.enable_variable,
+                   stop_time=args.stop_time)
+    for key, path in paths.items():
+        print(f"{key:18s} {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,346 @@
+"""Run one SSP in one external co-simulation engine and save the trajectories.
+
+Used as a *subprocess* by the interop tests and by ``bench/bench_interop.py``, so that an engine
+that crashes (libcosim segfaults on some inputs, the ecos CLI segfaults without a loadable
+libpython) cannot take pytest down with it::
+
+    python tests/interop/engines.py ENGINE SSP --set NAME --stop T --step H \
+        --var ship.roll --var motor.precession --out result.npz
+
+ENGINE is one of
+
+``libcosim``
+    libcosimpy 0.0.6 ``CosimExecution.from_ssp_file``. The SSD's ``osp:FixedStepAlgorithm``
+    annotation is used when its ``baseStepSize`` equals ``H`` (``numWorkerThreads="0"`` steps
+    the FMUs inline on this thread); otherwise the step is passed explicitly. Never neither:
+    that segfaults. libcosimpy cannot name a parameter set, so the requested set is applied as
+    initial values on top of libcosim's own choice (the first binding of each component).
+``ecospy``
+    ecospy 0.7.2 in process, under a 1-CPU affinity (set before ecospy is imported, so TBB
+    starts no worker threads and every FMU call stays on the Python thread).
+``ecos_cli``
+    the ``ecos`` binary shipped in the ecospy wheel, run *without* LD_PRELOAD; values come
+    from its CSV, which ``std::to_string`` prints with 6 decimals.
+``fmpy``
+    ``fmpy.ssp.simulation.simulate_ssp`` with the set passed explicitly (fmpy ignores the SSD
+    bindings). fmpy does no initial exchange (every connector starts at 0.0) and labels the
+    values *after* the step from t with t; here they are moved to t + h.
+
+Output (``.npz``): ``time`` = k·h for k = 0..N (N = round(T/H)), one array per ``--var`` of
+length N + 1 holding the value at that communication point (NaN where the engine gives none),
+and ``meta`` (JSON): engine, wall times [s] (``load``: create + initialise, ``step``: stepping
+only, ``total``), number of steps the engine actually took, and engine-specific notes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+ENGINES = ("libcosim", "ecospy", "ecos_cli", "fmpy")
+NANO = 1_000_000_000
+
+
+def ecos_binary() -> pathlib.Path:
+    """Path of the ``ecos`` CLI inside the installed ecospy wheel (made executable)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("ecospy")
+    if spec is None or spec.origin is None:
+        raise FileNotFoundError("ecospy is not installed")
+    binary = pathlib.Path(spec.origin).parent / "binaries" / "ecos"
+    if not os.access(binary, os.X_OK):
+        binary.chmod(binary.stat().st_mode | 0o111)  # the wheel ships it without +x
+    return binary
+
+
+def _grid(stop_time: float, step_size: float) -> tuple[int, np.ndarray]:
+    n_steps = round(stop_time / step_size)
+    if abs(n_steps * step_size - stop_time) > 1e-9 * max(1.0, stop_time):
+        raise ValueError(f"stop time {stop_time} s is not a whole number of {step_size} s steps")
+    return n_steps, np.arange(n_steps + 1) * step_size
+
+
+def _split(variable: str) -> tuple[str, str]:
+    instance, _, name = variable.partition(".")
+    if not name:
+        raise ValueError(f"variable {variable!r} must be 'instance.name'")
+    return instance, name
+
+
+def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
+                 variables: list[str]) -> tuple[dict, dict]:
+    """libcosim through libcosimpy; see the module docstring."""
+    from ctypes import POINTER, c_double, c_int, c_int64, c_size_t, c_uint32
+
+    from libcosimpy._internal import libcosimc, wrap_function
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    from cosim.export import read_system
+
+    log_output_level(CosimLogLevel.ERROR)
+    n_steps, _ = _grid(stop_time, step_size)
+    system = read_system(ssp)
+    h_ns = round(step_size * NANO)
+    annotated = system.experiment.base_step_size
+    t0 = time.perf_counter()
+    if annotated is not None and round(annotated * NANO) == h_ns:
+        execution = CosimExecution.from_ssp_file(ssp)
+        algorithm = f"SSD annotation (numWorkerThreads={system.experiment.num_worker_threads})"
+    else:
+        execution = CosimExecution.from_ssp_file(ssp, step_size=h_ns)
+        algorithm = "explicit step size (default worker pool)"
+    index = {}
+    refs = {}
+    types = {}
+    for info in execution.slave_infos():
+        name = info.name.decode()
+        index[name] = info.index
+        for var in execution.slave_variables(info.index):
+            refs[name, var.name.decode()] = var.reference
+            types[name, var.name.decode()] = var.type
+    setters = {
+        CosimVariableType.REAL.value: execution.real_initial_value,
+        CosimVariableType.INTEGER.value: execution.integer_initial_value,
+        CosimVariableType.BOOLEAN.value: execution.boolean_initial_value,
+        CosimVariableType.STRING.value: execution.string_initial_value,
+    }
+    applied = 0
+    for instance, values in system.parameter_set(set_name).items():
+        for par in values:
+            key = (instance, par.name)
+            if key not in refs:
+                raise KeyError(f"libcosim: {instance}.{par.name} of set {set_name!r} is not an "
+                               f"FMU variable")
+            if not setters[types[key]](index[instance], refs[key], par.value):
+                raise RuntimeError(f"libcosim: cannot set {instance}.{par.name}")
+            applied += 1
+    observer = CosimObserver.create_time_series(buffer_size=n_steps + 1)
+    execution.add_observer(observer)
+    for var in variables:
+        key = _split(var)
+        observer.start_time_series(index[key[0]], refs[key], CosimVariableType.REAL)
+    t1 = time.perf_counter()
+    execution.simulate_until(n_steps * h_ns)
+    t2 = time.perf_counter()
+    # libcosimpy's own time_series_real_samples drops one sample (it trims every step number
+    # equal to 0, including step 0 itself), so call the C function directly.
+    count = n_steps + 1
+    get = wrap_function(
+        lib=libcosimc(), funcname="cosim_observer_slave_get_real_samples",
+        argtypes=[POINTER(CosimObserver), c_int, c_uint32, c_int64, c_size_t,
+                  c_double * count, c_int64 * count, c_int64 * count],
+        restype=c_int64)
+    out = {}
+    steps_taken = None
+    for var in variables:
+        key = _split(var)
+        samples, steps, times = (c_double * count)(), (c_int64 * count)(), (c_int64 * count)()
+        got = get(observer.ptr(), index[key[0]], refs[key], 0, count, samples, steps, times)
+        if got < 0:
+            raise RuntimeError(f"libcosim: no samples for {var}")
+        values = np.full(count, np.nan)
+        step_numbers = np.frombuffer(steps, dtype=np.int64)[:got]
+        values[step_numbers] = np.frombuffer(samples, dtype=np.float64)[:got]
+        out[var] = values
+        steps_taken = int(step_numbers.max())
+    meta = {"algorithm": algorithm, "parameters_applied": applied, "steps": steps_taken,
+            "load": t1 - t0, "step": t2 - t1}
+    return out, meta
+
+
+def run_ecospy(ssp: str, set_name: str, stop_time: float, step_size: float,
+               variables: list[str]) -> tuple[dict, dict]:
+    """ecospy in process under a 1-CPU affinity; see the module docstring."""
+    if "ecospy" in sys.modules:
+        raise RuntimeError("ecospy must be imported after the CPU affinity is set")
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    from ecospy import EcosLib, EcosSimulation
+
+    EcosLib.set_log_level("err")
+    n_steps, _ = _grid(stop_time, step_size)
+    ids = [var.replace(".", "::", 1) for var in variables]
+    out = {var: np.empty(n_steps + 1) for var in variables}
+    arrays = [out[var] for var in variables]
+    t0 = time.perf_counter()
+    sim = EcosSimulation(ssp_path=ssp, step_size=step_size)
+    if not sim.init(parameter_set=set_name):
+        raise RuntimeError(f"ecospy: init(parameter_set={set_name!r}) failed: "
+                           f"{EcosLib.get_last_error()}")
+    t1 = time.perf_counter()
+    get = sim.get_real
+    for array, ident in zip(arrays, ids, strict=True):
+        array[0] = get(ident)
+    step = sim.step
+    for k in range(1, n_steps + 1):
+        step(1)
+        for array, ident in zip(arrays, ids, strict=True):
+            array[k] = get(ident)
+    t2 = time.perf_counter()
+    final_time = sim.get_time()
+    sim.terminate()
+    sim.free()
+    meta = {"steps": n_steps, "final_time": final_time, "load": t1 - t0, "step": t2 - t1,
+            "affinity": sorted(os.sched_getaffinity(0))}
+    return out, meta
+
+
+def run_ecos_cli(ssp: str, set_name: str, stop_time: float, step_size: float,
+                 variables: list[str], preload: str | None = None) -> tuple[dict, dict]:
+    """The ecos CLI as a child process, without LD_PRELOAD unless ``preload`` is given."""
+    from cosim.export import ECOS_CSV_NS, read_system
+
+    n_steps, _ = _grid(stop_time, step_size)
+    system = read_system(ssp)
+    env = dict(os.environ)
+    env.pop("LD_PRELOAD", None)
+    if preload:
+        env["LD_PRELOAD"] = preload
+    with tempfile.TemporaryDirectory(prefix="ecos_cli_") as work:
+        by_instance: dict[str, list[str]] = {}
+        for var in variables:
+            instance, name = _split(var)
+            by_instance.setdefault(instance, []).append(name)
+        components = "".join(
+            f'<ecos:component name="{inst}">'
+            + "".join(f'<ecos:variable name="{n}"/>' for n in names)
+            + "</ecos:component>" for inst, names in by_instance.items())
+        csv_config = pathlib.Path(work, "CsvConfig.xml")
+        csv_config.write_text(f'<ecos:CsvConfig xmlns:ecos="{ECOS_CSV_NS}">'
+                              f"<ecos:components>{components}</ecos:components></ecos:CsvConfig>")
+        command = [str(ecos_binary()), "simulate", "--path", str(pathlib.Path(ssp).resolve()),
+                   "--stepSize", repr(step_size), "--stopTime", repr(stop_time),
+                   "--parameterSet", set_name, "--csvConfig", str(csv_config),
+                   "--logLevel", "warn"]
+        t0 = time.perf_counter()
+        proc = subprocess.run(command, cwd=work, env=env, capture_output=True, text=True,
+                              timeout=900)
+        t1 = time.perf_counter()
+        meta = {"returncode": proc.returncode, "command": command, "preload": preload,
+                "stderr": proc.stderr[-2000:], "stdout": proc.stdout[-2000:],
+                "load": float("nan"), "step": t1 - t0}
+        if proc.returncode != 0:
+            return {}, meta
+        csv = pathlib.Path(work, f"{system.name}.csv")
+        if not csv.exists():
+            candidates = list(pathlib.Path(work).glob("*.csv"))
+            if len(candidates) != 1:
+                raise RuntimeError(f"ecos CLI wrote no CSV (rc 0); files: {candidates}")
+            csv = candidates[0]
+        header = [h.strip() for h in csv.open().readline().split(",")]
+        data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
+    iterations = data[:, header.index("iterations")].astype(int)
+    out = {}
+    for var in variables:
+        column = header.index(var.replace(".", "::", 1) + "[REAL]")
+        values = np.full(n_steps + 1, np.nan)
+        keep = iterations <= n_steps
+        values[iterations[keep]] = data[keep, column]
+        out[var] = values
+    meta["steps"] = int(iterations.max())
+    return out, meta
+
+
+def run_fmpy(ssp: str, set_name: str, stop_time: float, step_size: float,
+             variables: list[str]) -> tuple[dict, dict]:
+    """fmpy's ``simulate_ssp`` with the named set passed by hand; see the module docstring."""
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import Parameter, ParameterSet
+
+    from cosim.export import read_system
+
+    n_steps, _ = _grid(stop_time, step_size)
+    system = read_system(ssp)
+    fmpy_types = {"real": "Real", "integer": "Integer", "boolean": "Boolean", "string": "String"}
+    parameters = ParameterSet(name=set_name)
+    for instance, values in system.parameter_set(set_name).items():
+        for par in values:
+            parameters.parameters.append(Parameter(name=f"{instance}.{par.name}",
+                                                   type=fmpy_types[par.kind], value=par.value))
+    t0 = time.perf_counter()
+    rows = simulate_ssp(ssp, stop_time=stop_time, step_size=step_size, parameter_set=parameters)
+    t1 = time.perf_counter()
+    # Row i is labelled t_i (accumulated in floating point) and holds the values after the
+    # step from t_i, i.e. at t_i + h: put it at grid index i + 1.
+    taken = len(rows)
+    out = {}
+    for var in variables:
+        values = np.full(n_steps + 1, np.nan)
+        m = min(taken, n_steps)
+        values[1:m + 1] = rows[var][:m]
+        out[var] = values
+    meta = {"steps": taken, "extra_steps": taken - n_steps, "load": float("nan"),
+            "step": t1 - t0, "last_row_time": float(rows["time"][-1])}
+    return out, meta
+
+
+RUNNERS = {"libcosim": run_libcosim, "ecospy": run_ecospy, "ecos_cli": run_ecos_cli,
+           "fmpy": run_fmpy}
+
+
+def run(engine: str, ssp: str | os.PathLike, set_name: str, stop_time: float,
+        step_size: float, variables: list[str], out: str | os.PathLike,
+        timeout: float = 900.0, extra_args: tuple[str, ...] = ()) -> dict:
+    """Run ``engine`` in a fresh Python process and return its result.
+
+    Returns
+    -------
+    dict
+        ``time`` (ndarray), one ndarray per variable, ``meta`` (dict, see the module
+        docstring) and ``returncode`` of the child process. A crash of the engine shows as a
+        non-zero ``returncode`` (e.g. -11 for SIGSEGV) and an empty result, never as an
+        exception here.
+    """
+    command = [sys.executable, str(pathlib.Path(__file__).resolve()), engine, str(ssp),
+               "--set", set_name, "--stop", repr(stop_time), "--step", repr(step_size),
+               "--out", str(out), *extra_args]
+    for var in variables:
+        command += ["--var", var]
+    t0 = time.perf_counter()
+    proc = subprocess.run(command, capture_output=True, text=True, timeout=timeout)
+    wall = time.perf_counter() - t0
+    result: dict = {"returncode": proc.returncode, "stderr": proc.stderr[-4000:], "wall": wall}
+    if proc.returncode == 0 and pathlib.Path(out).exists():
+        with np.load(out) as data:
+            for key in data.files:
+                result[key] = data[key]
+        result["meta"] = json.loads(str(result["meta"]))
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point of the subprocess (see the module docstring)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("engine", choices=ENGINES)
+    parser.add_argument("ssp")
+    parser.add_argument("--set", default="default", dest="set_name")
+    parser.add_argument("--stop", type=float, required=True)
+    parser.add_argument("--step", type=float, required=True)
+    parser.add_argument("--var", action="append", required=True)
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--preload", default=None, help="ecos_cli only: LD_PRELOAD value")
+    args = parser.parse_args(argv)
+    kwargs = {"preload": args.preload} if args.engine == "ecos_cli" else {}
+    t0 = time.perf_counter()
+    values, meta = RUNNERS[args.engine](args.ssp, args.set_name, args.stop, args.step,
+                                        args.var, **kwargs)
+    meta["engine"] = args.engine
+    meta["total"] = time.perf_counter() - t0
+    _, grid = _grid(args.stop, args.step)
+    np.savez(args.out, time=grid, meta=json.dumps(meta), **values)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
