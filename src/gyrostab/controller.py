@@ -1,0 +1,483 @@
+"""Controller block: precession-rate command from the measured roll and precession.
+
+A sampled block (period ``sample_period``, 1 ms) with output ``rate_cmd`` [rad/s], the
+precession-rate set point of the motor's speed loop. Modes (``mode``):
+
+``lqr``
+    Full-state feedback ``u = -K x``, ``x = [phi, phi', alpha]`` (eqs 4.23-4.27 derived with
+    the physical sign, docs/ARCHITECTURE.md): ``A = [[0,1,0],[-C/I,-B/I,0],[0,0,0]]``,
+    ``B = [0, -n L / I, 1]^T``. The thesis's experiment-5 gain ``[64.38, 8.89, 0.4082]`` is in
+    its own convention (its printed B has +L); in ours it is ``[-64.38, -8.89, +0.4082]``.
+    With ``lqr_from_design`` the gain is computed by :func:`lqr_gain` from the ``q_*``,
+    ``r_rate`` and ``design_*`` fields instead of taken from ``k_*``.
+``pvpi``
+    Eq 4.16 realised with discrete states: ``e = K_P phi + K_V phi'``,
+    ``r = K_T e + K_I int(e)``, ``alpha'_cmd = r - K_E alpha - K_EI int(alpha)``. With an ideal
+    actuator its transfer function is ``alpha / phi = (K_V s + K_P)(K_T s + K_I) / s^2 *
+    s^2 / (s^2 + K_E s + K_EI)``, which is eq 4.16 read as ``theta2/theta1`` (the printed
+    left side ``theta2'/theta1`` has one s too many). Closing the loop with the ship
+    ``I s^2 + B s + C`` and ``tau_gyro = -n L alpha'`` gives the characteristic polynomial
+    ``(I s^2 + B s + C)(s^2 + K_E s + K_EI) + n L s (K_V s + K_P)(K_T s + K_I)``, i.e.
+    ``a4 = I, a3 = I K_E + B + nL K_T K_V, a2 = I K_EI + B K_E + C + nL (K_T K_P + K_I K_V),
+    a1 = B K_EI + C K_E + nL K_I K_P, a0 = C K_EI``; it is stable with the thesis gains
+    (Table 5.4 and the Fig 6.1 set) on the Table 5.5 experimental ship at 1000-2000 rpm.
+    Eq 4.17 as printed shifts the L terms down by one power of s (``a3`` without
+    ``L K_T K_V``, ``a0 = C K_EI + L K_P K_I``) and is unstable with the same gains: see
+    :func:`pvpi_characteristic_polynomial` and :func:`thesis_eq_4_17_polynomial`.
+``body_state``
+    Eq 2.39, ``alpha'_cmd = K_2 phi'`` (``k_body``); adds roll damping ``n L K_2`` (eq 2.40).
+``precession_state``
+    Eq 2.41, ``tau = -K_b alpha' - K_c alpha``, realised with a *virtual* gimbal whose rate is
+    commanded: ``I_g w' = L phi' cos(alpha) - (B_g + K_b) w - (C_g + K_c) alpha`` (eq 2.42),
+    ``alpha'_cmd = w``, with alpha the measured precession and w a controller state, so the
+    stiff speed-mode drive makes the real gimbal behave like eq 2.42's torque-controlled one.
+``passive``
+    The same virtual gimbal with ``K_b = K_c = 0``: a free gimbal with passive damping
+    ``B_g`` and stiffness ``C_g`` only.
+``off``
+    ``rate_cmd = 0``.
+
+Common to all modes: nothing before ``enable_time``; the starter ramp (section 4.3) scales the
+command by ``clip((t - enable_time) / ramp_time, 0, 1)``; integrators and the virtual gimbal
+run from ``enable_time`` on (forward Euler at ``sample_period``; the virtual gimbal's rate uses
+the exact ZOH solution of its first-order equation); each integral's contribution to the
+command is clamped to ``+-integrator_limit`` (anti-windup); a command that would drive
+``|alpha|`` beyond ``precession_limit`` is cut to 0 (braking); finally ``|rate_cmd| <=
+rate_limit``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .block import DiscreteBlock
+from .errors import InputError, ParameterError
+from .params import BlockParams, param
+
+__all__ = [
+    "ControllerParams",
+    "BLOCK",
+    "MODES",
+    "initial_state",
+    "update",
+    "outputs",
+    "sample_period",
+    "starter_gain",
+    "lqr_plant",
+    "lqr_design",
+    "lqr_gain",
+    "LqrDesign",
+    "state_feedback_gain",
+    "pvpi_characteristic_polynomial",
+    "thesis_eq_4_17_polynomial",
+]
+
+_NAME = "controller"
+MODES = ("lqr", "pvpi", "body_state", "precession_state", "passive", "off")
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerParams(BlockParams):
+    """Parameters of the ``controller`` block (SI units, angles in rad).
+
+    Attributes
+    ----------
+    mode : {"lqr", "pvpi", "body_state", "precession_state", "passive", "off"}
+        Control law (see the module docstring).
+    sample_period : float
+        Sampling period [s] (1e-3).
+    enable_time : float
+        Time the controller starts [s] (40 in the thesis tests).
+    ramp_time : float
+        Starter ramp duration [s] (30); 0 = full gain at ``enable_time``.
+    k_roll, k_roll_rate, k_precession : float
+        LQR gain K in u = -K x [rad/s per rad, rad/s per rad/s, rad/s per rad]; thesis exp 5
+        in our sign: -64.38, -8.89, +0.4082.
+    lqr_from_design : bool
+        Compute K with :func:`lqr_gain` instead of using ``k_*``.
+    q_roll, q_roll_rate, q_precession : float
+        Diagonal of the LQR state weight Q (Table 6.4; exp 5: 5, 0.05, 0.0017).
+    r_rate : float
+        LQR input weight R (Table 6.4: 0.001).
+    design_inertia, design_damping, design_stiffness : float
+        Design ship I44 [kg.m2], B44 [N.m.s/rad], C44 [N.m/rad] (Table 5.5 experimental:
+        1.82, 1.41, 48.85).
+    design_angular_momentum : float
+        Design L = J_spin Omega [N.m.s] (1000 rpm: 0.01834 * 104.72 = 1.9205). Also the L of
+        the virtual gimbal (``precession_state``, ``passive``).
+    design_n_gyros : int
+        Design number of gyros n.
+    kp, kv, kt, ki, ke, kei : float
+        PV-PI gains K_P [1], K_V [s], K_T [1/s], K_I [1/s2], K_E [1/s], K_EI [1/s2] (eq 4.16;
+        Fig 6.1: 9, 1, 5, 15, 0.1, 1; Table 5.4: 9, 1, 7, 15, 0.01, 1).
+    k_body : float
+        Body-state gain K_2 [1] (eq 2.39).
+    precession_damping_gain, precession_stiffness_gain : float
+        K_b [N.m.s/rad], K_c [N.m/rad] of precession-state control (eq 2.41).
+    gimbal_inertia, gimbal_damping, gimbal_stiffness : float
+        Virtual gimbal I_g [kg.m2], B_g [N.m.s/rad], C_g [N.m/rad] (eq 2.42; the rig's
+        I_g = 0.0627, see the motor's ``enclosure_inertia``).
+    rate_limit : float
+        Largest |rate_cmd| [rad/s].
+    precession_limit : float
+        Braking angle [rad]: commands pushing |alpha| further are cut.
+    integrator_limit : float
+        Largest contribution of each integrator to the command [rad/s].
+    """
+
+    block = _NAME
+
+    mode: str = param("", "control law", kind="string", choices=MODES)
+    sample_period: float = param("s", "sampling period", minimum=0.0, exclusive_minimum=True)
+    enable_time: float = param("s", "controller start time", minimum=0.0)
+    ramp_time: float = param("s", "starter ramp duration (section 4.3)", minimum=0.0)
+    k_roll: float = param("1/s", "LQR gain on roll, u = -K x (eq 4.27)")
+    k_roll_rate: float = param("", "LQR gain on roll rate, u = -K x (eq 4.27)")
+    k_precession: float = param("1/s", "LQR gain on precession, u = -K x (eq 4.27)")
+    lqr_from_design: bool = param("", "compute the LQR gain from Q, R and the design plant",
+                                  kind="boolean")
+    q_roll: float = param("", "LQR weight Q11 on roll (Table 6.4)", minimum=0.0)
+    q_roll_rate: float = param("", "LQR weight Q22 on roll rate (Table 6.4)", minimum=0.0)
+    q_precession: float = param("", "LQR weight Q33 on precession (Table 6.4)", minimum=0.0)
+    r_rate: float = param("", "LQR weight R on the precession rate (Table 6.4)", minimum=0.0,
+                          exclusive_minimum=True)
+    design_inertia: float = param("kg.m2", "design ship inertia I44 (Table 5.5)", minimum=0.0,
+                                  exclusive_minimum=True)
+    design_damping: float = param("N.m.s/rad", "design ship damping B44 (Table 5.5)",
+                                  minimum=0.0)
+    design_stiffness: float = param("N.m/rad", "design ship stiffness C44 (Table 5.5)",
+                                    minimum=0.0)
+    design_angular_momentum: float = param("N.m.s", "design angular momentum L (eq 4.14)",
+                                           minimum=0.0)
+    design_n_gyros: int = param("", "design number of gyros n", kind="integer", minimum=1)
+    kp: float = param("", "PV-PI K_P on roll (eq 4.16)")
+    kv: float = param("s", "PV-PI K_V on roll rate (eq 4.16)")
+    kt: float = param("1/s", "PV-PI K_T proportional on e (eq 4.16)")
+    ki: float = param("1/s2", "PV-PI K_I integral on e (eq 4.16)")
+    ke: float = param("1/s", "PV-PI K_E on precession (eq 4.16)")
+    kei: float = param("1/s2", "PV-PI K_EI on the precession integral (eq 4.16)")
+    k_body: float = param("", "body-state gain K_2 (eq 2.39)")
+    precession_damping_gain: float = param("N.m.s/rad", "precession-state K_b (eq 2.41)")
+    precession_stiffness_gain: float = param("N.m/rad", "precession-state K_c (eq 2.41)")
+    gimbal_inertia: float = param("kg.m2", "virtual gimbal inertia I_g (eq 2.42)",
+                                  minimum=0.0, exclusive_minimum=True)
+    gimbal_damping: float = param("N.m.s/rad", "virtual gimbal damping B_g (eq 2.42)",
+                                  minimum=0.0)
+    gimbal_stiffness: float = param("N.m/rad", "virtual gimbal stiffness C_g (eq 2.42)",
+                                    minimum=0.0)
+    rate_limit: float = param("rad/s", "largest |rate_cmd|", minimum=0.0,
+                              exclusive_minimum=True)
+    precession_limit: float = param("rad", "braking angle for the precession", minimum=0.0,
+                                    exclusive_minimum=True)
+    integrator_limit: float = param("rad/s", "largest integrator contribution (anti-windup)",
+                                    minimum=0.0)
+
+    def _check(self) -> None:
+        if self.mode == "lqr" and self.lqr_from_design:
+            try:
+                lqr_design_from_params(self)
+            except Exception as exc:  # control raises several types for unsolvable AREs
+                raise ParameterError(
+                    self.block, "q_roll", self.q_roll,
+                    f"LQR design failed for this Q, R and design plant ({exc})",
+                ) from None
+        if self.mode in ("precession_state", "passive"):
+            damping = self.gimbal_damping + (
+                self.precession_damping_gain if self.mode == "precession_state" else 0.0
+            )
+            if damping < 0.0:
+                raise ParameterError(
+                    self.block, "precession_damping_gain", self.precession_damping_gain,
+                    "gimbal_damping + precession_damping_gain must be >= 0",
+                )
+
+
+STATE_NAMES = ("rate_cmd", "error_integral", "precession_integral", "virtual_precession_rate")
+INPUT_NAMES = ("roll_meas", "roll_rate_meas", "precession_meas")
+OUTPUT_NAMES = ("rate_cmd",)
+
+
+class LqrDesign(NamedTuple):
+    """Result of :func:`lqr_design`.
+
+    Attributes
+    ----------
+    gain : ndarray, shape (3,)
+        K in ``u = -K x``.
+    riccati : ndarray, shape (3, 3)
+        Stabilising solution P of eq 4.26.
+    closed_loop_poles : ndarray, shape (3,)
+        Eigenvalues of ``A - B K`` [rad/s].
+    a : ndarray, shape (3, 3)
+    b : ndarray, shape (3, 1)
+    """
+
+    gain: np.ndarray
+    riccati: np.ndarray
+    closed_loop_poles: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+
+
+def lqr_plant(
+    inertia: float, damping: float, stiffness: float, angular_momentum: float, n_gyros: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """Linear design plant of eqs 4.23-4.25 with the physical sign of the gyro torque.
+
+    ``x = [phi, phi', alpha]``, ``u = alpha'``::
+
+        A = [[0, 1, 0], [-C/I, -B/I, 0], [0, 0, 0]],   B = [0, -n L / I, 1]^T
+
+    Parameters
+    ----------
+    inertia : float
+        I44 [kg.m2].
+    damping : float
+        B44 [N.m.s/rad].
+    stiffness : float
+        C44 [N.m/rad].
+    angular_momentum : float
+        L [N.m.s].
+    n_gyros : int
+        n.
+
+    Returns
+    -------
+    (ndarray (3, 3), ndarray (3, 1))
+        ``(A, B)``.
+    """
+    a = np.array([
+        [0.0, 1.0, 0.0],
+        [-stiffness / inertia, -damping / inertia, 0.0],
+        [0.0, 0.0, 0.0],
+    ])
+    b = np.array([[0.0], [-n_gyros * angular_momentum / inertia], [1.0]])
+    return a, b
+
+
+def lqr_design(
+    inertia: float,
+    damping: float,
+    stiffness: float,
+    angular_momentum: float,
+    n_gyros: int,
+    q: tuple[float, float, float],
+    r: float,
+) -> LqrDesign:
+    """LQR design of eqs 4.26-4.27 on :func:`lqr_plant` with ``Q = diag(q)``, ``R = r``.
+
+    Returns
+    -------
+    LqrDesign
+        Gain K (``u = -K x``), Riccati solution P and the closed-loop poles.
+    """
+    import control
+
+    a, b = lqr_plant(inertia, damping, stiffness, angular_momentum, n_gyros)
+    k, s, e = control.lqr(a, b, np.diag(np.asarray(q, dtype=float)), np.array([[float(r)]]))
+    return LqrDesign(np.asarray(k, dtype=float).ravel(), np.asarray(s, dtype=float),
+                     np.asarray(e), a, b)
+
+
+def lqr_gain(
+    inertia: float,
+    damping: float,
+    stiffness: float,
+    angular_momentum: float,
+    n_gyros: int,
+    q: tuple[float, float, float],
+    r: float,
+) -> np.ndarray:
+    """The gain K (shape (3,), ``u = -K x``) of :func:`lqr_design`."""
+    return lqr_design(inertia, damping, stiffness, angular_momentum, n_gyros, q, r).gain
+
+
+def lqr_design_from_params(p: ControllerParams) -> LqrDesign:
+    """:func:`lqr_design` with the ``design_*``, ``q_*`` and ``r_rate`` fields of ``p``."""
+    return lqr_design(
+        p.design_inertia, p.design_damping, p.design_stiffness, p.design_angular_momentum,
+        p.design_n_gyros, (p.q_roll, p.q_roll_rate, p.q_precession), p.r_rate,
+    )
+
+
+@functools.lru_cache(maxsize=32)
+def state_feedback_gain(p: ControllerParams) -> tuple[float, float, float]:
+    """The LQR gain the block uses: designed (``lqr_from_design``) or ``k_*`` (cached)."""
+    if p.lqr_from_design:
+        k = lqr_design_from_params(p).gain
+        return float(k[0]), float(k[1]), float(k[2])
+    return p.k_roll, p.k_roll_rate, p.k_precession
+
+
+def pvpi_characteristic_polynomial(
+    inertia: float, damping: float, stiffness: float, angular_momentum: float,
+    kp: float, kv: float, kt: float, ki: float, ke: float, kei: float, n_gyros: int = 1,
+) -> np.ndarray:
+    """Closed-loop characteristic polynomial of the PV-PI realisation (ideal actuator).
+
+    ``(I s^2 + B s + C)(s^2 + K_E s + K_EI) + n L s (K_V s + K_P)(K_T s + K_I)``.
+
+    Returns
+    -------
+    ndarray, shape (5,)
+        ``[a4, a3, a2, a1, a0]``.
+    """
+    ship = np.array([inertia, damping, stiffness])
+    inner = np.array([1.0, ke, kei])
+    gyro = n_gyros * angular_momentum * np.polymul([kv, kp], [kt, ki])
+    return np.polyadd(np.polymul(ship, inner), np.polymul(gyro, [1.0, 0.0]))
+
+
+def thesis_eq_4_17_polynomial(
+    inertia: float, damping: float, stiffness: float, angular_momentum: float,
+    kp: float, kv: float, kt: float, ki: float, ke: float, kei: float,
+) -> np.ndarray:
+    """Denominator of eq 4.17 exactly as printed (eqs 4.18-4.22), ``[a4, ..., a0]``."""
+    big_l = angular_momentum
+    return np.array([
+        inertia,
+        inertia * ke + damping,
+        inertia * kei + damping * ke + stiffness + big_l * kt * kv,
+        damping * kei + stiffness * ke + big_l * kt * kp + big_l * kv * ki,
+        stiffness * kei + big_l * kp * ki,
+    ])
+
+
+def starter_gain(t: float, p: ControllerParams) -> float:
+    """Starter ramp ``clip((t - enable_time) / ramp_time, 0, 1)`` (0 before enable)."""
+    if t < p.enable_time:
+        return 0.0
+    if p.ramp_time <= 0.0:
+        return 1.0
+    g = (t - p.enable_time) / p.ramp_time
+    return 1.0 if g > 1.0 else g
+
+
+def sample_period(p: ControllerParams) -> float:
+    """Sampling period [s]."""
+    return p.sample_period
+
+
+def initial_state(p: ControllerParams) -> np.ndarray:
+    """``[rate_cmd, error_integral, precession_integral, virtual_precession_rate]`` = 0."""
+    return np.zeros(4)
+
+
+def _clamp_integral(value: float, gain: float, limit: float) -> float:
+    """Clamp an integrator state so that ``|gain * value| <= limit``."""
+    if gain == 0.0:
+        return value
+    bound = limit / abs(gain)
+    if value > bound:
+        return bound
+    if value < -bound:
+        return -bound
+    return value
+
+
+def update(t: float, x: np.ndarray, u: np.ndarray, p: ControllerParams,
+           rng: np.random.Generator | None = None) -> np.ndarray:
+    """One controller sample.
+
+    Parameters
+    ----------
+    t : float
+        Sample time [s].
+    x : ndarray, shape (4,)
+        ``[rate_cmd [rad/s], error_integral (int e dt), precession_integral [rad.s],
+        virtual_precession_rate [rad/s]]``.
+    u : ndarray, shape (3,)
+        ``[roll_meas [rad], roll_rate_meas [rad/s], precession_meas [rad]]`` at ``t``.
+    p : ControllerParams
+    rng : numpy.random.Generator, optional
+        Unused (the controller is deterministic).
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        New state; ``x[0]`` is the command held until the next sample.
+
+    Raises
+    ------
+    InputError
+        If an input is NaN or infinite.
+    """
+    roll, roll_rate, precession = float(u[0]), float(u[1]), float(u[2])
+    for name, value in zip(INPUT_NAMES, (roll, roll_rate, precession), strict=True):
+        if not math.isfinite(value):
+            raise InputError(_NAME, name, value, t)
+    error_integral = float(x[1])
+    precession_integral = float(x[2])
+    virtual_rate = float(x[3])
+    dt = p.sample_period
+    mode = p.mode
+    if mode == "off" or t < p.enable_time:
+        return np.array([0.0, error_integral, precession_integral, virtual_rate])
+    gain = starter_gain(t, p)
+
+    if mode == "lqr":
+        k1, k2, k3 = state_feedback_gain(p)
+        command = -(k1 * roll + k2 * roll_rate + k3 * precession)
+    elif mode == "pvpi":
+        error = p.kp * roll + p.kv * roll_rate
+        command = (
+            p.kt * error + p.ki * error_integral
+            - p.ke * precession - p.kei * precession_integral
+        )
+        error_integral = _clamp_integral(error_integral + dt * error, p.ki, p.integrator_limit)
+        precession_integral = _clamp_integral(
+            precession_integral + dt * precession, p.kei, p.integrator_limit
+        )
+    elif mode == "body_state":
+        command = p.k_body * roll_rate
+    else:  # precession_state / passive: virtual gimbal, eq 2.42
+        if mode == "precession_state":
+            damping = p.gimbal_damping + p.precession_damping_gain
+            stiffness = p.gimbal_stiffness + p.precession_stiffness_gain
+        else:
+            damping = p.gimbal_damping
+            stiffness = p.gimbal_stiffness
+        forcing = (
+            p.design_angular_momentum * roll_rate * math.cos(precession)
+            - stiffness * precession
+        )
+        if damping > 0.0:
+            decay = math.exp(-damping * dt / p.gimbal_inertia)
+            virtual_rate = virtual_rate * decay + (forcing / damping) * (1.0 - decay)
+        else:
+            virtual_rate += dt * forcing / p.gimbal_inertia
+        command = virtual_rate
+
+    command *= gain
+    if (precession >= p.precession_limit and command > 0.0) or (
+        precession <= -p.precession_limit and command < 0.0
+    ):
+        command = 0.0
+    if command > p.rate_limit:
+        command = p.rate_limit
+    elif command < -p.rate_limit:
+        command = -p.rate_limit
+    return np.array([command, error_integral, precession_integral, virtual_rate])
+
+
+def outputs(t: float, x: np.ndarray, p: ControllerParams) -> np.ndarray:
+    """``[rate_cmd]`` [rad/s] (held state)."""
+    return np.array([float(x[0])])
+
+
+BLOCK = DiscreteBlock(
+    name=_NAME,
+    params=ControllerParams,
+    state_names=STATE_NAMES,
+    input_names=INPUT_NAMES,
+    output_names=OUTPUT_NAMES,
+    initial_state=initial_state,
+    update=update,
+    outputs=outputs,
+    sample_period=sample_period,
+)

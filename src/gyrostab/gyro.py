@@ -1,0 +1,332 @@
+"""Gyro block: flywheel spin, gyroscopic torques and precession end stops.
+
+One block stands for ``n_gyros`` identical single-gimbal units with a vertical spin axis at
+precession 0 (the rig has one). It does *not* integrate the gimbal: the precession motor
+(:mod:`gyrostab.motor`) owns the gimbal's angle and rate and receives this block's
+``tau_precession`` as its load torque. The only state is the flywheel speed, which follows a
+spin-up ramp towards the (tunable) target ``spin_speed``.
+
+Equations (physics.md section 1.1; thesis eqs 2.37-2.38 with the sign the physics requires)::
+
+    L              = J_spin * Omega                                   (eq 4.14, J_spin = J3_33)
+    tau_roll       = -n * L * alpha' * cos(alpha)                     (on the ship, eq 2.37)
+    tau_precession = L * phi' * cos(alpha) - C_g * sin(alpha) - B_g * alpha' + tau_stop
+                                                                      (on one gimbal, eq 2.38)
+
+The thesis's eq 4.14 prints ``L = theta3' * J3_11``; the spin axis of the flywheel is its 3-axis
+(Table 3.1, J3_33 = 0.01834 kg.m2, J3_11 = J3_22 = 0.01177 kg.m2), and eq 4.9's gyroscopic
+term ``theta2' theta3' cos(theta2) (J3_11 - J3_22 + J3_33)`` reduces to J3_33, so J3_11 is a
+typo. The thesis's values are kept; ``spin_inertia`` is J3_33.
+
+Neglected (documented): the roll component ``J_spin * Omega' * sin(alpha)`` of the spin
+motor's reaction torque (eq 4.9's ``theta3'' J3_33 sin(theta2)`` term). The spin-up ends long
+before the controller starts, while alpha is ~0, so it never matters in the thesis's runs.
+
+Sign conventions: roll phi positive starboard down, precession alpha about the athwartships
+gimbal axis, alpha = 0 with the spin axis vertical (docs/ARCHITECTURE.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .block import ContinuousBlock
+from .errors import InputError, ParameterError
+from .params import BlockParams, param
+
+__all__ = [
+    "GyroParams",
+    "BLOCK",
+    "initial_state",
+    "derivatives",
+    "outputs",
+    "step",
+    "end_stop_torque",
+    "SPIN_SETTLE_TIME",
+    "STOP_DAMPING_RAMP",
+]
+
+#: Time constant [s] of the final exponential approach of the spin ramp to its target. The
+#: ramp ``Omega' = a * clip((Omega* - Omega) / (a * tau), -1, 1)`` is a constant acceleration
+#: ``a`` until within ``a * tau`` of the target, then a first-order approach with this time
+#: constant. It keeps the right-hand side continuous (no chattering at the target in an ODE
+#: solver) and has an exact solution, used by :func:`step`.
+SPIN_SETTLE_TIME = 1.0e-3
+
+#: Penetration [rad] over which the end-stop damping fades in (0.2 deg). The damping term
+#: ``c * min(1, delta / STOP_DAMPING_RAMP) * delta'`` makes the contact torque a continuous
+#: function of the state: it is zero at first contact whatever the impact speed.
+STOP_DAMPING_RAMP = math.radians(0.2)
+
+_NAME = "gyro"
+
+
+@dataclasses.dataclass(frozen=True)
+class GyroParams(BlockParams):
+    """Parameters of the ``gyro`` block (SI units).
+
+    Attributes
+    ----------
+    n_gyros : int
+        Number of identical gyro units n (eq 2.37). The rig has 1.
+    spin_inertia : float
+        Flywheel inertia about its spin axis J_spin [kg.m2]; Table 3.1 J3_33 = 0.01834
+        (eq 4.14 prints J3_11, a typo, see the module docstring).
+    spin_speed : float
+        Target flywheel speed Omega = theta3' [rad/s]; the thesis runs 1000/1500/2000 rpm
+        (104.72/157.08/209.44 rad/s). Tunable: a change during a run starts a new ramp.
+    spin_acceleration : float
+        Spin-up ramp rate [rad/s2]; 0 = the flywheel spins at ``spin_speed`` from t = 0 and a
+        target change is a step. Suggested 2.618 (25 rpm/s: 1000 rpm after 40 s).
+    pendulum_stiffness : float
+        Gimbal pendulum stiffness C_g = m g h [N.m/rad] (eq 2.38). 0 for the rig: the flywheel
+        CoG lies on the precession axis (Table 3.2, r21 = g33).
+    precession_damping : float
+        Gimbal bearing damping B_g [N.m.s/rad] (eq 2.38).
+    precession_limit : float
+        End-stop angle |alpha| at which contact begins [rad], in (0, pi/2). Suggested 70 deg.
+    stop_stiffness : float
+        End-stop contact stiffness [N.m/rad]. Suggested 1000: holds the motor's maximum output
+        torque N * eta * K_t * I_max (about 4.9 N.m) with about 0.3 deg of penetration.
+    stop_damping : float
+        End-stop contact damping [N.m.s/rad] (faded in over ``STOP_DAMPING_RAMP``).
+        Suggested 10 (about 0.4 of critical with the 0.15 kg.m2 output-side inertia).
+    """
+
+    block = _NAME
+
+    n_gyros: int = param("", "number of gyro units n (eq 2.37)", kind="integer", minimum=1)
+    spin_inertia: float = param(
+        "kg.m2",
+        "flywheel inertia about the spin axis J_spin = J3_33 (Table 3.1; eq 4.14 prints J3_11)",
+        minimum=0.0,
+        exclusive_minimum=True,
+    )
+    spin_speed: float = param(
+        "rad/s", "target flywheel speed Omega = theta3' (eq 4.14)", minimum=0.0
+    )
+    spin_acceleration: float = param(
+        "rad/s2", "spin-up ramp rate; 0 = at target speed from t = 0", minimum=0.0
+    )
+    pendulum_stiffness: float = param(
+        "N.m/rad", "gimbal pendulum stiffness C_g (eq 2.38); 0 for the rig", minimum=0.0
+    )
+    precession_damping: float = param(
+        "N.m.s/rad", "gimbal bearing damping B_g (eq 2.38)", minimum=0.0
+    )
+    precession_limit: float = param(
+        "rad",
+        "precession end-stop angle (contact begins at |alpha| = limit)",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=0.5 * math.pi,
+    )
+    stop_stiffness: float = param(
+        "N.m/rad", "end-stop contact stiffness (one-sided spring)", minimum=0.0,
+        exclusive_minimum=True,
+    )
+    stop_damping: float = param(
+        "N.m.s/rad", "end-stop contact damping (one-sided, pushes only)", minimum=0.0
+    )
+
+    def _check(self) -> None:
+        if self.precession_limit >= 0.5 * math.pi:
+            raise ParameterError(
+                self.block, "precession_limit", self.precession_limit, "must be < pi/2"
+            )
+
+
+STATE_NAMES = ("spin_speed",)
+INPUT_NAMES = ("roll_rate", "precession", "precession_rate")
+OUTPUT_NAMES = ("tau_roll", "tau_precession", "spin_speed", "angular_momentum")
+
+
+def initial_state(p: GyroParams) -> np.ndarray:
+    """Initial flywheel speed [rad/s]: at rest if it spins up, else at the target.
+
+    Parameters
+    ----------
+    p : GyroParams
+
+    Returns
+    -------
+    ndarray, shape (1,)
+        ``[spin_speed]``.
+    """
+    return np.array([p.spin_speed if p.spin_acceleration == 0.0 else 0.0])
+
+
+def _spin_rate(spin_speed: float, p: GyroParams) -> float:
+    """Spin acceleration Omega' [rad/s2] of the ramp (see :data:`SPIN_SETTLE_TIME`)."""
+    a = p.spin_acceleration
+    if a == 0.0:
+        return 0.0
+    band = a * SPIN_SETTLE_TIME
+    error = p.spin_speed - spin_speed
+    if error > band:
+        return a
+    if error < -band:
+        return -a
+    return error / SPIN_SETTLE_TIME
+
+
+def end_stop_torque(precession: float, precession_rate: float, p: GyroParams) -> float:
+    """Contact torque of the precession end stops on the gimbal [N.m].
+
+    A one-sided spring-damper beyond ``|alpha| = precession_limit``: with penetration
+    ``delta = |alpha| - limit > 0`` and ``delta' = sign(alpha) alpha'`` the contact force is
+    ``F = max(0, k delta + c min(1, delta / STOP_DAMPING_RAMP) delta')`` and the torque is
+    ``-sign(alpha) F``. It only pushes back (never pulls the gimbal into the stop), is a
+    continuous function of (alpha, alpha'), and is 0 inside the free range.
+
+    Parameters
+    ----------
+    precession : float
+        alpha [rad].
+    precession_rate : float
+        alpha' [rad/s].
+    p : GyroParams
+
+    Returns
+    -------
+    float
+        Torque about the precession axis [N.m], sign opposite to alpha.
+    """
+    magnitude = abs(precession)
+    penetration = magnitude - p.precession_limit
+    if penetration <= 0.0:
+        return 0.0
+    side = 1.0 if precession > 0.0 else -1.0
+    penetration_rate = side * precession_rate
+    fade = penetration / STOP_DAMPING_RAMP
+    if fade > 1.0:
+        fade = 1.0
+    force = p.stop_stiffness * penetration + p.stop_damping * fade * penetration_rate
+    if force <= 0.0:
+        return 0.0
+    return -side * force
+
+
+def derivatives(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams) -> np.ndarray:
+    """Flywheel-speed derivative ``[Omega']`` [rad/s2] (the spin ramp; inputs unused).
+
+    Parameters
+    ----------
+    t : float
+        Time [s] (unused).
+    x : ndarray, shape (1,)
+        ``[spin_speed]`` [rad/s].
+    u : ndarray, shape (3,)
+        ``[roll_rate, precession, precession_rate]`` (unused by the state equation).
+    p : GyroParams
+
+    Returns
+    -------
+    ndarray, shape (1,)
+    """
+    return np.array([_spin_rate(float(x[0]), p)])
+
+
+def outputs(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams) -> np.ndarray:
+    """Gyroscopic torques and flywheel state.
+
+    Parameters
+    ----------
+    t : float
+        Time [s] (unused).
+    x : ndarray, shape (1,)
+        ``[spin_speed]`` Omega [rad/s].
+    u : ndarray, shape (3,)
+        ``[roll_rate phi' [rad/s], precession alpha [rad], precession_rate alpha' [rad/s]]``.
+    p : GyroParams
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        ``[tau_roll, tau_precession, spin_speed, angular_momentum]``:
+
+        * ``tau_roll = -n L alpha' cos(alpha)`` [N.m], on the ship (eq 2.37);
+        * ``tau_precession = L phi' cos(alpha) - C_g sin(alpha) - B_g alpha' + tau_stop``
+          [N.m], on one gimbal, everything but the motor torque (eq 2.38);
+        * ``spin_speed`` Omega [rad/s], ``angular_momentum`` L = J_spin Omega [N.m.s].
+    """
+    spin_speed = float(x[0])
+    roll_rate = float(u[0])
+    precession = float(u[1])
+    precession_rate = float(u[2])
+    momentum = p.spin_inertia * spin_speed
+    cos_alpha = math.cos(precession)
+    tau_roll = -p.n_gyros * momentum * precession_rate * cos_alpha
+    tau_precession = (
+        momentum * roll_rate * cos_alpha
+        - p.pendulum_stiffness * math.sin(precession)
+        - p.precession_damping * precession_rate
+        + end_stop_torque(precession, precession_rate, p)
+    )
+    return np.array([tau_roll, tau_precession, spin_speed, momentum])
+
+
+def step(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams, h: float) -> np.ndarray:
+    """Advance the flywheel speed from ``t`` to ``t + h`` (exact solution of the ramp).
+
+    The ramp ODE of :func:`derivatives` is piecewise linear and solved in closed form: a
+    constant acceleration until within ``a * SPIN_SETTLE_TIME`` of the target, then an
+    exponential approach. A target change (``p.spin_speed``) starts a new ramp from the
+    current speed. The inputs do not affect the state; they are only checked to be finite.
+
+    Parameters
+    ----------
+    t : float
+        Start time [s].
+    x : ndarray, shape (1,)
+        ``[spin_speed]`` at ``t``.
+    u : ndarray, shape (3,)
+        Inputs held over the step.
+    p : GyroParams
+    h : float
+        Step [s], > 0.
+
+    Returns
+    -------
+    ndarray, shape (1,)
+        ``[spin_speed]`` at ``t + h``.
+
+    Raises
+    ------
+    InputError
+        If an input is NaN or infinite.
+    """
+    for name, value in zip(INPUT_NAMES, u, strict=True):
+        if not math.isfinite(value):
+            raise InputError(_NAME, name, float(value), t)
+    speed = float(x[0])
+    a = p.spin_acceleration
+    if a == 0.0:
+        return np.array([p.spin_speed])
+    error = p.spin_speed - speed
+    band = a * SPIN_SETTLE_TIME
+    remaining = h
+    if abs(error) > band:
+        ramp_time = (abs(error) - band) / a
+        if ramp_time >= remaining:
+            return np.array([speed + math.copysign(a * remaining, error)])
+        remaining -= ramp_time
+        error = math.copysign(band, error)
+    error *= math.exp(-remaining / SPIN_SETTLE_TIME)
+    return np.array([p.spin_speed - error])
+
+
+BLOCK = ContinuousBlock(
+    name=_NAME,
+    params=GyroParams,
+    state_names=STATE_NAMES,
+    input_names=INPUT_NAMES,
+    output_names=OUTPUT_NAMES,
+    initial_state=initial_state,
+    derivatives=derivatives,
+    outputs=outputs,
+    step=step,
+)

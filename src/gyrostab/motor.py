@@ -1,0 +1,498 @@
+"""Precession motor block: maxon RE 30 + GP 32 C 159:1 driving the gimbal, ESCON 50/5 speed mode.
+
+The block integrates the gimbal (enclosure + flywheel about the precession axis). Its input
+``rate_cmd`` is the precession-rate set point at the gearbox output shaft and ``load_torque``
+is everything acting on the gimbal except the motor, i.e. the gyro block's ``tau_precession``
+(gyroscopic torque, pendulum, bearing damping and end stops).
+
+Model ``"dc"`` (thesis eqs 4.3-4.4 plus gearbox and the ESCON speed loop), on the motor
+shaft, with motor speed ``omega = N alpha'``::
+
+    L i'      = v - R i - K_b omega                                         (eq 4.3)
+    J_eff omega' = K_t i - b omega + tau_load / (N eta)                     (eq 4.4 + gearbox)
+    J_eff     = J_m + J_g + I_p / (N^2 eta)       (gimbal inertia reflected through the gearbox)
+    alpha'    = omega / N,   output torque on the gimbal = N eta K_t i
+    e = N rate_cmd - omega,  v* = k_p e + k_i z,  z' = e (conditional anti-windup)
+    v = clip(v*, max(-V_max, K_b omega - R I_max), min(V_max, K_b omega + R I_max))
+
+The voltage window both limits the supply voltage and keeps the steady-state current within
+``+-I_max`` (the ESCON's current limit); the integrator stops while ``v`` is clipped in the
+direction of the error.
+
+Model ``"first_order"``: the identified actuator of Table 5.2, ``alpha'/rate_cmd =
+dc_gain / (time_constant s + 1)`` (Experiment 1: 1/(0.013 s + 1.005); set
+``time_constant = 0.013/1.005`` to reproduce it exactly). The load torque does not move the
+gimbal in this mode (an ideal speed-mode drive); ``current`` and ``voltage`` are the values the
+DC model would need for that motion (inductance neglected).
+
+``step`` uses the exact discretisation (a cached matrix exponential) of the unsaturated linear
+closed loop when no limit is active at the start, middle and end of the step, and fixed RK4
+sub-steps of at most ``max_substep`` otherwise; the electrical pole (about -5500 rad/s) makes
+explicit integration at the communication step unstable.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+import scipy.linalg
+
+from .block import ContinuousBlock
+from .errors import InputError, ModelError
+from .integrate import substeps
+from .params import BlockParams, param
+
+__all__ = [
+    "MotorParams",
+    "BLOCK",
+    "initial_state",
+    "derivatives",
+    "outputs",
+    "step",
+    "effective_inertia",
+    "max_output_torque",
+    "speed_pi_gains",
+    "transfer_function",
+    "closed_loop_matrices",
+]
+
+_NAME = "motor"
+MODELS = ("dc", "first_order")
+
+
+@dataclasses.dataclass(frozen=True)
+class MotorParams(BlockParams):
+    """Parameters of the ``motor`` block (SI units; Table 4.1 values where they exist).
+
+    Attributes
+    ----------
+    model : {"dc", "first_order"}
+        Electro-mechanical DC model with speed PI, or the identified first-order actuator.
+    resistance : float
+        Terminal resistance R_m [ohm] (Table 4.1: 0.196).
+    inductance : float
+        Terminal inductance L_m [H] (Table 4.1: 3.44e-5).
+    rotor_inertia : float
+        Rotor inertia J_m [kg.m2] (Table 4.1: 33.9e-7).
+    gearbox_inertia : float
+        Gearbox inertia at the motor shaft J_g [kg.m2] (Table 4.1: 0.7e-7).
+    back_emf_constant : float
+        K_b [V.s/rad] (Table 4.1: 0.0135).
+    torque_constant : float
+        K_m = K_t [N.m/A] (Table 4.1: 0.0103).
+    viscous_friction : float
+        b [N.m.s/rad] at the motor shaft (eq 4.4). 0: with b = 0 the datasheet values give
+        eq 4.8's coefficients (after the J L correction, see :func:`transfer_function`).
+    gear_ratio : float
+        N (Table 4.1: 159).
+    gear_efficiency : float
+        eta in (0, 1] (GP 32 C, 4 stages: about 0.6, maxon catalogue, unverified).
+    enclosure_inertia : float
+        I_p: gimbal inertia about the precession axis at the output shaft [kg.m2]; from
+        Table 3.1 the enclosure's J2_33 = 0.05093 plus the flywheel's transverse
+        J3_11 = 0.01177, i.e. 0.0627.
+    speed_kp : float
+        ESCON speed-PI proportional gain on motor-shaft speed [V.s/rad]. See
+        :func:`speed_pi_gains`: 0.0111 gives a 13 ms closed-loop time constant.
+    speed_ki : float
+        ESCON speed-PI integral gain [V/rad] (1.04 with the above).
+    voltage_limit : float
+        Supply voltage limit V_max [V] (the ESCON 50/5 allows up to 50; suggested 24).
+    current_limit : float
+        Current limit I_max [A] (ESCON 50/5: 5 A continuous).
+    time_constant : float
+        First-order model time constant [s] (Table 5.2: 0.013).
+    dc_gain : float
+        First-order model DC gain (Table 5.2: 1/1.005).
+    initial_precession : float
+        Gimbal angle alpha at t = 0 [rad].
+    max_substep : float
+        Largest RK4 sub-step [s] used while a limit is active (suggested 5e-5: 0.27 of the
+        electrical time constant).
+    """
+
+    block = _NAME
+
+    model: str = param("", "actuator model: dc (eqs 4.3-4.4) or first_order (Table 5.2)",
+                       kind="string", choices=MODELS)
+    resistance: float = param("Ohm", "terminal resistance R_m (Table 4.1)", minimum=0.0,
+                              exclusive_minimum=True)
+    inductance: float = param("H", "terminal inductance L_m (Table 4.1)", minimum=0.0,
+                              exclusive_minimum=True)
+    rotor_inertia: float = param("kg.m2", "rotor inertia J_m (Table 4.1)", minimum=0.0,
+                                 exclusive_minimum=True)
+    gearbox_inertia: float = param("kg.m2", "gearbox inertia at the motor shaft (Table 4.1)",
+                                   minimum=0.0)
+    back_emf_constant: float = param("V.s/rad", "back-emf constant K_b (eq 4.3)", minimum=0.0,
+                                     exclusive_minimum=True)
+    torque_constant: float = param("N.m/A", "torque constant K_m (eq 4.4)", minimum=0.0,
+                                   exclusive_minimum=True)
+    viscous_friction: float = param("N.m.s/rad", "viscous friction b at the motor shaft (eq 4.4)",
+                                    minimum=0.0)
+    gear_ratio: float = param("", "gear ratio N (GP 32 C 159:1)", minimum=0.0,
+                              exclusive_minimum=True)
+    gear_efficiency: float = param("", "gearbox efficiency eta", minimum=0.0,
+                                   exclusive_minimum=True, maximum=1.0)
+    enclosure_inertia: float = param(
+        "kg.m2", "gimbal inertia I_p about the precession axis (Table 3.1 J2_33 + J3_11)",
+        minimum=0.0)
+    speed_kp: float = param("V.s/rad", "ESCON speed PI proportional gain (motor shaft)",
+                            minimum=0.0)
+    speed_ki: float = param("V/rad", "ESCON speed PI integral gain (motor shaft)", minimum=0.0)
+    voltage_limit: float = param("V", "supply voltage limit V_max", minimum=0.0,
+                                 exclusive_minimum=True)
+    current_limit: float = param("A", "current limit I_max (ESCON 50/5: 5 A)", minimum=0.0,
+                                 exclusive_minimum=True)
+    time_constant: float = param("s", "first-order actuator time constant (Table 5.2)",
+                                 minimum=0.0, exclusive_minimum=True)
+    dc_gain: float = param("", "first-order actuator DC gain (Table 5.2: 1/1.005)",
+                           minimum=0.0, exclusive_minimum=True)
+    initial_precession: float = param("rad", "gimbal angle alpha at t = 0",
+                                      minimum=-0.5 * math.pi, maximum=0.5 * math.pi)
+    max_substep: float = param("s", "largest RK4 sub-step while a limit is active",
+                               minimum=0.0, exclusive_minimum=True)
+
+
+STATE_NAMES = ("precession", "motor_speed", "current", "speed_integral")
+INPUT_NAMES = ("rate_cmd", "load_torque")
+OUTPUT_NAMES = ("precession", "precession_rate", "current", "voltage")
+
+
+def effective_inertia(p: MotorParams) -> float:
+    """Inertia at the motor shaft J_eff = J_m + J_g + I_p / (N^2 eta) [kg.m2]."""
+    return (
+        p.rotor_inertia
+        + p.gearbox_inertia
+        + p.enclosure_inertia / (p.gear_ratio * p.gear_ratio * p.gear_efficiency)
+    )
+
+
+def max_output_torque(p: MotorParams) -> float:
+    """Largest steady torque the drive puts on the gimbal, N eta K_t I_max [N.m]."""
+    return p.gear_ratio * p.gear_efficiency * p.torque_constant * p.current_limit
+
+
+def speed_pi_gains(p: MotorParams, time_constant: float) -> tuple[float, float]:
+    """Speed-PI gains giving a first-order speed loop with the given time constant.
+
+    With the inductance neglected the plant is ``omega / v = K_t / (J_eff R s + D)``,
+    ``D = b R + K_t K_b``. The PI zero cancels the mechanical pole (``k_i / k_p =
+    D / (J_eff R)``), so the loop is ``k_p K_t / (J_eff R s)`` and the closed loop is
+    ``1 / (tau s + 1)`` with ``tau = J_eff R / (k_p K_t)``.
+
+    Parameters
+    ----------
+    p : MotorParams
+        Motor data (the PI gains in it are ignored).
+    time_constant : float
+        Desired closed-loop time constant tau [s] (Table 5.2 identifies 0.013).
+
+    Returns
+    -------
+    (float, float)
+        ``(speed_kp [V.s/rad], speed_ki [V/rad])``.
+    """
+    j_eff = effective_inertia(p)
+    damping = p.viscous_friction * p.resistance + p.torque_constant * p.back_emf_constant
+    kp = j_eff * p.resistance / (p.torque_constant * time_constant)
+    ki = damping / (p.torque_constant * time_constant)
+    return kp, ki
+
+
+def transfer_function(p: MotorParams, include_load: bool = False):
+    """Motor speed over voltage, eq 4.7, rebuilt from the datasheet values.
+
+    ``G(s) = K_m / (J L s^2 + (J R + b L) s + (b R + K_m K_b))`` with ``J = J_m + J_g``
+    (Table 4.1 lists both; ``include_load`` adds the reflected gimbal inertia).
+
+    With Table 4.1 the coefficients are ``J L = 1.190e-10`` (eq 4.8 prints 1.19e-9, a factor
+    10 error, physics.md section 7: with 1.19e-9 the poles would be complex,
+    -285 +- 189j), ``J R = 6.78e-7`` and ``K_m K_b = 1.39e-4``: real poles at about -212.9
+    and -5485 rad/s, corner about 200 rad/s (thesis Fig 4.4) and DC gain 74.1 rad/s/V.
+
+    Parameters
+    ----------
+    p : MotorParams
+    include_load : bool
+        Use ``J_eff`` (with the gimbal) instead of ``J_m + J_g``.
+
+    Returns
+    -------
+    control.TransferFunction
+        ``omega(s) / v(s)`` [rad/s per V] at the motor shaft.
+    """
+    import control
+
+    inertia = effective_inertia(p) if include_load else p.rotor_inertia + p.gearbox_inertia
+    b = p.viscous_friction
+    den = [
+        inertia * p.inductance,
+        inertia * p.resistance + b * p.inductance,
+        b * p.resistance + p.torque_constant * p.back_emf_constant,
+    ]
+    return control.tf([p.torque_constant], den)
+
+
+def closed_loop_matrices(p: MotorParams) -> tuple[np.ndarray, np.ndarray]:
+    """State matrices of the unsaturated ``"dc"`` closed loop ``x' = A x + B u``.
+
+    ``x = [precession, motor_speed, current, speed_integral]``,
+    ``u = [rate_cmd, load_torque]``.
+
+    Returns
+    -------
+    (ndarray (4, 4), ndarray (4, 2))
+    """
+    n = p.gear_ratio
+    j_eff = effective_inertia(p)
+    ind = p.inductance
+    a = np.zeros((4, 4))
+    b = np.zeros((4, 2))
+    a[0, 1] = 1.0 / n
+    a[1, 1] = -p.viscous_friction / j_eff
+    a[1, 2] = p.torque_constant / j_eff
+    a[2, 1] = -(p.speed_kp + p.back_emf_constant) / ind
+    a[2, 2] = -p.resistance / ind
+    a[2, 3] = p.speed_ki / ind
+    a[3, 1] = -1.0
+    b[1, 1] = 1.0 / (n * p.gear_efficiency * j_eff)
+    b[2, 0] = p.speed_kp * n / ind
+    b[3, 0] = n
+    return a, b
+
+
+@functools.lru_cache(maxsize=64)
+def _discretised(p: MotorParams, h: float) -> tuple[np.ndarray, ...]:
+    """Exact ZOH matrices (Phi, Gamma) over h and over h/2 of the unsaturated loop."""
+    a, b = closed_loop_matrices(p)
+    out = []
+    for dt in (h, 0.5 * h):
+        m = np.zeros((6, 6))
+        m[:4, :4] = a
+        m[:4, 4:] = b
+        e = scipy.linalg.expm(m * dt)
+        out.append(np.ascontiguousarray(e[:4, :4]))
+        out.append(np.ascontiguousarray(e[:4, 4:]))
+    return tuple(out)
+
+
+def initial_state(p: MotorParams) -> np.ndarray:
+    """``[precession, motor_speed, current, speed_integral]`` at rest at ``initial_precession``."""
+    return np.array([p.initial_precession, 0.0, 0.0, 0.0])
+
+
+def _voltage(speed: float, integral: float, rate_cmd: float, p: MotorParams):
+    """Return (unsaturated PI voltage, applied voltage, lower bound, upper bound) [V]."""
+    v_star = p.speed_kp * (p.gear_ratio * rate_cmd - speed) + p.speed_ki * integral
+    emf = p.back_emf_constant * speed
+    reserve = p.resistance * p.current_limit
+    lo = emf - reserve
+    if lo < -p.voltage_limit:
+        lo = -p.voltage_limit
+    hi = emf + reserve
+    if hi > p.voltage_limit:
+        hi = p.voltage_limit
+    v = v_star
+    if v < lo:
+        v = lo
+    if v > hi:
+        v = hi
+    return v_star, v, lo, hi
+
+
+def _dc_rates(x0, x1, x2, x3, rate_cmd, load, p):
+    """Scalar right-hand side of the ``"dc"`` model (see module docstring)."""
+    v_star, v, lo, hi = _voltage(x1, x3, rate_cmd, p)
+    error = p.gear_ratio * rate_cmd - x1
+    if (v_star > hi and error > 0.0) or (v_star < lo and error < 0.0):
+        d3 = 0.0
+    else:
+        d3 = error
+    j_eff = effective_inertia(p)
+    d0 = x1 / p.gear_ratio
+    d1 = (
+        p.torque_constant * x2
+        - p.viscous_friction * x1
+        + load / (p.gear_ratio * p.gear_efficiency)
+    ) / j_eff
+    d2 = (v - p.resistance * x2 - p.back_emf_constant * x1) / p.inductance
+    return d0, d1, d2, d3
+
+
+def derivatives(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams) -> np.ndarray:
+    """State derivative of the motor block.
+
+    Parameters
+    ----------
+    t : float
+        Time [s] (unused).
+    x : ndarray, shape (4,)
+        ``[precession alpha [rad], motor_speed omega [rad/s] (motor shaft), current i [A],
+        speed_integral z [rad] (integral of the motor-shaft speed error)]``.
+    u : ndarray, shape (2,)
+        ``[rate_cmd [rad/s] (output shaft), load_torque [N.m] (on the gimbal)]``.
+    p : MotorParams
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        For ``"dc"`` the equations of the module docstring; for ``"first_order"``
+        ``omega' = (N dc_gain rate_cmd - omega) / time_constant`` and ``i' = z' = 0``.
+    """
+    rate_cmd = float(u[0])
+    if p.model == "first_order":
+        speed = float(x[1])
+        return np.array([
+            speed / p.gear_ratio,
+            (p.gear_ratio * p.dc_gain * rate_cmd - speed) / p.time_constant,
+            0.0,
+            0.0,
+        ])
+    return np.array(
+        _dc_rates(float(x[0]), float(x[1]), float(x[2]), float(x[3]), rate_cmd, float(u[1]), p)
+    )
+
+
+def outputs(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams) -> np.ndarray:
+    """Gimbal angle and rate, motor current and applied voltage.
+
+    Parameters
+    ----------
+    t : float
+        Time [s] (unused).
+    x : ndarray, shape (4,)
+        State (see :func:`derivatives`).
+    u : ndarray, shape (2,)
+        ``[rate_cmd, load_torque]``.
+    p : MotorParams
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        ``[precession [rad], precession_rate = omega / N [rad/s], current [A], voltage [V]]``.
+        In ``"first_order"`` mode current and voltage are the DC-model values needed for the
+        first-order motion: ``i = (J_eff omega' + b omega - load/(N eta)) / K_t``,
+        ``v = R i + K_b omega``.
+    """
+    speed = float(x[1])
+    rate_cmd = float(u[0])
+    if p.model == "first_order":
+        accel = (p.gear_ratio * p.dc_gain * rate_cmd - speed) / p.time_constant
+        current = (
+            effective_inertia(p) * accel
+            + p.viscous_friction * speed
+            - float(u[1]) / (p.gear_ratio * p.gear_efficiency)
+        ) / p.torque_constant
+        voltage = p.resistance * current + p.back_emf_constant * speed
+    else:
+        current = float(x[2])
+        voltage = _voltage(speed, float(x[3]), rate_cmd, p)[1]
+    return np.array([float(x[0]), speed / p.gear_ratio, current, voltage])
+
+
+def _unsaturated(x: np.ndarray, rate_cmd: float, p: MotorParams) -> bool:
+    v_star, _, lo, hi = _voltage(float(x[1]), float(x[3]), rate_cmd, p)
+    return lo <= v_star <= hi
+
+
+def _rk4_dc(x: np.ndarray, rate_cmd: float, load: float, p: MotorParams, h: float) -> np.ndarray:
+    """Scalar classical RK4 of the ``"dc"`` model with ``ceil(h / max_substep)`` sub-steps."""
+    n = substeps(h, p.max_substep)
+    dt = h / n
+    half = 0.5 * dt
+    x0, x1, x2, x3 = (float(v) for v in x)
+    f = _dc_rates
+    for _ in range(n):
+        a0, a1, a2, a3 = f(x0, x1, x2, x3, rate_cmd, load, p)
+        b0, b1, b2, b3 = f(x0 + half * a0, x1 + half * a1, x2 + half * a2, x3 + half * a3,
+                           rate_cmd, load, p)
+        c0, c1, c2, c3 = f(x0 + half * b0, x1 + half * b1, x2 + half * b2, x3 + half * b3,
+                           rate_cmd, load, p)
+        d0, d1, d2, d3 = f(x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x3 + dt * c3,
+                           rate_cmd, load, p)
+        s = dt / 6.0
+        x0 += s * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        x1 += s * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        x2 += s * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        x3 += s * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+    return np.array([x0, x1, x2, x3])
+
+
+def step(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams, h: float) -> np.ndarray:
+    """Advance the motor state from ``t`` to ``t + h`` with the inputs held.
+
+    ``"first_order"``: exact exponential solution. ``"dc"``: exact discretisation
+    ``x(t+h) = Phi x + Gamma u`` of the unsaturated linear closed loop (cached per (p, h))
+    when the voltage is inside its window at the start, the middle and the end of the step;
+    otherwise classical RK4 with sub-steps of at most ``max_substep``.
+
+    Parameters
+    ----------
+    t : float
+        Start time [s].
+    x : ndarray, shape (4,)
+        State at ``t``.
+    u : ndarray, shape (2,)
+        ``[rate_cmd, load_torque]``, held over the step.
+    p : MotorParams
+    h : float
+        Step length [s], > 0.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        State at ``t + h``.
+
+    Raises
+    ------
+    InputError
+        If an input is NaN or infinite.
+    ModelError
+        If the new state is not finite.
+    """
+    rate_cmd = float(u[0])
+    load = float(u[1])
+    if not math.isfinite(rate_cmd):
+        raise InputError(_NAME, "rate_cmd", rate_cmd, t)
+    if not math.isfinite(load):
+        raise InputError(_NAME, "load_torque", load, t)
+    x = np.asarray(x, dtype=float)
+    if p.model == "first_order":
+        target = p.gear_ratio * p.dc_gain * rate_cmd
+        decay = math.exp(-h / p.time_constant)
+        speed0 = float(x[1])
+        speed1 = target + (speed0 - target) * decay
+        # integral of the speed over the step, divided by N, is the angle increment
+        angle = float(x[0]) + (target * h + (speed0 - target) * p.time_constant
+                               * (1.0 - decay)) / p.gear_ratio
+        new = np.array([angle, speed1, 0.0, 0.0])
+    else:
+        uu = np.array((rate_cmd, load))
+        phi, gamma, phi_half, gamma_half = _discretised(p, float(h))
+        new = phi @ x + gamma @ uu
+        if not (
+            _unsaturated(x, rate_cmd, p)
+            and _unsaturated(new, rate_cmd, p)
+            and _unsaturated(phi_half @ x + gamma_half @ uu, rate_cmd, p)
+        ):
+            new = _rk4_dc(x, rate_cmd, load, p, h)
+    if not (math.isfinite(new[0]) and math.isfinite(new[1]) and math.isfinite(new[2])
+            and math.isfinite(new[3])):
+        raise ModelError(f"motor: non-finite state {new!r} at t = {t + h:.6g} s")
+    return new
+
+
+BLOCK = ContinuousBlock(
+    name=_NAME,
+    params=MotorParams,
+    state_names=STATE_NAMES,
+    input_names=INPUT_NAMES,
+    output_names=OUTPUT_NAMES,
+    initial_state=initial_state,
+    derivatives=derivatives,
+    outputs=outputs,
+    step=step,
+)

@@ -1,0 +1,253 @@
+"""Sensor block: MPU-6050 IMU with a complementary filter, and the precession encoder.
+
+A sampled block (period ``sample_period``, 1 ms on the rig's STM32). At each sample it
+
+1. forms the gyro reading ``omega_m = phi' (+ bias + noise)`` (quantised to the gyro LSB),
+2. forms the accelerometer's specific force at height ``r = lever_arm`` above the roll axis
+   (plus bias and noise on y, noise on z; each axis quantised to the accelerometer LSB)::
+
+       f_y = g sin(phi) - r phi''        f_z = g cos(phi) - r phi'^2
+
+3. fuses them with the complementary filter of eq 4.2::
+
+       theta_i = K (theta_{i-1} + omega_m,i dt) + (1 - K) atan2(f_y, f_z)
+
+   initialised from the accelerometer alone (``theta_0 = atan2(f_y, f_z)``) at the first
+   sample,
+4. quantises the precession with the incremental encoder on the motor shaft
+   (``encoder_counts`` counts per motor revolution, 500 lines x 4 = 2000 on the HEDL 5540,
+   through the gear ratio N: one count is ``2 pi / (counts N)`` of precession, 1.98e-5 rad).
+
+Frame of the IMU (body axes): x forward, y athwartships to **port**, z up (right-handed), so a
+roll phi (starboard down = positive rotation about x) gives ``f_y = +g sin(phi)`` and
+``atan2(f_y, f_z) = phi`` at rest. A point above the roll axis moves to starboard (-y) when
+phi increases, hence the ``-r phi''`` tangential term; the centripetal term ``-r phi'^2`` acts
+along z. (The brief's ``f_y = g sin(phi) + r phi''`` has the tangential sign of a y axis to
+starboard, which would flip the gravity term as well; the formula above is the consistent
+one.) The thesis writes eq 4.1/4.2 as ``atan2(a_y, a_x)``: that is right only if its sensor x
+axis is vertical (Fig 4.1 shows a two-axis sensor with x and y in the tilt plane), so its
+``a_x`` is our ``f_z``.
+
+Noise: white, band-limited to ``*_bandwidth``; per-sample standard deviation
+``density * sqrt(bandwidth)`` (physics.md section 6: 0.005 deg/s/sqrt(Hz) and
+400 ug/sqrt(Hz) for the MPU-6050). Each update draws exactly three standard normals from the
+caller's ``rng`` (gyro, f_y, f_z) when ``noise`` is true and none when it is false, so
+identical seeds give identical noise. With ``noise = False`` there is no noise and no bias: the
+outputs are exact apart from the quantisation that is enabled (a step of 0 disables it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .block import DiscreteBlock
+from .errors import InputError
+from .params import BlockParams, param
+from .units import G
+
+__all__ = [
+    "SensorParams",
+    "BLOCK",
+    "initial_state",
+    "update",
+    "outputs",
+    "sample_period",
+    "quantize",
+    "specific_force",
+    "filter_time_constant",
+    "encoder_step",
+]
+
+_NAME = "sensor"
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorParams(BlockParams):
+    """Parameters of the ``sensor`` block (SI units).
+
+    Attributes
+    ----------
+    sample_period : float
+        Sampling period dt [s] (1e-3 on the rig).
+    noise : bool
+        Add random noise and biases (True) or produce exact values (False).
+    seed : int
+        Seed of the noise generator (used by the caller that owns the ``rng``).
+    comp_gain : float
+        Complementary-filter gain K_comp in [0, 1) (eq 4.2; the thesis uses 0.98).
+    gyro_noise_density : float
+        Gyro rate-noise density [rad/s/sqrt(Hz)] (MPU-6050: 0.005 deg/s/sqrt(Hz) = 8.727e-5).
+    gyro_bandwidth : float
+        Gyro noise bandwidth [Hz] (the DLPF setting, e.g. 44).
+    gyro_bias : float
+        Gyro zero-rate offset [rad/s] (uncalibrated MPU-6050: up to 20 deg/s; a calibrated
+        residual is ~0).
+    gyro_quantization : float
+        Gyro LSB [rad/s]; 0 = none (+-250 deg/s range: 1/131 deg/s = 1.3323e-4).
+    accel_noise_density : float
+        Accelerometer noise density [m/s2/sqrt(Hz)] (MPU-6050: 400 ug/sqrt(Hz) = 3.9227e-3).
+    accel_bandwidth : float
+        Accelerometer noise bandwidth [Hz].
+    accel_bias : float
+        Zero-g offset of the athwartships (y) axis [m/s2] (MPU-6050: up to 50 mg).
+    accel_quantization : float
+        Accelerometer LSB [m/s2]; 0 = none (+-2 g range: 1/16384 g = 5.9855e-4).
+    lever_arm : float
+        Height r of the IMU above the roll axis [m] (near 0 on the rig).
+    encoder_counts : int
+        Encoder counts per motor revolution (HEDL 5540: 500 lines x 4 = 2000); 0 = exact.
+    gear_ratio : float
+        Gear ratio N between the encoder (motor shaft) and the gimbal (159).
+    """
+
+    block = _NAME
+
+    sample_period: float = param("s", "sampling period dt (eq 4.2)", minimum=0.0,
+                                 exclusive_minimum=True)
+    noise: bool = param("", "add random noise and biases (false = exact values)",
+                        kind="boolean")
+    seed: int = param("", "seed of the noise generator", kind="integer", minimum=0)
+    comp_gain: float = param("", "complementary filter gain K_comp (eq 4.2)", minimum=0.0,
+                             maximum=0.999999)
+    gyro_noise_density: float = param("rad/s/Hz0.5", "gyro rate noise density", minimum=0.0)
+    gyro_bandwidth: float = param("Hz", "gyro noise bandwidth (DLPF)", minimum=0.0,
+                                  exclusive_minimum=True)
+    gyro_bias: float = param("rad/s", "gyro zero-rate offset")
+    gyro_quantization: float = param("rad/s", "gyro LSB (0 = none)", minimum=0.0)
+    accel_noise_density: float = param("m/s2/Hz0.5", "accelerometer noise density",
+                                       minimum=0.0)
+    accel_bandwidth: float = param("Hz", "accelerometer noise bandwidth (DLPF)", minimum=0.0,
+                                   exclusive_minimum=True)
+    accel_bias: float = param("m/s2", "accelerometer zero-g offset, y axis")
+    accel_quantization: float = param("m/s2", "accelerometer LSB (0 = none)", minimum=0.0)
+    lever_arm: float = param("m", "IMU height above the roll axis")
+    encoder_counts: int = param("", "encoder counts per motor revolution (0 = exact)",
+                                kind="integer", minimum=0)
+    gear_ratio: float = param("", "gear ratio between encoder and gimbal", minimum=0.0,
+                              exclusive_minimum=True)
+
+
+STATE_NAMES = ("roll_meas", "roll_rate_meas", "precession_meas", "initialised")
+INPUT_NAMES = ("roll", "roll_rate", "roll_acc", "precession")
+OUTPUT_NAMES = ("roll_meas", "roll_rate_meas", "precession_meas")
+
+
+def quantize(value: float, step: float) -> float:
+    """Round ``value`` to the nearest multiple of ``step`` (mid-tread); ``step = 0``: exact."""
+    if step <= 0.0:
+        return value
+    return step * math.floor(value / step + 0.5)
+
+
+def encoder_step(p: SensorParams) -> float:
+    """Precession resolution of the encoder ``2 pi / (counts N)`` [rad] (0 if exact)."""
+    if p.encoder_counts == 0:
+        return 0.0
+    return 2.0 * math.pi / (p.encoder_counts * p.gear_ratio)
+
+
+def filter_time_constant(p: SensorParams) -> float:
+    """Complementary-filter time constant ``tau = K dt / (1 - K)`` [s] (physics.md s6).
+
+    The accelerometer branch is a first-order low pass with pole ``K`` per sample, i.e.
+    ``exp(-dt / tau_exact) = K``; ``K dt / (1 - K)`` is its first-order expansion (0.049 s
+    for K = 0.98 at 1 kHz, exact 0.0495 s).
+    """
+    return p.comp_gain * p.sample_period / (1.0 - p.comp_gain)
+
+
+def specific_force(roll: float, roll_rate: float, roll_acc: float,
+                   lever_arm: float) -> tuple[float, float]:
+    """Specific force ``(f_y, f_z)`` [m/s2] at height ``lever_arm`` above the roll axis.
+
+    ``f_y = g sin(phi) - r phi''``, ``f_z = g cos(phi) - r phi'^2`` (y to port, z up; see the
+    module docstring).
+    """
+    return (
+        G * math.sin(roll) - lever_arm * roll_acc,
+        G * math.cos(roll) - lever_arm * roll_rate * roll_rate,
+    )
+
+
+def sample_period(p: SensorParams) -> float:
+    """Sampling period [s]."""
+    return p.sample_period
+
+
+def initial_state(p: SensorParams) -> np.ndarray:
+    """``[roll_meas, roll_rate_meas, precession_meas, initialised]``, all 0 before sample 1."""
+    return np.zeros(4)
+
+
+def update(t: float, x: np.ndarray, u: np.ndarray, p: SensorParams,
+           rng: np.random.Generator | None) -> np.ndarray:
+    """One sample of the sensor chain (eq 4.2 and the encoder).
+
+    Parameters
+    ----------
+    t : float
+        Sample time [s].
+    x : ndarray, shape (4,)
+        ``[roll_meas [rad], roll_rate_meas [rad/s], precession_meas [rad], initialised]``.
+    u : ndarray, shape (4,)
+        ``[roll phi [rad], roll_rate phi' [rad/s], roll_acc phi'' [rad/s2],
+        precession alpha [rad]]`` at ``t``.
+    p : SensorParams
+    rng : numpy.random.Generator or None
+        Noise source; three standard normals are drawn per call when ``p.noise``; may be
+        None when ``p.noise`` is False.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        The new state; its first three entries are the outputs.
+
+    Raises
+    ------
+    InputError
+        If an input is NaN or infinite.
+    """
+    roll, roll_rate, roll_acc, precession = (float(v) for v in u)
+    for name, value in zip(INPUT_NAMES, (roll, roll_rate, roll_acc, precession), strict=True):
+        if not math.isfinite(value):
+            raise InputError(_NAME, name, value, t)
+    f_y, f_z = specific_force(roll, roll_rate, roll_acc, p.lever_arm)
+    gyro = roll_rate
+    if p.noise:
+        draws = rng.standard_normal(3)
+        gyro += p.gyro_bias + p.gyro_noise_density * math.sqrt(p.gyro_bandwidth) * draws[0]
+        accel_sigma = p.accel_noise_density * math.sqrt(p.accel_bandwidth)
+        f_y += p.accel_bias + accel_sigma * draws[1]
+        f_z += accel_sigma * draws[2]
+    gyro = quantize(gyro, p.gyro_quantization)
+    f_y = quantize(f_y, p.accel_quantization)
+    f_z = quantize(f_z, p.accel_quantization)
+    accel_roll = math.atan2(f_y, f_z)
+    if x[3] > 0.5:
+        k = p.comp_gain
+        roll_meas = k * (float(x[0]) + gyro * p.sample_period) + (1.0 - k) * accel_roll
+    else:
+        roll_meas = accel_roll
+    precession_meas = quantize(precession, encoder_step(p))
+    return np.array([roll_meas, gyro, precession_meas, 1.0])
+
+
+def outputs(t: float, x: np.ndarray, p: SensorParams) -> np.ndarray:
+    """``[roll_meas [rad], roll_rate_meas [rad/s], precession_meas [rad]]`` (held state)."""
+    return np.array([float(x[0]), float(x[1]), float(x[2])])
+
+
+BLOCK = DiscreteBlock(
+    name=_NAME,
+    params=SensorParams,
+    state_names=STATE_NAMES,
+    input_names=INPUT_NAMES,
+    output_names=OUTPUT_NAMES,
+    initial_state=initial_state,
+    update=update,
+    outputs=outputs,
+    sample_period=sample_period,
+)
