@@ -1,0 +1,609 @@
+"""The one loader of the thesis's parameter sets and test scenarios (``gyrostab/data/*.toml``).
+
+Data files
+----------
+* ``wave.toml``, ``ship.toml``, ``gyro.toml``, ``motor.toml``, ``sensor.toml``,
+  ``controller.toml``: one file per block, each a table of named parameter sets
+  (``[default]``, ``[rpm1000]``, ...). Values are SI (rad, rad/s, N.m, kg.m2, ...).
+
+  - A set may say ``base = "other_set"`` and then override only some keys; chains are followed
+    and cycles rejected. ``description = "..."`` documents a set and is not a parameter.
+  - A value may be ``{ derive = "<function>" }``: it is computed by
+    ``gyrostab.<block>.<function>(rig())`` from ``rig.toml`` (e.g. the ship's theoretical
+    inertia and stiffness, thesis eqs 4.11 / 4.13). The function must be in the module's
+    ``__all__``.
+* ``rig.toml``: the rig's design data (thesis Tables 3.1 / 3.2), see :class:`RigGeometry`.
+* ``scenarios.toml``: the thesis's test cases, each a set name per block plus overrides
+  (``"controller.enable_time" = 40.0``), stop time, RMS/MAX window and the thesis's own figures.
+
+Which class a block's set builds is found by importing ``gyrostab.<block>`` and taking
+``BLOCK.params``; a block whose module does not exist yet gives a clear
+:class:`~gyrostab.errors.ParameterError`, the others keep loading.
+
+Every error is a :class:`~gyrostab.errors.ParameterError` (a ``ValueError``) naming the block,
+the parameter (or the set / file) and the offending value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import importlib
+import math
+import pathlib
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+import tomllib
+
+from .errors import ParameterError
+from .params import BlockParams
+
+__all__ = [
+    "BLOCK_NAMES",
+    "DATA_DIR",
+    "RigGeometry",
+    "SystemParams",
+    "Scenario",
+    "load",
+    "available_sets",
+    "set_description",
+    "params_class",
+    "rig",
+    "system",
+    "scenario",
+    "scenario_names",
+]
+
+#: The six blocks, in signal-flow order (also the field order of :class:`SystemParams`).
+BLOCK_NAMES: tuple[str, ...] = ("wave", "ship", "gyro", "motor", "sensor", "controller")
+#: Directory holding the packaged data files.
+DATA_DIR = pathlib.Path(__file__).resolve().with_name("data")
+
+_SET_META_KEYS = frozenset({"base", "description"})
+_SCENARIO_KEYS = frozenset(
+    {"base", "description", "stop_time", "step_size", "window", "sets", "overrides", "thesis",
+     "thesis_source"}
+)
+
+
+# ---------------------------------------------------------------------------- file access
+def _data_dir(data_dir: str | pathlib.Path | None) -> pathlib.Path:
+    return DATA_DIR if data_dir is None else pathlib.Path(data_dir)
+
+
+@functools.lru_cache(maxsize=64)
+def _parse_toml(path: pathlib.Path, mtime_ns: int, owner: str) -> dict[str, Any]:
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(owner, path.name, str(path), f"malformed TOML: {exc}") from None
+
+
+def _read_toml(filename: str, owner: str, data_dir: str | pathlib.Path | None) -> dict[str, Any]:
+    """Parse one data file (cached while its modification time is unchanged)."""
+    path = _data_dir(data_dir) / filename
+    try:
+        mtime = path.stat().st_mtime_ns
+    except FileNotFoundError:
+        raise ParameterError(owner, filename, str(path), "data file not found") from None
+    return _parse_toml(path, mtime, owner)
+
+
+# ---------------------------------------------------------------------------- block sets
+def params_class(block: str) -> type[BlockParams]:
+    """The :class:`BlockParams` subclass of ``block`` (``gyrostab.<block>.BLOCK.params``).
+
+    Raises
+    ------
+    ParameterError
+        If ``block`` is not one of :data:`BLOCK_NAMES` or its module is not available.
+    """
+    if block not in BLOCK_NAMES:
+        raise ParameterError(
+            "parameters", "block", block, f"unknown block; expected one of {', '.join(BLOCK_NAMES)}"
+        )
+    module_name = f"gyrostab.{block}"
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name == module_name:
+            raise ParameterError(
+                block, "block", block, f"module {module_name} is not available"
+            ) from None
+        raise
+    try:
+        return module.BLOCK.params
+    except AttributeError:
+        raise ParameterError(
+            block, "BLOCK", module_name, "module defines no BLOCK descriptor with .params"
+        ) from None
+
+
+def _block_table(block: str, data_dir: str | pathlib.Path | None) -> dict[str, Any]:
+    if block not in BLOCK_NAMES:
+        raise ParameterError(
+            "parameters", "block", block, f"unknown block; expected one of {', '.join(BLOCK_NAMES)}"
+        )
+    table = _read_toml(f"{block}.toml", block, data_dir)
+    for name, entry in table.items():
+        if not isinstance(entry, dict):
+            raise ParameterError(
+                block, name, entry, f"top-level entries of {block}.toml must be [set] tables"
+            )
+    return table
+
+
+def _ordered(names: list[str]) -> tuple[str, ...]:
+    return tuple(["default"] + [n for n in names if n != "default"]) if "default" in names else (
+        tuple(names)
+    )
+
+
+def available_sets(block: str, *, data_dir: str | pathlib.Path | None = None) -> tuple[str, ...]:
+    """Names of the parameter sets of ``block``, ``"default"`` first."""
+    return _ordered(list(_block_table(block, data_dir)))
+
+
+def set_description(
+    block: str, set_name: str = "default", *, data_dir: str | pathlib.Path | None = None
+) -> str:
+    """The ``description`` string of one set (``""`` if it has none)."""
+    table = _block_table(block, data_dir)
+    if set_name not in table:
+        raise _unknown_set(block, set_name, table)
+    return str(table[set_name].get("description", ""))
+
+
+def _unknown_set(block: str, set_name: object, table: Mapping[str, Any]) -> ParameterError:
+    return ParameterError(
+        block, "set", set_name,
+        f"unknown parameter set; available: {', '.join(_ordered(list(table)))}",
+    )
+
+
+def _resolve_set(
+    block: str, table: Mapping[str, Any], set_name: str, chain: tuple[str, ...] = ()
+) -> dict[str, Any]:
+    """Merge a set with its ``base`` chain (the derived set's keys win)."""
+    if not isinstance(set_name, str) or set_name not in table:
+        if chain:
+            raise ParameterError(
+                block, "base", set_name,
+                f"set {chain[-1]!r} names an unknown base; available: "
+                f"{', '.join(_ordered(list(table)))}",
+            )
+        raise _unknown_set(block, set_name, table)
+    if set_name in chain:
+        raise ParameterError(
+            block, "base", set_name, "circular base chain " + " -> ".join((*chain, set_name))
+        )
+    entry = table[set_name]
+    values: dict[str, Any] = {}
+    if "base" in entry:
+        values = _resolve_set(block, table, entry["base"], (*chain, set_name))
+    values.update({k: v for k, v in entry.items() if k not in _SET_META_KEYS})
+    return values
+
+
+def _derive_values(
+    block: str, set_name: str, values: dict[str, Any], data_dir: str | pathlib.Path | None
+) -> dict[str, Any]:
+    """Replace ``{derive = "function"}`` values by ``gyrostab.<block>.function(rig())``."""
+    out = dict(values)
+    for key, value in values.items():
+        if not isinstance(value, dict):
+            continue
+        if set(value) != {"derive"} or not isinstance(value["derive"], str):
+            raise ParameterError(
+                block, key, value,
+                f"a table value must be {{ derive = \"<function>\" }} (set {set_name!r})",
+            )
+        module = importlib.import_module(f"gyrostab.{block}")
+        function_name = value["derive"]
+        if function_name not in getattr(module, "__all__", ()):
+            raise ParameterError(
+                block, key, value,
+                f"gyrostab.{block} has no public function {function_name!r} (set {set_name!r})",
+            )
+        out[key] = float(getattr(module, function_name)(rig(data_dir=data_dir)))
+    return out
+
+
+def load(
+    block: str, set_name: str = "default", *, data_dir: str | pathlib.Path | None = None
+) -> BlockParams:
+    """Build one named parameter set of one block.
+
+    Parameters
+    ----------
+    block : str
+        One of :data:`BLOCK_NAMES`.
+    set_name : str
+        A set of ``data/<block>.toml`` (see :func:`available_sets`).
+    data_dir : path, optional
+        Alternative data directory (tests); default the packaged ``gyrostab/data``.
+
+    Returns
+    -------
+    BlockParams
+        The validated record, e.g. :class:`gyrostab.ship.ShipParams`.
+
+    Raises
+    ------
+    ParameterError
+        Unknown block or set, unknown or missing parameter, invalid value, malformed TOML
+        (naming the file), or a missing block module.
+    """
+    cls = params_class(block)
+    table = _block_table(block, data_dir)
+    values = _resolve_set(block, table, set_name)
+    values = _derive_values(block, set_name, values, data_dir)
+    try:
+        return cls.from_dict(values)
+    except ParameterError as exc:
+        raise ParameterError(
+            exc.block, exc.name, exc.value, f"{exc.reason} (set {set_name!r} of {block}.toml)"
+        ) from None
+    except TypeError as exc:  # a record whose constructor rejects the mapping
+        raise ParameterError(
+            block, "set", set_name, f"cannot build {cls.__name__}: {exc}"
+        ) from None
+
+
+# ---------------------------------------------------------------------------- rig geometry
+@dataclasses.dataclass(frozen=True)
+class RigGeometry:
+    """Design data of the test rig (thesis Tables 3.1 and 3.2), SI units.
+
+    Bodies: 1 = ship, 2 = enclosure (gimbal), 3 = flywheel. ``Jk[i][j]`` is the inertia tensor
+    of body k in its own frame [kg·m²]; for the flywheel, axis 3 is the spin axis
+    (J3₃₃ = 0.01834 kg·m², the spin inertia). Lengths are in metres (the thesis gives mm).
+
+    Attributes
+    ----------
+    m1, m2, m3 : float
+        Masses [kg].
+    J1, J2, J3 : tuple of tuple of float
+        3×3 inertia tensors [kg·m²].
+    g11, r11, r12, g23, g21, r21, r23, g33 : float
+        Centre-of-gravity (g) and joint (r) offsets of Table 3.2 [m].
+    """
+
+    m1: float
+    m2: float
+    m3: float
+    J1: tuple[tuple[float, float, float], ...]
+    J2: tuple[tuple[float, float, float], ...]
+    J3: tuple[tuple[float, float, float], ...]
+    g11: float
+    r11: float
+    r12: float
+    g23: float
+    g21: float
+    r21: float
+    r23: float
+    g33: float
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> RigGeometry:
+        """Validate and build from the ``rig.toml`` mapping.
+
+        Raises
+        ------
+        ParameterError
+            (block ``"rig"``) for unknown/missing keys, non-positive masses, non-finite or
+            negative lengths, or an inertia tensor that is not a symmetric 3×3 matrix with a
+            positive diagonal.
+        """
+        names = [f.name for f in dataclasses.fields(cls)]
+        for key in values:
+            if key not in names:
+                raise ParameterError("rig", key, values[key], "unknown parameter")
+        for name in names:
+            if name not in values:
+                raise ParameterError("rig", name, None, "missing parameter")
+        clean: dict[str, Any] = {}
+        for name in names:
+            value = values[name]
+            if name.startswith("J"):
+                clean[name] = cls._tensor(name, value)
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError("rig", name, value, "must be a real number")
+            value = float(value)
+            if not math.isfinite(value):
+                raise ParameterError("rig", name, value, "must be finite")
+            if name.startswith("m") and not value > 0:
+                raise ParameterError("rig", name, value, "must be > 0")
+            if not name.startswith("m") and value < 0:
+                raise ParameterError("rig", name, value, "must be >= 0")
+            clean[name] = value
+        return cls(**clean)
+
+    @staticmethod
+    def _tensor(name: str, value: Any) -> tuple[tuple[float, float, float], ...]:
+        ok = (
+            isinstance(value, list)
+            and len(value) == 3
+            and all(isinstance(row, list) and len(row) == 3 for row in value)
+            and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                for row in value for v in row
+            )
+        )
+        if not ok:
+            raise ParameterError("rig", name, value, "must be a 3x3 array of finite numbers")
+        rows = tuple(tuple(float(v) for v in row) for row in value)
+        for i in range(3):
+            if not rows[i][i] > 0:
+                raise ParameterError("rig", name, value, "diagonal entries must be > 0")
+            for j in range(3):
+                if rows[i][j] != rows[j][i]:
+                    raise ParameterError("rig", name, value, "must be symmetric")
+        return rows  # type: ignore[return-value]
+
+
+def rig(*, data_dir: str | pathlib.Path | None = None) -> RigGeometry:
+    """The rig's design data from ``rig.toml`` (thesis Tables 3.1 / 3.2)."""
+    return RigGeometry.from_dict(_read_toml("rig.toml", "rig", data_dir))
+
+
+# ---------------------------------------------------------------------------- system
+def _split_key(key: str) -> tuple[str, str]:
+    """``"ship.inertia"`` or ``"ship__inertia"`` -> ``("ship", "inertia")``."""
+    if "." in key:
+        block, _, name = key.partition(".")
+    elif "__" in key:
+        block, _, name = key.partition("__")
+    else:
+        raise ParameterError(
+            "parameters", key, None, "override keys must be 'block.name' (or block__name)"
+        )
+    if block not in BLOCK_NAMES:
+        raise ParameterError(
+            "parameters", key, None, f"unknown block {block!r}; expected one of "
+            f"{', '.join(BLOCK_NAMES)}"
+        )
+    return block, name
+
+
+@dataclasses.dataclass(frozen=True)
+class SystemParams:
+    """The parameter records of all six blocks (one simulation's complete parameterisation).
+
+    Attributes
+    ----------
+    wave, ship, gyro, motor, sensor, controller : BlockParams
+        Validated records of the respective blocks.
+    """
+
+    wave: BlockParams
+    ship: BlockParams
+    gyro: BlockParams
+    motor: BlockParams
+    sensor: BlockParams
+    controller: BlockParams
+
+    def block(self, name: str) -> BlockParams:
+        """The record of block ``name``."""
+        if name not in BLOCK_NAMES:
+            raise ParameterError(
+                "parameters", "block", name, f"unknown block; expected one of "
+                f"{', '.join(BLOCK_NAMES)}"
+            )
+        return getattr(self, name)
+
+    def items(self) -> Iterator[tuple[str, BlockParams]]:
+        """``(block name, record)`` pairs in :data:`BLOCK_NAMES` order."""
+        for name in BLOCK_NAMES:
+            yield name, getattr(self, name)
+
+    def replace(self, block: str | None = None, /, **changes: Any) -> SystemParams:
+        """Return a copy with some parameters changed.
+
+        ``replace("controller", mode="off")`` changes fields of one block;
+        ``replace(ship=other_ship_params)`` swaps whole records.
+        """
+        if block is not None:
+            new = self.block(block).replace(**changes)
+            return dataclasses.replace(self, **{block: new})
+        for name, value in changes.items():
+            if name not in BLOCK_NAMES:
+                raise ParameterError(
+                    "parameters", name, value, f"unknown block; expected one of "
+                    f"{', '.join(BLOCK_NAMES)}"
+                )
+            if not isinstance(value, BlockParams) or value.block != name:
+                raise ParameterError(
+                    "parameters", name, value, f"must be a {name} parameter record"
+                )
+        return dataclasses.replace(self, **changes)
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> SystemParams:
+        """Apply ``{"block.name": value}`` overrides (all validated together per block)."""
+        grouped: dict[str, dict[str, Any]] = {}
+        for key, value in overrides.items():
+            block, name = _split_key(key)
+            grouped.setdefault(block, {})[name] = value
+        result = self
+        for block, changes in grouped.items():
+            result = result.replace(block, **changes)
+        return result
+
+    def to_dict(self) -> dict[str, Any]:
+        """Flat ``{"block.name": value}`` of every parameter (SSP / FMU start values)."""
+        out: dict[str, Any] = {}
+        for name, record in self.items():
+            for key, value in record.to_dict().items():
+                out[f"{name}.{key}"] = value
+        return out
+
+
+# ---------------------------------------------------------------------------- scenarios
+@dataclasses.dataclass(frozen=True, eq=False)
+class Scenario:
+    """One test case of the thesis (or a derived one).
+
+    Attributes
+    ----------
+    name : str
+        Scenario name (also the SSP parameter-set name).
+    description : str
+        One paragraph: what is simulated and where the thesis reports it.
+    params : SystemParams
+        All six blocks' parameters.
+    stop_time : float
+        End of the simulation [s].
+    window : tuple of float
+        ``(t0, t1)`` operation window for RMS/MAX statistics [s] (thesis Tables 6.2-6.6).
+    thesis : dict
+        The thesis's own figures for this case (degrees for angles; power areas
+        dimensionless as printed), e.g. ``roll_rms_deg``, ``precession_max_deg``,
+        ``exp_roll_rms_deg`` (experimental column), ``power_area``, ``power_area_undamped``.
+    thesis_source : str
+        Where in the thesis the figures come from.
+    step_size : float
+        Suggested communication step [s].
+    sets : dict
+        The set name used for each block.
+    overrides : dict
+        ``{"block.name": value}`` applied on top of the sets.
+    """
+
+    name: str
+    description: str
+    params: SystemParams
+    stop_time: float
+    window: tuple[float, float]
+    thesis: dict[str, float]
+    thesis_source: str = ""
+    step_size: float = 1e-3
+    sets: dict[str, str] = dataclasses.field(default_factory=dict)
+    overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+def _scenario_table(data_dir: str | pathlib.Path | None) -> dict[str, Any]:
+    table = _read_toml("scenarios.toml", "scenario", data_dir)
+    for name, entry in table.items():
+        if not isinstance(entry, dict):
+            raise ParameterError("scenario", name, entry, "entries must be [scenario] tables")
+    return table
+
+
+def scenario_names(*, data_dir: str | pathlib.Path | None = None) -> tuple[str, ...]:
+    """All scenario names, ``"default"`` first."""
+    return _ordered(list(_scenario_table(data_dir)))
+
+
+def _resolve_scenario(
+    table: Mapping[str, Any], name: str, chain: tuple[str, ...] = ()
+) -> dict[str, Any]:
+    if not isinstance(name, str) or name not in table:
+        what = "base" if chain else "scenario"
+        raise ParameterError(
+            "scenario", what, name, f"unknown scenario; available: "
+            f"{', '.join(_ordered(list(table)))}"
+        )
+    if name in chain:
+        raise ParameterError(
+            "scenario", "base", name, "circular base chain " + " -> ".join((*chain, name))
+        )
+    entry = table[name]
+    for key in entry:
+        if key not in _SCENARIO_KEYS:
+            raise ParameterError(
+                "scenario", f"{name}.{key}", entry[key],
+                f"unknown scenario key; expected one of {', '.join(sorted(_SCENARIO_KEYS))}",
+            )
+    merged: dict[str, Any] = {"sets": {}, "overrides": {}}
+    if "base" in entry:
+        merged = _resolve_scenario(table, entry["base"], (*chain, name))
+        merged = {**merged, "sets": dict(merged["sets"]), "overrides": dict(merged["overrides"])}
+    for key, value in entry.items():
+        if key == "base":
+            continue
+        if key in ("sets", "overrides"):
+            if not isinstance(value, dict):
+                raise ParameterError("scenario", f"{name}.{key}", value, "must be a table")
+            merged[key].update(value)
+        else:  # scalars and the thesis table replace the base's wholesale
+            merged[key] = value
+    return merged
+
+
+def _real(name: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ParameterError("scenario", f"{name}.{key}", value, "must be a finite number")
+    return float(value)
+
+
+def scenario(name: str = "default", *, data_dir: str | pathlib.Path | None = None) -> Scenario:
+    """Build a scenario of ``scenarios.toml`` (see :func:`scenario_names`).
+
+    Raises
+    ------
+    ParameterError
+        Unknown scenario, base or key; a set name that a block does not have; an invalid
+        override; stop time / window out of range.
+    """
+    table = _scenario_table(data_dir)
+    spec = _resolve_scenario(table, name)
+    sets = spec["sets"]
+    for block, set_name in sets.items():
+        if block not in BLOCK_NAMES:
+            raise ParameterError(
+                "scenario", f"{name}.sets.{block}", set_name,
+                f"unknown block; expected one of {', '.join(BLOCK_NAMES)}",
+            )
+    full_sets = {block: str(sets.get(block, "default")) for block in BLOCK_NAMES}
+    records = {block: load(block, full_sets[block], data_dir=data_dir) for block in BLOCK_NAMES}
+    params = SystemParams(**records).with_overrides(spec["overrides"])
+
+    stop_time = _real(name, "stop_time", spec.get("stop_time", 180.0))
+    if not stop_time > 0:
+        raise ParameterError("scenario", f"{name}.stop_time", stop_time, "must be > 0")
+    step_size = _real(name, "step_size", spec.get("step_size", 1e-3))
+    if not 0 < step_size <= stop_time:
+        raise ParameterError(
+            "scenario", f"{name}.step_size", step_size, "must be in (0, stop_time]"
+        )
+    window_raw = spec.get("window", [0.0, stop_time])
+    if not isinstance(window_raw, list) or len(window_raw) != 2:
+        raise ParameterError("scenario", f"{name}.window", window_raw, "must be [t0, t1]")
+    t0, t1 = (_real(name, "window", v) for v in window_raw)
+    if not 0 <= t0 < t1 <= stop_time:
+        raise ParameterError(
+            "scenario", f"{name}.window", window_raw, "must satisfy 0 <= t0 < t1 <= stop_time"
+        )
+    thesis_raw = spec.get("thesis", {})
+    if not isinstance(thesis_raw, dict):
+        raise ParameterError("scenario", f"{name}.thesis", thesis_raw, "must be a table")
+    thesis = {str(k): _real(name, f"thesis.{k}", v) for k, v in thesis_raw.items()}
+    return Scenario(
+        name=name,
+        description=str(spec.get("description", "")),
+        params=params,
+        stop_time=stop_time,
+        window=(t0, t1),
+        thesis=thesis,
+        thesis_source=str(spec.get("thesis_source", "")),
+        step_size=step_size,
+        sets=full_sets,
+        overrides=dict(spec["overrides"]),
+    )
+
+
+def system(
+    scenario_name: str = "default",
+    *,
+    data_dir: str | pathlib.Path | None = None,
+    **overrides: Any,
+) -> SystemParams:
+    """Parameters of a scenario with optional overrides.
+
+    ``system("lqr_2000", controller__mode="off")`` or
+    ``system("default", **{"ship.model": "rig"})``.
+    """
+    return scenario(scenario_name, data_dir=data_dir).params.with_overrides(overrides)
