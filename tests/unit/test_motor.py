@@ -1,0 +1,181 @@
+"""Unit tests of the precession motor block (RE 30 + GP 32 C + ESCON speed PI)."""
+
+from __future__ import annotations
+
+import math
+
+import control
+import numpy as np
+import pytest
+
+from gyrostab import motor
+from gyrostab.errors import InputError, ParameterError
+from gyrostab.integrate import rk4_step
+from gyrostab.motor import MotorParams
+
+H = 1e-3  # communication step of the thesis runs [s]
+
+
+def thesis_motor() -> MotorParams:
+    """Table 4.1 values, PI tuned to 13 ms (fallback if the data files are missing)."""
+    p = MotorParams(
+        model="dc", resistance=0.196, inductance=3.44e-5, rotor_inertia=33.9e-7,
+        gearbox_inertia=0.7e-7, back_emf_constant=0.0135, torque_constant=0.0103,
+        viscous_friction=0.0, gear_ratio=159.0, gear_efficiency=0.6,
+        enclosure_inertia=0.05093 + 0.01177, speed_kp=0.0, speed_ki=0.0, voltage_limit=24.0,
+        current_limit=5.0, time_constant=0.013 / 1.005, dc_gain=1.0 / 1.005,
+        initial_precession=0.0, max_substep=5e-5,
+    )
+    kp, ki = motor.speed_pi_gains(p, 0.013)
+    return p.replace(speed_kp=kp, speed_ki=ki)
+
+
+@pytest.fixture
+def params() -> MotorParams:
+    try:
+        from gyrostab import parameters
+
+        return parameters.load("motor")
+    except (ImportError, ParameterError):
+        return thesis_motor()
+
+
+def run(p: MotorParams, x: np.ndarray, u: np.ndarray, n: int, h: float = H) -> np.ndarray:
+    """Outputs after each of n steps with constant inputs."""
+    out = []
+    for k in range(n):
+        x = motor.step(k * h, x, u, p, h)
+        out.append(motor.outputs((k + 1) * h, x, u, p))
+    return np.array(out)
+
+
+def test_default_set_has_table_4_1_values(params):
+    assert params.resistance == 0.196
+    assert params.inductance == 3.44e-5
+    assert params.rotor_inertia + params.gearbox_inertia == pytest.approx(34.6e-7, rel=1e-12)
+    assert params.gear_ratio == 159.0
+
+
+def test_transfer_function_coefficients_match_table_4_1_corrected(params):
+    num, den = control.tfdata(motor.transfer_function(params))
+    num = np.ravel(num[0][0])
+    den = np.ravel(den[0][0])
+    # eq 4.8 prints 4 significant digits (1.19, 6.782, 0.000139): compare at 1e-3
+    assert num[-1] == pytest.approx(0.0103, rel=1e-3)
+    # s^2: J L = 34.6e-7 * 3.44e-5 = 1.190e-10 (the thesis prints 1.19e-9, a typo)
+    assert den[0] == pytest.approx(1.19e-10, rel=1e-3)
+    assert den[1] == pytest.approx(6.782e-7, rel=1e-3)
+    assert den[2] == pytest.approx(1.39e-4, rel=1e-3)
+
+
+def test_transfer_function_poles_dc_gain_and_corner(params):
+    g = motor.transfer_function(params)
+    poles = np.sort(control.poles(g).real)
+    # physics.md section 7: -5485 and -212.9 rad/s (4 digits) -> 0.1 %
+    assert poles[0] == pytest.approx(-5485.0, rel=1e-3)
+    assert poles[1] == pytest.approx(-212.9, rel=1e-3)
+    assert np.all(np.abs(control.poles(g).imag) < 1e-9)  # real poles
+    assert float(control.dcgain(g)) == pytest.approx(74.1, rel=1e-3)
+    w = np.logspace(1, 4, 4001)
+    mag = np.abs(g(1j * w))
+    corner = w[np.argmax(mag < mag[0] / math.sqrt(2))]
+    # thesis: "approximately 200 rad/s" (Fig 4.4, read from a plot): 10 %
+    assert corner == pytest.approx(200.0, rel=0.1)
+
+
+def test_speed_loop_step_response_time_constant_is_13_ms(params):
+    p = params.replace(model="dc")
+    cmd = 0.05  # rad/s: small enough that no limit is reached
+    y = run(p, motor.initial_state(p), np.array([cmd, 0.0]), 150)
+    t = np.arange(1, 151) * H
+    response = y[:, 1] / cmd
+    t63 = np.interp(1.0 - math.exp(-1.0), response, t)
+    # PI cancels the mechanical pole -> first order at 13 ms; the electrical pole (0.18 ms)
+    # and the 1 ms sampling of this check leave about 1 %: 3 % tolerance
+    assert t63 == pytest.approx(0.013, rel=0.03)
+    assert response[-1] == pytest.approx(1.0, abs=2e-4)  # integral action: no offset
+
+
+def test_exact_step_agrees_with_fine_rk4(params):
+    p = params.replace(model="dc")
+    x_exact = np.array([0.01, 5.0, 0.3, 0.02])
+    x_rk4 = x_exact.copy()
+    u = np.array([0.05, 0.2])
+    for k in range(20):
+        assert motor._unsaturated(x_exact, u[0], p)  # the exact branch is the one tested
+        x_exact = motor.step(k * H, x_exact, u, p, H)
+        x_rk4 = rk4_step(motor.derivatives, k * H, x_rk4, u, p, H, n=1000)
+    # RK4 at dt = 1 us has lambda*dt = 5.5e-3 on the fastest pole: local error
+    # ~ (lambda dt)^5 / 120 per step, ~1e-13 relative after 20 000 sub-steps; the exact
+    # discretisation is exact up to the expm rounding (~1e-15). Agreement to 1e-9 (absolute,
+    # states of order 1-10) therefore checks the algebra, with margin for rounding growth.
+    np.testing.assert_allclose(x_exact, x_rk4, rtol=0.0, atol=1e-9)
+
+
+def test_saturated_step_uses_rk4_and_respects_limits(params):
+    p = params.replace(model="dc")
+    y = run(p, motor.initial_state(p), np.array([5.0, 0.0]), 400)
+    # the voltage window keeps v within the supply and the current near I_max
+    assert np.all(np.abs(y[:, 3]) <= p.voltage_limit + 1e-12)
+    # steady current limit; transient overshoot ~ L di/dt, limited by tau_e = 0.18 ms: 2 %
+    assert np.max(np.abs(y[:, 2])) <= p.current_limit * 1.02
+    # no windup: the final speed settles at the command (5 rad/s -> 795 rad/s motor speed,
+    # below the 24 V no-load limit of 1778 rad/s)
+    assert y[-1, 1] == pytest.approx(5.0, rel=1e-3)
+
+
+def test_rk4_fallback_converges(params):
+    p = params.replace(model="dc")
+    x0 = motor.initial_state(p)
+    u = np.array([5.0, 0.0])  # current limited from the first step
+    coarse = motor.step(0.0, x0, u, p.replace(max_substep=5e-5), H)
+    fine = motor.step(0.0, x0, u, p.replace(max_substep=5e-6), H)
+    # fourth order: 10x finer sub-steps -> the coarse error is ~1e4 times the fine one;
+    # at 5e-5 s (0.27 tau_e) the angle/speed/current agree to ~1e-6 relative
+    np.testing.assert_allclose(coarse, fine, rtol=1e-5, atol=1e-9)
+
+
+def test_constant_load_torque_is_rejected_by_the_integral(params):
+    p = params.replace(model="dc")
+    y = run(p, motor.initial_state(p), np.array([0.2, 1.0]), 600)
+    assert y[-1, 1] == pytest.approx(0.2, rel=1e-4)  # integral action removes the offset
+    # the drive balances the 1 N.m load: N eta K_t i = -1 (steady state)
+    torque = p.gear_ratio * p.gear_efficiency * p.torque_constant * y[-1, 2]
+    assert torque == pytest.approx(-1.0, rel=1e-3)
+
+
+def test_first_order_model_matches_table_5_2(params):
+    p = params.replace(model="first_order", time_constant=0.013 / 1.005, dc_gain=1 / 1.005)
+    cmd = 1.0
+    n = 13
+    y = run(p, motor.initial_state(p), np.array([cmd, 0.5]), n)
+    tau = 0.013 / 1.005
+    t = n * H
+    # exact exponential solution: agreement to rounding
+    expected_rate = cmd / 1.005 * (1.0 - math.exp(-t / tau))
+    expected_angle = cmd / 1.005 * (t - tau * (1.0 - math.exp(-t / tau)))
+    assert y[-1, 1] == pytest.approx(expected_rate, rel=1e-12)
+    assert y[-1, 0] == pytest.approx(expected_angle, rel=1e-12)
+
+
+def test_effective_inertia_and_max_torque(params):
+    p = params
+    j_eff = 34.6e-7 + p.enclosure_inertia / (159.0**2 * p.gear_efficiency)
+    assert motor.effective_inertia(p) == pytest.approx(j_eff, rel=1e-12)
+    assert motor.max_output_torque(p) == pytest.approx(
+        159.0 * p.gear_efficiency * 0.0103 * p.current_limit, rel=1e-12)
+
+
+def test_nan_input_raises_input_error(params):
+    with pytest.raises(InputError, match=r"motor\.load_torque"):
+        motor.step(2.0, motor.initial_state(params), np.array([0.0, math.inf]), params, H)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("model", "ac"), ("resistance", -0.196), ("rotor_inertia", 0.0),
+     ("gear_efficiency", 1.5), ("current_limit", 0.0), ("max_substep", 0.0)],
+)
+def test_bad_parameters_raise_parameter_error_naming_the_field(params, field, value):
+    with pytest.raises(ParameterError, match=rf"motor\.{field}"):
+        params.replace(**{field: value})
