@@ -101,8 +101,13 @@ def python_runtime() -> PythonRuntime:
 
 
 def find_compiler(cc: str | None = None) -> str | None:
-    """Return the C compiler to use: ``cc``, else ``$CC``, else ``cc``/``gcc``/``clang`` on PATH."""
-    for candidate in (cc, os.environ.get("CC"), "cc", "gcc", "clang"):
+    """Return the C compiler's path, or None.
+
+    An explicit ``cc`` (name or path) is used or nothing is: it is never silently replaced.
+    Without it: ``$CC``, then ``cc``, ``gcc``, ``clang`` on PATH.
+    """
+    candidates = (cc,) if cc else (os.environ.get("CC"), "cc", "gcc", "clang")
+    for candidate in candidates:
         if candidate:
             found = shutil.which(candidate)
             if found:
@@ -243,11 +248,3 @@ def shim_fmu_archive(fmu_path: Path, *, cc: str | None = None) -> bool:
         shutil.move(rebuilt, fmu_path)
     return True
 
-
-if __name__ == "__main__":  # pragma: no cover - small CLI: python -m fmus.shim.build X.fmu ...
-    status = 0
-    for argument in sys.argv[1:]:
-        done = shim_fmu_archive(Path(argument))
-        print(f"{argument}: {'shim installed' if done else 'NOT shimmed'}")
-        status |= not done
-    sys.exit(status)

@@ -47,7 +47,6 @@ static double y[256];
 static size_t n_vr;
 static long n_steps;
 static double h, t_step_s, t_get_s;
-static int rc;
 
 static void logger(void* env, const char* name, int status, const char* cat, const char* fmt, ...) {
     (void)env;
@@ -91,9 +90,34 @@ static void run(long k0, long k1) {
     }
 }
 
-static void* run_all(void* unused) {
+static int with_state;
+static const char* state_result = "skipped";
+static size_t state_bytes;
+
+/* The stepping phase; with --state: checkpoint at N/2, finish, restore, redo the second half. */
+static void* simulate(void* unused) {
     (void)unused;
-    run(0, n_steps);
+    if (!with_state) {
+        run(0, n_steps);
+        return NULL;
+    }
+    void* state = NULL;
+    long half = n_steps / 2;
+    run(0, half);
+    CHECK(GetState(comp, &state));
+    CHECK(StateSize(comp, state, &state_bytes));
+    char* bytes = malloc(state_bytes ? state_bytes : 1);
+    CHECK(Serialize(comp, state, bytes, state_bytes));
+    CHECK(FreeState(comp, &state));
+    run(half, n_steps);
+    double first[256];
+    memcpy(first, y, sizeof y);
+    CHECK(Deserialize(comp, bytes, state_bytes, &state));
+    CHECK(SetState(comp, state));
+    CHECK(FreeState(comp, &state));
+    free(bytes);
+    run(half, n_steps);
+    state_result = memcmp(first, y, n_vr * sizeof(double)) == 0 ? "exact" : "DIFFERENT";
     return NULL;
 }
 
@@ -108,7 +132,7 @@ int main(int argc, char** argv) {
     const char *dir = argv[1], *id = argv[2], *guid = argv[3];
     n_steps = atol(argv[4]);
     h = atof(argv[5]);
-    int with_state = 0, with_thread = 0;
+    int with_thread = 0;
     for (int i = 6; i < argc && n_vr < 256; ++i) {
         if (strcmp(argv[i], "--state") == 0) with_state = 1;
         else if (strcmp(argv[i], "--thread") == 0) with_thread = 1;
@@ -141,32 +165,12 @@ int main(int argc, char** argv) {
     CHECK(EnterInit(comp));
     CHECK(ExitInit(comp));
 
-    const char* state_result = "skipped";
-    size_t state_bytes = 0;
     if (with_thread) {
         pthread_t worker;
-        if (pthread_create(&worker, NULL, run_all, NULL) != 0) return 1;
+        if (pthread_create(&worker, NULL, simulate, NULL) != 0) return 1;
         pthread_join(worker, NULL);
-    } else if (!with_state) {
-        run(0, n_steps);
     } else {
-        void* state = NULL;
-        long half = n_steps / 2;
-        run(0, half);
-        CHECK(GetState(comp, &state));
-        CHECK(StateSize(comp, state, &state_bytes));
-        char* bytes = malloc(state_bytes ? state_bytes : 1);
-        CHECK(Serialize(comp, state, bytes, state_bytes));
-        CHECK(FreeState(comp, &state));
-        run(half, n_steps);
-        double first[256];
-        memcpy(first, y, sizeof y);
-        CHECK(Deserialize(comp, bytes, state_bytes, &state));
-        CHECK(SetState(comp, state));
-        CHECK(FreeState(comp, &state));
-        free(bytes);
-        run(half, n_steps);
-        state_result = memcmp(first, y, n_vr * sizeof(double)) == 0 ? "exact" : "DIFFERENT";
+        simulate(NULL);
     }
     CHECK(Terminate(comp));
     FreeInstance(comp);
@@ -176,6 +180,5 @@ int main(int argc, char** argv) {
            state_bytes, 1e6 * t_step_s / calls, 1e6 * t_get_s / calls);
     for (size_t i = 0; i < n_vr; ++i) printf("%s%.17g", i ? "," : "", y[i]);
     printf("\n");
-    rc = strcmp(state_result, "DIFFERENT") == 0 ? 4 : 0;
-    return rc;
+    return strcmp(state_result, "DIFFERENT") == 0 ? 4 : 0;
 }
