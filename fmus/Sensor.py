@@ -7,7 +7,9 @@ All variables, semantics and error handling come from :class:`gyrostab_slave.Gyr
 the equations live in :mod:`gyrostab.sensor`.
 """
 
-from gyrostab_slave import GyrostabSlave
+from gyrostab_slave import fresh_base
+
+GyrostabSlave = fresh_base()
 
 
 class Sensor(GyrostabSlave):

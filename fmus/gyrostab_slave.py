@@ -9,8 +9,10 @@ descriptor (``gyrostab.<block>.BLOCK``) and its parameter dataclass, so this mod
 
 FMI variables (value references in this order)
 ----------------------------------------------
-* every field of the Params dataclass: causality ``parameter``; Real fields are ``tunable``
-  (a change between steps is validated and takes effect at the next ``do_step``), except
+* every field of the Params dataclass, under its own name (``<name>_param`` if that name is
+  also an input/output name, as gyro's ``spin_speed``): causality ``parameter``; Real fields
+  are ``tunable`` (a change between steps is validated and takes effect at the next
+  ``do_step``), except
   initial conditions (``initial_*``) and ``sample_period``, which are ``fixed`` like every
   Integer / Boolean / String field; start = the block's ``default`` set from
   :func:`gyrostab.parameters.load`;
@@ -71,7 +73,7 @@ from gyrostab.block import ContinuousBlock, DiscreteBlock, SourceBlock
 from gyrostab.errors import GyrostabError, InputError, ParameterError
 from gyrostab.params import BlockParams, ParamInfo
 
-__all__ = ["GyrostabSlave", "VariableInfo", "is_tunable"]
+__all__ = ["GyrostabSlave", "VariableInfo", "feedthrough_matrix", "fresh_base", "is_tunable"]
 
 #: Relative tolerance (in units of the sample period) when deciding whether a sample instant
 #: k*T lies before t + h. Communication points come from float products / sums, whose
@@ -80,6 +82,36 @@ _SAMPLE_TOLERANCE = 1e-6
 
 #: Relative size of the input perturbation used to detect direct feedthrough.
 _PROBE_SIZE = 1e-3
+
+
+def fresh_base() -> type[GyrostabSlave]:
+    """This module's :class:`GyrostabSlave`, re-imported if its cached copy went stale.
+
+    An FMU imports ``gyrostab`` and this module from its own ``resources/`` folder. A Python
+    host that unzips each FMU to a temporary folder and deletes it after use (``fmpy``'s
+    ``simulate_fmu``) leaves those modules in ``sys.modules`` with their files gone: the
+    next FMU would then reuse them and fail on the first lazy import or data-file read. The
+    FMU scripts call this before subclassing: when any cached ``gyrostab`` module (or this
+    one) points at a deleted file, all of them are dropped and re-imported from the current
+    FMU's ``resources/`` (first on ``sys.path``). Modules loaded from an existing location
+    (an installed ``gyrostab``) are kept as they are.
+    """
+    import os
+    import sys
+
+    def ours(name: str) -> bool:
+        return name in ("gyrostab", "gyrostab_slave") or name.startswith("gyrostab.")
+
+    stale = False
+    for name, module in list(sys.modules.items()):
+        path = getattr(module, "__file__", None)
+        if ours(name) and path and not os.path.exists(path):
+            stale = True
+    if not stale:
+        return GyrostabSlave
+    for name in [n for n in sys.modules if ours(n)]:
+        del sys.modules[name]
+    return importlib.import_module("gyrostab_slave").GyrostabSlave
 
 
 def is_tunable(info: ParamInfo) -> bool:
@@ -92,6 +124,58 @@ def is_tunable(info: ParamInfo) -> bool:
     if info.kind != "real":
         return False
     return not (info.name.startswith("initial_") or info.name == "sample_period")
+
+
+def feedthrough_matrix(
+    block: ContinuousBlock | DiscreteBlock | SourceBlock,
+    params: BlockParams,
+    state: np.ndarray | None = None,
+    *,
+    trials: int = 4,
+    seed: int = 20240601,
+) -> np.ndarray:
+    """Which outputs depend directly on which inputs, found by probing ``outputs``.
+
+    Only a continuous block's ``outputs(t, x, u, p)`` can depend on ``u``; a discrete block's
+    output is computed from its state and a source has no inputs. A dependency can vanish at
+    special points (``-n L alpha' cos alpha`` does not change with ``alpha`` when
+    ``alpha' = 0``, nor with anything while the flywheel is at rest), so the probe uses
+    ``trials`` random states and inputs (seeded) around ``state`` and perturbs each input.
+
+    Parameters
+    ----------
+    block : ContinuousBlock, DiscreteBlock or SourceBlock
+    params : BlockParams
+        The parameter record to evaluate ``outputs`` with.
+    state : ndarray, optional
+        Centre of the random states (default ``block.initial_state(params)``).
+    trials : int
+        Number of random probe points.
+    seed : int
+        Seed of the probe points (the result is deterministic).
+
+    Returns
+    -------
+    ndarray of bool, shape (n_outputs, n_inputs)
+        ``True`` where output i changes when input j changes.
+    """
+    n_out = len(block.output_names)
+    n_in = len(getattr(block, "input_names", ()))
+    depends = np.zeros((n_out, n_in), dtype=bool)
+    if not isinstance(block, ContinuousBlock) or n_in == 0:
+        return depends
+    rng = np.random.default_rng(seed)
+    centre = np.asarray(block.initial_state(params) if state is None else state, dtype=float)
+    for _ in range(trials):
+        x = centre + rng.normal(size=centre.shape) * (np.abs(centre) + 1.0)
+        u = rng.normal(size=n_in) * 0.5
+        base = np.asarray(block.outputs(0.0, x, u, params), dtype=float)
+        for j in range(n_in):
+            probe = u.copy()
+            probe[j] += _PROBE_SIZE * max(1.0, abs(probe[j]))
+            y = np.asarray(block.outputs(0.0, x, probe, params), dtype=float)
+            depends[:, j] |= y != base
+    return depends
 
 
 class VariableInfo:
@@ -173,9 +257,6 @@ class GyrostabSlave(Fmi2Slave):
 
     #: Block name (``BLOCK.name``), also the SSP instance name.
     block_name: ClassVar[str] = ""
-    author = "gyrostab"
-    version = "0.1.0"
-    license = "MIT"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=180.0, step_size=0.001)
 
     # ------------------------------------------------------------------ construction
@@ -244,6 +325,14 @@ class GyrostabSlave(Fmi2Slave):
         self._bool_set: dict[int, Callable[[bool], None]] = {}
         self._str_get: dict[int, Callable[[], str]] = {}
         self._str_set: dict[int, Callable[[str], None]] = {}
+        signals = set(self.input_names) | set(self.output_names)
+        #: FMI name of each parameter field: the field name, or ``<name>_param`` where the
+        #: field name is also a signal name (gyro's target ``spin_speed`` vs its output
+        #: ``spin_speed``); FMI variable names must be unique.
+        self.parameter_fmi_names: dict[str, str] = {
+            info.name: f"{info.name}_param" if info.name in signals else info.name
+            for info in self.params_class.info()
+        }
         for info in self.params_class.info():
             self._register_parameter(info, defaults)
         for index, name in enumerate(self.input_names):
@@ -320,7 +409,7 @@ class GyrostabSlave(Fmi2Slave):
             info.kind,
             getter,
             setter,
-            name=name,
+            name=self.parameter_fmi_names[name],
             causality="parameter",
             variability="tunable" if is_tunable(info) else "fixed",
             unit=info.unit if info.kind == "real" else "",
@@ -447,19 +536,10 @@ class GyrostabSlave(Fmi2Slave):
         self._outputs_stale = False
 
     def _probe_feedthrough(self) -> bool:
-        """Whether any output of a continuous block depends directly on its inputs."""
+        """Whether any output of this continuous block depends directly on its inputs."""
         if self._kind != "continuous" or not self.input_names:
             return False
-        base = np.asarray(
-            self.block.outputs(self._time, self._state, self._inputs, self._params), dtype=float
-        )
-        for i in range(len(self.input_names)):
-            u = self._inputs.copy()
-            u[i] += _PROBE_SIZE * max(1.0, abs(u[i]))
-            y = np.asarray(self.block.outputs(self._time, self._state, u, self._params))
-            if not np.array_equal(y, base):
-                return True
-        return False
+        return bool(feedthrough_matrix(self.block, self._params, self._state).any())
 
     # ------------------------------------------------------------------ errors
     def _fail(self, message: str) -> None:
