@@ -180,12 +180,19 @@ class ControllerParams(BlockParams):
     def _check(self) -> None:
         if self.mode == "lqr" and self.lqr_from_design:
             try:
-                lqr_design_from_params(self)
+                design = lqr_design_from_params(self)
             except Exception as exc:  # control raises several types for unsolvable AREs
                 raise ParameterError(
                     self.block, "q_roll", self.q_roll,
                     f"LQR design failed for this Q, R and design plant ({exc})",
                 ) from None
+            if not np.all(design.closed_loop_poles.real < 0.0):
+                # e.g. an undamped ship with L = 0: uncontrollable imaginary-axis poles
+                raise ParameterError(
+                    self.block, "q_roll", self.q_roll,
+                    "LQR design is not stabilising for this design plant "
+                    f"(closed-loop poles {design.closed_loop_poles})",
+                )
         if self.mode in ("precession_state", "passive"):
             damping = self.gimbal_damping + (
                 self.precession_damping_gain if self.mode == "precession_state" else 0.0
