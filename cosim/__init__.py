@@ -1,0 +1,74 @@
+"""gyrostab co-simulation master: SSP 1.0 systems of FMI 2.0 co-simulation FMUs.
+
+Public API (see :mod:`cosim.execution`)::
+
+    import cosim
+    system = cosim.load_system("build/GyroStabilizer.ssp")        # validated data objects
+    result = cosim.simulate(system, parameter_set="lqr_1500", algorithm="gauss-seidel",
+                            stop_time=60.0, record=("ship.*", "gyro.tau_roll"))
+    result.time, result["ship.roll"], result.to_csv("out.csv")
+
+    with cosim.Execution(system, step_size=1e-3) as ex:             # stepwise control
+        rec = ex.add_observer(cosim.Recorder(["*.roll*"]))
+        ex.initialize(); ex.simulate_until(10.0); ex.override("sensor.roll_meas", 0.0)
+        ex.step(1000); res = ex.result()
+
+Roles (libcosim's): :mod:`cosim.system` (loading + validation), :mod:`cosim.slave` (FMU
+instances), :mod:`cosim.algorithms` (Jacobi, Gauss-Seidel, iterative; decimation),
+:mod:`cosim.observers` (recording), :mod:`cosim.manipulators` (scenarios).
+"""
+
+from .algorithms import (
+    ALGORITHMS,
+    Algorithm,
+    ConvergenceWarning,
+    GaussSeidelAlgorithm,
+    IterativeJacobiAlgorithm,
+    JacobiAlgorithm,
+    gauss_seidel_order,
+)
+from .execution import Execution, SimulationResult, in_memory_system, simulate
+from .manipulators import Event, Manipulator, Scenario, ScenarioError, load_scenario, parse_event
+from .observers import Observer, Recorder
+from .slave import FMUError, FMUSlave, FMUTerminated, InMemorySlave, Slave
+from .system import (
+    Component,
+    Connection,
+    System,
+    SystemValidationError,
+    Variable,
+    load_system,
+)
+
+__all__ = [
+    "ALGORITHMS",
+    "Algorithm",
+    "Component",
+    "Connection",
+    "ConvergenceWarning",
+    "Event",
+    "Execution",
+    "FMUError",
+    "FMUSlave",
+    "FMUTerminated",
+    "GaussSeidelAlgorithm",
+    "InMemorySlave",
+    "IterativeJacobiAlgorithm",
+    "JacobiAlgorithm",
+    "Manipulator",
+    "Observer",
+    "Recorder",
+    "Scenario",
+    "ScenarioError",
+    "SimulationResult",
+    "Slave",
+    "System",
+    "SystemValidationError",
+    "Variable",
+    "gauss_seidel_order",
+    "in_memory_system",
+    "load_scenario",
+    "load_system",
+    "parse_event",
+    "simulate",
+]

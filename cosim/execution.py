@@ -1,0 +1,903 @@
+"""Execution: the public API of the co-simulation master.
+
+Two entry points:
+
+* :func:`simulate` — one call: load, set up, initialise, run to the stop time, record, return
+  a :class:`SimulationResult` (and write ``results.csv`` + ``meta.json`` to ``out_dir``).
+* :class:`Execution` — stepwise control (``setup()``, ``initialize()``, ``step(n)``,
+  ``simulate_until(t)``, get/set/override by ``"instance.variable"``, observers and
+  manipulators, ``close()``; a context manager).
+
+Time is kept as the integer base-step count ``n``; ``current_time = t0 + n·h``.
+
+Error contract: when any call fails, the execution finishes its observers, writes the results
+recorded so far (if ``out_dir`` is set), terminates and frees every FMU, and re-raises. FMU
+failures are :class:`~cosim.slave.FMUError` naming the instance, the FMI function, the time and
+the FMU's last log lines. A slave that ends the simulation itself (``fmi2Discard`` +
+``fmi2Terminated``) stops the run early without an error; ``result.meta["terminated_by"]``
+names it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import time as _time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from gyrostab.errors import ParameterError
+
+from .algorithms import (
+    Algorithm,
+    ConvergenceWarning,
+    Exchange,
+    GaussSeidelAlgorithm,
+    IterativeJacobiAlgorithm,
+    decimation_factors,
+    initialize_coupled,
+    make_algorithm,
+)
+from .manipulators import Event, Manipulator, Scenario, load_scenario, parse_event
+from .observers import Observer, Recorder, summary_stats, write_csv
+from .slave import FMUError, FMUSlave, FMUTerminated, Slave
+from .system import (
+    Component,
+    Connection,
+    DefaultExperiment,
+    System,
+    SystemValidationError,
+    load_system,
+    validate,
+)
+
+__all__ = ["Execution", "SimulationResult", "simulate", "in_memory_system"]
+
+ParamValue = float | int | str | bool
+
+
+# =========================================================================== result
+class SimulationResult:
+    """Recorded time series and run metadata.
+
+    Attributes
+    ----------
+    time : ndarray
+        Sample times [s] (exactly ``t0 + n·h`` for the recorded steps ``n``).
+    names : list of str
+        ``"instance.variable"`` of each column.
+    data : ndarray
+        Shape ``(len(time), len(names))``.
+    wall_time : float
+        Wall-clock time of the whole run (setup + initialisation + stepping) [s].
+    steps : int
+        Base steps taken.
+    init_residual : float
+        Final residual of the initialisation fixed point.
+    meta : dict
+        ``algorithm``, ``step_size``, ``start_time``, ``stop_time``, ``parameter_set``,
+        ``params``, ``decimation``, ``order``, ``init_iterations``, ``init_converged``,
+        ``iterations`` (iterative), ``run_time`` (stepping only) [s], ``terminated_by``,
+        ``error``, ``events`` applied, ...
+    logs : dict of str to list of str
+        FMU log lines per instance.
+    completed : bool
+        Whether the run reached its stop time.
+    """
+
+    def __init__(self, time: np.ndarray, names: Sequence[str], data: np.ndarray,
+                 meta: dict[str, Any], logs: Mapping[str, list[str]] | None = None) -> None:
+        self.time = np.asarray(time)
+        self.names = list(names)
+        self.data = np.asarray(data)
+        self.meta = dict(meta)
+        self.logs = dict(logs or {})
+        self._col = {n: j for j, n in enumerate(self.names)}
+
+    @property
+    def wall_time(self) -> float:  # noqa: D102
+        return float(self.meta.get("wall_time", math.nan))
+
+    @property
+    def steps(self) -> int:  # noqa: D102
+        return int(self.meta.get("steps", 0))
+
+    @property
+    def init_residual(self) -> float:  # noqa: D102
+        return float(self.meta.get("init_residual", math.nan))
+
+    @property
+    def completed(self) -> bool:  # noqa: D102
+        return bool(self.meta.get("completed", False))
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """Column ``"instance.variable"``."""
+        try:
+            return self.data[:, self._col[name]]
+        except KeyError:
+            raise KeyError(f"{name!r} was not recorded (recorded: "
+                           f"{', '.join(self.names[:8])}{'...' if len(self.names) > 8 else ''})"
+                           ) from None
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._col
+
+    def to_csv(self, path: str | pathlib.Path) -> pathlib.Path:
+        """Write fmpy's CSV layout (``time`` then ``instance.variable`` columns)."""
+        return write_csv(path, self.time, self.names, self.data)
+
+    def summary(self) -> dict[str, dict[str, float]]:
+        """Min, max, mean and RMS of every recorded variable."""
+        return summary_stats(self.names, self.data)
+
+    def write(self, out_dir: str | pathlib.Path) -> pathlib.Path:
+        """Write ``results.csv`` and ``meta.json`` (metadata + logs) into ``out_dir``."""
+        out = pathlib.Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        self.to_csv(out / "results.csv")
+        doc = {"meta": _jsonable(self.meta), "logs": self.logs}
+        (out / "meta.json").write_text(json.dumps(doc, indent=2))
+        return out
+
+    def __repr__(self) -> str:
+        return (f"SimulationResult({len(self.time)} rows x {len(self.names)} variables, "
+                f"steps={self.steps}, algorithm={self.meta.get('algorithm')!r})")
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return str(obj)
+    if isinstance(obj, (str, int, float, bool)) or obj is None:
+        return obj
+    return str(obj)
+
+
+# =========================================================================== helpers
+def in_memory_system(
+    slaves: Sequence[Slave],
+    connections: Iterable[Connection | tuple[str, str]],
+    *,
+    step_size_hints: Mapping[str, float] | None = None,
+    feedthrough: Mapping[str, Mapping[str, Sequence[str]]] | None = None,
+    name: str = "in-memory",
+    start_time: float = 0.0,
+    stop_time: float | None = None,
+    base_step_size: float | None = None,
+) -> System:
+    """Describe a system of already-built slaves (tests, Python-only blocks).
+
+    Parameters
+    ----------
+    slaves : sequence of Slave
+    connections : iterable of Connection or ``("a.y", "b.u")`` pairs
+    step_size_hints : mapping instance -> hint [s], optional
+    feedthrough : mapping instance -> {output: inputs it depends on}, optional
+        Direct feed-through per instance (unknown → every output depends on every input).
+
+    Raises
+    ------
+    SystemValidationError
+        With every problem of the connections (names, causality, types, fed twice).
+    """
+    hints = dict(step_size_hints or {})
+    ft = dict(feedthrough or {})
+    comps = {}
+    for s in slaves:
+        f = ft.get(s.name)
+        comps[s.name] = Component(
+            name=s.name, source="<in-memory>", fmu_path=None,
+            step_size_hint=hints.get(s.name), variables=dict(s.variables),
+            feedthrough=None if f is None else {k: tuple(v) for k, v in f.items()},
+            can_get_and_set_state=s.can_get_and_set_state,
+        )
+    conns = []
+    for c in connections:
+        if isinstance(c, Connection):
+            conns.append(c)
+        else:
+            a, b = c
+            ae, _, ac = a.partition(".")
+            be, _, bc = b.partition(".")
+            conns.append(Connection(ae, ac, be, bc))
+    system = System(name, None, comps, tuple(conns),
+                    DefaultExperiment(start_time, stop_time), base_step_size)
+    problems = validate(system)
+    if problems:
+        raise SystemValidationError(problems, name)
+    return system
+
+
+def _convert(inst: str, var: str, kind: str, value: Any) -> Any:
+    try:
+        if kind == "Real":
+            if isinstance(value, bool):
+                raise TypeError
+            v = float(value)
+            if not math.isfinite(v):
+                raise ParameterError(inst, var, value, "must be finite")
+            return v
+        if kind == "Integer":
+            if isinstance(value, bool) or float(value) != int(float(value)):
+                raise TypeError
+            return int(float(value))
+        if kind == "Boolean":
+            if isinstance(value, str):
+                low = value.strip().lower()
+                if low not in ("true", "false", "1", "0"):
+                    raise TypeError
+                return low in ("true", "1")
+            if value not in (0, 1, True, False):
+                raise TypeError
+            return bool(value)
+        return str(value)
+    except ParameterError:
+        raise
+    except (TypeError, ValueError):
+        raise ParameterError(inst, var, value, f"must be a {kind} value") from None
+
+
+# =========================================================================== execution
+class Execution:
+    """A co-simulation run under stepwise control.
+
+    Parameters
+    ----------
+    system : System, str or pathlib.Path
+        A loaded system or a path for :func:`cosim.load_system`.
+    parameter_set : str, optional
+        Named SSP parameter set (``None``/``""`` = the first set of each component).
+    params : mapping ``"instance.variable"`` -> value, optional
+        Parameter (or input start) values applied after the set.
+    start_time, stop_time : float, optional
+        [s]; default from ``ssd:DefaultExperiment`` (stop may stay ``None`` for stepwise use).
+    step_size : float, optional
+        Base step ``h`` [s]; default ``osp:FixedStepAlgorithm baseStepSize``, else the
+        smallest step-size hint.
+    algorithm : {"jacobi", "gauss-seidel", "iterative"} or Algorithm
+    tolerance, max_iterations : float, int
+        Convergence test and cap of the iterative algorithm (per step).
+    init_tolerance, init_max_iterations : float, int
+        Same for the initialisation fixed point.
+    strict_init : bool
+        Raise (instead of warning) when initialisation does not converge.
+    visibility : {"end", "start"}
+        Output visibility of decimated slaves: libcosim (end of the slow step, default) or
+        ecos (start).
+    order : sequence of str, optional
+        Gauss-Seidel order (default :func:`cosim.algorithms.gauss_seidel_order`).
+    slaves : mapping instance -> Slave, optional
+        Use these slaves instead of instantiating the components' FMUs (tests).
+    out_dir : path, optional
+        Where ``results.csv`` / ``meta.json`` go when the run ends or fails.
+    logging_on : bool
+        FMU debug logging (``loggingOn`` of ``fmi2Instantiate``).
+    log_callback : callable, optional
+        ``(instance, status, category, message)`` for every FMU log message.
+    """
+
+    def __init__(
+        self,
+        system: System | str | pathlib.Path,
+        *,
+        parameter_set: str | None = None,
+        params: Mapping[str, ParamValue] | None = None,
+        start_time: float | None = None,
+        stop_time: float | None = None,
+        step_size: float | None = None,
+        algorithm: str | Algorithm = "jacobi",
+        tolerance: float = 1e-10,
+        max_iterations: int = 20,
+        init_tolerance: float = 1e-10,
+        init_max_iterations: int = 50,
+        strict_init: bool = False,
+        visibility: str = "end",
+        order: Sequence[str] | None = None,
+        slaves: Mapping[str, Slave] | None = None,
+        out_dir: str | pathlib.Path | None = None,
+        logging_on: bool = False,
+        log_callback: Callable[[str, str, str, str], None] | None = None,
+    ) -> None:
+        self.system = system if isinstance(system, System) else load_system(system)
+        sysm = self.system
+        self.parameter_set = parameter_set or ""
+        self._param_values = self._resolve_params(parameter_set, params)
+        self.start_time = float(sysm.default_experiment.start_time
+                                if start_time is None else start_time)
+        stop = sysm.default_experiment.stop_time if stop_time is None else stop_time
+        self.stop_time = None if stop is None else float(stop)
+        hints = {c.name: c.step_size_hint for c in sysm.components.values()}
+        if step_size is None:
+            step_size = sysm.base_step_size
+        if step_size is None:
+            given = [h for h in hints.values() if h is not None]
+            step_size = min(given) if given else None
+        if step_size is None:
+            raise ValueError(f"system {sysm.name!r} gives no step size: pass step_size= or add "
+                             "an osp:FixedStepAlgorithm baseStepSize annotation")
+        if not (isinstance(step_size, (int, float)) and math.isfinite(step_size)
+                and step_size > 0):
+            raise ValueError(f"step_size must be a positive number, got {step_size!r}")
+        self.step_size = float(step_size)
+        self.decimation = decimation_factors(self.step_size, hints)
+        if self.stop_time is not None:
+            if self.stop_time <= self.start_time:
+                raise ValueError(f"stop_time {self.stop_time} must be > start_time "
+                                 f"{self.start_time}")
+            self.total_steps: int | None = math.ceil(
+                (self.stop_time - self.start_time) / self.step_size - 1e-9)
+        else:
+            self.total_steps = None
+        self.algorithm = make_algorithm(algorithm, tolerance=tolerance,
+                                        max_iterations=max_iterations, visibility=visibility,
+                                        order=order)
+        self.init_tolerance = float(init_tolerance)
+        self.init_max_iterations = int(init_max_iterations)
+        self.strict_init = strict_init
+        self.out_dir = None if out_dir is None else pathlib.Path(out_dir)
+        self._given_slaves = dict(slaves or {})
+        self._logging_on = logging_on
+        self._log_callback = log_callback
+        self.slaves: list[Slave] = []
+        self.exchange: Exchange | None = None
+        self._observers: list[Observer] = []
+        self._manipulators: list[Manipulator] = []
+        self._n = 0
+        self._phase = "created"  # created, setup, initialized, closed, failed
+        self._param_original: dict[str, Any] = {}
+        self._extra_observed: dict[str, list[str]] = {}
+        self._extra_settable: dict[str, list[str]] = {}
+        self.meta: dict[str, Any] = {
+            "system": sysm.name,
+            "source": str(sysm.source) if sysm.source else None,
+            "algorithm": self.algorithm.name,
+            "step_size": self.step_size,
+            "start_time": self.start_time,
+            "stop_time": self.stop_time,
+            "parameter_set": self.parameter_set,
+            "params": dict(params or {}),
+            "decimation": dict(self.decimation),
+            "visibility": visibility,
+            "terminated_by": None,
+            "error": None,
+        }
+        self._t_created = _time.perf_counter()
+        self._run_time = 0.0
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def step_count(self) -> int:
+        """Base steps taken so far."""
+        return self._n
+
+    @property
+    def current_time(self) -> float:
+        """``t0 + n·h`` [s]."""
+        return self.start_time + self._n * self.step_size
+
+    @property
+    def slaves_alive(self) -> bool:
+        """Whether the slaves are instantiated and not freed."""
+        return self._phase in ("setup", "initialized")
+
+    # ------------------------------------------------------------------ parameters
+    def _resolve_params(self, parameter_set: str | None,
+                        params: Mapping[str, ParamValue] | None) -> dict[str, dict[str, Any]]:
+        sysm = self.system
+        values = sysm.parameter_values(parameter_set)
+        self.meta_components_without_set = [
+            c for c in sysm.components if parameter_set and c not in values]
+        for qualified, value in (params or {}).items():
+            inst, _, var = str(qualified).partition(".")
+            comp = sysm.components.get(inst)
+            if comp is None:
+                raise ParameterError(inst, var, value, f"no instance {inst!r} in the system")
+            v = comp.variables.get(var)
+            if v is None:
+                raise ParameterError(inst, var, value, f"instance {inst!r} has no such variable")
+            if v.causality not in ("parameter", "input"):
+                raise ParameterError(inst, var, value,
+                                     f"causality {v.causality!r} cannot be set")
+            if v.variability == "constant":
+                raise ParameterError(inst, var, value, "is a constant")
+            values.setdefault(inst, {})[var] = _convert(inst, var, v.kind, value)
+        return values
+
+    # ------------------------------------------------------------------ lifecycle
+    def add_observer(self, observer: Observer) -> Observer:
+        """Attach an observer (any time; the exchange is rebuilt if needed)."""
+        self._observers.append(observer)
+        if self.exchange is not None:
+            self._rebuild_exchange()
+            observer.start(self)
+        return observer
+
+    def add_manipulator(self, manipulator: Manipulator) -> Manipulator:
+        """Attach a manipulator (before :meth:`initialize`)."""
+        if self._phase == "initialized":
+            raise RuntimeError("add manipulators before initialize()")
+        self._manipulators.append(manipulator)
+        return manipulator
+
+    def setup(self) -> None:
+        """Instantiate every slave, set up the experiment, enter initialisation mode and apply
+        the parameter values."""
+        if self._phase != "created":
+            return
+        try:
+            for comp in self.system.components.values():
+                slave = self._given_slaves.get(comp.name)
+                if slave is None:
+                    slave = FMUSlave(comp, logging_on=self._logging_on,
+                                     log_callback=self._log_callback)
+                self.slaves.append(slave)
+                slave.instantiate()
+            self._index = {s.name: i for i, s in enumerate(self.slaves)}
+            self._phase = "setup"
+            for s in self.slaves:
+                s.setup_experiment(self.start_time, self.stop_time)
+            for s in self.slaves:
+                values = self._param_values.get(s.name, {})
+                by_kind: dict[str, tuple[list[int], list[Any]]] = {}
+                for var, value in values.items():
+                    v = s.variables[var]
+                    refs, vals = by_kind.setdefault(v.kind, ([], []))
+                    refs.append(v.value_reference)
+                    vals.append(_convert(s.name, var, v.kind, value))
+                for kind, (refs, vals) in by_kind.items():
+                    s.set_values(kind, refs, vals)
+        except BaseException as exc:
+            self._fail(exc)
+            raise
+
+    def _build_exchange(self) -> Exchange:
+        observed: dict[str, list[str]] = {k: list(v) for k, v in self._extra_observed.items()}
+        settable: dict[str, list[str]] = {k: list(v) for k, v in self._extra_settable.items()}
+        for o in self._observers:
+            for name in o.variables(self):
+                inst, _, var = name.partition(".")
+                observed.setdefault(inst, []).append(var)
+        for m in self._manipulators:
+            for name in m.targets(self):
+                inst, _, var = name.partition(".")
+                s = self._slave(inst)
+                v = s.variable(var)
+                if v.causality == "input":
+                    settable.setdefault(inst, []).append(var)
+                elif v.causality == "output":
+                    observed.setdefault(inst, []).append(var)
+        return Exchange(self.slaves, self.system.connections, observed, settable)
+
+    def _rebuild_exchange(self) -> None:
+        old = self.exchange
+        new = self._build_exchange()
+        if old is not None:
+            for store_old, store_new, idx_old, idx_new in ((old.Y, new.Y, old.y_index,
+                                                            new.y_index),
+                                                           (old.U, new.U, old.u_index,
+                                                            new.u_index)):
+                for name, (kind, j) in idx_new.items():
+                    if name in idx_old:
+                        k2, j2 = idx_old[name]
+                        store_new[kind][j] = store_old[k2][j2]
+            for name, value in old.forced.items():
+                if name in new.u_index and name in old.u_index and name not in old.y_index:
+                    new.force_input(name, value)
+                else:
+                    new.force_output(name, value)
+        self.exchange = new
+        self._bind_algorithm()
+
+    def _bind_algorithm(self) -> None:
+        factors = [self.decimation[s.name] for s in self.slaves]
+        if isinstance(self.algorithm, GaussSeidelAlgorithm):
+            self.algorithm.bind(self.exchange, factors, self.step_size,
+                                components=list(self.system.components.values()))
+            self.meta["order"] = list(self.algorithm.order_names)
+        else:
+            self.algorithm.bind(self.exchange, factors, self.step_size)
+
+    def initialize(self) -> None:
+        """Exchange values in initialisation mode to a fixed point, exit initialisation mode,
+        and start the observers (time ``t0``)."""
+        if self._phase == "created":
+            self.setup()
+        if self._phase != "setup":
+            return
+        try:
+            self.exchange = self._build_exchange()
+            for name, (kind, j) in self.exchange.u_index.items():
+                inst, _, var = name.partition(".")
+                if var in self._param_values.get(inst, {}):
+                    self.exchange.U[kind][j] = self._param_values[inst][var]
+            self._bind_algorithm()
+            for m in self._manipulators:
+                m.initialize(self)
+            residual, iterations, converged = initialize_coupled(
+                self.exchange, self.init_tolerance, self.init_max_iterations)
+            self.meta.update(init_residual=residual, init_iterations=iterations,
+                             init_converged=converged)
+            if not converged:
+                msg = (f"initialisation did not converge: residual {residual:.3g} > "
+                       f"{self.init_tolerance:g} after {iterations} iterations")
+                if self.strict_init:
+                    raise RuntimeError(msg)
+                import warnings
+
+                warnings.warn(msg, ConvergenceWarning, stacklevel=2)
+            for s in self.slaves:
+                s.exit_initialization_mode()
+            self._phase = "initialized"
+            for i in range(len(self.slaves)):
+                self.exchange.get(i)
+            self.exchange.copy_all()
+            for o in self._observers:
+                o.start(self)
+        except BaseException as exc:
+            self._fail(exc)
+            raise
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` base steps (initialising first if needed)."""
+        if self._phase in ("created", "setup"):
+            self.initialize()
+        if self._phase != "initialized":
+            raise RuntimeError(f"execution is {self._phase}; cannot step")
+        self._run(self._n + int(n))
+
+    def simulate_until(self, time: float | None = None,
+                       progress: Callable[[float, float], None] | None = None) -> None:
+        """Step until ``current_time >= time`` (default: the stop time).
+
+        Parameters
+        ----------
+        time : float, optional
+            Target time [s]; the run ends at the first grid point ``t_n >= time - 1e-9·h``.
+        progress : callable, optional
+            ``progress(fraction, time)`` about every 1 % of the way.
+        """
+        if self._phase in ("created", "setup"):
+            self.initialize()
+        if time is None:
+            if self.total_steps is None:
+                raise ValueError("no stop time: pass simulate_until(time)")
+            target = self.total_steps
+        else:
+            target = math.ceil((time - self.start_time) / self.step_size - 1e-9)
+        if target <= self._n:
+            return
+        if progress is None:
+            self._run(target)
+            return
+        first = self._n
+        chunk = max(1, (target - first) // 100)
+        while self._n < target and self._phase == "initialized":
+            self._run(min(target, self._n + chunk))
+            progress((self._n - first) / (target - first), self.current_time)
+
+    def _run(self, n_end: int) -> None:
+        alg_step = self.algorithm.step
+        manipulators = self._manipulators
+        observers = self._observers
+        t0, h = self.start_time, self.step_size
+        n = self._n
+        clock = _time.perf_counter()
+        try:
+            if manipulators:
+                while n < n_end:
+                    t = t0 + n * h
+                    for m in manipulators:
+                        m.step_commencing(n, t)
+                    alg_step(n, t)
+                    n += 1
+                    self._n = n
+                    for o in observers:
+                        o.step_complete(n, t0 + n * h)
+            else:
+                while n < n_end:
+                    alg_step(n, t0 + n * h)
+                    n += 1
+                    self._n = n
+                    for o in observers:
+                        o.step_complete(n, t0 + n * h)
+        except FMUTerminated as exc:
+            self._run_time += _time.perf_counter() - clock
+            self.meta["terminated_by"] = {"instance": exc.instance, "time": exc.time}
+            self._phase = "terminated"
+            for o in observers:
+                o.finish()
+            return
+        except BaseException as exc:
+            self._run_time += _time.perf_counter() - clock
+            self._fail(exc)
+            raise
+        self._run_time += _time.perf_counter() - clock
+
+    # ------------------------------------------------------------------ access by name
+    def _slave(self, inst: str) -> Slave:
+        if not self.slaves:
+            raise RuntimeError("call setup() first")
+        try:
+            return self.slaves[self._index[inst]]
+        except KeyError:
+            raise KeyError(f"no instance {inst!r} in system {self.system.name!r}") from None
+
+    def _resolve(self, name: str):
+        inst, _, var = name.partition(".")
+        s = self._slave(inst)
+        return s, s.variable(var)
+
+    def get(self, name: str) -> Any:
+        """Current value of ``"instance.variable"`` (overridden outputs give the override)."""
+        s, v = self._resolve(name)
+        if self.exchange is not None and name in self.exchange.forced:
+            return self.exchange.forced[name]
+        return s.get_values(v.kind, [v.value_reference])[0]
+
+    def set(self, name: str, value: Any) -> None:
+        """Write a value once: a parameter, or an input until its connection next delivers.
+
+        For a persistent change of a connected input or of an output use :meth:`override`.
+        """
+        s, v = self._resolve(name)
+        inst, var = s.name, v.name
+        value = _convert(inst, var, v.kind, value)
+        if v.causality == "parameter":
+            self._set_parameter(s, v, value)
+            return
+        if v.causality != "input":
+            raise ParameterError(inst, var, value, f"causality {v.causality!r} cannot be set")
+        if self.exchange is not None and name in self.exchange.u_index:
+            kind, j = self.exchange.u_index[name]
+            self.exchange.U[kind][j] = value
+        s.set_values(v.kind, [v.value_reference], [value])
+
+    def _set_parameter(self, s: Slave, v, value: Any) -> None:
+        name = f"{s.name}.{v.name}"
+        if v.variability != "tunable" and self._phase == "initialized":
+            raise ParameterError(s.name, v.name, value,
+                                 f"{v.variability} parameter can only be set before "
+                                 "initialisation ends (at the start time)")
+        if name not in self._param_original:
+            self._param_original[name] = s.get_values(v.kind, [v.value_reference])[0]
+        s.set_values(v.kind, [v.value_reference], [value])
+
+    def override(self, name: str, value: Any) -> None:
+        """Hold an input or output at ``value`` until :meth:`reset`; set a parameter."""
+        s, v = self._resolve(name)
+        value = _convert(s.name, v.name, v.kind, value)
+        if v.causality == "parameter":
+            self._set_parameter(s, v, value)
+            return
+        if v.causality not in ("input", "output"):
+            raise ParameterError(s.name, v.name, value,
+                                 f"causality {v.causality!r} cannot be overridden")
+        if v.kind == "String":
+            if v.causality == "output":
+                raise ParameterError(s.name, v.name, value, "String outputs cannot be overridden")
+            s.set_values("String", [v.value_reference], [value])
+            return
+        if self.exchange is None:
+            raise RuntimeError("overrides need an initialised execution (call initialize())")
+        if v.causality == "input":
+            if name not in self.exchange.u_index:
+                self._extra_settable.setdefault(s.name, []).append(v.name)
+                self._rebuild_exchange()
+            self.exchange.force_input(name, value)
+        else:
+            if name not in self.exchange.y_index:
+                self._extra_observed.setdefault(s.name, []).append(v.name)
+                self._rebuild_exchange()
+            self.exchange.force_output(name, value)
+
+    def reset(self, name: str) -> None:
+        """End an override (parameters return to their value before the first change)."""
+        s, v = self._resolve(name)
+        if v.causality == "parameter":
+            if name in self._param_original:
+                s.set_values(v.kind, [v.value_reference], [self._param_original[name]])
+            return
+        if self.exchange is None:
+            return
+        if v.causality == "input" and name in self.exchange.u_index:
+            self.exchange.force_input(name, None)
+            self.exchange.copy_all()
+        elif v.causality == "output" and name in self.exchange.y_index:
+            self.exchange.force_output(name, None)
+            self.exchange.get(self._index[s.name])
+            self.exchange.copy_all()
+
+    def check_target(self, name: str, time: float, value: Any = None) -> None:
+        """Raise ``KeyError``/``ValueError`` if an event at ``time`` cannot change ``name``."""
+        s, v = self._resolve(name)
+        if v.causality not in ("input", "output", "parameter"):
+            raise ValueError(f"causality {v.causality!r} cannot be changed")
+        if v.causality == "parameter" and v.variability != "tunable" and (
+                time > self.start_time + 1e-9 * self.step_size):
+            raise ValueError(f"{v.variability} parameter can only be changed at the start "
+                             f"time {self.start_time:g} s (variability must be tunable)")
+        if value is not None:
+            _convert(s.name, v.name, v.kind, value)
+
+    # ------------------------------------------------------------------ ending
+    def result(self) -> SimulationResult:
+        """Results recorded so far by the first :class:`Recorder` (empty if none)."""
+        rec = next((o for o in self._observers if isinstance(o, Recorder)), None)
+        meta = dict(self.meta)
+        meta["steps"] = self._n
+        meta["end_time"] = self.current_time
+        meta["completed"] = self.total_steps is not None and self._n >= self.total_steps
+        meta["run_time"] = self._run_time
+        meta["wall_time"] = _time.perf_counter() - self._t_created
+        if isinstance(self.algorithm, IterativeJacobiAlgorithm):
+            meta["iterations"] = dict(self.algorithm.stats)
+        for m in self._manipulators:
+            if isinstance(m, Scenario):
+                meta.setdefault("events", []).extend(
+                    {"time": t, "target": e.target, "action": e.action, "value": e.value}
+                    for t, e in m.applied)
+        if self.meta_components_without_set:
+            meta["components_without_set"] = list(self.meta_components_without_set)
+        logs = {s.name: list(s.log) for s in self.slaves}
+        if rec is None:
+            return SimulationResult(np.zeros(0), [], np.zeros((0, 0)), meta, logs)
+        return SimulationResult(rec.time.copy(), list(rec.names), rec.data.copy(), meta, logs)
+
+    def _fail(self, exc: BaseException) -> None:
+        self.meta["error"] = f"{type(exc).__name__}: {exc}"
+        if isinstance(exc, FMUError):
+            self.meta["error_detail"] = {"instance": exc.instance, "function": exc.function,
+                                         "time": exc.time, "status": exc.status}
+        try:
+            for o in self._observers:
+                try:
+                    o.finish()
+                except Exception:  # pragma: no cover - never mask the original error
+                    pass
+            if self.out_dir is not None:
+                try:
+                    self.result().write(self.out_dir)
+                except Exception:  # pragma: no cover
+                    pass
+        finally:
+            self.close()
+            self._phase = "failed"
+
+    def close(self) -> None:
+        """Finish observers, release FMU states, terminate and free every slave. Idempotent."""
+        if self._phase in ("closed", "failed"):
+            return
+        if self._phase in ("initialized", "terminated"):
+            for o in self._observers:
+                try:
+                    o.finish()
+                except Exception:  # pragma: no cover
+                    pass
+        try:
+            if isinstance(self.algorithm, IterativeJacobiAlgorithm) and self.exchange:
+                self.algorithm.release()
+        finally:
+            errors = []
+            for s in self.slaves:
+                try:
+                    s.close()
+                except Exception as exc:  # pragma: no cover - keep freeing the others
+                    errors.append(exc)
+            self._phase = "closed"
+
+    def __enter__(self) -> Execution:
+        return self
+
+    def __exit__(self, *exc_info: Any) -> None:
+        self.close()
+
+
+# =========================================================================== simulate
+def simulate(
+    system_or_path: System | str | pathlib.Path,
+    *,
+    parameter_set: str | None = None,
+    params: Mapping[str, ParamValue] | None = None,
+    start_time: float | None = None,
+    stop_time: float | None = None,
+    step_size: float | None = None,
+    algorithm: str | Algorithm = "jacobi",
+    scenario: Scenario | str | pathlib.Path | Sequence[Event | str] | None = None,
+    record: Iterable[str] = ("*",),
+    record_every: int = 1,
+    progress: Callable[[float, float], None] | None = None,
+    out_dir: str | pathlib.Path | None = None,
+    tolerance: float = 1e-10,
+    max_iterations: int = 20,
+    **options: Any,
+) -> SimulationResult:
+    """Run a system from start to stop time and return what was recorded.
+
+    Parameters
+    ----------
+    system_or_path : System, str or pathlib.Path
+        ``.ssp``, SSP directory, ``.ssd`` or a loaded :class:`System`.
+    parameter_set : str, optional
+        Named SSP parameter set (default: the first set of each component).
+    params : mapping ``"instance.variable"`` -> value, optional
+        Parameter overrides on top of the set.
+    start_time, stop_time, step_size : float, optional
+        [s]; defaults from the SSD (DefaultExperiment, osp:FixedStepAlgorithm).
+    algorithm : {"jacobi", "gauss-seidel", "iterative"}
+    scenario : Scenario, path, or sequence of Event / ``"T:inst.var=value"`` strings
+    record : iterable of str
+        Glob patterns of variables to record (default every signal).
+    record_every : int
+        Record every k-th step.
+    progress : callable, optional
+        ``progress(fraction, time)`` about every 1 %.
+    out_dir : path, optional
+        Write ``results.csv`` and ``meta.json`` there (also, partially, on failure).
+    tolerance, max_iterations : float, int
+        Iterative coupling convergence test and cap.
+    **options
+        Passed to :class:`Execution` (``visibility``, ``order``, ``init_tolerance``,
+        ``strict_init``, ``slaves``, ``logging_on``, ...).
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    FMUError
+        An FMU failed (after the partial results were written and all FMUs freed); the
+        partial result is attached as ``exc.partial_result``.
+    """
+    t_start = _time.perf_counter()
+    execution = Execution(
+        system_or_path, parameter_set=parameter_set, params=params, start_time=start_time,
+        stop_time=stop_time, step_size=step_size, algorithm=algorithm, tolerance=tolerance,
+        max_iterations=max_iterations, out_dir=out_dir, **options)
+    if execution.stop_time is None:
+        execution.close()
+        raise ValueError("no stop time: pass stop_time= or set DefaultExperiment stopTime")
+    recorder = Recorder(record, every=record_every)
+    try:
+        execution.add_observer(recorder)
+        sc = _as_scenario(scenario)
+        if sc is not None:
+            execution.add_manipulator(sc)
+        execution.setup()
+        execution.initialize()
+        execution.simulate_until(None, progress=progress)
+    except BaseException as exc:
+        if execution.slaves_alive:
+            execution._fail(exc)
+        partial = execution.result()
+        partial.meta["wall_time"] = _time.perf_counter() - t_start
+        try:
+            exc.partial_result = partial  # type: ignore[attr-defined]
+        except Exception:  # pragma: no cover
+            pass
+        raise
+    execution.close()
+    result = execution.result()
+    result.meta["wall_time"] = _time.perf_counter() - t_start
+    if out_dir is not None:
+        result.write(out_dir)
+    return result
+
+
+def _as_scenario(scenario: Any) -> Scenario | None:
+    if scenario is None:
+        return None
+    if isinstance(scenario, Scenario):
+        return scenario
+    if isinstance(scenario, (str, pathlib.Path)):
+        return load_scenario(scenario)
+    events = [parse_event(e) if isinstance(e, str) else e for e in scenario]
+    return Scenario(events, name="events")
