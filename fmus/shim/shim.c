@@ -35,6 +35,8 @@
  *      is alive, after which the later destructor and onLibraryUnload() see an empty pointer.
  *      If the shim itself initialised Python it then finalises it (only on the thread that
  *      initialised it; otherwise the interpreter is left to the OS).
+ *   6. turns errors that the Python slave LOGS with status >= fmi2Error into that return status
+ *      (pythonfmu itself can only return fmi2OK, fmi2Discard or fmi2Fatal); see ShimInstance.
  *
  * Environment: GYROSTAB_LIBPYTHON, GYROSTAB_PYTHON (see above), GYROSTAB_SHIM_PERSISTENT=0,
  * GYROSTAB_SHIM_DEBUG=1 (one line per decision on stderr).
@@ -79,6 +81,8 @@ typedef unsigned int fmi2ValueReference;
 typedef double fmi2Real;
 typedef int fmi2Integer;
 typedef int fmi2Boolean;
+#define fmi2True 1
+#define fmi2False 0
 typedef char fmi2Char;
 typedef const fmi2Char* fmi2String;
 typedef char fmi2Byte;
@@ -99,8 +103,6 @@ typedef struct {
 
 /* ---- every forwarded fmi2 function that returns fmi2Status: X(name, params, args) ---------- */
 #define SHIM_STATUS_FUNCTIONS(X)                                                                  \
-    X(fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]),   \
-      (c, on, n, cat))                                                                            \
     X(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol,               \
                             fmi2Real t0, fmi2Boolean stop_defined, fmi2Real t1),                  \
       (c, tol_defined, tol, t0, stop_defined, t1))                                                \
@@ -158,6 +160,8 @@ typedef fmi2Component (*fn_fmi2Instantiate)(fmi2String, fmi2Type, fmi2String, fm
                                             const fmi2CallbackFunctions*, fmi2Boolean,
                                             fmi2Boolean);
 typedef void (*fn_fmi2FreeInstance)(fmi2Component);
+typedef fmi2Status (*fn_fmi2SetDebugLogging)(fmi2Component, fmi2Boolean, size_t,
+                                             const fmi2String[]);
 #define SHIM_TYPEDEF(name, params, args) typedef fmi2Status(*fn_##name) params;
 SHIM_STATUS_FUNCTIONS(SHIM_TYPEDEF)
 
@@ -167,6 +171,7 @@ static struct {
     fn_fmi2GetVersion fmi2GetVersion;
     fn_fmi2Instantiate fmi2Instantiate;
     fn_fmi2FreeInstance fmi2FreeInstance;
+    fn_fmi2SetDebugLogging fmi2SetDebugLogging;
 #define SHIM_MEMBER(name, params, args) fn_##name name;
     SHIM_STATUS_FUNCTIONS(SHIM_MEMBER)
     void (*finalizePythonInterpreter)(void);
@@ -382,6 +387,7 @@ static void shim_init(void) {
     SHIM_RESOLVE(fmi2GetVersion)
     SHIM_RESOLVE(fmi2Instantiate)
     SHIM_RESOLVE(fmi2FreeInstance)
+    SHIM_RESOLVE(fmi2SetDebugLogging)
     SHIM_RESOLVE(finalizePythonInterpreter)
 #define SHIM_RESOLVE_STATUS(name, params, args) SHIM_RESOLVE(name)
     SHIM_STATUS_FUNCTIONS(SHIM_RESOLVE_STATUS)
@@ -391,6 +397,81 @@ static void shim_init(void) {
     }
     atexit(shim_at_exit);
     init_ok = 1;
+}
+
+/* ---- per-instance wrapper: error statuses from pythonfmu's log -------------------------------
+ * pythonfmu 0.7.0 cannot return fmi2Error from Python (a Python exception becomes fmi2Fatal, a
+ * False do_step fmi2Discard, exit_initialization_mode's return value is ignored). The gyrostab
+ * adapter (fmus/gyrostab_slave.py) therefore LOGS errors with status fmi2Error. The shim gives
+ * pythonfmu its own logger (and always loggingOn = fmi2True), records the worst status logged
+ * during each forwarded call, and returns max(returned status, worst logged) whenever the worst
+ * logged is >= fmi2Error. Messages reach the host's logger when the host enabled logging (and
+ * the category, if it named categories), and always when their status is >= fmi2Error.
+ * After pythonfmu itself returned fmi2Fatal (a Python exception: its handler has already
+ * dropped the Python references without clearing them, so its fmi2FreeInstance would decrement
+ * them twice), every later call returns fmi2Fatal and fmi2FreeInstance does not forward (the
+ * pythonfmu instance is leaked instead of crashing the host). */
+typedef struct {
+    fmi2Component inner;           /* pythonfmu's component */
+    fmi2CallbackFunctions host;    /* the host's callbacks (copied; FMI keeps them valid) */
+    fmi2CallbackFunctions wrapped; /* what pythonfmu sees: shim_logger, environment = this */
+    fmi2Boolean host_logging;
+    size_t n_categories;
+    char** categories;
+    fmi2Status worst_logged; /* worst status pythonfmu logged during the current call */
+    int fatal;               /* a call returned fmi2Fatal: refuse everything from now on */
+    int leak_inner;          /* pythonfmu returned fmi2Fatal: never call its fmi2FreeInstance */
+} ShimInstance;
+
+static void free_categories(ShimInstance* inst) {
+    for (size_t i = 0; i < inst->n_categories; ++i) free(inst->categories[i]);
+    free(inst->categories);
+    inst->categories = NULL;
+    inst->n_categories = 0;
+}
+
+static int host_wants(const ShimInstance* inst, fmi2Status status, fmi2String category) {
+    if (status >= fmi2Error) return 1;
+    if (!inst->host_logging) return 0;
+    if (inst->n_categories == 0) return 1;
+    for (size_t i = 0; i < inst->n_categories; ++i)
+        if (category != NULL && strcmp(category, inst->categories[i]) == 0) return 1;
+    return 0;
+}
+
+/* pythonfmu passes each message as the format argument with no arguments: never format it. */
+static void shim_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
+                        fmi2String category, fmi2String message, ...) {
+    ShimInstance* inst = (ShimInstance*)env;
+    if (inst == NULL) return;
+    if (status > inst->worst_logged) inst->worst_logged = status;
+    if (inst->host.logger == NULL || !host_wants(inst, status, category)) return;
+    if (category == NULL) category = status >= fmi2Error ? "logStatusError" : "logAll";
+    if (message == NULL) message = "";
+    if (strchr(message, '%') == NULL) {
+        inst->host.logger(inst->host.componentEnvironment, name, status, category, message);
+        return;
+    }
+    size_t length = strlen(message), extra = 0;
+    for (size_t i = 0; i < length; ++i) extra += message[i] == '%';
+    char* escaped = malloc(length + extra + 1);
+    if (escaped == NULL) return;
+    char* out = escaped;
+    for (size_t i = 0; i <= length; ++i) {
+        if (message[i] == '%') *out++ = '%';
+        *out++ = message[i];
+    }
+    inst->host.logger(inst->host.componentEnvironment, name, status, category, escaped);
+    free(escaped);
+}
+
+static inline fmi2Status finish(ShimInstance* inst, fmi2Status status) {
+    if (status == fmi2Fatal) inst->leak_inner = 1;
+    if (inst->worst_logged >= fmi2Error && inst->worst_logged > status &&
+        inst->worst_logged <= fmi2Fatal)
+        status = inst->worst_logged;
+    if (status == fmi2Fatal) inst->fatal = 1;
+    return status;
 }
 
 /* ---- the exported FMI 2.0 API -------------------------------------------------------------- */
@@ -413,21 +494,56 @@ SHIM_EXPORT fmi2Component fmi2Instantiate(fmi2String instance_name, fmi2Type fmu
                               "logStatusFatal", "gyrostab-shim: %s", init_error);
         return NULL;
     }
+    ShimInstance* inst = calloc(1, sizeof *inst);
+    if (inst == NULL) return NULL;
+    if (functions != NULL) inst->host = *functions;
+    inst->wrapped = inst->host;
+    inst->wrapped.logger = shim_logger;
+    inst->wrapped.componentEnvironment = inst;
+    inst->host_logging = logging_on;
     ensure_thread_state();
-    return target.fmi2Instantiate(instance_name, fmu_type, guid, resource_location, functions,
-                                  visible, logging_on);
+    inst->inner = target.fmi2Instantiate(instance_name, fmu_type, guid, resource_location,
+                                         &inst->wrapped, visible, fmi2True);
+    if (inst->inner == NULL) {
+        free(inst);
+        return NULL;
+    }
+    return inst;
 }
 
 SHIM_EXPORT void fmi2FreeInstance(fmi2Component c) {
-    if (!init_ok) return;
+    ShimInstance* inst = (ShimInstance*)c;
+    if (!init_ok || inst == NULL) return;
     ensure_thread_state();
-    target.fmi2FreeInstance(c);
+    if (!inst->leak_inner) target.fmi2FreeInstance(inst->inner);
+    else debug("not freeing a pythonfmu instance after fmi2Fatal (its Python refs are gone)");
+    free_categories(inst);
+    free(inst);
 }
 
-#define SHIM_FORWARD(name, params, args)                              \
-    SHIM_EXPORT fmi2Status name params {                              \
-        if (__builtin_expect(target.name == NULL, 0)) return fmi2Error; \
-        ensure_thread_state();                                        \
-        return target.name args;                                      \
+SHIM_EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
+                                           const fmi2String categories[]) {
+    ShimInstance* inst = (ShimInstance*)c;
+    if (inst == NULL) return fmi2Error;
+    free_categories(inst);
+    inst->host_logging = on;
+    if (n > 0 && categories != NULL) {
+        inst->categories = calloc(n, sizeof *inst->categories);
+        if (inst->categories == NULL) return fmi2Error;
+        for (size_t i = 0; i < n; ++i)
+            inst->categories[inst->n_categories++] = strdup(categories[i] ? categories[i] : "");
+    }
+    return fmi2OK; /* pythonfmu keeps logging everything to the shim, which filters */
+}
+
+#define SHIM_FORWARD(name, params, args)                                   \
+    SHIM_EXPORT fmi2Status name params {                                   \
+        ShimInstance* inst = (ShimInstance*)c;                             \
+        if (__builtin_expect(target.name == NULL || inst == NULL, 0)) return fmi2Error; \
+        if (__builtin_expect(inst->fatal, 0)) return fmi2Fatal;            \
+        ensure_thread_state();                                             \
+        inst->worst_logged = fmi2OK;                                       \
+        c = inst->inner;                                                   \
+        return finish(inst, target.name args);                             \
     }
 SHIM_STATUS_FUNCTIONS(SHIM_FORWARD)

@@ -336,6 +336,117 @@ def test_ecos_cli_runs_shimmed_fmu_without_preload(shimmed_oscillator, tmp_path)
     assert math.isclose(last[x_column], x_ref, abs_tol=1e-6)
 
 
+# --------------------------------------------------- error statuses from the slave's log messages
+FAULTY_SOURCE = textwrap.dedent(
+    """
+    from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+    from pythonfmu.enums import Fmi2Status
+
+
+    class Faulty(Fmi2Slave):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.gain = 1.0
+            self.y = 0.0
+            self.register_variable(
+                Real("gain", causality=Fmi2Causality.parameter, variability="tunable"))
+            self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+        def exit_initialization_mode(self):
+            if self.gain <= 0.0:
+                self.log(f"faulty.gain = {self.gain}: must be > 0 (100% sure)", Fmi2Status.error)
+
+        def do_step(self, current_time, step_size):
+            if self.gain == 2.0:
+                raise RuntimeError("a Python exception")
+            if current_time >= 0.0025:
+                self.log(f"faulty: input u = nan at t = {current_time}", Fmi2Status.error)
+                return False
+            self.log("step ok", Fmi2Status.ok, "logAll")
+            self.y += self.gain * step_size
+            return True
+    """
+)
+
+FAULTY_DRIVER = textwrap.dedent(
+    """
+    import sys
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi1 import FMICallException
+    md = read_model_description(sys.argv[1])
+    unzipped = extract(sys.argv[1])
+    GAIN = next(v.valueReference for v in md.modelVariables if v.name == "gain")
+
+    def case(name, gain, steps, logging):
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, instanceName=name,
+                        modelIdentifier=md.coSimulation.modelIdentifier)
+        fmu.instantiate(loggingOn=logging)
+        fmu.setReal([GAIN], [gain])
+        try:
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode(); fmu.exitInitializationMode()
+            for k in range(steps):
+                fmu.doStep(currentCommunicationPoint=k * 1e-3, communicationStepSize=1e-3)
+            print(name, "RESULT ok", flush=True)
+        except FMICallException as error:
+            print(name, "RESULT", error, flush=True)
+        fmu.freeInstance()
+
+    case("bad_param", -1.0, 1, False)
+    case("bad_step", 1.0, 5, False)
+    case("quiet", 1.0, 2, False)
+    case("chatty", 1.0, 2, True)
+    case("exception", 2.0, 1, False)
+    print("END", flush=True)
+    """
+)
+
+
+@pytest.fixture(scope="session")
+def shimmed_faulty(tmp_path_factory) -> Path:
+    """A zipped, shimmed pythonfmu FMU that logs errors / raises on demand."""
+    from pythonfmu.builder import FmuBuilder
+
+    if find_compiler() is None:
+        pytest.skip("no C compiler (cc/gcc/clang) on PATH")
+    work = tmp_path_factory.mktemp("faulty")
+    (work / "Faulty.py").write_text(FAULTY_SOURCE)
+    fmu = unpack(Path(FmuBuilder.build_FMU(work / "Faulty.py", dest=work)), work / "Faulty")
+    assert compile_shim(fmu.root, fmu.model_identifier)
+    return zip_fmu(fmu, work / "FaultyShimmed.fmu")
+
+
+def test_logged_errors_become_error_statuses(shimmed_faulty):
+    """What the shim adds to pythonfmu's statuses (fmpy host, so messages are visible):
+
+    * an error logged in exit_initialization_mode (pythonfmu ignores its return value and
+      says fmi2OK) -> fmi2Error (3), message forwarded although loggingOn = false;
+    * do_step logging an error and returning False (pythonfmu: fmi2Discard) -> fmi2Error;
+    * debug messages reach the host only with loggingOn = true;
+    * a Python exception stays fmi2Fatal (4) and fmi2FreeInstance afterwards does not crash.
+    """
+    result = subprocess.run(
+        [sys.executable, "-c", FAULTY_DRIVER, str(shimmed_faulty)], capture_output=True,
+        text=True, timeout=120, env=host_environment(),
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    out = result.stdout
+    results = dict(
+        line.split(" RESULT ", 1) for line in out.splitlines() if " RESULT " in line
+    )
+    assert results["bad_param"] == "fmi2ExitInitializationMode failed with status 3 (error)."
+    # FMI loggers take a printf format and fmpy's formats it: the shim must escape the '%'.
+    assert "[ERROR] faulty.gain = -1.0: must be > 0 (100% sure)" in out
+    assert results["bad_step"] == "fmi2DoStep failed with status 3 (error)."
+    assert "[ERROR] faulty: input u = nan at t = 0.003" in out
+    assert results["quiet"] == "ok" and results["chatty"] == "ok"
+    assert out.count("[OK] step ok") == 2  # the chatty instance's two steps only
+    assert results["exception"] == "fmi2DoStep failed with status 4 (fatal)."
+    assert "a Python exception" in out
+    assert out.rstrip().endswith("END")
+
+
 # ------------------------------------------------------------------------- the six built FMUs
 @pytest.mark.fmu
 @pytest.mark.parametrize("name", FMU_NAMES)
