@@ -108,7 +108,7 @@ def test_realisation_variance_matches_the_moment_spectrum_m0():
     assert rel.variance == pytest.approx(m0, rel=5e-3)
     t = np.arange(0.0, 1800.0, 0.1)  # 0.1 s resolves the 1 Hz band edge
     tau = wave.tau_wave(t, p)
-    # time-average over 30 min: cross terms between components decay like 1/(T dw) ~ 1e-3
+    # time average over 30 min: the cross terms between components leave ~1 % (measured 0.6 %)
     assert np.mean(tau**2) == pytest.approx(rel.variance, rel=2e-2)
 
 
