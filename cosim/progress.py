@@ -8,10 +8,12 @@ the run ends, so logs stay readable.
 
 Example
 -------
->>> bar = ProgressBar(stop_time=180.0)            # doctest: +SKIP
->>> for k in range(180_000):                       # doctest: +SKIP
-...     bar.update((k + 1) * 1e-3)
->>> bar.close()                                    # doctest: +SKIP
+>>> bar = ProgressBar(stop_time=180.0)                     # doctest: +SKIP
+>>> result = cosim.simulate(system, progress=bar)           # doctest: +SKIP
+>>> bar.close()                                             # doctest: +SKIP
+
+The bar is the master's ``progress(fraction, time)`` callback; :meth:`ProgressBar.update`
+takes the simulated time alone.
 """
 
 from __future__ import annotations
@@ -183,7 +185,13 @@ class ProgressBar:
         self.stream.flush()
         self._drawn = True
 
-    __call__ = update
+    def __call__(self, fraction: float, time: float) -> None:
+        """The master's progress callback: ``progress(fraction, time)``.
+
+        :func:`cosim.simulate` calls it about every 1 % of the run; only ``time`` [s] is
+        used (the fraction is recomputed from the start and stop times).
+        """
+        self.update(time)
 
     def close(self, time: float | None = None) -> None:
         """Finish: erase the live bar (if drawn) and write the final line. Idempotent."""

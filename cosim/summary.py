@@ -208,8 +208,9 @@ def summarize(
         ``precession_rms_deg``, ``precession_max_deg``, ``baseline_roll_rms_deg``,
         ``baseline_roll_max_deg``, ``baseline_wall_time`` [s], ``power_ratio``,
         ``fft_area_ratio``, ``roll_reduction_percent``, ``goal_power_ratio``, ``passed``
-        (``None`` without a baseline) and ``thesis`` (the scenario's thesis figures plus their
-        ``fft_area_ratio``, ``{}`` if none). Missing figures are ``None``.
+        (``None`` without a baseline), ``thesis`` (the scenario's thesis figures plus their
+        ``fft_area_ratio``, ``{}`` if none) and ``thesis_comparable`` (the run covered the
+        thesis's whole window). Missing figures are ``None``.
 
     Notes
     -----
@@ -277,6 +278,10 @@ def summarize(
         # The thesis's own figure of merit: ratio of the areas under the FFT curves (§6.3).
         thesis["fft_area_ratio"] = thesis["power_area"] / thesis["power_area_undamped"]
     summary["thesis"] = thesis
+    # The thesis's figures are comparable only over the thesis's own window.
+    summary["thesis_comparable"] = bool(thesis) and scenario is not None and (
+        source == f"scenario {scenario.name}"
+        and (t0, t1) == tuple(float(v) for v in scenario.window))
     return summary
 
 
@@ -301,7 +306,7 @@ def _fmt(value: Any, spec: str = ".4f", suffix: str = "") -> str:
 
 def format_summary(summary: Mapping[str, Any]) -> str:
     """The summary as a small aligned text table (what ``python -m cosim run`` prints)."""
-    thesis = summary.get("thesis") or {}
+    thesis = (summary.get("thesis") or {}) if summary.get("thesis_comparable") else {}
     t0, t1 = summary.get("window") or (None, None)
     rows: list[tuple[str, str, str]] = [
         ("system", _fmt(summary.get("system")), ""),

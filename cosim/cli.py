@@ -1,0 +1,611 @@
+"""Command line of the co-simulation master: ``python -m cosim {run,info,validate,...}``.
+
+Commands
+--------
+``run [SSP] [options]``
+    Simulate a system, write ``DIR/results.csv``, ``DIR/summary.json`` and PNG plots
+    (``roll.png``, ``precession.png``, ``spectra.png``), and print the run summary. Without
+    ``SSP`` the project's own ``build/GyroStabilizer.ssp`` is used (built first when missing or
+    older than its sources) with the thesis default case: identified rig, LQR, 1000 rpm,
+    Pierson-Moskowitz sea, 180 s, controller on at 40 s. Unless ``--no-baseline``, the same
+    system and set is run a second time with ``controller.mode = "off"`` (the undamped roll
+    in the same sea), which the power ratio needs.
+``info SSP``
+    Components and their FMUs, variables (inputs / outputs / parameters with units and start
+    values), connections, parameter sets and the default experiment.
+``validate SSP``
+    Load and validate; print every problem; exit status 2 if there is any.
+``export`` / ``report`` / ``sweep``
+    Forwarded to ``cosim.export.main`` / ``cosim.report.main`` / ``cosim.sweep.main`` when
+    those modules exist (their own ``--help`` describes them).
+
+Exit status: 0 success, 1 simulation error, 2 usage error or invalid system. Errors are one
+line naming the instance and variable; ``--debug`` adds the Python traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import math
+import sys
+import time as _time
+import traceback
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+__all__ = [
+    "EXIT_OK",
+    "EXIT_SIMULATION_ERROR",
+    "EXIT_USAGE",
+    "REPO_ROOT",
+    "DEFAULT_BUILD_DIR",
+    "UsageError",
+    "build_parser",
+    "ensure_default_system",
+    "parse_param",
+    "main",
+]
+
+EXIT_OK = 0
+EXIT_SIMULATION_ERROR = 1
+EXIT_USAGE = 2
+
+#: Repository root (the directory holding ``build_fmus.py``).
+REPO_ROOT = Path(__file__).resolve().parents[1]
+#: Where ``python -m cosim run`` without an SSP looks for / builds the project's system.
+DEFAULT_BUILD_DIR = REPO_ROOT / "build"
+#: File name of the project's system.
+SSP_NAME = "GyroStabilizer.ssp"
+#: Thesis default case (scenario / SSP parameter-set name).
+DEFAULT_SET = "default"
+#: Subcommands implemented in other modules of the package (``cosim.<name>.main(argv)``).
+DELEGATED_COMMANDS = {
+    "export": "export the SSP for libcosim / Ecos / cosim-cli (cosim.export)",
+    "report": "run the thesis scenarios and write a report (cosim.report)",
+    "sweep": "parameter sweeps (cosim.sweep)",
+}
+ALGORITHMS = ("jacobi", "gauss-seidel", "iterative")
+_FMU_SOURCE_PATTERNS = ("fmus/**/*.py", "fmus/**/*.c", "src/gyrostab/**/*.py",
+                        "src/gyrostab/data/*")
+
+
+class UsageError(Exception):
+    """Bad command-line input (exit status 2); the message is printed as one line."""
+
+
+# ----------------------------------------------------------------------------- build
+def _sources_mtime(root: Path = REPO_ROOT) -> float:
+    """Newest modification time [s since epoch] of the files the FMUs are built from."""
+    paths = [root / "build_fmus.py"]
+    for pattern in _FMU_SOURCE_PATTERNS:
+        paths.extend(root.glob(pattern))
+    return max((p.stat().st_mtime for p in paths if p.exists()), default=0.0)
+
+
+def _load_builder(root: Path = REPO_ROOT) -> Any:
+    path = root / "build_fmus.py"
+    if not path.exists():
+        raise UsageError(f"no SSP given and {path} does not exist to build the default system")
+    spec = importlib.util.spec_from_file_location("build_fmus", path)
+    module = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(module)
+    return module
+
+
+def ensure_default_system(
+    build_dir: Path = DEFAULT_BUILD_DIR, *, stream: TextIO | None = None
+) -> Path:
+    """Return ``build_dir/GyroStabilizer.ssp``, building the FMUs first if needed.
+
+    The system is (re)built with ``build_fmus.build_all(build_dir)`` when the SSP is missing
+    or older than any of its sources (``build_fmus.py``, ``fmus/``, ``src/gyrostab/``).
+
+    Parameters
+    ----------
+    build_dir : Path
+        Build directory (default ``<repo>/build``).
+    stream : text stream, optional
+        Where to say that a build happens (default ``sys.stderr``).
+    """
+    stream = stream if stream is not None else sys.stderr
+    ssp = Path(build_dir) / SSP_NAME
+    if ssp.exists() and ssp.stat().st_mtime >= _sources_mtime():
+        return ssp
+    reason = "missing" if not ssp.exists() else "older than its sources"
+    print(f"{ssp} is {reason}: building the FMUs ...", file=stream, flush=True)
+    _load_builder().build_all(Path(build_dir))
+    if not ssp.exists():
+        raise UsageError(f"build_fmus.build_all did not produce {ssp}")
+    return ssp
+
+
+# ----------------------------------------------------------------------------- parsing
+def parse_param(text: str, system: Any = None) -> tuple[str, Any]:
+    """Parse ``--param INSTANCE.VARIABLE=VALUE``.
+
+    Parameters
+    ----------
+    text : str
+        E.g. ``"gyro.spin_speed_param=157.08"``, ``"controller.mode=off"``.
+    system : cosim.System, optional
+        When given, the variable must exist and the value is converted to its FMI type
+        (Real, Integer, Boolean, String); otherwise numbers / true / false are guessed.
+
+    Returns
+    -------
+    (str, value)
+
+    Raises
+    ------
+    UsageError
+        Malformed text, unknown instance or variable, or a value of the wrong type.
+    """
+    name, sep, raw = text.partition("=")
+    name, raw = name.strip(), raw.strip()
+    instance, dot, variable = name.partition(".")
+    if not sep or not dot or not instance or not variable or raw == "":
+        raise UsageError(f"--param {text!r}: expected INSTANCE.VARIABLE=VALUE")
+    if system is None:
+        return name, _guess_value(raw)
+    try:
+        _component, var = system.variable(name)
+    except KeyError as exc:
+        raise UsageError(f"--param {text}: {exc.args[0]}") from None
+    if var.causality not in ("parameter", "input"):
+        raise UsageError(
+            f"--param {text}: {name} has causality {var.causality!r}; only parameters and "
+            f"inputs can be set"
+        )
+    from .system import parse_value
+
+    try:
+        return name, parse_value(var.type, raw)
+    except (TypeError, ValueError) as exc:
+        raise UsageError(f"--param {text}: {name} is {var.type}: {exc}") from None
+
+
+def _guess_value(raw: str) -> Any:
+    low = raw.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for kind in (int, float):
+        try:
+            return kind(raw)
+        except ValueError:
+            pass
+    return raw
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``python -m cosim`` argument parser."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the Python traceback of an error")
+    parser = argparse.ArgumentParser(
+        prog="python -m cosim",
+        description="Co-simulation master for the gyrostabilizer FMUs (SSP 1.0 systems).",
+        epilog="Exit status: 0 ok, 1 simulation error, 2 usage error / invalid system.",
+    )
+    parser.add_argument("--debug", action="store_true", default=False,
+                        help="show the Python traceback of an error")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    run = sub.add_parser(
+        "run", parents=[common], help="simulate a system and summarise the run",
+        description="Simulate an SSP system; write results.csv, summary.json and plots. "
+                    "Without SSP: the thesis default case on build/GyroStabilizer.ssp.")
+    run.add_argument("ssp", nargs="?", type=Path, metavar="SSP",
+                     help=".ssp archive, unpacked SSP directory or .ssd file")
+    run.add_argument("--set", dest="parameter_set", metavar="NAME",
+                     help="SSP parameter set (default: the thesis default case without SSP, "
+                          "else the first set of each component)")
+    run.add_argument("--param", action="append", default=[], metavar="INST.VAR=VALUE",
+                     help="override a parameter (repeatable)")
+    run.add_argument("--stop-time", type=_positive_float, metavar="T",
+                     help="end time [s] (default: scenario / DefaultExperiment)")
+    run.add_argument("--step", type=_positive_float, metavar="H",
+                     help="communication step [s] (default: the SSP's base step)")
+    run.add_argument("--algorithm", choices=ALGORITHMS, default="jacobi",
+                     help="coupling algorithm (default jacobi)")
+    run.add_argument("--scenario", type=Path, metavar="FILE",
+                     help="scenario file of timed events (JSON or TOML)")
+    run.add_argument("--event", action="append", default=[], metavar="T:INST.VAR=VALUE",
+                     help="timed event, e.g. 60:sensor.roll_meas=0 (repeatable)")
+    run.add_argument("--record", action="append", default=None, metavar="PATTERN",
+                     help="glob of variables to record, e.g. 'ship.*' (repeatable; "
+                          "default all signals)")
+    run.add_argument("--out", type=Path, metavar="DIR",
+                     help="output directory (default results/<set>)")
+    run.add_argument("--no-plot", action="store_true", help="do not write PNG plots")
+    run.add_argument("--no-baseline", action="store_true",
+                     help="skip the undamped baseline run (no power ratio)")
+
+    info = sub.add_parser("info", parents=[common], help="describe a system")
+    info.add_argument("ssp", type=Path, metavar="SSP")
+    validate = sub.add_parser("validate", parents=[common],
+                              help="validate a system, list every problem")
+    validate.add_argument("ssp", type=Path, metavar="SSP")
+
+    for name, help_text in DELEGATED_COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+# ----------------------------------------------------------------------------- errors
+def _one_line(exc: BaseException) -> str:
+    """A single-line description of an error, naming instance / variable where known."""
+    from .system import SystemValidationError
+
+    if isinstance(exc, SystemValidationError):
+        return f"invalid system {exc.source}: {len(exc.problems)} problem(s): " + "; ".join(
+            exc.problems)
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    head = lines[0] if lines else type(exc).__name__
+    log = getattr(exc, "log", None)
+    if log:
+        # An FMU error: the FMU's last log line carries "<block>.<name> = <value>: <reason>".
+        head += f" -- {str(log[-1]).strip()}"
+    if isinstance(exc, KeyError) and exc.args:
+        head = str(exc.args[0])
+    return head
+
+
+def _is_usage_error(exc: BaseException) -> bool:
+    from .system import SystemValidationError
+
+    if isinstance(exc, (UsageError, SystemValidationError)):
+        return True
+    try:
+        from .manipulators import ScenarioError
+    except ImportError:  # pragma: no cover
+        return False
+    return isinstance(exc, ScenarioError)
+
+
+# ----------------------------------------------------------------------------- info
+def _format_value(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def describe_system(system: Any) -> str:
+    """Human-readable description of a loaded system (what ``info`` prints)."""
+    lines = [f"system {system.name}  ({system.source})"]
+    exp = system.default_experiment
+    stop = "-" if exp.stop_time is None else f"{exp.stop_time:g} s"
+    step = "-" if system.base_step_size is None else f"{system.base_step_size:g} s"
+    lines.append(f"default experiment: start {exp.start_time:g} s, stop {stop}, base step {step}")
+    lines.append("")
+    lines.append(f"components ({len(system.components)}):")
+    for comp in system.components.values():
+        hint = "" if comp.step_size_hint is None else f", step hint {comp.step_size_hint:g} s"
+        lines.append(f"  {comp.name}: {comp.source} (model {comp.model_identifier}{hint})")
+        groups: dict[str, list[Any]] = {"input": [], "output": [], "parameter": []}
+        for var in comp.variables.values():
+            if var.causality in groups:
+                groups[var.causality].append(var)
+        for causality, variables in groups.items():
+            if not variables:
+                continue
+            lines.append(f"    {causality}s:")
+            width = max(len(v.name) for v in variables)
+            for var in variables:
+                unit = f"[{var.unit}]" if var.unit else ""
+                start = _format_value(var.start)
+                start_text = f" = {start}" if start and causality == "parameter" else ""
+                line = f"      {var.name:<{width}}  {var.type:<7}  {unit:<12}{start_text}"
+                lines.append(line.rstrip())
+    lines.append("")
+    lines.append(f"connections ({len(system.connections)}):")
+    for conn in system.connections:
+        lines.append(f"  {conn}")
+    names = system.parameter_set_names
+    lines.append("")
+    lines.append(f"parameter sets ({len(names)}): {', '.join(names) if names else '-'}")
+    return "\n".join(lines)
+
+
+def _cmd_info(args: argparse.Namespace, out: TextIO) -> int:
+    from .system import load_system
+
+    print(describe_system(load_system(args.ssp)), file=out)
+    return EXIT_OK
+
+
+def _cmd_validate(args: argparse.Namespace, out: TextIO) -> int:
+    from .system import SystemValidationError, load_system
+
+    try:
+        system = load_system(args.ssp)
+    except SystemValidationError as exc:
+        print(f"{args.ssp}: {len(exc.problems)} problem(s)", file=out)
+        for problem in exc.problems:
+            print(f"  - {problem}", file=out)
+        return EXIT_USAGE
+    print(f"{args.ssp}: valid ({len(system.components)} components, "
+          f"{len(system.connections)} connections, "
+          f"{len(system.parameter_set_names)} parameter sets)", file=out)
+    return EXIT_OK
+
+
+# ----------------------------------------------------------------------------- run
+def _enable_time(system: Any, set_name: str | None, params: Mapping[str, Any],
+                 events: Sequence[Any]) -> float | None:
+    """When the controller switches on [s]: --param / event > parameter set > FMU start."""
+    key = "controller.enable_time"
+    for event in events:
+        if getattr(event, "target", None) == key and getattr(event, "action", "set") == "set":
+            return float(event.value)
+    if key in params:
+        return float(params[key])
+    try:
+        _comp, var = system.variable(key)
+    except KeyError:
+        return None
+    value = system.parameter_values(set_name).get("controller", {}).get("enable_time", var.start)
+    return None if value is None else float(value)
+
+
+def _has_variable(system: Any, name: str) -> bool:
+    try:
+        system.variable(name)
+    except KeyError:
+        return False
+    return True
+
+
+def _progress_bar(label: str, start: float, stop: float | None) -> Any:
+    from .progress import ProgressBar
+
+    if stop is None or not stop > start:
+        return None
+    return ProgressBar(stop, start, label=label)
+
+
+class BaselineError(RuntimeError):
+    """The undamped baseline run failed (exit status 1); the message names the cause."""
+
+
+def _baseline_worker(ssp: str, events: list[Any], kwargs: dict[str, Any]) -> tuple:
+    """Child-process body of :class:`BaselineJob`: simulate, return plain picklable data."""
+    import cosim
+
+    try:
+        scenario = cosim.Scenario(events, name="command line") if events else None
+        result = cosim.simulate(ssp, scenario=scenario, **kwargs)
+    except Exception as exc:  # exceptions with custom __init__ do not unpickle: send text
+        return ("error", _one_line(exc))
+    return ("ok", result.time, list(result.names), result.data, result.meta, result.logs)
+
+
+class BaselineJob:
+    """The undamped baseline run (``controller.mode = "off"``), in a separate process.
+
+    A separate interpreter is used for two reasons: pythonfmu 0.7.0 FMUs cannot be
+    instantiated a second time in a process whose first instances were freed (the second
+    ``fmi2Instantiate`` fails with ``findClass``), and on a machine with two or more cores the
+    baseline then runs in parallel with the damped run, so ``run`` costs one simulation's wall
+    time instead of two.
+
+    Parameters
+    ----------
+    ssp : Path
+        The system file (the child loads it itself).
+    events : list of Event
+        Scenario events (the same as the damped run: the same sea).
+    **kwargs
+        Passed to :func:`cosim.simulate` (``parameter_set``, ``params``, ``stop_time``, ...).
+    """
+
+    def __init__(self, ssp: Path, *, events: Sequence[Any] = (), **kwargs: Any) -> None:
+        import multiprocessing
+        import os
+
+        self._context = multiprocessing.get_context("spawn")
+        self._pool = self._context.Pool(1)
+        self._parallel = (os.cpu_count() or 1) >= 2
+        self._args = (str(ssp), list(events), dict(kwargs))
+        self._job = self._pool.apply_async(_baseline_worker, self._args) if (
+            self._parallel) else None
+
+    def result(self) -> Any:
+        """Wait for the run and return its :class:`cosim.SimulationResult`.
+
+        Raises
+        ------
+        BaselineError
+            If the baseline simulation failed.
+        """
+        import cosim
+
+        job = self._job
+        if job is None:  # one core: run it now, still in the child process
+            job = self._pool.apply_async(_baseline_worker, self._args)
+        if not job.ready():
+            print("waiting for the baseline run (controller off) ...", file=sys.stderr,
+                  flush=True)
+        reply = job.get()
+        if reply[0] == "error":
+            raise BaselineError(f"baseline run (controller.mode = off): {reply[1]}")
+        _, time, names, data, meta, logs = reply
+        return cosim.SimulationResult(time, names, data, meta, logs)
+
+    def close(self) -> None:
+        """Stop the child process (also when the damped run failed)."""
+        self._pool.terminate()
+        self._pool.join()
+
+
+def _cmd_run(args: argparse.Namespace, out: TextIO) -> int:
+    import cosim
+
+    from . import summary as summary_mod
+    from .system import load_system
+
+    ssp = args.ssp if args.ssp is not None else ensure_default_system()
+    system = load_system(ssp)
+    set_name = args.parameter_set
+    if set_name is None and args.ssp is None:
+        set_name = DEFAULT_SET
+    if set_name and set_name not in system.parameter_set_names:
+        available = ", ".join(system.parameter_set_names) or "none"
+        raise UsageError(f"--set {set_name}: system {system.name!r} has no such parameter "
+                         f"set (available: {available})")
+    params = dict(parse_param(p, system) for p in args.param)
+
+    from .manipulators import Scenario, load_scenario, parse_event
+
+    events = list(load_scenario(args.scenario).events) if args.scenario is not None else []
+    events += [parse_event(e) for e in args.event]
+    for event in events:
+        if not _has_variable(system, event.target):
+            raise UsageError(f"event at t = {event.time:g} s: no variable {event.target!r} in "
+                             f"system {system.name!r}")
+
+    def fresh_scenario() -> Any:  # a Scenario keeps state while it runs: one per run
+        return Scenario(events, name="command line") if events else None
+
+    # The thesis scenario behind the set (window, stop time, thesis figures), if any.
+    thesis_case = summary_mod.scenario_for(set_name) if (
+        (set_name or DEFAULT_SET) in system.parameter_set_names) else None
+    start_time = system.default_experiment.start_time
+    stop_time = args.stop_time
+    if stop_time is None and thesis_case is not None:
+        stop_time = float(thesis_case.stop_time)
+    if stop_time is None:
+        stop_time = system.default_experiment.stop_time
+    out_dir = args.out if args.out is not None else Path("results") / (set_name or "default")
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    common = dict(parameter_set=set_name or None, step_size=args.step,
+                  algorithm=args.algorithm, stop_time=stop_time)
+    record = tuple(args.record) if args.record else ("*",)
+
+    baseline_job = None
+    if not args.no_baseline:
+        if _has_variable(system, "controller.mode") and _has_variable(system, "ship.roll"):
+            base_params = dict(params)
+            base_params["controller.mode"] = "off"
+            baseline_job = BaselineJob(
+                ssp, params=base_params, events=events,
+                record=(summary_mod.ROLL, summary_mod.PRECESSION), **common)
+        else:
+            print("note: no controller.mode / ship.roll in this system; skipping the baseline",
+                  file=sys.stderr)
+    try:
+        # out_dir: the master writes results.csv + meta.json, partially even if the run fails.
+        bar = _progress_bar("run", start_time, stop_time)
+        try:
+            result = cosim.simulate(system, params=params, scenario=fresh_scenario(),
+                                    record=record, out_dir=out_dir, progress=bar, **common)
+        finally:
+            if bar is not None:
+                bar.close()
+        baseline = None
+        if baseline_job is not None:
+            baseline = baseline_job.result()
+            baseline.to_csv(out_dir / "baseline.csv")
+    finally:
+        if baseline_job is not None:
+            baseline_job.close()
+
+    summary = summary_mod.summarize(result, baseline=baseline, scenario=thesis_case)
+    summary["system"] = str(ssp)
+    summary["parameter_set"] = set_name or None
+    summary["params"] = {k: v for k, v in params.items()}
+    summary["events"] = [f"{e.time:g}:{e.target} {e.action} {e.value!r}" for e in events]
+    summary_mod.write_summary(summary, out_dir / "summary.json")
+    written = [out_dir / "results.csv", out_dir / "meta.json", out_dir / "summary.json"]
+    if baseline is not None:
+        written.insert(1, out_dir / "baseline.csv")
+    if not args.no_plot:
+        from .plots import plot_run
+
+        window = tuple(summary["window"]) if summary.get("window") else None
+        written += plot_run(result, out_dir, baseline=baseline,
+                            enable_time=_enable_time(system, set_name, params, events),
+                            window=window)
+    print(summary_mod.format_summary(summary), file=out)
+    print("wrote " + ", ".join(str(p) for p in written), file=out)
+    return EXIT_OK
+
+
+# ----------------------------------------------------------------------------- main
+_COMMANDS: dict[str, Callable[[argparse.Namespace, TextIO], int]] = {
+    "run": _cmd_run,
+    "info": _cmd_info,
+    "validate": _cmd_validate,
+}
+
+
+def _delegate(name: str, argv: Sequence[str]) -> int:
+    try:
+        module = importlib.import_module(f"cosim.{name}")
+    except ModuleNotFoundError as exc:
+        if exc.name == f"cosim.{name}":
+            print(f"error: the {name!r} command is not available (no module cosim.{name})",
+                  file=sys.stderr)
+            return EXIT_USAGE
+        raise
+    entry = getattr(module, "main", None)
+    if entry is None:
+        print(f"error: cosim.{name} has no main(argv)", file=sys.stderr)
+        return EXIT_USAGE
+    return int(entry(list(argv)) or 0)
+
+
+def main(argv: Sequence[str] | None = None, *, out: TextIO | None = None) -> int:
+    """Run the command line; return the exit status (0 ok, 1 simulation error, 2 usage).
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments without the program name (default ``sys.argv[1:]``).
+    out : text stream, optional
+        Where normal output goes (default ``sys.stdout``); errors go to ``sys.stderr``.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    out = out if out is not None else sys.stdout
+    # Delegated commands take their own options: forward everything after the name.
+    first = next((i for i, a in enumerate(argv) if not a.startswith("-")), None)
+    if first is not None and argv[first] in DELEGATED_COMMANDS:
+        return _delegate(argv[first], argv[first + 1:])
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
+        return int(exc.code or 0)
+    if args.command is None:
+        parser.print_help(out)
+        return EXIT_USAGE
+    debug = bool(getattr(args, "debug", False))
+    started = _time.perf_counter()
+    try:
+        return _COMMANDS[args.command](args, out)
+    except KeyboardInterrupt:
+        print(f"interrupted after {_time.perf_counter() - started:.1f} s", file=sys.stderr)
+        return 130
+    except Exception as exc:  # one clear line; the traceback only with --debug
+        if debug:
+            traceback.print_exc()
+        code = EXIT_USAGE if _is_usage_error(exc) else EXIT_SIMULATION_ERROR
+        kind = "usage error" if code == EXIT_USAGE else "simulation error"
+        print(f"{kind}: {_one_line(exc)}", file=sys.stderr)
+        return code
