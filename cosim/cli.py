@@ -568,7 +568,10 @@ def _delegate(name: str, argv: Sequence[str]) -> int:
     if entry is None:
         print(f"error: cosim.{name} has no main(argv)", file=sys.stderr)
         return EXIT_USAGE
-    return int(entry(list(argv)) or 0)
+    try:
+        return int(entry(list(argv)) or 0)
+    except SystemExit as exc:  # their argparse: --help or a usage error
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
 
 
 def main(argv: Sequence[str] | None = None, *, out: TextIO | None = None) -> int:

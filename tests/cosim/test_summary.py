@@ -1,0 +1,167 @@
+"""Run-summary maths on synthetic signals with known answers (no FMUs).
+
+Signals are sines of the rig's roll frequency (0.4 Hz, thesis Fig 6.8) sampled at 100 Hz, so
+every window below holds whole periods and the closed forms (RMS = A/√2, MAX = A, power ratio
+of a scaled copy = scale²) apply.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from cosim import SimulationResult
+from cosim.summary import (
+    DEFAULT_WINDOW_FRACTION,
+    GOAL_POWER_RATIO,
+    format_summary,
+    resolve_window,
+    summarize,
+    write_summary,
+)
+
+ROLL_FREQUENCY = 0.4  # [Hz], the rig's roll resonance (thesis §6.3)
+DT = 0.01  # [s]
+
+
+def make_result(
+    roll_amplitude_deg: float,
+    *,
+    stop_time: float = 180.0,
+    precession_amplitude_deg: float | None = 20.0,
+    parameter_set: str | None = "lqr_1000",
+    wall_time: float = 4.0,
+    seed: int | None = None,
+) -> SimulationResult:
+    """A result with ship.roll (and motor.precession) sines; optional seeded noise."""
+    time = np.round(np.arange(0.0, stop_time + DT / 2, DT), 10)
+    roll = np.radians(roll_amplitude_deg) * np.sin(2 * np.pi * ROLL_FREQUENCY * time)
+    if seed is not None:
+        roll = roll + np.radians(0.05) * np.random.default_rng(seed).standard_normal(time.size)
+    columns, names = [roll], ["ship.roll"]
+    if precession_amplitude_deg is not None:
+        names.append("motor.precession")
+        columns.append(np.radians(precession_amplitude_deg)
+                       * np.cos(2 * np.pi * ROLL_FREQUENCY * time))
+    meta = {"parameter_set": parameter_set, "algorithm": "jacobi", "step_size": DT,
+            "wall_time": wall_time, "steps": time.size - 1}
+    return SimulationResult(time, names, np.column_stack(columns), meta)
+
+
+# ----------------------------------------------------------------------------- maths
+def test_half_amplitude_gives_power_ratio_one_quarter():
+    summary = summarize(make_result(1.0), baseline=make_result(2.0))
+    # PSD areas of a signal and its exact half on the same grid: 0.25 up to rounding.
+    assert summary["power_ratio"] == pytest.approx(0.25, rel=1e-12)
+    # The FFT-amplitude area (the thesis's printed figure) scales with the amplitude.
+    assert summary["fft_area_ratio"] == pytest.approx(0.5, rel=1e-12)
+    # RR = 1 − σ_c/σ_u = 50 % exactly for an exact half (ratio of two RMS values).
+    assert summary["roll_reduction_percent"] == pytest.approx(50.0, rel=1e-12)
+    assert summary["passed"] is False
+
+
+def test_power_ratio_of_noisy_signal_against_itself_is_one():
+    noisy = make_result(1.0, seed=1234)
+    summary = summarize(noisy, baseline=make_result(1.0, seed=1234))
+    assert summary["power_ratio"] == pytest.approx(1.0, rel=1e-12)  # identical signals
+    assert summary["roll_reduction_percent"] == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize(("scale", "passed"), [(0.3, True), (0.38, True), (0.39, False)])
+def test_pass_fail_against_the_thesis_goal(scale, passed):
+    # power ratio = scale²: 0.09, 0.1444 pass (< 0.15); 0.1521 fails.
+    summary = summarize(make_result(2.0 * scale), baseline=make_result(2.0))
+    assert summary["power_ratio"] == pytest.approx(scale**2, rel=1e-9)
+    assert summary["goal_power_ratio"] == GOAL_POWER_RATIO == 0.15
+    assert summary["passed"] is passed
+
+
+def test_rms_and_max_in_degrees_match_the_sine_closed_forms():
+    summary = summarize(make_result(1.5, precession_amplitude_deg=25.0))
+    # 110 s = 44 whole periods, 11001 samples: the extra end sample biases RMS by < 1e-4.
+    assert summary["roll_rms_deg"] == pytest.approx(1.5 / math.sqrt(2), rel=1e-4)
+    assert summary["precession_rms_deg"] == pytest.approx(25.0 / math.sqrt(2), rel=1e-4)
+    # Peaks fall on the 10 ms grid up to half a sample: 1 − cos(2π·0.4·0.005) < 1e-4.
+    assert summary["roll_max_deg"] == pytest.approx(1.5, rel=1e-4)
+    assert summary["precession_max_deg"] == pytest.approx(25.0, rel=1e-4)
+
+
+def test_without_baseline_the_ratio_and_verdict_are_missing():
+    summary = summarize(make_result(1.0))
+    assert summary["power_ratio"] is None
+    assert summary["roll_reduction_percent"] is None
+    assert summary["passed"] is None
+    assert summary["baseline_roll_rms_deg"] is None
+
+
+def test_missing_precession_gives_none_not_an_error():
+    summary = summarize(make_result(1.0, precession_amplitude_deg=None))
+    assert summary["precession_rms_deg"] is None and summary["precession_max_deg"] is None
+    assert summary["roll_rms_deg"] is not None
+
+
+def test_run_figures_wall_time_real_time_factor_steps():
+    summary = summarize(make_result(1.0, wall_time=4.0))
+    assert summary["wall_time"] == 4.0
+    assert summary["real_time_factor"] == pytest.approx(180.0 / 4.0, rel=1e-12)
+    assert summary["steps"] == 18000
+    assert summary["algorithm"] == "jacobi" and summary["step_size"] == DT
+
+
+# ----------------------------------------------------------------------------- window
+def test_window_comes_from_the_thesis_scenario_named_by_the_set():
+    summary = summarize(make_result(1.0, parameter_set="lqr_1000"))
+    assert summary["window"] == [70.0, 180.0]  # thesis Table 6.5, 1000 rpm
+    assert summary["window_source"] == "scenario lqr_1000"
+    assert summary["thesis"]["roll_rms_deg"] == pytest.approx(0.3497)
+    # The thesis's FFT-area ratio for LQR at 1000 rpm: 0.0389 / 0.3890.
+    assert summary["thesis"]["fft_area_ratio"] == pytest.approx(0.1, rel=1e-9)
+    assert summary["thesis_comparable"] is True
+
+
+def test_window_is_the_last_60_percent_without_a_scenario():
+    result = make_result(1.0, stop_time=50.0, parameter_set="not_a_thesis_case")
+    window, source = resolve_window(result)
+    assert window == pytest.approx((50.0 * (1 - DEFAULT_WINDOW_FRACTION), 50.0), abs=1e-12)
+    assert source == "last 60 % of the run"
+    assert summarize(result)["thesis"] == {}
+
+
+def test_run_shorter_than_the_scenario_window_falls_back_and_is_not_comparable():
+    summary = summarize(make_result(1.0, stop_time=20.0, parameter_set="lqr_1000"))
+    assert summary["window"] == pytest.approx([8.0, 20.0], abs=1e-12)
+    assert summary["thesis_comparable"] is False
+    assert "thesis" not in format_summary(summary).splitlines()[0]
+
+
+def test_explicit_window_wins_and_bad_windows_are_rejected():
+    result = make_result(1.0)
+    assert summarize(result, window=(10.0, 20.0))["window"] == [10.0, 20.0]
+    with pytest.raises(ValueError, match="window"):
+        resolve_window(result, (30.0, 10.0))
+    with pytest.raises(ValueError, match="outside the run"):
+        resolve_window(result, (200.0, 300.0))
+
+
+# ----------------------------------------------------------------------------- output
+def test_summary_json_round_trip_has_no_nan(tmp_path):
+    summary = summarize(make_result(0.3), baseline=make_result(2.0))
+    path = write_summary(summary, tmp_path / "out" / "summary.json")
+    loaded = json.loads(path.read_text())
+    assert loaded["power_ratio"] == pytest.approx(summary["power_ratio"], rel=1e-15)
+    assert loaded["passed"] is True
+    assert "NaN" not in path.read_text()
+
+
+def test_table_shows_values_verdict_and_thesis_column():
+    summary = summarize(make_result(0.3), baseline=make_result(2.0))
+    table = format_summary(summary)
+    assert "PASS" in table
+    assert f"{summary['power_ratio']:.4f}" in table
+    assert "thesis" in table.splitlines()[0]
+    assert "0.3497 deg" in table  # thesis roll RMS, Table 6.5
+    failing = format_summary(summarize(make_result(1.0), baseline=make_result(2.0)))
+    assert "FAIL" in failing
