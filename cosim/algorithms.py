@@ -233,7 +233,12 @@ class Exchange:
         self._u_force_arrays = arrays
 
     def force_output(self, name: str, value: float | None) -> None:
-        """Replace output ``"inst.var"`` by ``value`` after every read (None = release)."""
+        """Replace output ``"inst.var"`` by ``value`` after every read (None = release).
+
+        The override is delivered to the consumers at once, so an override made before base
+        step ``n`` is the link value over ``[t_n, t_n+1]`` (as if the source had output it at
+        ``t_n``). Releasing leaves the value until the source is next read.
+        """
         kind, j = self.y_index[name]
         if value is None:
             self._y_forces.pop(name, None)
@@ -246,6 +251,8 @@ class Exchange:
             (self.Y[self.y_index[n][0]], self.y_index[n][1], v)
             for n, v in self._y_forces.items() if n.partition(".")[0] == inst
         ]
+        if value is not None:
+            self.copy_from(i)  # consumers see the override from the current step on
 
     @property
     def forced(self) -> dict[str, float]:
@@ -395,9 +402,11 @@ def initialize_coupled(
 ) -> tuple[float, int, bool]:
     """Fixed-point exchange in initialisation mode (all slaves between Enter/Exit).
 
-    Repeats ``read all outputs → deliver connections → write all inputs`` until the largest
+    Repeats ``write all inputs → read all outputs → deliver connections`` until the largest
     change of a coupled input over one pass is ``<= tolerance · max(1, |u|)`` (mixed
-    absolute/relative test on every input), or ``max_iterations`` passes.
+    absolute/relative test on every input), or ``max_iterations`` passes; the last inputs are
+    then written once more so every slave holds them when initialisation ends. The first pass
+    starts from the inputs' start values.
 
     Returns
     -------
@@ -408,17 +417,22 @@ def initialize_coupled(
     converged : bool
     """
     residual = 0.0
+    converged = False
+    it = 0
     for it in range(1, max_iterations + 1):
         before = exchange.snapshot_u()
+        for s in exchange.slaves:
+            s.set_inputs()
         for i in range(len(exchange.slaves)):
             exchange.get(i)
         exchange.copy_all()
-        for s in exchange.slaves:
-            s.set_inputs()
         residual = _scaled_change(exchange.U, before)
         if residual <= tolerance:
-            return residual, it, True
-    return residual, max_iterations, False
+            converged = True
+            break
+    for s in exchange.slaves:
+        s.set_inputs()
+    return residual, it, converged
 
 
 def _scaled_change(now: Mapping[str, np.ndarray], before: Mapping[str, np.ndarray]) -> float:
@@ -566,6 +580,7 @@ class IterativeJacobiAlgorithm(Algorithm):
         self.stats = {"iterations": 0, "max_iterations_per_step": 0, "unconverged_steps": 0,
                       "max_residual": 0.0}
         self._warned = False
+        self._states: list[object] = []
 
     def bind(self, exchange: Exchange, factors: Sequence[int], base_step: float) -> None:  # noqa: D102
         super().bind(exchange, factors, base_step)

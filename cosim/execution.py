@@ -279,7 +279,8 @@ class Execution:
     out_dir : path, optional
         Where ``results.csv`` / ``meta.json`` go when the run ends or fails.
     logging_on : bool
-        FMU debug logging (``loggingOn`` of ``fmi2Instantiate``).
+        ``loggingOn`` of ``fmi2Instantiate`` (default on: pythonfmu forwards FMU log messages
+        only then).
     log_callback : callable, optional
         ``(instance, status, category, message)`` for every FMU log message.
     """
@@ -303,7 +304,7 @@ class Execution:
         order: Sequence[str] | None = None,
         slaves: Mapping[str, Slave] | None = None,
         out_dir: str | pathlib.Path | None = None,
-        logging_on: bool = False,
+        logging_on: bool = True,
         log_callback: Callable[[str, str, str, str], None] | None = None,
     ) -> None:
         self.system = system if isinstance(system, System) else load_system(system)
@@ -468,8 +469,10 @@ class Execution:
         for m in self._manipulators:
             for name in m.targets(self):
                 inst, _, var = name.partition(".")
-                s = self._slave(inst)
-                v = s.variable(var)
+                try:
+                    v = self._slave(inst).variable(var)
+                except KeyError:
+                    continue  # reported with every other problem by the manipulator
                 if v.causality == "input":
                     settable.setdefault(inst, []).append(var)
                 elif v.causality == "output":

@@ -159,6 +159,8 @@ def parse_event(text: str) -> Event:
     if value.lower() == "reset":
         return Event(time, target, "reset")
     ramp = _RAMP_RE.match(value)
+    if value.lower().startswith("ramp(") and not ramp:
+        raise ScenarioError(f"event {text!r}: write ramp(VALUE, DURATION)")
     if ramp:
         try:
             end, dur = float(ramp.group(1)), float(ramp.group(2))

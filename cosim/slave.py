@@ -214,7 +214,8 @@ class FMUSlave(Slave):
     component : Component
         The component (FMU path, variables, identifiers) from :func:`cosim.load_system`.
     logging_on : bool
-        ``loggingOn`` argument of ``fmi2Instantiate`` (FMU debug logging).
+        ``loggingOn`` argument of ``fmi2Instantiate``. On by default: pythonfmu 0.7.0
+        forwards the messages an FMU logs (our parameter errors) only when it is true.
     log_callback : callable, optional
         Called as ``log_callback(instance, status_name, category, message)`` for every log
         message, in addition to storing it in :attr:`log`.
@@ -224,14 +225,17 @@ class FMUSlave(Slave):
     The FMU is unpacked into its own temporary directory, so two instances of the same FMU
     load separate copies of the shared library. :meth:`close` calls ``fmi2Terminate`` (not
     after an Error/Fatal status, which FMI forbids), then ``fmi2FreeInstance`` and unloads the
-    library, each step guarded so that a failure in one never skips the next.
+    library, each step guarded so that a failure in one never skips the next. After
+    ``fmi2Fatal`` no further call is made (FMI 2.0 §2.1.3 forbids it, and pythonfmu 0.7.0
+    frees its Python object on a fatal error, so ``fmi2FreeInstance`` would free it twice):
+    the instance and its library are leaked instead.
     """
 
     def __init__(
         self,
         component: Component,
         *,
-        logging_on: bool = False,
+        logging_on: bool = True,
         log_callback: Callable[[str, str, str, str], None] | None = None,
     ) -> None:
         super().__init__()
@@ -377,6 +381,12 @@ class FMUSlave(Slave):
     def close(self) -> None:
         """Terminate (unless the FMU failed with Error/Fatal) and free; idempotent."""
         if self._fmu is None:
+            return
+        if self._worst >= _FATAL:
+            self._c = None
+            self._fmu = None
+            self._cleanup_dir()
+            self._phase = "closed"
             return
         try:
             if self._c is not None and self._phase in ("initializing", "stepping"):
