@@ -400,11 +400,11 @@ class SystemParams:
         for name in BLOCK_NAMES:
             yield name, getattr(self, name)
 
-    def replace(self, block: str | None = None, /, **changes: Any) -> SystemParams:
+    def replace(self, block: str | None = None, **changes: Any) -> SystemParams:
         """Return a copy with some parameters changed.
 
-        ``replace("controller", mode="off")`` changes fields of one block;
-        ``replace(ship=other_ship_params)`` swaps whole records.
+        ``replace("controller", mode="off")`` (or ``replace(block="controller", mode="off")``)
+        changes fields of one block; ``replace(ship=other_ship_params)`` swaps whole records.
         """
         if block is not None:
             new = self.block(block).replace(**changes)

@@ -44,12 +44,17 @@ parameter, default 2π rad/s (1 Hz), above the rig's 0.82 Hz roll resonance.
 
 How the thesis's "T = 4 s" is read
 ----------------------------------
-The thesis (§6) says "average wave period T = 4 s" with the PM approach. We read it as the
-*peak* period Tp of the two-parameter PM form (``spectrum = "pm"``, ``tp = 4``): ωp = 1.571
-rad/s. The mean-period reading (T1 = 4 s, ``spectrum = "ittc"``) would put the peak at
-Tp = T1/0.772 = 5.18 s; since the moment variance of the PM shape scales as ωp⁴ m0, the
-moment RMS would drop to about 0.772² = 0.60 of ours (for an unbounded band) and the roll
-response with it.
+The thesis (§6) says "average wave period T = 4 s" with the PM approach. Our default reads it
+as the *peak* period Tp of the two-parameter PM form (``spectrum = "pm"``, ``tp = 4``):
+ωp = 1.571 rad/s. The mean-period reading (T1 = 4 s, ``spectrum = "ittc"``, wave set
+``t1_reading``, scenarios ``*_t1``) puts the peak at Tp = T1/0.772 = 5.18 s. Since the moment
+variance of the PM shape scales as ωp⁴ m0, the moment RMS would fall to 0.772² = 0.60 of ours
+for an unbounded band; in the default 0.1-1 Hz band it falls from 1.92 to 1.26 N·m (0.66) and,
+with less energy near the 0.82 Hz roll resonance, the linear undamped roll RMS of the
+identified rig from 6.57° to 3.99°. Measured effect on the thesis's comparison figures (linear
+frequency-domain estimate, ideal actuator, LQR experiment 5 at 1000 rpm): roll / precession
+RMS 0.68° / 16.2° with Tp = 4 s, 0.45° / 12.3° with T1 = 4 s, thesis simulation
+0.35° / 12.4° (Table 6.5).
 
 Other signals: ``chirp`` (linear sweep ``f_start`` → ``f_end`` over ``chirp_duration``, then
 0; thesis Fig 5.5), ``sine`` (``frequency``), ``step`` and ``none``. Every signal is zero before
