@@ -453,7 +453,9 @@ def ssd_document(fmu_files: dict[str, Path]) -> bytes:
                 connectors, "ssd:Connector", {"name": v.name, "kind": v.causality}
             )
             type_attributes = {}
-            if v.kind == "real" and v.unit:
+            # SSP units need integer SI exponents: units such as rad/s/Hz0.5 (a noise
+            # density) are left off the connector (the FMU still declares them).
+            if v.kind == "real" and v.unit and unit_exponents(v.unit) is not None:
                 type_attributes["unit"] = v.unit
                 units.add(v.unit)
             ET.SubElement(connector, f"ssc:{v.kind.capitalize()}", type_attributes)

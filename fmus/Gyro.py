@@ -9,10 +9,15 @@ the equations live in :mod:`gyrostab.gyro`.
 
 from gyrostab_slave import fresh_base
 
-GyrostabSlave = fresh_base()
+# globals(): offsets pythonfmu's stolen reference, see fresh_base
+GyrostabSlave = fresh_base(globals())
 
 
 class Gyro(GyrostabSlave):
     """Control moment gyro torques (thesis eqs 2.37 / 2.38), spin-up and end stops."""
 
     block_name = "gyro"
+
+
+# pythonfmu reads the class from the cached module object: keep it the current one
+globals()[Gyro.__name__] = Gyro

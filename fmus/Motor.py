@@ -9,10 +9,15 @@ the equations live in :mod:`gyrostab.motor`.
 
 from gyrostab_slave import fresh_base
 
-GyrostabSlave = fresh_base()
+# globals(): offsets pythonfmu's stolen reference, see fresh_base
+GyrostabSlave = fresh_base(globals())
 
 
 class Motor(GyrostabSlave):
     """Precession motor and gimbal (thesis eqs 4.3-4.8): precession, rate, current, voltage."""
 
     block_name = "motor"
+
+
+# pythonfmu reads the class from the cached module object: keep it the current one
+globals()[Motor.__name__] = Motor

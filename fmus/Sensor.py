@@ -9,10 +9,15 @@ the equations live in :mod:`gyrostab.sensor`.
 
 from gyrostab_slave import fresh_base
 
-GyrostabSlave = fresh_base()
+# globals(): offsets pythonfmu's stolen reference, see fresh_base
+GyrostabSlave = fresh_base(globals())
 
 
 class Sensor(GyrostabSlave):
     """Sampled roll / roll-rate / precession measurements (thesis eq 4.2)."""
 
     block_name = "sensor"
+
+
+# pythonfmu reads the class from the cached module object: keep it the current one
+globals()[Sensor.__name__] = Sensor

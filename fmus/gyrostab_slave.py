@@ -84,8 +84,23 @@ _SAMPLE_TOLERANCE = 1e-6
 _PROBE_SIZE = 1e-3
 
 
-def fresh_base() -> type[GyrostabSlave]:
+def fresh_base(script_namespace: dict[str, Any] | None = None) -> type[GyrostabSlave]:
     """This module's :class:`GyrostabSlave`, re-imported if its cached copy went stale.
+
+    The FMU scripts call ``fresh_base(globals())`` at every execution, for two host-side
+    problems of pythonfmu 0.7.0:
+
+    **Second instantiation (PythonFMU #213).** pythonfmu's ``findClass`` (``PySlaveInstance.cpp``)
+    imports the script module, executes its code again and then calls ``Py_DECREF`` on the
+    module's ``__dict__``, a *borrowed* reference from ``PyModule_GetDict``. Every
+    ``fmi2Instantiate`` of a model already imported in the process therefore steals one
+    reference from the script module's globals, which are freed after a couple of instances:
+    "module has no attribute 'Ship'" or a segfault. Each execution of the script passes its
+    globals here and one extra reference is parked in a list that lives as long as the
+    interpreter (stored on :mod:`sys`, so it survives the re-import below), which balances the
+    stolen reference.
+
+    **Deleted resources.**
 
     An FMU imports ``gyrostab`` and this module from its own ``resources/`` folder. A Python
     host that unzips each FMU to a temporary folder and deletes it after use (``fmpy``'s
@@ -94,10 +109,16 @@ def fresh_base() -> type[GyrostabSlave]:
     FMU scripts call this before subclassing: when any cached ``gyrostab`` module (or this
     one) points at a deleted file, all of them are dropped and re-imported from the current
     FMU's ``resources/`` (first on ``sys.path``). Modules loaded from an existing location
-    (an installed ``gyrostab``) are kept as they are.
+    (an installed ``gyrostab``) are kept as they are. Because pythonfmu takes the class from
+    the *cached* script module, each script also stores its freshly defined class in its
+    module globals (``globals()[name] = cls``).
     """
     import os
     import sys
+
+    if script_namespace is not None:
+        parked = sys.__dict__.setdefault("_gyrostab_fmu_script_namespaces", [])
+        parked.append(script_namespace)
 
     def ours(name: str) -> bool:
         return name in ("gyrostab", "gyrostab_slave") or name.startswith("gyrostab.")
@@ -105,7 +126,8 @@ def fresh_base() -> type[GyrostabSlave]:
     stale = False
     for name, module in list(sys.modules.items()):
         path = getattr(module, "__file__", None)
-        if ours(name) and path and not os.path.exists(path):
+        library = name == "gyrostab" or name.startswith("gyrostab.")
+        if library and path and not os.path.exists(path):
             stale = True
     if not stale:
         return GyrostabSlave
@@ -162,7 +184,7 @@ def feedthrough_matrix(
     n_out = len(block.output_names)
     n_in = len(getattr(block, "input_names", ()))
     depends = np.zeros((n_out, n_in), dtype=bool)
-    if not isinstance(block, ContinuousBlock) or n_in == 0:
+    if type(block).__name__ != "ContinuousBlock" or n_in == 0:
         return depends
     rng = np.random.default_rng(seed)
     centre = np.asarray(block.initial_state(params) if state is None else state, dtype=float)
@@ -285,13 +307,13 @@ class GyrostabSlave(Fmi2Slave):
             else f"gyrostab block {block.name}"
         )
         defaults = self.default_params()
-        self._kind = (
-            "continuous"
-            if isinstance(block, ContinuousBlock)
-            else "discrete"
-            if isinstance(block, DiscreteBlock)
-            else "source"
-        )
+        # by class name, not isinstance: after a re-import (fresh_base) the block may come
+        # from a newer copy of gyrostab.block than the one this module imported
+        self._kind = {
+            "ContinuousBlock": "continuous",
+            "DiscreteBlock": "discrete",
+            "SourceBlock": "source",
+        }[type(block).__name__]
         self.input_names: tuple[str, ...] = tuple(getattr(block, "input_names", ()))
         self.output_names: tuple[str, ...] = tuple(block.output_names)
         self.state_names: tuple[str, ...] = tuple(getattr(block, "state_names", ()))
