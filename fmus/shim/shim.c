@@ -37,6 +37,13 @@
  *      initialised it; otherwise the interpreter is left to the OS).
  *   6. turns errors that the Python slave LOGS with status >= fmi2Error into that return status
  *      (pythonfmu itself can only return fmi2OK, fmi2Discard or fmi2Fatal); see ShimInstance.
+ *   7. compensates pythonfmu's over-release of the slave module's __dict__ (findClass() in
+ *      PySlaveInstance.cpp does Py_DECREF on the BORROWED PyModule_GetDict result, once per
+ *      fmi2Instantiate), net of the references its own leaks hold back (protect_module_dict /
+ *      restore_module_dict). Without this a slave module whose class defines no functions
+ *      (gyrostab's Wave.py ... Controller.py) loses its __dict__ at the first instantiation; the next FMU to touch the module (e.g. scanning
+ *      sys.modules) crashes - the ecos CLI segfaulted on GyroStabilizer.ssp this way, with or
+ *      without LD_PRELOAD.
  *
  * Environment: GYROSTAB_LIBPYTHON, GYROSTAB_PYTHON (see above), GYROSTAB_SHIM_PERSISTENT=0,
  * GYROSTAB_SHIM_DEBUG=1 (one line per decision on stderr).
@@ -192,6 +199,15 @@ static struct {
     __typeof__(PyThreadState_Clear)* ThreadStateClear;
     __typeof__(PyThreadState_DeleteCurrent)* ThreadStateDeleteCurrent;
     __typeof__(Py_FinalizeEx)* FinalizeEx;
+    __typeof__(PyGILState_Release)* GILStateRelease;
+    __typeof__(PyDict_New)* DictNew;
+    __typeof__(PyDict_SetItemString)* DictSetItemString;
+    __typeof__(PyDict_GetItemString)* DictGetItemString;
+    __typeof__(Py_IncRef)* IncRef;
+    __typeof__(PyUnicode_FromString)* UnicodeFromString;
+    __typeof__(PyRun_StringFlags)* RunStringFlags;
+    __typeof__(Py_DecRef)* DecRef;
+    __typeof__(PyErr_Clear)* ErrClear;
     int (*IsFinalizing)(void); /* Py_IsFinalizing (3.13+) or _Py_IsFinalizing (3.11/3.12) */
 } py;
 
@@ -275,6 +291,15 @@ static int resolve_python_api(void) {
     PY_SYM(ThreadStateClear, "PyThreadState_Clear");
     PY_SYM(ThreadStateDeleteCurrent, "PyThreadState_DeleteCurrent");
     PY_SYM(FinalizeEx, "Py_FinalizeEx");
+    PY_SYM(GILStateRelease, "PyGILState_Release");
+    PY_SYM(DictNew, "PyDict_New");
+    PY_SYM(DictSetItemString, "PyDict_SetItemString");
+    PY_SYM(DictGetItemString, "PyDict_GetItemString");
+    PY_SYM(IncRef, "Py_IncRef");
+    PY_SYM(UnicodeFromString, "PyUnicode_FromString");
+    PY_SYM(RunStringFlags, "PyRun_StringFlags");
+    PY_SYM(DecRef, "Py_DecRef");
+    PY_SYM(ErrClear, "PyErr_Clear");
 #undef PY_SYM
     *(void**)(&py.IsFinalizing) = dlsym(RTLD_DEFAULT, "Py_IsFinalizing");
     if (py.IsFinalizing == NULL) *(void**)(&py.IsFinalizing) = dlsym(RTLD_DEFAULT, "_Py_IsFinalizing");
@@ -399,6 +424,72 @@ static void shim_init(void) {
     init_ok = 1;
 }
 
+/* Step 7. pythonfmu's findClass() drops one reference to the slave module's __dict__ that it
+ * never owned, once per fmi2Instantiate; classes it leaks (the MRO lists it never releases)
+ * hold back one reference per method defined in the slave module, so the net change per
+ * instantiation is (methods defined in the module) - 1: negative, and fatal, for a slave
+ * class without methods of its own. The shim, before the call: imports the module itself (as
+ * pythonfmu will: resources first on sys.path, name from slavemodule.txt), notes the dict's
+ * reference count r0 and takes one protective reference (so the dict cannot be freed during
+ * the call); after the call it tops the count back up to r0 if the call lost references, and
+ * otherwise drops its protective one: pythonfmu's behaviour, minus the lost references.
+ * Errors are swallowed: pythonfmu then meets the same import error and reports it itself. */
+static const char import_slave_module_source[] =
+    "def _import(uri):\n"
+    "    import importlib, sys\n"
+    "    path = uri.replace('%20', ' ').replace('file://', '', 1)\n"
+    "    with open(path + '/slavemodule.txt') as handle:\n"
+    "        name = handle.readline().rstrip('\\n')\n"
+    "    sys.path.insert(0, path)\n"
+    "    try:\n"
+    "        return vars(importlib.import_module(name))\n"
+    "    finally:\n"
+    "        sys.path.remove(path)\n"
+    "module_dict = _import(uri)\n";
+
+typedef struct {
+    PyObject* dict;     /* the slave module's __dict__, with our protective reference */
+    Py_ssize_t before;  /* its reference count before the call, without ours */
+} ModuleDictGuard;
+
+static ModuleDictGuard protect_module_dict(const char* resource_location) {
+    ModuleDictGuard guard = {NULL, 0};
+    if (resource_location == NULL) return guard;
+    PyGILState_STATE gil = py.GILStateEnsure();
+    PyObject* globals = py.DictNew();
+    PyObject* uri = py.UnicodeFromString(resource_location);
+    PyObject* result = NULL;
+    if (globals != NULL && uri != NULL && py.DictSetItemString(globals, "uri", uri) == 0)
+        result = py.RunStringFlags(import_slave_module_source, Py_file_input, globals, globals,
+                                   NULL);
+    if (result != NULL) {
+        guard.dict = py.DictGetItemString(globals, "module_dict"); /* borrowed */
+        if (guard.dict != NULL) py.IncRef(guard.dict);
+        py.DecRef(result);
+    } else {
+        py.ErrClear();
+        debug("could not pre-import the slave module from %s", resource_location);
+    }
+    if (uri != NULL) py.DecRef(uri);
+    if (globals != NULL) py.DecRef(globals);
+    if (guard.dict != NULL) guard.before = Py_REFCNT(guard.dict) - 1;
+    py.GILStateRelease(gil);
+    return guard;
+}
+
+static void restore_module_dict(ModuleDictGuard guard) {
+    if (guard.dict == NULL) return;
+    PyGILState_STATE gil = py.GILStateEnsure();
+    Py_ssize_t change = Py_REFCNT(guard.dict) - 1 - guard.before; /* without our reference */
+    if (change < 0) {
+        for (Py_ssize_t i = 0; i < -change - 1; ++i) py.IncRef(guard.dict); /* ours stays too */
+        debug("restored %zd reference(s) to the slave module's __dict__", -change);
+    } else {
+        py.DecRef(guard.dict);
+    }
+    py.GILStateRelease(gil);
+}
+
 /* ---- per-instance wrapper: error statuses from pythonfmu's log -------------------------------
  * pythonfmu 0.7.0 cannot return fmi2Error from Python (a Python exception becomes fmi2Fatal, a
  * False do_step fmi2Discard, exit_initialization_mode's return value is ignored). The gyrostab
@@ -502,8 +593,10 @@ SHIM_EXPORT fmi2Component fmi2Instantiate(fmi2String instance_name, fmi2Type fmu
     inst->wrapped.componentEnvironment = inst;
     inst->host_logging = logging_on;
     ensure_thread_state();
+    ModuleDictGuard guard = protect_module_dict(resource_location);
     inst->inner = target.fmi2Instantiate(instance_name, fmu_type, guid, resource_location,
                                          &inst->wrapped, visible, fmi2True);
+    restore_module_dict(guard);
     if (inst->inner == NULL) {
         free(inst);
         return NULL;

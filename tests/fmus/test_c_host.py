@@ -447,6 +447,93 @@ def test_logged_errors_become_error_statuses(shimmed_faulty):
     assert out.rstrip().endswith("END")
 
 
+# ------------------------------------------- pythonfmu's over-release of the slave module's dict
+THIN_BASE = textwrap.dedent(
+    """
+    from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+
+    class ThinBase(Fmi2Slave):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.y = 1.0
+            self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+        def do_step(self, current_time, step_size):
+            return True
+    """
+)
+# A slave class without methods of its own, like gyrostab's Wave.py ... Controller.py; five
+# module-level functions hold references to the module's __dict__ so that pythonfmu alone does
+# not free it during the test (it loses one reference per instantiation).
+THIN = "from thin_base import ThinBase\n\n" + "".join(
+    f"def helper_{i}():\n    pass\n\n" for i in range(5)
+) + "\nclass Thin(ThinBase):\n    pass\n"
+REFCOUNT_DRIVER = textwrap.dedent(
+    """
+    import gc, sys
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    md = read_model_description(sys.argv[1])
+    unzipped = extract(sys.argv[1])
+
+    def instantiate():
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, instanceName="thin",
+                        modelIdentifier=md.coSimulation.modelIdentifier)
+        fmu.instantiate()
+        fmu.freeInstance()
+
+    instantiate()
+    gc.collect()
+    before = sys.getrefcount(sys.modules["Thin"].__dict__)
+    for _ in range(3):
+        instantiate()
+    gc.collect()
+    print(before, sys.getrefcount(sys.modules["Thin"].__dict__))
+    """
+)
+
+
+@pytest.fixture(scope="session")
+def thin_fmus(tmp_path_factory) -> tuple[Path, Path]:
+    """(raw, shimmed) zipped FMUs of a slave class that only subclasses a base class."""
+    from pythonfmu.builder import FmuBuilder
+
+    if find_compiler() is None:
+        pytest.skip("no C compiler (cc/gcc/clang) on PATH")
+    work = tmp_path_factory.mktemp("thin")
+    (work / "thin_base.py").write_text(THIN_BASE)
+    (work / "Thin.py").write_text(THIN)
+    raw = Path(FmuBuilder.build_FMU(work / "Thin.py", dest=work,
+                                    project_files=[work / "thin_base.py"]))
+    fmu = unpack(raw, work / "Thin")
+    assert compile_shim(fmu.root, fmu.model_identifier)
+    return raw, zip_fmu(fmu, work / "ThinShimmed.fmu")
+
+
+def module_dict_refcounts(fmu: Path) -> tuple[int, int]:
+    result = subprocess.run(
+        [sys.executable, "-c", REFCOUNT_DRIVER, str(fmu)], capture_output=True, text=True,
+        timeout=120, env=host_environment(),
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    before, after = (int(value) for value in result.stdout.split())
+    return before, after
+
+
+def test_pythonfmu_alone_loses_a_module_dict_reference_per_instantiation(thin_fmus):
+    """The bug the shim compensates (findClass decrefs a borrowed dict): 3 instantiations
+    cost exactly 3 references to the slave module's __dict__."""
+    before, after = module_dict_refcounts(thin_fmus[0])
+    assert after == before - 3
+
+
+def test_shim_keeps_the_slave_module_dict_alive(thin_fmus):
+    """Through the shim the reference count is unchanged by further instantiations."""
+    before, after = module_dict_refcounts(thin_fmus[1])
+    assert after == before
+
+
 # ------------------------------------------------------------------------- the six built FMUs
 @pytest.mark.fmu
 @pytest.mark.parametrize("name", FMU_NAMES)
