@@ -491,6 +491,9 @@ class Execution:
                     if name in idx_old:
                         k2, j2 = idx_old[name]
                         store_new[kind][j] = store_old[k2][j2]
+                    elif store_new is new.Y and self.slaves_alive:
+                        s, v = self._resolve(name)  # newly observed: read its current value
+                        store_new[kind][j] = s.get_values(v.kind, [v.value_reference])[0]
             for name, value in old.forced.items():
                 if name in new.u_index and name in old.u_index and name not in old.y_index:
                     new.force_input(name, value)

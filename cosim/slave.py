@@ -28,9 +28,11 @@ import abc
 import collections
 import copy
 import ctypes
+import itertools
 import pathlib
 import shutil
 import tempfile
+import weakref
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
@@ -206,6 +208,41 @@ class Slave(abc.ABC):
 
 
 # =========================================================================== FMU slave
+# fmpy's native logger proxy (which formats the variadic message) stores ONE Python logger
+# process-wide, so per-instance closures would all end up in the last instance's log. Every
+# FMUSlave therefore shares one callback and passes its own id as ``componentEnvironment``;
+# the dispatcher routes each message back to the instance it came from.
+_LOG_TARGETS: dict[int, weakref.ReferenceType[FMUSlave]] = {}
+_LOG_IDS = itertools.count(1)
+
+
+def _dispatch_log(env: Any, instance: bytes, status: int, category: bytes,
+                  message: bytes) -> None:
+    ref = _LOG_TARGETS.get(int(env or 0))
+    target = ref() if ref is not None else None
+    if target is None:  # unknown environment: route by instance name (last registered)
+        name = instance.decode("utf-8", "replace") if instance else ""
+        for r in reversed(list(_LOG_TARGETS.values())):
+            t = r()
+            if t is not None and t.name == name:
+                target = t
+                break
+    if target is not None:
+        target._on_log(status, category, message)
+
+
+_LOGGER_CALLBACK: Any = None
+
+
+def _logger_callback() -> Any:
+    global _LOGGER_CALLBACK
+    if _LOGGER_CALLBACK is None:
+        from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+
+        _LOGGER_CALLBACK = fmi2CallbackLoggerTYPE(_dispatch_log)
+    return _LOGGER_CALLBACK
+
+
 class FMUSlave(Slave):
     """An FMI 2.0 co-simulation FMU driven through fmpy's low-level ctypes functions.
 
@@ -255,10 +292,14 @@ class FMUSlave(Slave):
         self._getters: list[tuple[Any, Any, int, Any, str]] = []
         self._setters: list[tuple[Any, Any, int, Any, str]] = []
         self._keep: list[Any] = []  # ctypes objects that must outlive the calls
+        self._n_errors = 0  # log messages with status >= Error
+        self._log_id = next(_LOG_IDS)
+        _LOG_TARGETS[self._log_id] = weakref.ref(self)
 
     # ------------------------------------------------------------------ logging
-    def _on_log(self, env: Any, instance: bytes, status: int, category: bytes,
-                message: bytes) -> None:
+    def _on_log(self, status: int, category: bytes, message: bytes) -> None:
+        if status >= _ERROR:
+            self._n_errors += 1
         text = message.decode("utf-8", "replace") if message else ""
         cat = category.decode("utf-8", "replace") if category else ""
         label = _status_name(status)
@@ -277,6 +318,12 @@ class FMUSlave(Slave):
         if status > _WARNING:
             raise self._fail(status, function)
 
+    def _check_logged_errors(self, before: int, function: str) -> None:
+        """An FMU that logs an Error message has failed, whatever status it returned
+        (pythonfmu 0.7.0 cannot return fmi2Error from Python; see fmus/gyrostab_slave.py)."""
+        if self._n_errors > before:
+            raise self._fail(_ERROR, function, "the FMU logged an error")
+
     # ------------------------------------------------------------------ lifecycle
     def instantiate(self) -> None:
         """Unpack the FMU, load its library and call ``fmi2Instantiate``."""
@@ -286,7 +333,6 @@ class FMUSlave(Slave):
             fmi2CallbackAllocateMemoryTYPE,
             fmi2CallbackFreeMemoryTYPE,
             fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
         )
 
         comp = self._component
@@ -308,7 +354,8 @@ class FMUSlave(Slave):
             raise FMUError(self.name, "fmi2Instantiate", None, _FATAL, (),
                            f"cannot load {comp.source!r}: {exc}") from exc
         callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
+        callbacks.logger = _logger_callback()
+        callbacks.componentEnvironment = self._log_id
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         try:
@@ -332,19 +379,24 @@ class FMUSlave(Slave):
     def setup_experiment(self, start_time: float, stop_time: float | None) -> None:
         """``fmi2SetupExperiment`` then ``fmi2EnterInitializationMode``."""
         self.time = start_time
+        before = self._n_errors
         st = self._fn["fmi2SetupExperiment"](
             self._c, 0, 0.0, start_time, 0 if stop_time is None else 1,
             0.0 if stop_time is None else stop_time,
         )
         self._check(st, "fmi2SetupExperiment")
+        self._check_logged_errors(before, "fmi2SetupExperiment")
         self._check(self._fn["fmi2EnterInitializationMode"](self._c),
                     "fmi2EnterInitializationMode")
+        self._check_logged_errors(before, "fmi2EnterInitializationMode")
         self._phase = "initializing"
 
     def exit_initialization_mode(self) -> None:
         """``fmi2ExitInitializationMode``."""
+        before = self._n_errors
         self._check(self._fn["fmi2ExitInitializationMode"](self._c),
                     "fmi2ExitInitializationMode")
+        self._check_logged_errors(before, "fmi2ExitInitializationMode")
         self._phase = "stepping"
 
     def do_step(self, time: float, step_size: float) -> None:
@@ -353,7 +405,8 @@ class FMUSlave(Slave):
         Raises
         ------
         FMUTerminated
-            ``fmi2Discard`` with ``fmi2Terminated`` true: the FMU ended the simulation.
+            ``fmi2Discard`` with ``fmi2Terminated`` true and no error logged: the FMU ended
+            the simulation.
         FMUError
             Any other status above Warning.
         """
@@ -368,10 +421,12 @@ class FMUSlave(Slave):
         if st == _DISCARD:
             terminated = ctypes.c_int(0)
             try:
-                self._fn["fmi2GetBooleanStatus"](self._c, 3, ctypes.byref(terminated))
+                qs = self._fn["fmi2GetBooleanStatus"](self._c, 3, ctypes.byref(terminated))
             except Exception:
-                terminated.value = 0
-            if terminated.value:
+                qs = _ERROR
+            # pythonfmu reports terminated=true after any refused step; it is a requested end
+            # only if the FMU logged no error (otherwise it is the FMU's way to fail)
+            if qs == _OK and terminated.value and self._n_errors == 0:
                 raise FMUTerminated(self.name, "fmi2DoStep", self.time, st, list(self.log),
                                     "the FMU requested the end of the simulation")
             raise self._fail(st, "fmi2DoStep",
@@ -404,6 +459,7 @@ class FMUSlave(Slave):
                 self._c = None
                 self._release_library()
                 self._phase = "closed"
+                _LOG_TARGETS.pop(self._log_id, None)
 
     def _release_library(self) -> None:
         try:
