@@ -1,0 +1,225 @@
+"""Speed of the co-simulation master on the thesis system at h = 1 ms (prints, never asserts).
+
+Two figures, each against its goal:
+
+1. **Master overhead per step against the raw FMI-call floor, measured in the same run.**
+   Two executions of the same system are set up side by side (same parameter set, same
+   recorder, so the same exchange plan):
+
+   * the *master* is stepped with :meth:`cosim.Execution.step` (algorithm, exchange copies,
+     status checks, observers);
+   * the *floor* is the bare sequence of FMI calls the master makes per step — for every
+     instance ``fmi2SetReal`` (its connected inputs), ``fmi2DoStep``, ``fmi2GetReal`` (its
+     connected / recorded outputs) — issued straight through fmpy's low-level ctypes
+     functions on the second execution's instances, with the same value-reference arrays
+     and buffers, and no master logic at all (no copies, no status checks).
+
+   Blocks of N steps alternate (master, floor, master, ...) so that a change of machine load
+   hits both alike; the figure is the median over the blocks. Goal: overhead ≤ 1.15× floor.
+   A per-instance breakdown of the floor shows which FMU the time goes to.
+
+2. **Wall time and real-time factor of the 180 s default scenario** (``python -m cosim run``
+   equivalent: ``cosim.simulate(ssp, parameter_set="default")``, every signal recorded), in a
+   fresh interpreter. Goal: ≥ 25× real time.
+
+Usage::
+
+    python bench/bench_cosim.py [--ssp build/GyroStabilizer.ssp] [--steps 1000]
+                                [--blocks 7] [--record '*'] [--skip-full] [--stop-time 180]
+
+Without ``--ssp`` the project's ``build/GyroStabilizer.ssp`` is used (built if missing or stale).
+The machine's load average is printed with the figures: on a shared machine they vary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OVERHEAD_GOAL = 1.15  # master time per step / raw FMI-call floor per step
+REAL_TIME_GOAL = 25.0  # simulated time / wall time of the 180 s default scenario
+STEP_SIZE = 1e-3  # [s], the thesis's Simulink step and the SSP's base step
+PARAMETER_SET = "default"
+
+
+def _call_plan(execution) -> list[tuple]:
+    """Per instance: (name, component, setters, do_step, getters) as the master binds them."""
+    plan = []
+    for slave in execution.slaves:
+        plan.append((slave.name, slave._c, tuple(slave._setters), slave._do_step,
+                     tuple(slave._getters)))
+    return plan
+
+
+def raw_floor(plan: list[tuple], first_step: int, n_steps: int, t0: float, h: float) -> float:
+    """Issue the master's per-step FMI calls for ``n_steps`` steps; return the wall time [s].
+
+    Statuses are ignored on purpose (the floor has no master logic); the instances are
+    healthy, which the caller checks afterwards.
+    """
+    started = time.perf_counter()
+    for n in range(first_step, first_step + n_steps):
+        t = t0 + n * h
+        for _name, c, setters, do_step, getters in plan:
+            for fn, vr, count, buf, _fname in setters:
+                fn(c, vr, count, buf)
+            do_step(c, t, h, 1)
+            for fn, vr, count, buf, _fname in getters:
+                fn(c, vr, count, buf)
+    return time.perf_counter() - started
+
+
+def floor_breakdown(plan: list[tuple], first_step: int, n_steps: int, t0: float,
+                    h: float) -> dict[str, float]:
+    """Floor time per instance [s per step], each instance stepped alone for ``n_steps``."""
+    out = {}
+    for name, c, setters, do_step, getters in plan:
+        started = time.perf_counter()
+        for n in range(first_step, first_step + n_steps):
+            for fn, vr, count, buf, _fname in setters:
+                fn(c, vr, count, buf)
+            do_step(c, t0 + n * h, h, 1)
+            for fn, vr, count, buf, _fname in getters:
+                fn(c, vr, count, buf)
+        out[name] = (time.perf_counter() - started) / n_steps
+    return out
+
+
+def measure_overhead(ssp: Path, steps: int, blocks: int, record: tuple[str, ...]) -> dict:
+    """Alternate master and floor blocks on two side-by-side executions (see module doc)."""
+    import cosim
+
+    master = cosim.Execution(ssp, parameter_set=PARAMETER_SET, step_size=STEP_SIZE)
+    floor = cosim.Execution(ssp, parameter_set=PARAMETER_SET, step_size=STEP_SIZE)
+    try:
+        for ex in (master, floor):
+            if record:
+                ex.add_observer(cosim.Recorder(record))
+            ex.setup()  # both instantiated before either is freed (pythonfmu 0.7.0)
+        master.initialize()
+        floor.initialize()
+        plan = _call_plan(floor)
+        t0, h = floor.start_time, floor.step_size
+        warm = max(50, steps // 5)
+        master.step(warm)
+        next_floor_step = floor.step_count
+        raw_floor(plan, next_floor_step, warm, t0, h)
+        next_floor_step += warm
+        master_times, floor_times = [], []
+        for _ in range(blocks):
+            started = time.perf_counter()
+            master.step(steps)
+            master_times.append((time.perf_counter() - started) / steps)
+            floor_times.append(raw_floor(plan, next_floor_step, steps, t0, h) / steps)
+            next_floor_step += steps
+        breakdown = floor_breakdown(plan, next_floor_step, max(50, steps // 5), t0, h)
+        finite = all(v == v for v in (master.get("ship.roll"),))  # NaN check of the master
+        calls = sum(len(s) + 1 + len(g) for _n, _c, s, _d, g in plan)
+    finally:
+        master.close()
+        floor.close()
+    master_step = statistics.median(master_times)
+    floor_step = statistics.median(floor_times)
+    return {
+        "master_us_per_step": 1e6 * master_step,
+        "floor_us_per_step": 1e6 * floor_step,
+        "ratio": master_step / floor_step,
+        "master_us_spread": [1e6 * min(master_times), 1e6 * max(master_times)],
+        "floor_us_spread": [1e6 * min(floor_times), 1e6 * max(floor_times)],
+        "fmi_calls_per_step": calls,
+        "breakdown_us_per_step": {k: 1e6 * v for k, v in breakdown.items()},
+        "state_finite": finite,
+    }
+
+
+_FULL_RUN = """
+import json, sys, time
+import cosim
+started = time.perf_counter()
+r = cosim.simulate(sys.argv[1], parameter_set=sys.argv[2], stop_time=float(sys.argv[3]))
+print(json.dumps({"wall_time": time.perf_counter() - started,
+                  "run_time": r.meta.get("run_time"), "steps": r.steps,
+                  "simulated": float(r.time[-1] - r.time[0]), "columns": len(r.names)}))
+"""
+
+
+def measure_full_run(ssp: Path, stop_time: float) -> dict:
+    """The default scenario in a fresh interpreter; wall time and real-time factor."""
+    proc = subprocess.run([sys.executable, "-c", _FULL_RUN, str(ssp), PARAMETER_SET,
+                           str(stop_time)], capture_output=True, text=True, cwd=ROOT)
+    if proc.returncode != 0:
+        return {"error": (proc.stderr.strip().splitlines() or ["?"])[-1]}
+    figures = json.loads(proc.stdout.strip().splitlines()[-1])
+    figures["real_time_factor"] = figures["simulated"] / figures["wall_time"]
+    if figures.get("run_time"):
+        figures["stepping_real_time_factor"] = figures["simulated"] / figures["run_time"]
+    return figures
+
+
+def _verdict(ok: bool) -> str:
+    return "meets goal" if ok else "MISSES goal"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ssp", type=Path, help="system (default build/GyroStabilizer.ssp)")
+    parser.add_argument("--steps", type=int, default=1000, help="steps per timed block")
+    parser.add_argument("--blocks", type=int, default=7, help="alternating blocks per side")
+    parser.add_argument("--record", action="append", default=None,
+                        help="recorder patterns in both executions (default '*', as `run`)")
+    parser.add_argument("--skip-full", action="store_true",
+                        help="skip the 180 s default-scenario run")
+    parser.add_argument("--stop-time", type=float, default=180.0,
+                        help="length of the default-scenario run [s]")
+    args = parser.parse_args(argv)
+
+    sys.path.insert(0, str(ROOT))
+    from cosim.cli import ensure_default_system
+
+    ssp = args.ssp if args.ssp is not None else ensure_default_system()
+    record = tuple(args.record) if args.record else ("*",)
+    load = os.getloadavg()
+    print(f"bench_cosim: {ssp}, set {PARAMETER_SET!r}, h = {STEP_SIZE * 1e3:g} ms, "
+          f"{os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+
+    over = measure_overhead(ssp, args.steps, args.blocks, record)
+    print(f"\n1. master overhead vs raw FMI-call floor ({args.blocks} alternating blocks of "
+          f"{args.steps} steps, record {', '.join(record)}; median [min..max])")
+    print(f"   master   {over['master_us_per_step']:9.1f} us/step  "
+          f"[{over['master_us_spread'][0]:.1f}..{over['master_us_spread'][1]:.1f}]")
+    print(f"   floor    {over['floor_us_per_step']:9.1f} us/step  "
+          f"[{over['floor_us_spread'][0]:.1f}..{over['floor_us_spread'][1]:.1f}]  "
+          f"({over['fmi_calls_per_step']} FMI calls per step)")
+    print(f"   overhead {over['master_us_per_step'] - over['floor_us_per_step']:9.1f} us/step;"
+          f" ratio {over['ratio']:.3f} (goal <= {OVERHEAD_GOAL}: "
+          f"{_verdict(over['ratio'] <= OVERHEAD_GOAL)})")
+    floor_rtf = 1.0 / (over["floor_us_per_step"] * 1e-6 / STEP_SIZE)
+    print(f"   the floor alone allows at most {floor_rtf:.1f}x real time at h = 1 ms")
+    print("   floor per instance (set + doStep + get, us/step): " + ", ".join(
+        f"{k} {v:.1f}" for k, v in over["breakdown_us_per_step"].items()))
+
+    if args.skip_full:
+        return 0
+    print(f"\n2. {args.stop_time:g} s default scenario (cosim.simulate, fresh interpreter, "
+          f"every signal recorded)")
+    full = measure_full_run(ssp, args.stop_time)
+    if "error" in full:
+        print(f"   FAILED: {full['error']}")
+        return 0
+    print(f"   wall time {full['wall_time']:.2f} s for {full['steps']} steps "
+          f"({full['columns']} recorded columns); stepping alone {full.get('run_time', 0):.2f} s")
+    print(f"   real-time factor {full['real_time_factor']:.2f}x (goal >= {REAL_TIME_GOAL:g}x: "
+          f"{_verdict(full['real_time_factor'] >= REAL_TIME_GOAL)}); stepping only "
+          f"{full.get('stepping_real_time_factor', float('nan')):.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

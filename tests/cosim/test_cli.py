@@ -1,0 +1,289 @@
+"""``python -m cosim``: argument handling, exit codes, info / validate / run, progress, plots.
+
+The tests that need the six built FMUs use the session ``built_dir`` fixture and are marked
+``fmu``. Runs go through a subprocess (the real entry point, and a fresh interpreter: a
+pythonfmu FMU cannot be instantiated again in a process whose first instances were freed).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim import SimulationResult, cli
+from cosim.plots import amplitude_spectrum, plot_run
+from cosim.progress import ProgressBar, format_duration
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+RUN_TIMEOUT = 300  # [s] generous: the CI machine has 2 shared cores
+
+
+def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """``python -m cosim ARGS`` in a fresh interpreter."""
+    return subprocess.run([sys.executable, "-m", "cosim", *map(str, args)], capture_output=True,
+                          text=True, timeout=RUN_TIMEOUT, cwd=cwd)
+
+
+class FakeClock:
+    """A wall clock the test advances by hand [s]."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+# ----------------------------------------------------------------------------- parsing
+def test_help_and_missing_command():
+    out = io.StringIO()
+    assert cli.main([], out=out) == cli.EXIT_USAGE
+    assert "run" in out.getvalue() and "validate" in out.getvalue()
+    with pytest.raises(SystemExit) as exc:  # argparse prints help and exits 0
+        cli.build_parser().parse_args(["run", "--help"])
+    assert exc.value.code == 0
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "--algorithm", "euler"],        # not one of jacobi / gauss-seidel / iterative
+    ["run", "--step", "-1e-3"],             # step must be > 0
+    ["run", "--stop-time", "nan"],          # stop time must be finite
+    ["frobnicate"],                         # unknown command
+    ["info"],                               # SSP missing
+])
+def test_usage_errors_exit_2(argv, capsys):
+    assert cli.main(argv) == cli.EXIT_USAGE
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_parse_param_without_system_guesses_types():
+    assert cli.parse_param("gyro.spin_speed_param=157.08") == ("gyro.spin_speed_param", 157.08)
+    assert cli.parse_param("wave.seed=7") == ("wave.seed", 7)
+    assert cli.parse_param("sensor.noise=false") == ("sensor.noise", False)
+    assert cli.parse_param("controller.mode = off") == ("controller.mode", "off")
+
+
+@pytest.mark.parametrize("text", ["ship.inertia", "inertia=1", "ship.=1", ".x=1", "ship.x="])
+def test_parse_param_rejects_malformed_text(text):
+    with pytest.raises(cli.UsageError, match="INSTANCE.VARIABLE=VALUE"):
+        cli.parse_param(text)
+
+
+def test_delegated_command_without_module_is_a_usage_error(capsys):
+    assert cli.main(["sweep"]) in (cli.EXIT_OK, cli.EXIT_USAGE)
+    if not (Path(cli.__file__).parent / "sweep.py").exists():
+        assert "not available" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- default build
+def test_default_system_is_built_only_when_missing_or_stale(tmp_path, monkeypatch):
+    calls: list[Path] = []
+
+    class FakeBuilder:
+        @staticmethod
+        def build_all(out: Path) -> list[Path]:
+            calls.append(out)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / cli.SSP_NAME).write_bytes(b"PK")
+            return [out / cli.SSP_NAME]
+
+    monkeypatch.setattr(cli, "_load_builder", lambda root=cli.REPO_ROOT: FakeBuilder)
+    sources_time = 1_000_000.0
+    monkeypatch.setattr(cli, "_sources_mtime", lambda root=cli.REPO_ROOT: sources_time)
+    log = io.StringIO()
+    ssp = cli.ensure_default_system(tmp_path, stream=log)  # missing -> build
+    assert calls == [tmp_path] and ssp == tmp_path / cli.SSP_NAME and "missing" in log.getvalue()
+    os.utime(ssp, (sources_time + 10, sources_time + 10))
+    cli.ensure_default_system(tmp_path, stream=log)  # newer than the sources -> no build
+    assert len(calls) == 1
+    os.utime(ssp, (sources_time - 10, sources_time - 10))
+    cli.ensure_default_system(tmp_path, stream=log)  # older -> rebuild
+    assert len(calls) == 2 and "older than its sources" in log.getvalue()
+
+
+# ----------------------------------------------------------------------------- progress
+def test_progress_bar_eta_and_real_time_factor():
+    clock, stream = FakeClock(), io.StringIO()
+    bar = ProgressBar(180.0, stream=stream, interactive=True, clock=clock)
+    clock.now += 2.0
+    bar(0.25, 45.0)  # the master's progress(fraction, time) callback
+    assert bar.fraction == pytest.approx(0.25)
+    assert bar.eta() == pytest.approx(6.0)  # 2 s for 25 % -> 6 s for the other 75 %
+    assert bar.real_time_factor() == pytest.approx(22.5)
+    drawn = stream.getvalue()
+    assert drawn.startswith("\r") and "25.0%" in drawn and "ETA 6.0 s" in drawn
+    clock.now += 6.0
+    bar.close(180.0)
+    assert stream.getvalue().endswith("180 s simulated in 8.0 s (22.5x real time)\n")
+
+
+def test_progress_bar_stays_quiet_for_short_runs_and_pipes():
+    clock, tty = FakeClock(), io.StringIO()
+    bar = ProgressBar(10.0, stream=tty, interactive=True, clock=clock)
+    clock.now += 0.5  # under a second: no live bar
+    bar.update(5.0)
+    assert tty.getvalue() == ""
+    pipe = io.StringIO()  # StringIO is not a TTY: only the final line
+    bar = ProgressBar(10.0, stream=pipe, clock=clock)
+    for t in np.linspace(0.0, 10.0, 50):
+        clock.now += 0.1
+        bar.update(t)
+    bar.close()
+    bar.close()  # idempotent
+    assert pipe.getvalue().count("\n") == 1 and "\r" not in pipe.getvalue()
+
+
+def test_progress_bar_rejects_bad_times_and_formats_durations():
+    with pytest.raises(ValueError, match="stop_time"):
+        ProgressBar(1.0, 2.0)
+    assert format_duration(4.24) == "4.2 s"
+    assert format_duration(185.0) == "3 min 05 s"
+    assert format_duration(3720.0) == "1 h 02 min"
+    assert format_duration(float("inf")) == "?"
+
+
+# ----------------------------------------------------------------------------- plots
+def test_amplitude_spectrum_peak_equals_sine_amplitude():
+    time = np.arange(0.0, 100.0, 0.01)  # 100 s: 0.4 Hz falls exactly on bin 40
+    freq, amp = amplitude_spectrum(time, 3.0 * np.sin(2 * np.pi * 0.4 * time))
+    assert freq[np.argmax(amp)] == pytest.approx(0.4, abs=1e-12)
+    assert amp.max() == pytest.approx(3.0, rel=1e-9)  # on-bin sine: exact up to rounding
+
+
+def test_plot_run_writes_three_pngs(tmp_path):
+    time = np.arange(0.0, 60.0, 0.01)
+    roll = np.radians(1.0) * np.sin(2 * np.pi * 0.4 * time)
+    damped = SimulationResult(time, ["ship.roll", "motor.precession"],
+                              np.column_stack([0.3 * roll, 10 * roll]), {})
+    baseline = SimulationResult(time, ["ship.roll"], roll[:, None], {})
+    files = plot_run(damped, tmp_path, baseline=baseline, enable_time=20.0, window=(30.0, 60.0))
+    assert [f.name for f in files] == ["roll.png", "precession.png", "spectra.png"]
+    for f in files:
+        assert f.read_bytes()[:8] == PNG_SIGNATURE and f.stat().st_size > 10_000
+
+
+# ----------------------------------------------------------------------------- built system
+def _broken_copy(built_dir: Path, target: Path) -> Path:
+    """Unpacked copy of the built SSP with four deliberate faults in its SSD."""
+    with zipfile.ZipFile(built_dir / "GyroStabilizer.ssp") as archive:
+        archive.extractall(target)
+    ssd = target / "SystemStructure.ssd"
+    text = ssd.read_text()
+    faults = [
+        ('endElement="sensor" endConnector="roll"', 'endElement="sensor" endConnector="rol"'),
+        ('source="resources/Wave.fmu"', 'source="resources/Waves.fmu"'),
+        ('<ssd:Connection startElement="gyro" startConnector="tau_roll" endElement="ship" '
+         'endConnector="tau_gyro" />',
+         '<ssd:Connection startElement="gyro" startConnector="tau_roll" endElement="ship" '
+         'endConnector="tau_gyro" />\n      <ssd:Connection startElement="motor" '
+         'startConnector="current" endElement="ship" endConnector="tau_gyro" />'),
+        ('<ssd:Connection startElement="controller" startConnector="rate_cmd"',
+         '<ssd:Connection startElement="ship" startConnector="tau_wave" endElement="gyro" '
+         'endConnector="roll_rate" />\n      <ssd:Connection startElement="controller" '
+         'startConnector="rate_cmd"'),
+    ]
+    for old, new in faults:
+        assert old in text, f"the built SSD changed; fault not injected: {old}"
+        text = text.replace(old, new, 1)
+    ssd.write_text(text)
+    return target
+
+
+@pytest.mark.fmu
+def test_validate_built_system_is_clean(built_dir, capsys):
+    assert cli.main(["validate", str(built_dir / "GyroStabilizer.ssp")]) == cli.EXIT_OK
+    assert "valid (6 components" in capsys.readouterr().out
+
+
+@pytest.mark.fmu
+def test_validate_broken_ssd_lists_every_problem_and_exits_2(built_dir, tmp_path, capsys):
+    broken = _broken_copy(built_dir, tmp_path / "broken")
+    assert cli.main(["validate", str(broken)]) == cli.EXIT_USAGE
+    out = capsys.readouterr().out
+    problems = [line for line in out.splitlines() if line.startswith("  - ")]
+    assert len(problems) >= 4
+    assert any("Waves.fmu" in p for p in problems)                      # missing FMU
+    assert any("sensor" in p and "'rol'" in p for p in problems)        # unknown variable
+    assert any("ship.tau_gyro" in p and "already fed" in p for p in problems)  # fed twice
+    assert any("ship.tau_wave" in p and "causality" in p for p in problems)    # input as start
+    assert "gyro.roll_rate" in out  # fed twice too, by the reversed connection
+
+
+@pytest.mark.fmu
+def test_info_lists_components_variables_connections_sets(built_dir, capsys):
+    assert cli.main(["info", str(built_dir / "GyroStabilizer.ssp")]) == cli.EXIT_OK
+    out = capsys.readouterr().out
+    for instance in ("wave", "ship", "gyro", "motor", "sensor", "controller"):
+        assert f"  {instance}: resources/" in out
+    assert "ship.roll -> sensor.roll" in out
+    assert "gyro.tau_roll -> ship.tau_gyro" in out
+    assert "[rad/s]" in out and "[N.m]" in out  # units shown
+    assert "enable_time" in out and "lqr_1000" in out and "pvpi_2000" in out
+    assert "stop 180 s" in out and "base step 0.001 s" in out  # thesis default experiment
+
+
+@pytest.mark.fmu
+def test_run_with_unknown_parameter_or_set_is_one_usage_line(built_dir, tmp_path, capsys):
+    # In-process is safe here: the errors are found before any FMU is instantiated.
+    ssp = str(built_dir / "GyroStabilizer.ssp")
+    assert cli.main(["run", ssp, "--param", "ship.mass=3", "--out", str(tmp_path)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "ship" in lines[0] and "'mass'" in lines[0]
+    assert cli.main(["run", ssp, "--param", "ship.roll=0.1", "--out", str(tmp_path)]) == 2
+    assert "causality 'output'" in capsys.readouterr().err
+    assert cli.main(["run", ssp, "--set", "lqr_9999", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "lqr_9999" in err and "lqr_1000" in err  # names the available sets
+    assert cli.main(["run", ssp, "--event", "5:ship.nothing=1", "--out", str(tmp_path)]) == 2
+    assert "ship.nothing" in capsys.readouterr().err
+
+
+@pytest.mark.fmu
+def test_run_with_invalid_parameter_value_is_a_simulation_error(built_dir, tmp_path):
+    proc = run_cli("run", built_dir / "GyroStabilizer.ssp", "--param", "ship.inertia=-1",
+                   "--stop-time", "0.1", "--no-baseline", "--no-plot", "--out", tmp_path)
+    assert proc.returncode == cli.EXIT_SIMULATION_ERROR
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("simulation error: ") and "ship" in last and "inertia" in last
+    assert "Traceback" not in proc.stderr
+    debug = run_cli("run", built_dir / "GyroStabilizer.ssp", "--param", "ship.inertia=-1",
+                    "--stop-time", "0.1", "--no-baseline", "--no-plot", "--out", tmp_path,
+                    "--debug")
+    assert debug.returncode == cli.EXIT_SIMULATION_ERROR and "Traceback" in debug.stderr
+
+
+@pytest.mark.fmu
+@pytest.mark.slow  # two 1 s runs of six FMUs in fresh interpreters: ~6 s idle, 15 s loaded
+def test_short_run_writes_results_summary_and_plots(built_dir, tmp_path):
+    out = tmp_path / "run"
+    stop_time, step = 1.0, 1e-3
+    proc = run_cli("run", built_dir / "GyroStabilizer.ssp", "--set", "lqr_1000",
+                   "--stop-time", stop_time, "--out", out, "--event",
+                   "0.5:wave.gain=2.0")
+    assert proc.returncode == cli.EXIT_OK, proc.stderr
+    header = (out / "results.csv").read_text().splitlines()[0].split(",")
+    assert header[0] == "time" and "ship.roll" in header and "motor.precession" in header
+    rows = np.loadtxt(out / "results.csv", delimiter=",", skiprows=1)
+    assert rows.shape[0] == round(stop_time / step) + 1  # every step recorded, t0 included
+    np.testing.assert_allclose(rows[:, 0], np.arange(rows.shape[0]) * step, atol=1e-12)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == round(stop_time / step)
+    assert summary["parameter_set"] == "lqr_1000" and summary["algorithm"] == "jacobi"
+    assert summary["power_ratio"] is not None  # the baseline ran
+    assert summary["window"] == pytest.approx([0.4, 1.0])  # last 60 %: run ends before 70 s
+    assert summary["events"] == ["0.5:wave.gain set 2.0"]
+    for name in ("roll.png", "precession.png", "spectra.png"):
+        assert (out / name).read_bytes()[:8] == PNG_SIGNATURE
+    assert "power ratio" in proc.stdout and "roll RMS" in proc.stdout
+    baseline = np.loadtxt(out / "baseline.csv", delimiter=",", skiprows=1)
+    assert baseline.shape[0] == rows.shape[0]
+    shutil.rmtree(out)
