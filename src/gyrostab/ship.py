@@ -266,6 +266,9 @@ def _zoh_coefficients(p: ShipParams, h: float) -> tuple[float, ...]:
     )
 
 
+_ZOH_LAST: tuple = (None, None, None)
+
+
 def step(t: float, x: np.ndarray, u: np.ndarray, p: ShipParams, h: float) -> np.ndarray:
     """Advance the roll state from ``t`` to ``t + h`` with ``u`` held constant.
 
@@ -284,7 +287,14 @@ def step(t: float, x: np.ndarray, u: np.ndarray, p: ShipParams, h: float) -> np.
     roll = float(x[0])
     roll_rate = float(x[1])
     if p.model == "linear":
-        a11, a12, a21, a22, b1, b2 = _zoh_coefficients(p, float(h))
+        global _ZOH_LAST
+        last = _ZOH_LAST
+        if last[0] is p and last[1] == h:  # identity fast path: no hashing of p per step
+            coefficients = last[2]
+        else:
+            coefficients = _zoh_coefficients(p, float(h))
+            _ZOH_LAST = (p, h, coefficients)
+        a11, a12, a21, a22, b1, b2 = coefficients
         new_roll = a11 * roll + a12 * roll_rate + b1 * torque
         new_rate = a21 * roll + a22 * roll_rate + b2 * torque
     else:
