@@ -596,14 +596,17 @@ def scenario(name: str = "default", *, data_dir: str | pathlib.Path | None = Non
 
 
 def system(
-    scenario_name: str = "default",
+    scenario: str = "default",
     *,
     data_dir: str | pathlib.Path | None = None,
     **overrides: Any,
 ) -> SystemParams:
     """Parameters of a scenario with optional overrides.
 
-    ``system("lqr_2000", controller__mode="off")`` or
+    ``system("lqr_2000", controller__mode="off")``, ``system(scenario="pvpi_1000")`` or
     ``system("default", **{"ship.model": "rig"})``.
     """
-    return scenario(scenario_name, data_dir=data_dir).params.with_overrides(overrides)
+    return _scenario_function(scenario, data_dir=data_dir).params.with_overrides(overrides)
+
+
+_scenario_function = scenario

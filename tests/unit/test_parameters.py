@@ -52,6 +52,7 @@ def test_required_scenarios_exist_default_first():
 def test_default_scenario_is_lqr_1000():
     assert gp.scenario("default").params == gp.scenario("lqr_1000").params
     assert gp.system() == gp.scenario("lqr_1000").params
+    assert gp.system(scenario="pvpi_1000") == gp.scenario("pvpi_1000").params
 
 
 # ---------------------------------------------------------------------------- thesis values
