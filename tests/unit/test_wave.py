@@ -179,3 +179,18 @@ def test_bad_wave_parameters_are_named():
         gp.load("wave").replace(spectrum="jonswop")
     with pytest.raises(ParameterError, match=r"wave\.n_components"):
         gp.load("wave").replace(n_components=0)
+
+
+@pytest.mark.parametrize("kind", [s for s in wave.SPECTRA if s != "pm_wind"])
+def test_every_spectrum_choice_of_the_block_has_the_set_height(kind):
+    p = gp.load("wave").replace(spectrum=kind, hs=0.8, tp=5.0, t1=4.5)
+    s = wave.elevation_spectrum(OMEGA, p)
+    # same 0.5 % bound as above (rounded ISSC / DNV JONSWAP normalisations)
+    assert wave.significant_height(s, OMEGA) == pytest.approx(0.8, rel=5e-3)
+
+
+def test_spectrum_signal_is_zero_before_its_start_time():
+    p = gp.load("wave").replace(start_time=10.0)
+    assert wave.outputs(9.999, p)[0] == 0.0
+    later = wave.outputs(10.5, p)[0]
+    assert later == pytest.approx(wave.tau_wave(0.5, gp.load("wave")), rel=1e-12)
