@@ -335,6 +335,8 @@ class GyrostabSlave(Fmi2Slave):
         self._bad_input: tuple[str, float] | None = None
         self._pending = False  # any of: dirty params, bad input, failure
         self._feedthrough = False
+        self._step_in = math.nan  # last step size received ...
+        self._step_used = math.nan  # ... and the value used for it (see do_step)
         self._state = self._initial_state(defaults)
 
         # ---- variable registry
@@ -671,6 +673,12 @@ class GyrostabSlave(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         """Advance from ``current_time`` to ``current_time + step_size`` [s].
 
+        The step size is rounded to 12 significant digits (a relative change below 5e-13).
+        Masters that compute it as a difference of float communication points (libcosim:
+        0.0010000000000000009, 0.0009999999999999992, ... for a 1 ms step) would otherwise
+        defeat the blocks' caches of exact discretisations keyed on ``(p, h)`` and make a
+        step ~50 times slower (an ``expm`` per step).
+
         Returns
         -------
         bool
@@ -679,6 +687,10 @@ class GyrostabSlave(Fmi2Slave):
         """
         if self._pending and not self._apply_pending(current_time):
             return False
+        if step_size != self._step_in:
+            self._step_in = step_size
+            self._step_used = float(f"{step_size:.12g}")
+        step_size = self._step_used
         end_time = current_time + step_size
         try:
             if self._kind == "continuous":

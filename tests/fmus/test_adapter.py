@@ -329,3 +329,14 @@ def test_state_includes_rng_and_tuned_parameters():
     assert restored != noisy  # the tuned noise level was rolled back too
     slave._set_fmu_state(saved)
     assert _run(slave, 0.01, 10, 1e-3, lambda t: 1.0) == restored
+
+
+def test_step_size_noise_from_float_time_differences_is_removed():
+    # libcosim passes h = t[k+1] - t[k] in doubles: 0.0010000000000000009, 0.0009999999999999992
+    # ...; the adapter rounds h to 12 significant digits so the result is bit-identical to an
+    # exact 1 ms step (and the blocks' (p, h)-keyed discretisation caches hit)
+    exact, noisy = start(Lag, u=2.0), start(Lag, u=2.0)
+    for k, h in enumerate([0.0010000000000000009, 0.0009999999999999992, 0.001]):
+        assert exact.do_step(k * 1e-3, 1e-3)
+        assert noisy.do_step(k * 1e-3, h)
+        assert noisy.get_real([vr(noisy, "x")]) == exact.get_real([vr(exact, "x")])
