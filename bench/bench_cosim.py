@@ -102,7 +102,7 @@ def measure_overhead(ssp: Path, steps: int, blocks: int, record: tuple[str, ...]
         for ex in (master, floor):
             if record:
                 ex.add_observer(cosim.Recorder(record))
-            ex.setup()  # both instantiated before either is freed (pythonfmu 0.7.0)
+            ex.setup()  # both sets of instances alive side by side
         master.initialize()
         floor.initialize()
         plan = _call_plan(floor)

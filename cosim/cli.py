@@ -241,7 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("ssp", type=Path, metavar="SSP")
 
     for name, help_text in DELEGATED_COMMANDS.items():
-        sub.add_parser(name, help=help_text, add_help=False)
+        if importlib.util.find_spec(f"cosim.{name}") is not None:  # listed when present
+            sub.add_parser(name, help=help_text, add_help=False)
     return parser
 
 
@@ -398,11 +399,10 @@ def _baseline_worker(ssp: str, events: list[Any], kwargs: dict[str, Any]) -> tup
 class BaselineJob:
     """The undamped baseline run (``controller.mode = "off"``), in a separate process.
 
-    A separate interpreter is used for two reasons: pythonfmu 0.7.0 FMUs cannot be
-    instantiated a second time in a process whose first instances were freed (the second
-    ``fmi2Instantiate`` fails with ``findClass``), and on a machine with two or more cores the
-    baseline then runs in parallel with the damped run, so ``run`` costs one simulation's wall
-    time instead of two.
+    On a machine with two or more cores the baseline runs in parallel with the damped
+    run, so ``run`` costs about one simulation's wall time instead of two. A separate
+    interpreter also keeps the two runs' FMU instances (and pythonfmu's embedded-module
+    state) apart. On a single core the child runs after the damped run.
 
     Parameters
     ----------

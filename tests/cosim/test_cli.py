@@ -1,8 +1,8 @@
 """``python -m cosim``: argument handling, exit codes, info / validate / run, progress, plots.
 
 The tests that need the six built FMUs use the session ``built_dir`` fixture and are marked
-``fmu``. Runs go through a subprocess (the real entry point, and a fresh interpreter: a
-pythonfmu FMU cannot be instantiated again in a process whose first instances were freed).
+``fmu``. Runs that instantiate FMUs go through a subprocess: the real entry point, and a
+fresh interpreter per run, independent of the FMU instances other tests left behind.
 """
 
 from __future__ import annotations
