@@ -85,21 +85,36 @@ def unpack(fmu: Path, into: Path, shim: bool) -> tuple[Path, str, str, list[int]
 
 
 def host_run(host: Path, fmu: tuple, steps: int, flags: list[str], env: dict) -> dict[str, float]:
+    """One C host run; the summary line is printed before exit, so a crash AT exit (pythonfmu's
+    use-after-free, without the shim) still gives timings and is counted in ``rc``."""
     root, identifier, guid, vrs = fmu
     command = [str(host), str(root), identifier, guid, str(steps), "0.001", *flags]
-    out = subprocess.run(
-        command + [str(v) for v in vrs], capture_output=True, text=True, env=env, check=True
-    ).stdout
-    line = next(ln for ln in out.splitlines() if ln.startswith("c_host:"))
+    result = subprocess.run(
+        command + [str(v) for v in vrs], capture_output=True, text=True, env=env, check=False
+    )
+    line = next((ln for ln in result.stdout.splitlines() if ln.startswith("c_host:")), None)
+    if line is None:
+        raise RuntimeError(f"c_host failed (rc {result.returncode}): {result.stderr[-500:]}")
     fields = dict(item.split("=", 1) for item in line.split()[2:])
-    return {"step": float(fields["us_per_step"]), "get": float(fields["us_per_getreal"])}
+    return {
+        "step": float(fields["us_per_step"]),
+        "get": float(fields["us_per_getreal"]),
+        "crashed": float(result.returncode != 0),
+    }
 
 
 def median_run(host, fmu, steps, repeats, flags, **extra) -> dict[str, float]:
     env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
     env.update(extra)
     runs = [host_run(host, fmu, steps, flags, env) for _ in range(repeats)]
-    return {key: statistics.median(r[key] for r in runs) for key in ("step", "get")}
+    summary = {key: statistics.median(r[key] for r in runs) for key in ("step", "get")}
+    summary["crashed"] = sum(r["crashed"] for r in runs)
+    return summary
+
+
+def crash_note(result: dict[str, float], repeats: int) -> str:
+    crashed = int(result["crashed"])
+    return f"  ({crashed}/{repeats} runs crashed at exit)" if crashed else ""
 
 
 def ecos_wall(ecos: Path, fmu_archive: Path, steps: int, repeats: int, **extra) -> float:
@@ -155,12 +170,13 @@ def main() -> None:
             ]
             for label, flags, extra in cases:
                 r = median_run(host, fmu, args.steps, args.repeats, flags, **extra)
-                print(f"{fmu_path.stem:<12} {label:<34} {r['step']:8.2f} {r['get']:8.2f}")
+                print(f"{fmu_path.stem:<12} {label:<34} {r['step']:8.2f} {r['get']:8.2f}"
+                      + crash_note(r, args.repeats))
             raw = unpack(fmu_path, work / f"{fmu_path.stem}_raw", shim=False)
             r = median_run(host, raw, args.steps, args.repeats, ["--thread"],
                            LD_PRELOAD=python_runtime().libpython)
             print(f"{fmu_path.stem:<12} {'raw pythonfmu + LD_PRELOAD, 2nd thr':<34} "
-                  f"{r['step']:8.2f} {r['get']:8.2f}")
+                  f"{r['step']:8.2f} {r['get']:8.2f}" + crash_note(r, args.repeats))
 
         import importlib.util
 

@@ -178,8 +178,8 @@ def compile_shim(fmu_dir: Path, model_identifier: str, *, cc: str | None = None)
     -------
     bool
         True when the shim is installed; False, with a ``RuntimeWarning``, when no C compiler
-        is found or this Python has no shared libpython (the FMU then still works in Python
-        hosts, but not in C hosts).
+        is found, this Python has no shared libpython or no ``Python.h`` (the FMU then still
+        works in Python hosts, but not in C hosts).
 
     Raises
     ------
@@ -198,6 +198,14 @@ def compile_shim(fmu_dir: Path, model_identifier: str, *, cc: str | None = None)
         warnings.warn(
             f"shim: {sys.executable} has no shared libpython (Py_ENABLE_SHARED=0); "
             f"{model_identifier} will only run in Python hosts",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return False
+    if not (Path(runtime.include_dir) / "Python.h").is_file():
+        warnings.warn(
+            f"shim: no Python.h in {runtime.include_dir!r} (install the Python development "
+            f"headers); {model_identifier} will only run in Python hosts",
             RuntimeWarning,
             stacklevel=2,
         )

@@ -212,6 +212,7 @@ static struct {
 } py;
 
 static pthread_once_t init_once = PTHREAD_ONCE_INIT;
+static pthread_mutex_t instantiate_mutex = PTHREAD_MUTEX_INITIALIZER;
 static int init_ok = 0;
 static char init_error[1024] = "";
 static int debug_enabled = 0;
@@ -593,10 +594,13 @@ SHIM_EXPORT fmi2Component fmi2Instantiate(fmi2String instance_name, fmi2Type fmu
     inst->wrapped.componentEnvironment = inst;
     inst->host_logging = logging_on;
     ensure_thread_state();
+    /* serialised so that the reference count seen by restore_module_dict is this call's */
+    pthread_mutex_lock(&instantiate_mutex);
     ModuleDictGuard guard = protect_module_dict(resource_location);
     inst->inner = target.fmi2Instantiate(instance_name, fmu_type, guid, resource_location,
                                          &inst->wrapped, visible, fmi2True);
     restore_module_dict(guard);
+    pthread_mutex_unlock(&instantiate_mutex);
     if (inst->inner == NULL) {
         free(inst);
         return NULL;
