@@ -86,6 +86,26 @@ MODELS = ("linear", "nonlinear", "rig")
 class ShipParams(BlockParams):
     """Parameters of the ship roll block (SI units, radians).
 
+    Attributes
+    ----------
+    model : {"linear", "nonlinear", "rig"}
+        Roll equation: eq 2.16, eqs 2.10-2.15 or eq 4.9 (see the module docstring).
+    inertia : float
+        Total roll inertia I44 + A44 [kg·m²] (identified rig 1.82; eq 4.11: 0.8618).
+    damping : float
+        Linear roll damping B44 = B_L [N·m·s/rad] (identified 1.41; eq 4.12: 0).
+    stiffness : float
+        Small-angle restoring coefficient C44 [N·m/rad] (identified 48.85; eq 4.13: 30.95).
+    damping_cubic : float
+        Cubic damping B_N [N·m·s³/rad³] (nonlinear model).
+    gm, vanishing_angle, gz_area : float
+        GM [m], θv [rad] and the area A under GZ from 0 to θv [m·rad] of the quintic
+        righting-arm curve (nonlinear model; eqs 2.13-2.15).
+    initial_roll, initial_roll_rate : float
+        φ(0) [rad] and φ'(0) [rad/s].
+    max_substep : float
+        Largest RK4 sub-step [s] of the nonlinear models.
+
     Cross-field rule: the quintic GZ curve (eqs 2.12-2.15) built from ``gm``,
     ``vanishing_angle`` and ``gz_area`` must be positive on (0, θv), i.e. describe a stable
     ship up to its angle of vanishing stability.

@@ -115,7 +115,38 @@ ISSC_PEAK_TO_MEAN = 0.772
 
 @dataclasses.dataclass(frozen=True)
 class WaveParams(BlockParams):
-    """Parameters of the wave block (SI units; frequencies of the chirp/sine in Hz)."""
+    """Parameters of the wave block (SI units; frequencies of the chirp/sine in Hz).
+
+    Attributes
+    ----------
+    signal : {"spectrum", "chirp", "sine", "step", "none"}
+        Which excitation ``tau_wave`` is.
+    spectrum : {"pm", "pm_wind", "pm_hs", "bretschneider", "ittc", "issc", "jonswap"}
+        Elevation spectrum of the ``spectrum`` signal (module docstring table).
+    hs, tp, t1 : float
+        Significant height [m], peak period [s], mean period [s] (thesis test sea: Hs 0.5 m,
+        Tp 4 s).
+    wind_speed : float
+        U19.5 [m/s] (``pm_wind``).
+    gamma : float
+        JONSWAP peak enhancement.
+    ship_mass, gm, slope_coefficient : float
+        m [kg], GM [m] and r of the roll moment spectrum (thesis: 17 kg, 0.15 m; r = 1).
+    seed, n_components : int
+        Random-number seed and number of harmonic components of eq 2.36.
+    omega_min, omega_max : float
+        Synthesis band [rad/s] (default 0.1-1 Hz).
+    gain : float
+        Disturbance gain multiplier T_M (1, 1.25, 1.5 in the thesis's tests).
+    amplitude : float
+        Amplitude of chirp / sine / step [N·m] (before ``gain``).
+    f_start, f_end, chirp_duration : float
+        Chirp sweep [Hz], [Hz], [s].
+    frequency : float
+        Sine frequency [Hz].
+    start_time : float
+        Signal onset [s].
+    """
 
     block = "wave"
 
