@@ -484,22 +484,35 @@ def ecos_csv_config(signals: Sequence[str] = LOGGED_SIGNALS, decimation: int = 1
     return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
 
 
+#: Enable time [s] that keeps the controller off for any run (scenario event at t = 0).
+CONTROLLER_OFF = 1.0e9
 #: Far beyond any run: libcosim's scenario manager removes its overrides once ``end`` has passed.
 _LIBCOSIM_SCENARIO_END = 1.0e6
 
 
 def _enable_events(system: SystemDescription, parameter_set: str, variable: str,
                    enable_time: float | None) -> list[Event]:
+    """The controller-enable event as two overrides of ``variable`` (a tunable time [s]).
+
+    At t = 0 the enable time is pushed to :data:`CONTROLLER_OFF` (the controller stays off
+    whatever the set says); at ``enable_time`` it is set to ``enable_time``, so the controller
+    starts there, with its starter ramp measured from that instant, exactly as a run whose
+    parameter set had that enable time.
+    """
     instance, _, name = variable.partition(".")
     values = {p.name: p for p in system.parameter_set(parameter_set).get(instance, ())}
     if name not in values:
         raise ExportError(f"{system.name}: parameter set {parameter_set!r} has no {variable}; "
                           f"cannot write the controller-enable event")
     par = values[name]
+    if par.kind != "real":
+        raise ExportError(f"{system.name}: {variable} is {par.kind}, expected a real time [s]")
     when = float(par.value) if enable_time is None else float(enable_time)
-    if not when >= 0.0:
-        raise ExportError(f"{system.name}: {variable} = {when!r}: enable time must be >= 0 s")
-    return [Event(time=when, variable=variable, kind=par.kind, value=when)]
+    if not 0.0 <= when < CONTROLLER_OFF:
+        raise ExportError(f"{system.name}: {variable} = {when!r}: enable time must be in "
+                          f"[0, {CONTROLLER_OFF:g}) s")
+    return [Event(time=0.0, variable=variable, kind="real", value=CONTROLLER_OFF),
+            Event(time=when, variable=variable, kind="real", value=when)]
 
 
 def export(ssp_path: str | pathlib.Path, out_dir: str | pathlib.Path,
@@ -562,7 +575,7 @@ def export(ssp_path: str | pathlib.Path, out_dir: str | pathlib.Path,
     step = system.experiment.base_step_size
     stop = stop_time if stop_time is not None else system.experiment.stop_time
     paths["readme"].write_text(_README.format(
-        ssp=ssp.name, set=parameter_set, step=step, stop=stop, enable=events[0].time,
+        ssp=ssp.name, set=parameter_set, step=step, stop=stop, enable=events[-1].time,
         variable=enable_variable))
     return paths
 

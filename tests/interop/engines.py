@@ -5,9 +5,12 @@ that crashes (libcosim segfaults on some inputs, the ecos CLI segfaults without 
 libpython) cannot take pytest down with it::
 
     python tests/interop/engines.py ENGINE SSP --set NAME --stop T --step H \
-        --var ship.roll --var motor.precession --out result.npz
+        --var ship.roll --var motor.precession --out result.npz [--kw KEY=JSON ...]
 
 ENGINE is one of
+
+``master``
+    our master, ``cosim.simulate(..., algorithm="jacobi")`` (``--kw`` passes its options).
 
 ``libcosim``
     libcosimpy 0.0.6 ``CosimExecution.from_ssp_file``. The SSD's ``osp:FixedStepAlgorithm``
@@ -15,6 +18,9 @@ ENGINE is one of
     the FMUs inline on this thread); otherwise the step is passed explicitly. Never neither:
     that segfaults. libcosimpy cannot name a parameter set, so the requested set is applied as
     initial values on top of libcosim's own choice (the first binding of each component).
+``libcosim_osp``
+    libcosim from an ``OspSystemStructure.xml`` (``--kw osp="PATH"``), on libcosim's thread
+    pool (the OSP format cannot ask for inline stepping).
 ``ecospy``
     ecospy 0.7.2 in process, under a 1-CPU affinity (set before ecospy is imported, so TBB
     starts no worker threads and every FMU call stays on the Python thread).
@@ -45,7 +51,7 @@ import time
 
 import numpy as np
 
-ENGINES = ("libcosim", "ecospy", "ecos_cli", "fmpy")
+ENGINES = ("master", "libcosim", "libcosim_osp", "ecospy", "ecos_cli", "fmpy")
 NANO = 1_000_000_000
 
 
@@ -76,66 +82,56 @@ def _split(variable: str) -> tuple[str, str]:
     return instance, name
 
 
-def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
-                 variables: list[str]) -> tuple[dict, dict]:
-    """libcosim through libcosimpy; see the module docstring."""
-    from ctypes import POINTER, c_double, c_int, c_int64, c_size_t, c_uint32
+def _libcosim_variables(execution, settable: bool = False) -> tuple[dict, dict, dict]:
+    """``(index, refs, types)`` by instance and ``(instance, variable)`` name.
 
-    from libcosimpy._internal import libcosimc, wrap_function
-    from libcosimpy.CosimEnums import CosimVariableType
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimObserver import CosimObserver
+    If a model has two variables of the same name (seen: Gyro's parameter and output
+    ``spin_speed``), ``settable=True`` picks the parameter/input one, otherwise the other.
+    """
+    from libcosimpy.CosimEnums import CosimVariableCausality
 
-    from cosim.export import read_system
-
-    log_output_level(CosimLogLevel.ERROR)
-    n_steps, _ = _grid(stop_time, step_size)
-    system = read_system(ssp)
-    h_ns = round(step_size * NANO)
-    annotated = system.experiment.base_step_size
-    t0 = time.perf_counter()
-    if annotated is not None and round(annotated * NANO) == h_ns:
-        execution = CosimExecution.from_ssp_file(ssp)
-        algorithm = f"SSD annotation (numWorkerThreads={system.experiment.num_worker_threads})"
-    else:
-        execution = CosimExecution.from_ssp_file(ssp, step_size=h_ns)
-        algorithm = "explicit step size (default worker pool)"
-    index = {}
-    refs = {}
-    types = {}
+    writable = {CosimVariableCausality.PARAMETER.value, CosimVariableCausality.INPUT.value}
+    index, refs, types = {}, {}, {}
     for info in execution.slave_infos():
         name = info.name.decode()
         index[name] = info.index
         for var in execution.slave_variables(info.index):
-            refs[name, var.name.decode()] = var.reference
-            types[name, var.name.decode()] = var.type
-    setters = {
-        CosimVariableType.REAL.value: execution.real_initial_value,
-        CosimVariableType.INTEGER.value: execution.integer_initial_value,
-        CosimVariableType.BOOLEAN.value: execution.boolean_initial_value,
-        CosimVariableType.STRING.value: execution.string_initial_value,
-    }
-    applied = 0
-    for instance, values in system.parameter_set(set_name).items():
-        for par in values:
-            key = (instance, par.name)
-            if key not in refs:
-                raise KeyError(f"libcosim: {instance}.{par.name} of set {set_name!r} is not an "
-                               f"FMU variable")
-            if not setters[types[key]](index[instance], refs[key], par.value):
-                raise RuntimeError(f"libcosim: cannot set {instance}.{par.name}")
-            applied += 1
+            key = (name, var.name.decode())
+            if key in refs and (var.causality in writable) != settable:
+                continue
+            refs[key] = var.reference
+            types[key] = var.type
+    return index, refs, types
+
+
+def _libcosim_observe(execution, stop_time: float, step_size: float, variables: list[str],
+                      t0: float, scenario: str | None = None) -> tuple[dict, dict]:
+    """Record ``variables`` at every step with a time-series observer and run to the end."""
+    from ctypes import POINTER, c_double, c_int, c_int64, c_size_t, c_uint32
+
+    from libcosimpy._internal import libcosimc, wrap_function
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimManipulator import CosimManipulator
+    from libcosimpy.CosimObserver import CosimObserver
+
+    n_steps, _ = _grid(stop_time, step_size)
+    h_ns = round(step_size * NANO)
+    index, refs, _ = _libcosim_variables(execution)
     observer = CosimObserver.create_time_series(buffer_size=n_steps + 1)
     execution.add_observer(observer)
     for var in variables:
         key = _split(var)
         observer.start_time_series(index[key[0]], refs[key], CosimVariableType.REAL)
+    if scenario is not None:
+        manager = CosimManipulator.create_scenario_manager()
+        execution.add_manipulator(manager)
+        if not execution.load_scenario(manager, scenario):
+            raise RuntimeError(f"libcosim: cannot load scenario {scenario}")
     t1 = time.perf_counter()
     execution.simulate_until(n_steps * h_ns)
     t2 = time.perf_counter()
     # libcosimpy's own time_series_real_samples drops one sample (it trims every step number
-    # equal to 0, including step 0 itself), so call the C function directly.
+    # equal to 0, including step 0 itself), so the C function is called directly.
     count = n_steps + 1
     get = wrap_function(
         lib=libcosimc(), funcname="cosim_observer_slave_get_real_samples",
@@ -143,7 +139,7 @@ def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
                   c_double * count, c_int64 * count, c_int64 * count],
         restype=c_int64)
     out = {}
-    steps_taken = None
+    steps_taken = -1
     for var in variables:
         key = _split(var)
         samples, steps, times = (c_double * count)(), (c_int64 * count)(), (c_int64 * count)()
@@ -154,9 +150,53 @@ def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
         step_numbers = np.frombuffer(steps, dtype=np.int64)[:got]
         values[step_numbers] = np.frombuffer(samples, dtype=np.float64)[:got]
         out[var] = values
-        steps_taken = int(step_numbers.max())
-    meta = {"algorithm": algorithm, "parameters_applied": applied, "steps": steps_taken,
-            "load": t1 - t0, "step": t2 - t1}
+        steps_taken = max(steps_taken, int(step_numbers.max()))
+    return out, {"steps": steps_taken, "load": t1 - t0, "step": t2 - t1, "scenario": scenario}
+
+
+def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
+                 variables: list[str], overrides: dict | None = None,
+                 scenario: str | None = None) -> tuple[dict, dict]:
+    """libcosim through libcosimpy ``from_ssp_file``; see the module docstring.
+
+    ``overrides`` (``{"instance.name": value}``) are applied as initial values after the set;
+    ``scenario`` is a libcosim scenario JSON/YAML file.
+    """
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    from cosim.export import read_system
+
+    log_output_level(CosimLogLevel.ERROR)
+    system = read_system(ssp)
+    h_ns = round(step_size * NANO)
+    annotated = system.experiment.base_step_size
+    t0 = time.perf_counter()
+    if annotated is not None and round(annotated * NANO) == h_ns:
+        execution = CosimExecution.from_ssp_file(ssp)
+        algorithm = f"SSD annotation (numWorkerThreads={system.experiment.num_worker_threads})"
+    else:
+        execution = CosimExecution.from_ssp_file(ssp, step_size=h_ns)
+        algorithm = "explicit step size (default worker pool)"
+    index, refs, types = _libcosim_variables(execution, settable=True)
+    setters = {
+        CosimVariableType.REAL.value: execution.real_initial_value,
+        CosimVariableType.INTEGER.value: execution.integer_initial_value,
+        CosimVariableType.BOOLEAN.value: execution.boolean_initial_value,
+        CosimVariableType.STRING.value: execution.string_initial_value,
+    }
+    values = [(instance, par.name, par.value)
+              for instance, pars in system.parameter_set(set_name).items() for par in pars]
+    values += [(*_split(var), value) for var, value in (overrides or {}).items()]
+    for instance, name, value in values:
+        key = (instance, name)
+        if key not in refs:
+            raise KeyError(f"libcosim: {instance}.{name} is not an FMU variable")
+        if not setters[types[key]](index[instance], refs[key], value):
+            raise RuntimeError(f"libcosim: cannot set {instance}.{name} = {value!r}")
+    out, meta = _libcosim_observe(execution, stop_time, step_size, variables, t0, scenario)
+    meta.update(algorithm=algorithm, parameters_applied=len(values))
     return out, meta
 
 
@@ -197,8 +237,12 @@ def run_ecospy(ssp: str, set_name: str, stop_time: float, step_size: float,
 
 
 def run_ecos_cli(ssp: str, set_name: str, stop_time: float, step_size: float,
-                 variables: list[str], preload: str | None = None) -> tuple[dict, dict]:
-    """The ecos CLI as a child process, without LD_PRELOAD unless ``preload`` is given."""
+                 variables: list[str], preload: str | None = None,
+                 scenario: str | None = None) -> tuple[dict, dict]:
+    """The ecos CLI as a child process, without LD_PRELOAD unless ``preload`` is given.
+
+    ``scenario`` is an Ecos ScenarioConfig XML passed as ``--scenarioConfig``.
+    """
     from cosim.export import ECOS_CSV_NS, read_system
 
     n_steps, _ = _grid(stop_time, step_size)
@@ -223,6 +267,8 @@ def run_ecos_cli(ssp: str, set_name: str, stop_time: float, step_size: float,
                    "--stepSize", repr(step_size), "--stopTime", repr(stop_time),
                    "--parameterSet", set_name, "--csvConfig", str(csv_config),
                    "--logLevel", "warn"]
+        if scenario is not None:
+            command += ["--scenarioConfig", str(pathlib.Path(scenario).resolve())]
         t0 = time.perf_counter()
         proc = subprocess.run(command, cwd=work, env=env, capture_output=True, text=True,
                               timeout=900)
@@ -255,10 +301,23 @@ def run_ecos_cli(ssp: str, set_name: str, stop_time: float, step_size: float,
 def run_fmpy(ssp: str, set_name: str, stop_time: float, step_size: float,
              variables: list[str]) -> tuple[dict, dict]:
     """fmpy's ``simulate_ssp`` with the named set passed by hand; see the module docstring."""
-    from fmpy.ssp.simulation import simulate_ssp
+    import fmpy.ssp.simulation as fmpy_ssp
     from fmpy.ssp.ssd import Parameter, ParameterSet
 
     from cosim.export import read_system
+
+    # fmpy 0.3.32's set_value raises "Unsupported type: String" and our sets choose the
+    # control law by a String parameter (controller.mode): add the missing branch.
+    plain_set_value = fmpy_ssp.set_value
+
+    def set_value(component, name, value):
+        variable = component.variables[name]
+        if variable.type == "String":
+            component.fmu.setString([variable.valueReference], [str(value)])
+        else:
+            plain_set_value(component, name, value)
+
+    fmpy_ssp.set_value = set_value
 
     n_steps, _ = _grid(stop_time, step_size)
     system = read_system(ssp)
@@ -269,7 +328,8 @@ def run_fmpy(ssp: str, set_name: str, stop_time: float, step_size: float,
             parameters.parameters.append(Parameter(name=f"{instance}.{par.name}",
                                                    type=fmpy_types[par.kind], value=par.value))
     t0 = time.perf_counter()
-    rows = simulate_ssp(ssp, stop_time=stop_time, step_size=step_size, parameter_set=parameters)
+    rows = fmpy_ssp.simulate_ssp(ssp, stop_time=stop_time, step_size=step_size,
+                                 parameter_set=parameters)
     t1 = time.perf_counter()
     # Row i is labelled t_i (accumulated in floating point) and holds the values after the
     # step from t_i, i.e. at t_i + h: put it at grid index i + 1.
@@ -281,18 +341,65 @@ def run_fmpy(ssp: str, set_name: str, stop_time: float, step_size: float,
         values[1:m + 1] = rows[var][:m]
         out[var] = values
     meta = {"steps": taken, "extra_steps": taken - n_steps, "load": float("nan"),
+            "patches": ["set_value: String parameters via fmi2SetString"],
             "step": t1 - t0, "last_row_time": float(rows["time"][-1])}
     return out, meta
 
 
-RUNNERS = {"libcosim": run_libcosim, "ecospy": run_ecospy, "ecos_cli": run_ecos_cli,
-           "fmpy": run_fmpy}
+def run_master(ssp: str, set_name: str, stop_time: float, step_size: float,
+               variables: list[str], **options) -> tuple[dict, dict]:
+    """Our master, ``cosim.simulate(..., algorithm="jacobi")``, with extra ``options``."""
+    import cosim
+
+    n_steps, grid = _grid(stop_time, step_size)
+    t0 = time.perf_counter()
+    result = cosim.simulate(ssp, parameter_set=set_name, stop_time=stop_time,
+                            step_size=step_size, algorithm="jacobi", **options)
+    t1 = time.perf_counter()
+    index = np.rint(np.asarray(result.time) / step_size).astype(int)
+    keep = (index >= 0) & (index <= n_steps)
+    out = {}
+    for var in variables:
+        values = np.full(n_steps + 1, np.nan)
+        values[index[keep]] = np.asarray(result[var])[keep]
+        out[var] = values
+    meta = {"steps": int(index.max()), "samples": len(index), "load": float("nan"),
+            "step": t1 - t0, "options": options}
+    return out, meta
+
+
+def run_libcosim_osp(ssp: str, set_name: str, stop_time: float, step_size: float,
+                     variables: list[str], osp: str | None = None) -> tuple[dict, dict]:
+    """libcosim from an ``OspSystemStructure.xml`` (``osp``, e.g. written by cosim.export).
+
+    The OSP format has no worker-thread option, so libcosim steps the FMUs on its thread pool
+    (slow with pythonfmu: keep these runs short). ``set_name`` is only recorded: the set is the
+    one baked into the XML's ``<InitialValues>``.
+    """
+    from libcosimpy.CosimExecution import CosimExecution
+
+    if osp is None:
+        raise ValueError("libcosim_osp needs --osp PATH")
+    t0 = time.perf_counter()
+    execution = CosimExecution.from_osp_config_file(osp)
+    values, meta = _libcosim_observe(execution, stop_time, step_size, variables, t0)
+    meta["osp"] = osp
+    return values, meta
+
+
+RUNNERS = {"master": run_master, "libcosim": run_libcosim, "libcosim_osp": run_libcosim_osp,
+           "ecospy": run_ecospy, "ecos_cli": run_ecos_cli, "fmpy": run_fmpy}
 
 
 def run(engine: str, ssp: str | os.PathLike, set_name: str, stop_time: float,
         step_size: float, variables: list[str], out: str | os.PathLike,
-        timeout: float = 900.0, extra_args: tuple[str, ...] = ()) -> dict:
+        timeout: float = 900.0, **options) -> dict:
     """Run ``engine`` in a fresh Python process and return its result.
+
+    ``options`` are passed to the engine's ``run_<engine>`` function as keyword arguments
+    (JSON-encoded on the command line), e.g. ``overrides={"controller.enable_time": 5.0}``,
+    ``scenario=PATH``, ``preload=PATH`` (ecos_cli), ``osp=PATH`` (libcosim_osp) or master
+    options.
 
     Returns
     -------
@@ -304,7 +411,9 @@ def run(engine: str, ssp: str | os.PathLike, set_name: str, stop_time: float,
     """
     command = [sys.executable, str(pathlib.Path(__file__).resolve()), engine, str(ssp),
                "--set", set_name, "--stop", repr(stop_time), "--step", repr(step_size),
-               "--out", str(out), *extra_args]
+               "--out", str(out)]
+    for key, value in options.items():
+        command += ["--kw", f"{key}={json.dumps(value)}"]
     for var in variables:
         command += ["--var", var]
     t0 = time.perf_counter()
@@ -329,9 +438,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--step", type=float, required=True)
     parser.add_argument("--var", action="append", required=True)
     parser.add_argument("--out", required=True)
-    parser.add_argument("--preload", default=None, help="ecos_cli only: LD_PRELOAD value")
+    parser.add_argument("--kw", action="append", default=[],
+                        help="KEY=JSON keyword argument of the engine's runner")
     args = parser.parse_args(argv)
-    kwargs = {"preload": args.preload} if args.engine == "ecos_cli" else {}
+    kwargs = {}
+    for item in args.kw:
+        key, _, value = item.partition("=")
+        kwargs[key] = json.loads(value)
     t0 = time.perf_counter()
     values, meta = RUNNERS[args.engine](args.ssp, args.set_name, args.stop, args.step,
                                         args.var, **kwargs)

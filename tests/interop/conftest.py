@@ -1,0 +1,34 @@
+"""Fixtures of the interop suite: engine runs shared by all tests, two at a time.
+
+See :mod:`interop_config` for the run settings and the pool.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+
+import pytest
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+
+from interop_config import SETS, STANDARD_ENGINES, RunPool  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def ssp_path(built_dir) -> pathlib.Path:
+    """``GyroStabilizer.ssp`` from the shared build."""
+    path = pathlib.Path(built_dir) / "GyroStabilizer.ssp"
+    assert path.exists(), f"{path} missing: run python build_fmus.py --out build"
+    return path
+
+
+@pytest.fixture(scope="session")
+def runs(ssp_path, tmp_path_factory):
+    """The session's :class:`RunPool`, with every standard run already queued."""
+    pool = RunPool(ssp_path, tmp_path_factory.mktemp("interop_runs"))
+    for set_name in SETS:
+        for engine in STANDARD_ENGINES:
+            pool.submit(engine, set_name)
+    yield pool
+    pool.close()

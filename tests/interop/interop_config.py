@@ -1,0 +1,60 @@
+"""Settings and the run pool of the interop suite (imported by conftest.py and the tests).
+
+Every engine run is a child process (``tests/interop/engines.py``), so a crashing engine fails
+one test instead of killing pytest. The standard runs (each engine and our master, for every
+set in :data:`SETS`) are all started on first use, two in parallel (the machine has two
+cores), and each test waits for the ones it needs.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import itertools
+import json
+import pathlib
+import sys
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+
+import engines  # noqa: E402  (sibling module, imported by path)
+
+#: Simulated time [s] of the standard runs and the communication step [s] (thesis: 1 ms
+#: loop). 60 s covers the 30 s PV-PI starter ramp and the controller in steady operation.
+STOP_TIME = 60.0
+STEP_SIZE = 1e-3
+#: The default set (LQR, 1000 rpm) and one PV-PI set.
+SETS = ("default", "pvpi_1000")
+#: Roll [rad] and precession [rad], the two signals every thesis figure shows.
+VARIABLES = ("ship.roll", "motor.precession")
+#: Engines run for every set.
+STANDARD_ENGINES = ("master", "libcosim", "ecospy", "ecos_cli", "fmpy")
+
+
+class RunPool:
+    """Runs engines in child processes, at most two at a time, each key once per session."""
+
+    def __init__(self, ssp: pathlib.Path, work: pathlib.Path) -> None:
+        self.ssp = ssp
+        self.work = work
+        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=2)
+        self._futures: dict[str, concurrent.futures.Future] = {}
+        self._counter = itertools.count()
+
+    def submit(self, engine: str, set_name: str, stop_time: float = STOP_TIME,
+               variables: tuple[str, ...] = VARIABLES, **options) -> concurrent.futures.Future:
+        """Start (or reuse) the run of ``engine`` with ``set_name`` and ``options``."""
+        key = json.dumps([engine, set_name, stop_time, list(variables), options],
+                         sort_keys=True, default=str)
+        if key not in self._futures:
+            out = self.work / f"{engine}_{set_name}_{next(self._counter)}.npz"
+            self._futures[key] = self._pool.submit(
+                engines.run, engine, self.ssp, set_name, stop_time, STEP_SIZE,
+                list(variables), out, **options)
+        return self._futures[key]
+
+    def get(self, engine: str, set_name: str, **kwargs) -> dict:
+        """The finished run (see :func:`engines.run`); starts it if needed."""
+        return self.submit(engine, set_name, **kwargs).result()
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
