@@ -51,10 +51,12 @@ therefore never raises from an FMI callback; on a bad parameter / input it logs 
 with ``Fmi2Status.error`` (category ``logStatusError``), returns ``Fmi2Status.error`` from
 ``exit_initialization_mode`` (seen by in-process callers) and ``False`` from ``do_step``
 (``fmi2Discard`` through the plain binary), and refuses every later step. The C shim
-(``fmus/shim``, engineer D2) is asked to turn this into ``fmi2Error``: *during any forwarded
-call, if the pythonfmu binary logged a message with status >= fmi2Error, return that status
-(at least fmi2Error)*; to see those messages the shim instantiates pythonfmu with
-``loggingOn = fmi2True`` and filters for the host itself.
+(``fmus/shim``) turns this into ``fmi2Error`` — the protocol agreed with it: *during any
+forwarded call, if the pythonfmu binary logged a message with status >= fmi2Error, the call
+returns that status (at least fmi2Error)*; the shim instantiates pythonfmu with
+``loggingOn = fmi2True`` and filters the messages for the host itself, always passing on
+errors. An FMU built without a C compiler ships the plain binary: fmi2OK at initialisation,
+fmi2Discard at the first step, the message still logged (when the host enabled logging).
 """
 
 from __future__ import annotations
@@ -366,6 +368,7 @@ class GyrostabSlave(Fmi2Slave):
         for index, name in enumerate(self.state_names):
             self._register_state(index, name)
         self._refresh_outputs(self._start_time)
+        self._feedthrough = self._probe_feedthrough()
 
     # ------------------------------------------------------------------ registration
     _TYPES: ClassVar[dict[str, type]] = {
@@ -425,6 +428,8 @@ class GyrostabSlave(Fmi2Slave):
             self._param_values[name] = value
             self._params_dirty = True
             self._pending = True
+            if not self._initialized:
+                self._outputs_stale = True
 
         description = info.description
         if info.choices:
@@ -556,7 +561,25 @@ class GyrostabSlave(Fmi2Slave):
         return np.asarray(y, dtype=float).tolist()
 
     def _refresh_outputs(self, t: float) -> None:
-        self._outputs = self._compute_outputs(t)
+        """Recompute the outputs; before initialisation ends, from the current parameters.
+
+        A master that exchanges values in initialisation mode (libcosim, ecos: several
+        set/get passes) must see outputs consistent with the parameters it has set, e.g. an
+        initial roll of 20 deg. An invalid value is only *reported* when initialisation ends;
+        until then the last valid record is used.
+        """
+        if not self._initialized and self._params_dirty:
+            try:
+                record = self.params_class.from_dict(self._param_values)
+            except (GyrostabError, TypeError, ValueError):
+                record = None
+            if record is not None:
+                self._params = record
+                self._state = self._initial_state(record)
+        try:
+            self._outputs = self._compute_outputs(t)
+        except (GyrostabError, ArithmeticError, ValueError):
+            pass  # e.g. a NaN input set in initialisation mode: reported by do_step
         self._outputs_stale = False
 
     def _probe_feedthrough(self) -> bool:

@@ -340,3 +340,18 @@ def test_step_size_noise_from_float_time_differences_is_removed():
         assert exact.do_step(k * 1e-3, 1e-3)
         assert noisy.do_step(k * 1e-3, h)
         assert noisy.get_real([vr(noisy, "x")]) == exact.get_real([vr(exact, "x")])
+
+
+def test_outputs_in_initialisation_mode_follow_parameters_and_inputs():
+    # masters exchange values in initialisation mode (libcosim/ecos: N set/get passes)
+    slave = Lag(instance_name="x")
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.set_real([vr(slave, "initial_value")], [20.0])
+    slave.set_real([vr(slave, "u")], [1.5])
+    assert slave.get_real([vr(slave, "x"), vr(slave, "y")]) == [20.0, 20.0 + 2.0 * 1.5]
+    slave.set_real([vr(slave, "time_constant")], [-3.0])  # invalid: reported at exit only
+    assert slave.get_real([vr(slave, "x")]) == [20.0]
+    assert errors(slave) == []
+    assert slave.exit_initialization_mode() == Fmi2Status.error
+    assert errors(slave) == ["lag.time_constant = -3.0: must be > 0"]
