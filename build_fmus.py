@@ -197,6 +197,8 @@ def output_dependencies(slave) -> dict[str, list[str]]:
     from gyrostab import parameters
 
     block = slave.block
+    if type(block).__name__ != "ContinuousBlock":  # sampled or source: no direct feedthrough
+        return {out: [] for out in slave.output_names}
     depends = None
     records = [slave.default_params()]
     try:
