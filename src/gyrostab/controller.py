@@ -49,7 +49,6 @@ rate_limit``.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from typing import NamedTuple
 
@@ -312,13 +311,23 @@ def lqr_design_from_params(p: ControllerParams) -> LqrDesign:
     )
 
 
-@functools.lru_cache(maxsize=32)
+#: id(p) -> (p, gain); keyed by identity so that a sample does not hash the whole record.
+_GAINS: dict[int, tuple[ControllerParams, tuple[float, float, float]]] = {}
+
+
 def state_feedback_gain(p: ControllerParams) -> tuple[float, float, float]:
-    """The LQR gain the block uses: designed (``lqr_from_design``) or ``k_*`` (cached)."""
-    if p.lqr_from_design:
-        k = lqr_design_from_params(p).gain
-        return float(k[0]), float(k[1]), float(k[2])
-    return p.k_roll, p.k_roll_rate, p.k_precession
+    """The LQR gain the block uses: designed (``lqr_from_design``, cached) or ``k_*``."""
+    if not p.lqr_from_design:
+        return p.k_roll, p.k_roll_rate, p.k_precession
+    entry = _GAINS.get(id(p))
+    if entry is not None and entry[0] is p:
+        return entry[1]
+    if len(_GAINS) > 32:
+        _GAINS.clear()
+    k = lqr_design_from_params(p).gain
+    gain = (float(k[0]), float(k[1]), float(k[2]))
+    _GAINS[id(p)] = (p, gain)
+    return gain
 
 
 def pvpi_characteristic_polynomial(

@@ -25,16 +25,20 @@ dc_gain / (time_constant s + 1)`` (Experiment 1: 1/(0.013 s + 1.005); set
 gimbal in this mode (an ideal speed-mode drive); ``current`` and ``voltage`` are the values the
 DC model would need for that motion (inductance neglected).
 
-``step`` uses the exact discretisation (a cached matrix exponential) of the unsaturated linear
-closed loop when no limit is active at the start, middle and end of the step, and fixed RK4
-sub-steps of at most ``max_substep`` otherwise; the electrical pole (about -5500 rad/s) makes
-explicit integration at the communication step unstable.
+``step``: the ``"dc"`` loop is piecewise affine (unsaturated; clipped at the current bound
+``K_b omega +- R I_max`` or at ``+-V_max``, with the integrator running or frozen). When the
+start, middle and end of a step are in the same regime, ``step`` applies that regime's exact
+discretisation (a cached matrix exponential); this covers normal tracking and a drive held
+at its current limit against an end stop. Only a step in which the regime changes falls back
+to fixed RK4 sub-steps of at most ``max_substep``. (The electrical pole, about -5500 rad/s,
+makes explicit integration at the communication step unstable.) RK4 across the regime switch
+is only first-order accurate in the switching instant: the anti-windup switch makes the
+integrator's rate jump, so such steps carry errors ~ ``max_substep * |e|`` in ``z``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 
 import numpy as np
@@ -57,6 +61,7 @@ __all__ = [
     "speed_pi_gains",
     "transfer_function",
     "closed_loop_matrices",
+    "regime_matrices",
 ]
 
 _NAME = "motor"
@@ -236,6 +241,75 @@ def transfer_function(p: MotorParams, include_load: bool = False):
     return control.tf([p.torque_constant], den)
 
 
+#: Operating regimes of the ``"dc"`` loop: ``(side, bound, integrating)`` with side 0 (voltage
+#: inside its window), +1 (clipped at the upper bound) or -1 (lower bound); bound "current"
+#: (``K_b omega +- R I_max``) or "voltage" (``+-V_max``); integrating False while the
+#: anti-windup freezes the integrator. Each regime is an affine linear system.
+Regime = tuple[int, str, bool]
+UNSATURATED: Regime = (0, "", True)
+
+#: (id(p), h, regime) -> (p, matrices). Keyed by identity: hashing a 19-field frozen dataclass
+#: on every step would cost more than the step itself; the stored ``p`` keeps the id valid.
+_DISCRETISED: dict[tuple[int, float, Regime], tuple[MotorParams, tuple[np.ndarray, ...]]] = {}
+
+
+def _regime(speed: float, integral: float, rate_cmd: float, p: MotorParams) -> Regime | None:
+    """The regime of the ``"dc"`` loop at one state (None if the window is empty)."""
+    v_star, _, lo, hi = _voltage(speed, integral, rate_cmd, p)
+    if lo > hi:
+        return None
+    if lo <= v_star <= hi:
+        return UNSATURATED
+    error = p.gear_ratio * rate_cmd - speed
+    emf = p.back_emf_constant * speed
+    reserve = p.resistance * p.current_limit
+    if v_star > hi:
+        bound = "current" if emf + reserve < p.voltage_limit else "voltage"
+        return (1, bound, not error > 0.0)
+    bound = "current" if emf - reserve > -p.voltage_limit else "voltage"
+    return (-1, bound, not error < 0.0)
+
+
+def regime_matrices(p: MotorParams, regime: Regime = UNSATURATED) -> tuple[np.ndarray, np.ndarray]:
+    """Affine dynamics ``x' = A x + B [rate_cmd, load_torque, 1]`` of one ``"dc"`` regime.
+
+    Parameters
+    ----------
+    p : MotorParams
+    regime : (int, str, bool)
+        ``(side, bound, integrating)``, see :data:`UNSATURATED`.
+
+    Returns
+    -------
+    (ndarray (4, 4), ndarray (4, 3))
+    """
+    side, bound, integrating = regime
+    n = p.gear_ratio
+    j_eff = effective_inertia(p)
+    ind = p.inductance
+    a = np.zeros((4, 4))
+    b = np.zeros((4, 3))
+    a[0, 1] = 1.0 / n
+    a[1, 1] = -p.viscous_friction / j_eff
+    a[1, 2] = p.torque_constant / j_eff
+    b[1, 1] = 1.0 / (n * p.gear_efficiency * j_eff)
+    a[2, 1] = -p.back_emf_constant / ind
+    a[2, 2] = -p.resistance / ind
+    if side == 0:  # v = k_p (N r - omega) + k_i z
+        a[2, 1] -= p.speed_kp / ind
+        a[2, 3] = p.speed_ki / ind
+        b[2, 0] = p.speed_kp * n / ind
+    elif bound == "current":  # v = K_b omega +- R I_max
+        a[2, 1] += p.back_emf_constant / ind
+        b[2, 2] = side * p.resistance * p.current_limit / ind
+    else:  # v = +-V_max
+        b[2, 2] = side * p.voltage_limit / ind
+    if integrating:
+        a[3, 1] = -1.0
+        b[3, 0] = n
+    return a, b
+
+
 def closed_loop_matrices(p: MotorParams) -> tuple[np.ndarray, np.ndarray]:
     """State matrices of the unsaturated ``"dc"`` closed loop ``x' = A x + B u``.
 
@@ -246,37 +320,46 @@ def closed_loop_matrices(p: MotorParams) -> tuple[np.ndarray, np.ndarray]:
     -------
     (ndarray (4, 4), ndarray (4, 2))
     """
-    n = p.gear_ratio
-    j_eff = effective_inertia(p)
-    ind = p.inductance
-    a = np.zeros((4, 4))
-    b = np.zeros((4, 2))
-    a[0, 1] = 1.0 / n
-    a[1, 1] = -p.viscous_friction / j_eff
-    a[1, 2] = p.torque_constant / j_eff
-    a[2, 1] = -(p.speed_kp + p.back_emf_constant) / ind
-    a[2, 2] = -p.resistance / ind
-    a[2, 3] = p.speed_ki / ind
-    a[3, 1] = -1.0
-    b[1, 1] = 1.0 / (n * p.gear_efficiency * j_eff)
-    b[2, 0] = p.speed_kp * n / ind
-    b[3, 0] = n
-    return a, b
+    a, b = regime_matrices(p, UNSATURATED)
+    return a, b[:, :2].copy()
 
 
-@functools.lru_cache(maxsize=64)
-def _discretised(p: MotorParams, h: float) -> tuple[np.ndarray, ...]:
-    """Exact ZOH matrices (Phi, Gamma) over h and over h/2 of the unsaturated loop."""
-    a, b = closed_loop_matrices(p)
+def _discretised(p: MotorParams, h: float, regime: Regime) -> tuple[np.ndarray, ...]:
+    """Cached :func:`_discretise` (by parameter-record identity, step and regime).
+
+    Returns ``(full, half)``: the rows of ``[Phi | Gamma]`` over ``h`` and over ``h / 2``.
+    """
+    key = (id(p), h, regime)
+    entry = _DISCRETISED.get(key)
+    if entry is not None and entry[0] is p:
+        return entry[1]
+    if len(_DISCRETISED) > 256:
+        _DISCRETISED.clear()
+    matrices = _discretise(p, h, regime)
+    _DISCRETISED[key] = (p, matrices)
+    return matrices
+
+
+def _discretise(p: MotorParams, h: float, regime: Regime) -> tuple[np.ndarray, ...]:
+    """Exact ZOH matrices (Phi, Gamma) over h and over h/2 of one affine regime."""
+    a, b = regime_matrices(p, regime)
     out = []
     for dt in (h, 0.5 * h):
-        m = np.zeros((6, 6))
+        m = np.zeros((7, 7))
         m[:4, :4] = a
         m[:4, 4:] = b
         e = scipy.linalg.expm(m * dt)
-        out.append(np.ascontiguousarray(e[:4, :4]))
-        out.append(np.ascontiguousarray(e[:4, 4:]))
+        # rows of [Phi | Gamma] as plain floats: a scalar mat-vec of this size is faster
+        # than numpy's per-call overhead
+        out.append(tuple(tuple(float(v) for v in row) for row in e[:4, :]))
     return tuple(out)
+
+
+def _affine_row(row: tuple[float, ...], x0: float, x1: float, x2: float, x3: float,
+                rate_cmd: float, load: float) -> float:
+    """One row of ``[Phi | Gamma] @ [x, rate_cmd, load, 1]``."""
+    return (row[0] * x0 + row[1] * x1 + row[2] * x2 + row[3] * x3
+            + row[4] * rate_cmd + row[5] * load + row[6])
 
 
 def initial_state(p: MotorParams) -> np.ndarray:
@@ -394,40 +477,72 @@ def outputs(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams) -> np.ndarra
 
 
 def _unsaturated(x: np.ndarray, rate_cmd: float, p: MotorParams) -> bool:
-    v_star, _, lo, hi = _voltage(float(x[1]), float(x[3]), rate_cmd, p)
-    return lo <= v_star <= hi
+    """True if the PI voltage lies inside its window at state ``x``."""
+    return _regime(float(x[1]), float(x[3]), rate_cmd, p) == UNSATURATED
 
 
 def _rk4_dc(x: np.ndarray, rate_cmd: float, load: float, p: MotorParams, h: float) -> np.ndarray:
-    """Scalar classical RK4 of the ``"dc"`` model with ``ceil(h / max_substep)`` sub-steps."""
-    n = substeps(h, p.max_substep)
-    dt = h / n
+    """Scalar classical RK4 of the ``"dc"`` model with ``ceil(h / max_substep)`` sub-steps.
+
+    Same equations as :func:`_dc_rates`, with the parameter combinations hoisted out of the
+    sub-step loop (this path runs while a limit is active, 20 sub-steps per millisecond).
+    """
+    n_sub = substeps(h, p.max_substep)
+    dt = h / n_sub
     half = 0.5 * dt
+    ratio = p.gear_ratio
+    speed_ref = ratio * rate_cmd
+    kp, ki = p.speed_kp, p.speed_ki
+    kb, res = p.back_emf_constant, p.resistance
+    reserve = res * p.current_limit
+    v_max = p.voltage_limit
+    inv_j = 1.0 / effective_inertia(p)
+    kt_j = p.torque_constant * inv_j
+    b_j = p.viscous_friction * inv_j
+    load_j = load / (ratio * p.gear_efficiency) * inv_j
+    inv_l = 1.0 / p.inductance
+    inv_n = 1.0 / ratio
+
+    def rates(x1: float, x2: float, x3: float) -> tuple[float, float, float, float]:
+        error = speed_ref - x1
+        v = kp * error + ki * x3
+        emf = kb * x1
+        lo = max(emf - reserve, -v_max)
+        hi = min(emf + reserve, v_max)
+        d3 = error
+        if v < lo:
+            v = lo
+            if error < 0.0:
+                d3 = 0.0
+        if v > hi:
+            v = hi
+            if error > 0.0:
+                d3 = 0.0
+        return x1 * inv_n, kt_j * x2 - b_j * x1 + load_j, (v - res * x2 - emf) * inv_l, d3
+
     x0, x1, x2, x3 = (float(v) for v in x)
-    f = _dc_rates
-    for _ in range(n):
-        a0, a1, a2, a3 = f(x0, x1, x2, x3, rate_cmd, load, p)
-        b0, b1, b2, b3 = f(x0 + half * a0, x1 + half * a1, x2 + half * a2, x3 + half * a3,
-                           rate_cmd, load, p)
-        c0, c1, c2, c3 = f(x0 + half * b0, x1 + half * b1, x2 + half * b2, x3 + half * b3,
-                           rate_cmd, load, p)
-        d0, d1, d2, d3 = f(x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x3 + dt * c3,
-                           rate_cmd, load, p)
-        s = dt / 6.0
-        x0 += s * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-        x1 += s * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-        x2 += s * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-        x3 += s * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+    sixth = dt / 6.0
+    for _ in range(n_sub):
+        a0, a1, a2, a3 = rates(x1, x2, x3)
+        b0, b1, b2, b3 = rates(x1 + half * a1, x2 + half * a2, x3 + half * a3)
+        c0, c1, c2, c3 = rates(x1 + half * b1, x2 + half * b2, x3 + half * b3)
+        d0, d1, d2, d3 = rates(x1 + dt * c1, x2 + dt * c2, x3 + dt * c3)
+        x0 += sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        x1 += sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        x2 += sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        x3 += sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
     return np.array([x0, x1, x2, x3])
 
 
 def step(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams, h: float) -> np.ndarray:
     """Advance the motor state from ``t`` to ``t + h`` with the inputs held.
 
-    ``"first_order"``: exact exponential solution. ``"dc"``: exact discretisation
-    ``x(t+h) = Phi x + Gamma u`` of the unsaturated linear closed loop (cached per (p, h))
-    when the voltage is inside its window at the start, the middle and the end of the step;
-    otherwise classical RK4 with sub-steps of at most ``max_substep``.
+    ``"first_order"``: exact exponential solution. ``"dc"``: the loop is piecewise affine
+    (unsaturated; clipped at the current or the voltage bound, with the integrator running or
+    frozen). When the start, the middle and the end of the step are in the same regime, the
+    step is the exact discretisation ``x(t+h) = Phi x + Gamma [u, 1]`` of that regime (matrix
+    exponential cached per (p, h, regime)); when the regime changes within the step, classical
+    RK4 with sub-steps of at most ``max_substep``.
 
     Parameters
     ----------
@@ -470,14 +585,21 @@ def step(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams, h: float) -> np
                                * (1.0 - decay)) / p.gear_ratio
         new = np.array([angle, speed1, 0.0, 0.0])
     else:
-        uu = np.array((rate_cmd, load))
-        phi, gamma, phi_half, gamma_half = _discretised(p, float(h))
-        new = phi @ x + gamma @ uu
-        if not (
-            _unsaturated(x, rate_cmd, p)
-            and _unsaturated(new, rate_cmd, p)
-            and _unsaturated(phi_half @ x + gamma_half @ uu, rate_cmd, p)
-        ):
+        x0, x1, x2, x3 = float(x[0]), float(x[1]), float(x[2]), float(x[3])
+        regime = _regime(x1, x3, rate_cmd, p)
+        new = None
+        if regime is not None:
+            full, half = _discretised(p, float(h), regime)
+            row = _affine_row
+            speed = row(full[1], x0, x1, x2, x3, rate_cmd, load)
+            integral = row(full[3], x0, x1, x2, x3, rate_cmd, load)
+            if (_regime(speed, integral, rate_cmd, p) == regime
+                    and _regime(row(half[1], x0, x1, x2, x3, rate_cmd, load),
+                                row(half[3], x0, x1, x2, x3, rate_cmd, load),
+                                rate_cmd, p) == regime):
+                new = np.array((row(full[0], x0, x1, x2, x3, rate_cmd, load), speed,
+                                row(full[2], x0, x1, x2, x3, rate_cmd, load), integral))
+        if new is None:
             new = _rk4_dc(x, rate_cmd, load, p, h)
     if not (math.isfinite(new[0]) and math.isfinite(new[1]) and math.isfinite(new[2])
             and math.isfinite(new[3])):

@@ -124,6 +124,20 @@ def test_saturated_step_uses_rk4_and_respects_limits(params):
     assert y[-1, 1] == pytest.approx(5.0, rel=1e-3)
 
 
+def test_current_limited_exact_step_agrees_with_fine_rk4(params):
+    """A drive stalled at its current limit (as against an end stop) stays in one regime."""
+    p = params.replace(model="dc")
+    x_exact = np.array([0.0, 100.0, p.current_limit, 50.0])
+    u = np.array([3.0, -4.9])  # command far above the speed; load almost the stall torque
+    x_rk4 = x_exact.copy()
+    for k in range(20):
+        assert motor._regime(x_exact[1], x_exact[3], u[0], p) == (1, "current", False)
+        x_exact = motor.step(k * H, x_exact, u, p, H)
+        x_rk4 = rk4_step(motor.derivatives, k * H, x_rk4, u, p, H, n=1000)
+    # same argument as the unsaturated case: exact affine discretisation vs RK4 at 1 us
+    np.testing.assert_allclose(x_exact, x_rk4, rtol=0.0, atol=1e-9)
+
+
 def test_rk4_fallback_converges(params):
     p = params.replace(model="dc")
     x0 = motor.initial_state(p)
