@@ -167,6 +167,7 @@ def plot_spectra(
     names: Sequence[tuple[str, str]] = ((ROLL, "roll φ"), (PRECESSION, "precession α")),
     baseline: Any = None,
     window: tuple[float, float] | None = None,
+    baseline_names: Sequence[str] = (ROLL,),
 ) -> Path:
     """Amplitude spectra [deg] in the operation window, damped against baseline, as PNG.
 
@@ -182,6 +183,9 @@ def plot_spectra(
         Undamped run of the same sea.
     window : (t0, t1), optional
         Time window of the spectra [s] (default: the whole run).
+    baseline_names : sequence of str
+        Variables whose baseline spectrum is drawn (default roll only: with the controller
+        off the precession is zero).
 
     Returns
     -------
@@ -195,7 +199,7 @@ def plot_spectra(
     try:
         span = "" if window is None else f", {window[0]:g}-{window[1]:g} s"
         for ax, (name, label) in zip(axes[:, 0], present, strict=False):
-            if _has(baseline, name):
+            if name in baseline_names and _has(baseline, name):
                 f_b, a_b = amplitude_spectrum(_time(baseline), np.degrees(baseline[name]), window)
                 ax.plot(f_b, a_b, color=_BASELINE_COLOUR, linewidth=0.9,
                         label="undamped (controller off)")
