@@ -426,12 +426,16 @@ class Event:
         ``"instance.name"``.
     kind : {"real", "integer", "boolean", "string"}
     value : float or int or bool or str
+        Ignored for ``action="reset"``.
+    action : {"override", "reset"}
+        ``reset`` removes an earlier override (libcosim only; Ecos has no such action).
     """
 
     time: float
     variable: str
     kind: str
     value: float | int | bool | str
+    action: str = "override"
 
 
 def ecos_scenario(events: Sequence[Event]) -> bytes:
@@ -442,6 +446,9 @@ def ecos_scenario(events: Sequence[Event]) -> bytes:
     """
     root = etree.Element(f"{{{ECOS_SCENARIO_NS}}}Scenario", nsmap={"ecos": ECOS_SCENARIO_NS})
     for event in events:
+        if event.action != "override":
+            raise ExportError(f"Ecos scenarios only set values; cannot write {event.action!r} "
+                              f"of {event.variable} at t = {event.time} s")
         action = etree.SubElement(root, f"{{{ECOS_SCENARIO_NS}}}action", t=_fmt(float(event.time)))
         instance, _, name = event.variable.partition(".")
         var = etree.SubElement(action, f"{{{ECOS_SCENARIO_NS}}}variable", id=f"{instance}::{name}")
@@ -452,13 +459,18 @@ def ecos_scenario(events: Sequence[Event]) -> bytes:
 def libcosim_scenario(events: Sequence[Event], end: float | None = None) -> str:
     """libcosim scenario JSON (``execution.load_scenario`` / ``cosim run --scenario FILE``).
 
-    Every event is an ``override`` of ``model``/``variable`` at ``time`` [s]; ``end`` [s] is the
-    scenario's end (libcosim stops applying it there, it does not stop the run).
+    Every event is an ``override`` (or ``reset``) of ``model``/``variable`` at ``time`` [s],
+    applied when a step starting at or after that time commences. ``end`` [s] is the
+    scenario's end: libcosim then *removes* every override, so a parameter reverts to its
+    initial value; omitting it makes the scenario end right after its last event.
     """
-    scenario: dict = {"events": [
-        {"time": float(e.time), "model": e.variable.partition(".")[0],
-         "variable": e.variable.partition(".")[2], "action": "override", "value": e.value}
-        for e in events]}
+    scenario: dict = {"events": []}
+    for e in events:
+        entry = {"time": float(e.time), "model": e.variable.partition(".")[0],
+                 "variable": e.variable.partition(".")[2], "action": e.action}
+        if e.action != "reset":
+            entry["value"] = e.value
+        scenario["events"].append(entry)
     if end is not None:
         scenario["end"] = float(end)
     return json.dumps(scenario, indent=2)

@@ -156,11 +156,14 @@ def _libcosim_observe(execution, stop_time: float, step_size: float, variables: 
 
 def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
                  variables: list[str], overrides: dict | None = None,
-                 scenario: str | None = None) -> tuple[dict, dict]:
+                 scenario: str | None = None,
+                 zero_inputs_first_step: bool = False) -> tuple[dict, dict]:
     """libcosim through libcosimpy ``from_ssp_file``; see the module docstring.
 
     ``overrides`` (``{"instance.name": value}``) are applied as initial values after the set;
-    ``scenario`` is a libcosim scenario JSON/YAML file.
+    ``scenario`` is a libcosim scenario JSON/YAML file. ``zero_inputs_first_step`` reproduces
+    fmpy's start-up: a generated scenario overrides every connected input with 0.0 for the
+    step from t = 0 and removes the overrides at t = h.
     """
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
@@ -195,8 +198,24 @@ def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
             raise KeyError(f"libcosim: {instance}.{name} is not an FMU variable")
         if not setters[types[key]](index[instance], refs[key], value):
             raise RuntimeError(f"libcosim: cannot set {instance}.{name} = {value!r}")
-    out, meta = _libcosim_observe(execution, stop_time, step_size, variables, t0, scenario)
-    meta.update(algorithm=algorithm, parameters_applied=len(values))
+    if zero_inputs_first_step:
+        if scenario is not None:
+            raise ValueError("zero_inputs_first_step and scenario cannot be combined")
+        from cosim.export import Event, libcosim_scenario
+
+        events = [Event(t, f"{c.end_element}.{c.end_connector}", "real", 0.0, action)
+                  for c in system.connections
+                  for t, action in ((0.0, "override"), (step_size, "reset"))]
+        handle, scenario = tempfile.mkstemp(prefix="fmpy_start_", suffix=".json")
+        with os.fdopen(handle, "w") as stream:
+            stream.write(libcosim_scenario(events, end=step_size))
+    try:
+        out, meta = _libcosim_observe(execution, stop_time, step_size, variables, t0, scenario)
+    finally:
+        if zero_inputs_first_step:
+            os.unlink(scenario)
+    meta.update(algorithm=algorithm, parameters_applied=len(values),
+                zero_inputs_first_step=zero_inputs_first_step)
     return out, meta
 
 
@@ -238,8 +257,11 @@ def run_ecospy(ssp: str, set_name: str, stop_time: float, step_size: float,
 
 def run_ecos_cli(ssp: str, set_name: str, stop_time: float, step_size: float,
                  variables: list[str], preload: str | None = None,
-                 scenario: str | None = None) -> tuple[dict, dict]:
+                 scenario: str | None = None, stop_margin: float = 0.0) -> tuple[dict, dict]:
     """The ecos CLI as a child process, without LD_PRELOAD unless ``preload`` is given.
+
+    ``stop_margin`` [s] is added to ``--stopTime`` (the CLI stops one step early when its
+    accumulated clock plus a step overshoots the stop time; half a step fixes that).
 
     ``scenario`` is an Ecos ScenarioConfig XML passed as ``--scenarioConfig``.
     """
@@ -264,7 +286,7 @@ def run_ecos_cli(ssp: str, set_name: str, stop_time: float, step_size: float,
         csv_config.write_text(f'<ecos:CsvConfig xmlns:ecos="{ECOS_CSV_NS}">'
                               f"<ecos:components>{components}</ecos:components></ecos:CsvConfig>")
         command = [str(ecos_binary()), "simulate", "--path", str(pathlib.Path(ssp).resolve()),
-                   "--stepSize", repr(step_size), "--stopTime", repr(stop_time),
+                   "--stepSize", repr(step_size), "--stopTime", repr(stop_time + stop_margin),
                    "--parameterSet", set_name, "--csvConfig", str(csv_config),
                    "--logLevel", "warn"]
         if scenario is not None:
@@ -351,9 +373,12 @@ def run_master(ssp: str, set_name: str, stop_time: float, step_size: float,
     """Our master, ``cosim.simulate(..., algorithm="jacobi")``, with extra ``options``."""
     import cosim
 
+    simulate = getattr(cosim, "simulate", None)
+    if simulate is None:  # the package may not re-export it yet
+        from cosim.execution import simulate
     n_steps, grid = _grid(stop_time, step_size)
     t0 = time.perf_counter()
-    result = cosim.simulate(ssp, parameter_set=set_name, stop_time=stop_time,
+    result = simulate(ssp, parameter_set=set_name, stop_time=stop_time,
                             step_size=step_size, algorithm="jacobi", **options)
     t1 = time.perf_counter()
     index = np.rint(np.asarray(result.time) / step_size).astype(int)

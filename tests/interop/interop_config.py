@@ -28,6 +28,9 @@ SETS = ("default", "pvpi_1000")
 VARIABLES = ("ship.roll", "motor.precession")
 #: Engines run for every set.
 STANDARD_ENGINES = ("master", "libcosim", "ecospy", "ecos_cli", "fmpy")
+#: Options every run of an engine gets unless the caller overrides them: the ecos CLI stops
+#: one step early unless its stop time has half a step of margin (see engines.run_ecos_cli).
+DEFAULT_OPTIONS = {"ecos_cli": {"stop_margin": STEP_SIZE / 2}}
 
 
 class RunPool:
@@ -43,6 +46,7 @@ class RunPool:
     def submit(self, engine: str, set_name: str, stop_time: float = STOP_TIME,
                variables: tuple[str, ...] = VARIABLES, **options) -> concurrent.futures.Future:
         """Start (or reuse) the run of ``engine`` with ``set_name`` and ``options``."""
+        options = {**DEFAULT_OPTIONS.get(engine, {}), **options}
         key = json.dumps([engine, set_name, stop_time, list(variables), options],
                          sort_keys=True, default=str)
         if key not in self._futures:

@@ -21,6 +21,8 @@ import numpy as np
 import pytest
 from interop_config import SETS, STEP_SIZE, STOP_TIME, VARIABLES
 
+from cosim.export import read_system
+
 pytestmark = [pytest.mark.interop, pytest.mark.fmu]
 
 #: Agreement where the step semantics are identical [rad]. The engines do the same arithmetic
@@ -100,29 +102,61 @@ def test_ecos_cli_without_preload_matches_master(runs, set_name):
     _assert_close(run, master, CSV_ROUNDING_TOL, "ecos CLI")
 
 
+def test_ecos_cli_stops_one_step_early(runs):
+    """Documented gap: ``--stopTime T`` gives N - 1 steps when T = N·h (accumulated clock)."""
+    run = runs.get("ecos_cli", "default", stop_time=5.0, stop_margin=0.0)
+    if run.get("meta", {}).get("returncode") in (-11, 139):
+        pytest.xfail("ecos CLI segfaults without LD_PRELOAD (no FMU shim in this build)")
+    assert run["meta"]["returncode"] == 0, run["meta"]["stderr"]
+    assert run["meta"]["steps"] == round(5.0 / STEP_SIZE) - 1
+
+
 @pytest.mark.parametrize("set_name", SETS)
-def test_fmpy_differs_only_by_its_start_up(runs, set_name):
-    """fmpy: no initial exchange, values labelled one step early, one extra step.
+def test_fmpy_equals_libcosim_with_fmpy_start_up(runs, set_name):
+    """fmpy = the same Jacobi scheme, started with every input at 0.0 for the first step.
 
-    The harness already moves fmpy's rows to t + h. What remains is the first step taken with
-    every input at 0.0 instead of the exchanged initial values; after that fmpy is the same
-    Jacobi scheme. That start-up difference is a small perturbation of a damped system, so it
-    must (a) stay small and (b) not grow: the difference over the last 10 s may not exceed the
-    difference over the whole run.
+    fmpy does no initial exchange: its connectors start at 0.0 and are copied only after the
+    first step. libcosim reproduces exactly that when a scenario overrides every connected
+    input with 0.0 for the step from t = 0 (``zero_inputs_first_step``); since libcosim equals
+    our master to 1e-9 (above), fmpy differs from our master by that start-up alone.
+    fmpy's rows are labelled one step early (the harness moves them to t + h) and its loop
+    ``while time < stop_time: time += h`` takes one step too many when the accumulated time
+    falls short of stop_time (60 000 × 0.001 does).
     """
-    master = _ok(runs.get("master", set_name), "master")
     run = _ok(runs.get("fmpy", set_name), "fmpy")
-    n_steps = round(STOP_TIME / STEP_SIZE)
-    # while time < stop_time with time += h: 0.001 accumulated 60 000 times is 59.99999999999
-    # (< 60), so fmpy takes one step more than the grid has.
-    assert run["meta"]["extra_steps"] == 1
-    for variable in VARIABLES:
-        worst, _ = _max_difference(run, master, variable, start=1)
-        tail, _ = _max_difference(run, master, variable, start=n_steps - 10_000)
-        assert worst <= FMPY_START_UP_TOL, (
-            f"fmpy vs master: max |Δ{variable}| = {worst:.3e} rad > {FMPY_START_UP_TOL:.1e}")
-        assert tail <= worst + SAME_SEMANTICS_TOL
+    emulated = _ok(runs.get("libcosim", set_name, zero_inputs_first_step=True),
+                   "libcosim (fmpy start-up)")
+    assert run["meta"]["extra_steps"] == FMPY_EXTRA_STEPS
+    _assert_close(run, emulated, SAME_SEMANTICS_TOL, "fmpy vs libcosim with fmpy's start-up")
 
 
-#: Bound of fmpy's start-up difference [rad] (measured; see docs/interop.md for the numbers).
-FMPY_START_UP_TOL = 1e-6
+@pytest.mark.parametrize("set_name", SETS)
+def test_fmpy_start_up_difference_is_the_missing_wave_impulse(runs, set_name):
+    """Bound of fmpy - master: the roll response to the wave torque missing for one step.
+
+    The only connector that is non-zero after the initial exchange and drives the plant is the
+    wave torque τ_w(0) (ship.roll_acc → sensor only matters once the controller runs). fmpy
+    therefore misses an impulse τ_w(0)·h on the ship; the roll response of
+    I·φ'' + B·φ' + C·φ to an impulse J is at most J / sqrt(I·C) (its energy J²/2I can at most
+    all become C·φ²/2). Measured: 4.3e-5 rad against this bound of 4.8e-5 rad for 5 s.
+    Checked until the controller starts (it changes the dynamics of the difference).
+    """
+    master = _ok(runs.get("master", set_name, variables=VARIABLES + ("wave.tau_wave",)),
+                 "master")
+    run = _ok(runs.get("fmpy", set_name), "fmpy")
+    ship = dict((p.name, p.value) for p in read_system(runs.ssp).parameter_set(set_name)["ship"])
+    controller = dict((p.name, p.value)
+                      for p in read_system(runs.ssp).parameter_set(set_name)["controller"])
+    impulse = abs(master["wave.tau_wave"][0]) * STEP_SIZE
+    bound = impulse / np.sqrt(ship["inertia"] * ship["stiffness"])
+    assert impulse > 0, "no wave torque at t = 0: this test would be vacuous"
+    enable = round(controller["enable_time"] / STEP_SIZE)
+    worst = float(np.nanmax(np.abs(run["ship.roll"][1:enable] - master["ship.roll"][1:enable])))
+    # 2 %: the ship's linear damping and the ZOH step make the response slightly smaller than
+    # the undamped impulse bound, never larger; the margin covers rounding only.
+    assert worst <= 1.02 * bound, f"fmpy - master = {worst:.3e} rad > bound {bound:.3e} rad"
+    assert worst >= 0.5 * bound, f"fmpy - master = {worst:.3e} rad: start-up effect missing?"
+
+
+#: Extra steps fmpy takes for STOP_TIME at STEP_SIZE (float accumulation of its clock).
+FMPY_EXTRA_STEPS = 1
