@@ -1,0 +1,69 @@
+"""Fast tests of ``build_fmus.py``'s pure parts: unit parsing and the SSD writer (no FMU build)."""
+
+from __future__ import annotations
+
+import importlib.util
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def builder():
+    spec = importlib.util.spec_from_file_location("build_fmus_under_test", ROOT / "build_fmus.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize(
+    ("unit", "exponents"),
+    [
+        ("N.m", {"kg": 1, "m": 2, "s": -2}),
+        ("N.m.s", {"kg": 1, "m": 2, "s": -1}),  # angular momentum
+        ("N.m.s/rad", {"kg": 1, "m": 2, "s": -1, "rad": -1}),
+        ("kg.m2", {"kg": 1, "m": 2}),
+        ("rad/s2", {"rad": 1, "s": -2}),
+        ("V.s/rad", {"kg": 1, "m": 2, "s": -2, "A": -1, "rad": -1}),
+        ("N.m/A", {"kg": 1, "m": 2, "s": -2, "A": -1}),
+        ("Ohm", {"kg": 1, "m": 2, "s": -3, "A": -2}),
+        ("H", {"kg": 1, "m": 2, "s": -2, "A": -2}),
+        ("Hz", {"s": -1}),
+        ("1", {}),
+    ],
+)
+def test_unit_exponents(builder, unit, exponents):
+    assert builder.unit_exponents(unit) == (exponents, 1.0)
+
+
+def test_units_without_integer_exponents_are_recognised(builder):
+    # a noise density: rad/s/sqrt(Hz) = rad s^-1/2, not expressible as FMI/SSP BaseUnit
+    assert builder.unit_exponents("rad/s/Hz0.5") is None
+    assert builder.unit_exponents("furlong") is None
+
+
+def test_step_size_hint_only_for_components_slower_than_the_base_step(builder, tmp_path):
+    from fmpy.ssp.ssd import read_ssd
+
+    files = {model: tmp_path / f"{model}.fmu" for model, _ in builder.FMUS}
+    default_ssd = builder.ssd_document(files).decode()
+    assert "osp:StepSizeHint" not in default_ssd  # sensor and controller sample at 1 ms
+    builder.BASE_STEP = 0.0005  # now both sampled blocks are slower than the base step
+    try:
+        ssd = builder.ssd_document(files).decode()
+    finally:
+        builder.BASE_STEP = 0.001
+    for name in ("sensor", "controller"):
+        component = ssd.split(f'<ssd:Component name="{name}"')[1].split("</ssd:Component>")[0]
+        assert '<osp:StepSizeHint value="0.001" />' in component
+    for name in ("wave", "ship", "gyro", "motor"):
+        component = ssd.split(f'<ssd:Component name="{name}"')[1].split("</ssd:Component>")[0]
+        assert "StepSizeHint" not in component
+    assert 'baseStepSize="0.0005"' in ssd
+    archive = tmp_path / "hinted.ssp"
+    with zipfile.ZipFile(archive, "w") as zf:
+        zf.writestr("SystemStructure.ssd", ssd)
+    read_ssd(str(archive))  # still valid SSP 1.0 (raises otherwise)
