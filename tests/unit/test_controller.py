@@ -118,22 +118,29 @@ def pvpi_response(p, amplitude, omega, duration):
     return np.arange(1, n + 1) * dt, alphas
 
 
-def test_pvpi_matches_eq_4_16_on_a_sine(active):
-    # K_E = K_EI = 1 (zeta 0.5) so that the inner loop's start transient (time constant
-    # 2 s) has died out after 40 s; the other gains are Fig 6.1's
-    p = active.replace(mode="pvpi", **{**PVPI_FIG_6_1, "ke": 1.0, "kei": 1.0})
+@pytest.mark.parametrize("gains", [PVPI_FIG_6_1, PVPI_TABLE_5_4], ids=["fig6_1", "table5_4"])
+def test_pvpi_matches_eq_4_16_on_a_sine(active, gains):
+    p = active.replace(mode="pvpi", **gains)
     amplitude, omega = 0.01, 5.0  # near the roll resonance (Table 5.1: ~5 rad/s)
-    t, alpha = pvpi_response(p, amplitude, omega, 40.0)
-    window = t > 30.0
-    basis = np.column_stack([np.sin(omega * t[window]), np.cos(omega * t[window])])
-    coef, *_ = np.linalg.lstsq(basis, alpha[window], rcond=None)
+    t, alpha = pvpi_response(p, amplitude, omega, 60.0)
+    # the start transient lives in the inner-loop poles s^2 + K_E s + K_EI (time constant
+    # 2 / K_E = 20 s for K_E = 0.1): fit it together with the steady sine and a constant
+    pole = np.roots([1.0, p.ke, p.kei])[0]
+    tw = t[t > 10.0]
+    decay = np.exp(pole.real * tw)
+    basis = np.column_stack([
+        np.sin(omega * tw), np.cos(omega * tw), decay * np.cos(pole.imag * tw),
+        decay * np.sin(pole.imag * tw), np.ones_like(tw),
+    ])
+    coef, *_ = np.linalg.lstsq(basis, alpha[t > 10.0], rcond=None)
     measured = complex(coef[0], coef[1]) / amplitude  # alpha / phi as a phasor
     s = 1j * omega
     # eq 4.16 read as theta2/theta1 with G_DC = 1
     expected = ((p.kt * p.kv * s**2 + (p.kt * p.kp + p.ki * p.kv) * s + p.ki * p.kp) / s**2
                 * s**2 / (s**2 + p.ke * s + p.kei))
-    # forward-Euler integrators and a one-sample loop delay at omega dt = 0.005: ~1 %
-    assert abs(measured - expected) / abs(expected) < 0.02
+    # forward-Euler integrators and the one-sample loop delay at omega dt = 0.005 give
+    # ~0.3 % (measured); 1 % tolerance, while a wrong gain or sign is off by > 10 %
+    assert abs(measured - expected) / abs(expected) < 0.01
 
 
 def test_pvpi_realisation_is_stable_where_printed_eq_4_17_is_not():
