@@ -441,15 +441,19 @@ class Event:
 def ecos_scenario(events: Sequence[Event]) -> bytes:
     """Ecos ``ScenarioConfig`` XML (``ecos simulate --scenarioConfig FILE``) for ``events``.
 
-    Each event is one ``<ecos:action t="...">`` with one ``<ecos:variable id="inst::name">``;
-    Ecos fires an action in the pre-step of the first step whose start time is ``>= t``.
+    Each event is one ``<ecos:action t="..." eps="1e-6">`` with one
+    ``<ecos:variable id="inst::name">``. Ecos fires an action in the pre-step of the first step
+    whose start time is ``> t`` or within ``eps`` of it; Ecos's clock is an accumulated double
+    (2999 steps of 1 ms end at 2.9999999999998), so without ``eps`` an event at 3 s would fire
+    one step late.
     """
     root = etree.Element(f"{{{ECOS_SCENARIO_NS}}}Scenario", nsmap={"ecos": ECOS_SCENARIO_NS})
     for event in events:
         if event.action != "override":
             raise ExportError(f"Ecos scenarios only set values; cannot write {event.action!r} "
                               f"of {event.variable} at t = {event.time} s")
-        action = etree.SubElement(root, f"{{{ECOS_SCENARIO_NS}}}action", t=_fmt(float(event.time)))
+        action = etree.SubElement(root, f"{{{ECOS_SCENARIO_NS}}}action",
+                                  t=_fmt(float(event.time)), eps=_fmt(ECOS_EVENT_EPS))
         instance, _, name = event.variable.partition(".")
         var = etree.SubElement(action, f"{{{ECOS_SCENARIO_NS}}}variable", id=f"{instance}::{name}")
         etree.SubElement(var, f"{{{ECOS_SCENARIO_NS}}}{event.kind}", value=_fmt(event.value))
@@ -496,6 +500,9 @@ def ecos_csv_config(signals: Sequence[str] = LOGGED_SIGNALS, decimation: int = 1
     return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
 
 
+#: Time window [s] within which an Ecos action fires (far below any step, far above the
+#: rounding of Ecos's accumulated clock).
+ECOS_EVENT_EPS = 1.0e-6
 #: Enable time [s] that keeps the controller off for any run (scenario event at t = 0).
 CONTROLLER_OFF = 1.0e9
 #: Far beyond any run: libcosim's scenario manager removes its overrides once ``end`` has passed.

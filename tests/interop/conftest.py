@@ -5,6 +5,7 @@ See :mod:`interop_config` for the run settings and the pool.
 
 from __future__ import annotations
 
+import os
 import pathlib
 import sys
 
@@ -27,8 +28,10 @@ def ssp_path(built_dir) -> pathlib.Path:
 def runs(ssp_path, tmp_path_factory):
     """The session's :class:`RunPool`, with every standard run already queued."""
     pool = RunPool(ssp_path, tmp_path_factory.mktemp("interop_runs"))
-    for set_name in SETS:
-        for engine in STANDARD_ENGINES:
-            pool.submit(engine, set_name)
+    # GYROSTAB_INTEROP_PREQUEUE=0 runs only what the selected tests ask for (e.g. with -k).
+    if os.environ.get("GYROSTAB_INTEROP_PREQUEUE", "1") != "0":
+        for set_name in SETS:
+            for engine in STANDARD_ENGINES:
+                pool.submit(engine, set_name)
     yield pool
     pool.close()

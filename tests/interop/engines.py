@@ -402,7 +402,9 @@ def run_libcosim_osp(ssp: str, set_name: str, stop_time: float, step_size: float
     one baked into the XML's ``<InitialValues>``.
     """
     from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 
+    log_output_level(CosimLogLevel.ERROR)
     if osp is None:
         raise ValueError("libcosim_osp needs --osp PATH")
     t0 = time.perf_counter()
@@ -444,7 +446,8 @@ def run(engine: str, ssp: str | os.PathLike, set_name: str, stop_time: float,
     t0 = time.perf_counter()
     proc = subprocess.run(command, capture_output=True, text=True, timeout=timeout)
     wall = time.perf_counter() - t0
-    result: dict = {"returncode": proc.returncode, "stderr": proc.stderr[-4000:], "wall": wall}
+    result: dict = {"returncode": proc.returncode, "wall": wall,
+                    "stderr": (proc.stderr[-4000:] + proc.stdout[-2000:])}
     if proc.returncode == 0 and pathlib.Path(out).exists():
         with np.load(out) as data:
             for key in data.files:

@@ -26,6 +26,16 @@ STEP_SIZE = 1e-3
 SETS = ("default", "pvpi_1000")
 #: Roll [rad] and precession [rad], the two signals every thesis figure shows.
 VARIABLES = ("ship.roll", "motor.precession")
+#: Agreement where the step semantics are identical [rad]. The engines do the same arithmetic
+#: in the same FMUs; what differs is how the step size and time reach the FMU (libcosim: an
+#: integer-nanosecond clock converted to double, Ecos: a double accumulated step by step),
+#: which moves t by ~1e-14 s and so the wave torque by ~1e-14 relative. 1e-9 rad leaves room
+#: for that to grow over 60 000 steps and is still 5 orders below the 1e-4 rad features of a
+#: roll trace.
+SAME_SEMANTICS_TOL = 1e-9
+#: The ecos CLI's CSV holds ``std::to_string(value)``: 6 decimals, so |error| <= 5e-7 plus the
+#: same-semantics tolerance.
+CSV_ROUNDING_TOL = 0.5e-6 + SAME_SEMANTICS_TOL
 #: Engines run for every set.
 STANDARD_ENGINES = ("master", "libcosim", "ecospy", "ecos_cli", "fmpy")
 #: Options every run of an engine gets unless the caller overrides them: the ecos CLI stops

@@ -19,22 +19,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from interop_config import SETS, STEP_SIZE, STOP_TIME, VARIABLES
+from interop_config import (
+    CSV_ROUNDING_TOL,
+    SAME_SEMANTICS_TOL,
+    SETS,
+    STEP_SIZE,
+    STOP_TIME,
+    VARIABLES,
+)
 
 from cosim.export import read_system
 
 pytestmark = [pytest.mark.interop, pytest.mark.fmu]
 
-#: Agreement where the step semantics are identical [rad]. The engines do the same arithmetic
-#: in the same FMUs; what differs is how the step size and time reach the FMU (libcosim: an
-#: integer-nanosecond clock converted to double, Ecos: a double accumulated step by step),
-#: which moves t by ~1e-14 s and so the wave torque by ~1e-14 relative. 1e-9 rad leaves room
-#: for that to grow over 60 000 steps and is still 5 orders below the 1e-4 rad features of a
-#: roll trace.
-SAME_SEMANTICS_TOL = 1e-9
-#: The ecos CLI's CSV holds ``std::to_string(value)``: 6 decimals, so |error| <= 5e-7 plus the
-#: same-semantics tolerance.
-CSV_ROUNDING_TOL = 0.5e-6 + SAME_SEMANTICS_TOL
 
 
 def _ok(run: dict, engine: str) -> dict:
