@@ -15,7 +15,8 @@ Two figures, each against its goal:
      and buffers, and no master logic at all (no copies, no status checks).
 
    Blocks of N steps alternate (master, floor, master, ...) so that a change of machine load
-   hits both alike; the figure is the median over the blocks. Goal: overhead ≤ 1.15× floor.
+   hits both alike; the figure is the median over the blocks (wall clock, and CPU time as a
+   cross-check on a shared machine). Goal: overhead ≤ 1.15× floor.
    A per-instance breakdown of the floor shows which FMU the time goes to.
 
 2. **Wall time and real-time factor of the 180 s default scenario** (``python -m cosim run``
@@ -112,12 +113,15 @@ def measure_overhead(ssp: Path, steps: int, blocks: int, record: tuple[str, ...]
         next_floor_step = floor.step_count
         raw_floor(plan, next_floor_step, warm, t0, h)
         next_floor_step += warm
-        master_times, floor_times = [], []
+        master_times, floor_times, master_cpu, floor_cpu = [], [], [], []
         for _ in range(blocks):
-            started = time.perf_counter()
+            started, cpu = time.perf_counter(), time.process_time()
             master.step(steps)
             master_times.append((time.perf_counter() - started) / steps)
+            master_cpu.append((time.process_time() - cpu) / steps)
+            cpu = time.process_time()
             floor_times.append(raw_floor(plan, next_floor_step, steps, t0, h) / steps)
+            floor_cpu.append((time.process_time() - cpu) / steps)
             next_floor_step += steps
         breakdown = floor_breakdown(plan, next_floor_step, max(50, steps // 5), t0, h)
         finite = all(v == v for v in (master.get("ship.roll"),))  # NaN check of the master
@@ -131,6 +135,7 @@ def measure_overhead(ssp: Path, steps: int, blocks: int, record: tuple[str, ...]
         "master_us_per_step": 1e6 * master_step,
         "floor_us_per_step": 1e6 * floor_step,
         "ratio": master_step / floor_step,
+        "cpu_ratio": statistics.median(master_cpu) / statistics.median(floor_cpu),
         "master_us_spread": [1e6 * min(master_times), 1e6 * max(master_times)],
         "floor_us_spread": [1e6 * min(floor_times), 1e6 * max(floor_times)],
         "fmi_calls_per_step": calls,
@@ -142,9 +147,10 @@ def measure_overhead(ssp: Path, steps: int, blocks: int, record: tuple[str, ...]
 _FULL_RUN = """
 import json, sys, time
 import cosim
-started = time.perf_counter()
+started, cpu_started = time.perf_counter(), time.process_time()
 r = cosim.simulate(sys.argv[1], parameter_set=sys.argv[2], stop_time=float(sys.argv[3]))
 print(json.dumps({"wall_time": time.perf_counter() - started,
+                  "cpu_time": time.process_time() - cpu_started,
                   "run_time": r.meta.get("run_time"), "steps": r.steps,
                   "simulated": float(r.time[-1] - r.time[0]), "columns": len(r.names)}))
 """
@@ -158,6 +164,7 @@ def measure_full_run(ssp: Path, stop_time: float) -> dict:
         return {"error": (proc.stderr.strip().splitlines() or ["?"])[-1]}
     figures = json.loads(proc.stdout.strip().splitlines()[-1])
     figures["real_time_factor"] = figures["simulated"] / figures["wall_time"]
+    figures["cpu_real_time_factor"] = figures["simulated"] / figures["cpu_time"]
     if figures.get("run_time"):
         figures["stepping_real_time_factor"] = figures["simulated"] / figures["run_time"]
     return figures
@@ -173,7 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=1000, help="steps per timed block")
     parser.add_argument("--blocks", type=int, default=7, help="alternating blocks per side")
     parser.add_argument("--record", action="append", default=None,
-                        help="recorder patterns in both executions (default '*', as `run`)")
+                        help="recorder pattern in both executions (repeatable; default: "
+                             "measure twice, with '*' as `run` records and with no recorder)")
     parser.add_argument("--skip-full", action="store_true",
                         help="skip the 180 s default-scenario run")
     parser.add_argument("--stop-time", type=float, default=180.0,
@@ -184,26 +192,29 @@ def main(argv: list[str] | None = None) -> int:
     from cosim.cli import ensure_default_system
 
     ssp = args.ssp if args.ssp is not None else ensure_default_system()
-    record = tuple(args.record) if args.record else ("*",)
+    configs = [tuple(args.record)] if args.record else [("*",), ()]
     load = os.getloadavg()
     print(f"bench_cosim: {ssp}, set {PARAMETER_SET!r}, h = {STEP_SIZE * 1e3:g} ms, "
           f"{os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
 
-    over = measure_overhead(ssp, args.steps, args.blocks, record)
-    print(f"\n1. master overhead vs raw FMI-call floor ({args.blocks} alternating blocks of "
-          f"{args.steps} steps, record {', '.join(record)}; median [min..max])")
-    print(f"   master   {over['master_us_per_step']:9.1f} us/step  "
-          f"[{over['master_us_spread'][0]:.1f}..{over['master_us_spread'][1]:.1f}]")
-    print(f"   floor    {over['floor_us_per_step']:9.1f} us/step  "
-          f"[{over['floor_us_spread'][0]:.1f}..{over['floor_us_spread'][1]:.1f}]  "
-          f"({over['fmi_calls_per_step']} FMI calls per step)")
-    print(f"   overhead {over['master_us_per_step'] - over['floor_us_per_step']:9.1f} us/step;"
-          f" ratio {over['ratio']:.3f} (goal <= {OVERHEAD_GOAL}: "
-          f"{_verdict(over['ratio'] <= OVERHEAD_GOAL)})")
-    floor_rtf = 1.0 / (over["floor_us_per_step"] * 1e-6 / STEP_SIZE)
-    print(f"   the floor alone allows at most {floor_rtf:.1f}x real time at h = 1 ms")
-    print("   floor per instance (set + doStep + get, us/step): " + ", ".join(
-        f"{k} {v:.1f}" for k, v in over["breakdown_us_per_step"].items()))
+    for record in configs:
+        over = measure_overhead(ssp, args.steps, args.blocks, record)
+        what = f"recorder {', '.join(record)}" if record else "no recorder"
+        print(f"\n1. master overhead vs raw FMI-call floor ({what}; {args.blocks} alternating "
+              f"blocks of {args.steps} steps; median [min..max])")
+        print(f"   master   {over['master_us_per_step']:9.1f} us/step  "
+              f"[{over['master_us_spread'][0]:.1f}..{over['master_us_spread'][1]:.1f}]")
+        print(f"   floor    {over['floor_us_per_step']:9.1f} us/step  "
+              f"[{over['floor_us_spread'][0]:.1f}..{over['floor_us_spread'][1]:.1f}]  "
+              f"({over['fmi_calls_per_step']} FMI calls per step)")
+        print(f"   overhead {over['master_us_per_step'] - over['floor_us_per_step']:9.1f} "
+              f"us/step; ratio {over['ratio']:.3f} (goal <= {OVERHEAD_GOAL}: "
+              f"{_verdict(over['ratio'] <= OVERHEAD_GOAL)})")
+        print(f"   ratio of CPU times {over['cpu_ratio']:.3f} (less sensitive to other load)")
+        floor_rtf = 1.0 / (over["floor_us_per_step"] * 1e-6 / STEP_SIZE)
+        print(f"   the floor alone allows at most {floor_rtf:.1f}x real time at h = 1 ms")
+        print("   floor per instance (set + doStep + get, us/step): " + ", ".join(
+            f"{k} {v:.1f}" for k, v in over["breakdown_us_per_step"].items()))
 
     if args.skip_full:
         return 0
@@ -218,6 +229,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"   real-time factor {full['real_time_factor']:.2f}x (goal >= {REAL_TIME_GOAL:g}x: "
           f"{_verdict(full['real_time_factor'] >= REAL_TIME_GOAL)}); stepping only "
           f"{full.get('stepping_real_time_factor', float('nan')):.2f}x")
+    print(f"   CPU time {full['cpu_time']:.2f} s: {full['cpu_real_time_factor']:.2f}x real time "
+          f"per CPU second (what an idle machine would give)")
     return 0
 
 

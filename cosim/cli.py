@@ -497,14 +497,19 @@ def _cmd_run(args: argparse.Namespace, out: TextIO) -> int:
     common = dict(parameter_set=set_name or None, step_size=args.step,
                   algorithm=args.algorithm, stop_time=stop_time)
     record = tuple(args.record) if args.record else ("*",)
+    if args.record:  # the summary and the plots need roll and precession whatever is asked
+        record += tuple(n for n in (summary_mod.ROLL, summary_mod.PRECESSION)
+                        if _has_variable(system, n) and n not in record)
 
     baseline_job = None
     if not args.no_baseline:
         if _has_variable(system, "controller.mode") and _has_variable(system, "ship.roll"):
             base_params = dict(params)
             base_params["controller.mode"] = "off"
+            # same sea, controller off: an event switching the controller on is left out
             baseline_job = BaselineJob(
-                ssp, params=base_params, events=events,
+                ssp, params=base_params,
+                events=[e for e in events if e.target != "controller.mode"],
                 record=(summary_mod.ROLL, summary_mod.PRECESSION), **common)
         else:
             print("note: no controller.mode / ship.roll in this system; skipping the baseline",
