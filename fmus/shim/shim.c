@@ -39,11 +39,11 @@
  *      (pythonfmu itself can only return fmi2OK, fmi2Discard or fmi2Fatal); see ShimInstance.
  *   7. compensates pythonfmu's over-release of the slave module's __dict__ (findClass() in
  *      PySlaveInstance.cpp does Py_DECREF on the BORROWED PyModule_GetDict result, once per
- *      fmi2Instantiate), net of the references its own leaks hold back (protect_module_dict /
- *      restore_module_dict). Without this a slave module whose class defines no functions
- *      (gyrostab's Wave.py ... Controller.py) loses its __dict__ at the first instantiation; the next FMU to touch the module (e.g. scanning
- *      sys.modules) crashes - the ecos CLI segfaulted on GyroStabilizer.ssp this way, with or
- *      without LD_PRELOAD.
+ *      fmi2Instantiate) with one never-released reference (compensate_module_dict). Without
+ *      this a slave module whose class defines no functions (gyrostab's Wave.py ...
+ *      Controller.py) loses its __dict__ at the first instantiation, and the next FMU to touch
+ *      the module (e.g. scanning sys.modules) crashes: the ecos CLI segfaulted on
+ *      GyroStabilizer.ssp this way, with or without LD_PRELOAD.
  *
  * Environment: GYROSTAB_LIBPYTHON, GYROSTAB_PYTHON (see above), GYROSTAB_SHIM_PERSISTENT=0,
  * GYROSTAB_SHIM_DEBUG=1 (one line per decision on stderr).
@@ -212,7 +212,6 @@ static struct {
 } py;
 
 static pthread_once_t init_once = PTHREAD_ONCE_INIT;
-static pthread_mutex_t instantiate_mutex = PTHREAD_MUTEX_INITIALIZER;
 static int init_ok = 0;
 static char init_error[1024] = "";
 static int debug_enabled = 0;
@@ -425,16 +424,18 @@ static void shim_init(void) {
     init_ok = 1;
 }
 
-/* Step 7. pythonfmu's findClass() drops one reference to the slave module's __dict__ that it
- * never owned, once per fmi2Instantiate; classes it leaks (the MRO lists it never releases)
- * hold back one reference per method defined in the slave module, so the net change per
- * instantiation is (methods defined in the module) - 1: negative, and fatal, for a slave
- * class without methods of its own. The shim, before the call: imports the module itself (as
- * pythonfmu will: resources first on sys.path, name from slavemodule.txt), notes the dict's
- * reference count r0 and takes one protective reference (so the dict cannot be freed during
- * the call); after the call it tops the count back up to r0 if the call lost references, and
- * otherwise drops its protective one: pythonfmu's behaviour, minus the lost references.
- * Errors are swallowed: pythonfmu then meets the same import error and reports it itself. */
+/* Step 7. pythonfmu's findClass() Py_DECREFs the slave module's __dict__, a reference it
+ * borrowed from PyModule_GetDict, once per fmi2Instantiate whenever the module could be
+ * imported. A slave class without methods of its own (gyrostab's Wave.py ... Controller.py)
+ * then loses its globals at the first instantiation; with methods, the class copies that
+ * findClass leaks keep the count up for a while, but Py_Finalize still frees the dict one
+ * reference too early. (A reference parked in a Python list does not compensate: the list
+ * gives it back at finalisation - valgrind then shows list_dealloc reading the freed dict.)
+ * The shim therefore imports the module itself first (as pythonfmu will: resources first on
+ * sys.path, name from slavemodule.txt) and, if that worked, takes one reference to its
+ * __dict__ that it never releases: exactly the one pythonfmu is about to drop. It is taken
+ * before the call, so the dict cannot be freed during it. Import errors are swallowed:
+ * pythonfmu then meets the same error, does not drop anything, and reports it itself. */
 static const char import_slave_module_source[] =
     "def _import(uri):\n"
     "    import importlib, sys\n"
@@ -448,14 +449,8 @@ static const char import_slave_module_source[] =
     "        sys.path.remove(path)\n"
     "module_dict = _import(uri)\n";
 
-typedef struct {
-    PyObject* dict;     /* the slave module's __dict__, with our protective reference */
-    Py_ssize_t before;  /* its reference count before the call, without ours */
-} ModuleDictGuard;
-
-static ModuleDictGuard protect_module_dict(const char* resource_location) {
-    ModuleDictGuard guard = {NULL, 0};
-    if (resource_location == NULL) return guard;
+static void compensate_module_dict(const char* resource_location) {
+    if (resource_location == NULL) return;
     PyGILState_STATE gil = py.GILStateEnsure();
     PyObject* globals = py.DictNew();
     PyObject* uri = py.UnicodeFromString(resource_location);
@@ -464,8 +459,11 @@ static ModuleDictGuard protect_module_dict(const char* resource_location) {
         result = py.RunStringFlags(import_slave_module_source, Py_file_input, globals, globals,
                                    NULL);
     if (result != NULL) {
-        guard.dict = py.DictGetItemString(globals, "module_dict"); /* borrowed */
-        if (guard.dict != NULL) py.IncRef(guard.dict);
+        PyObject* module_dict = py.DictGetItemString(globals, "module_dict"); /* borrowed */
+        if (module_dict != NULL) {
+            py.IncRef(module_dict); /* deliberately never released, see above */
+            debug("took the reference pythonfmu will drop from the slave module's __dict__");
+        }
         py.DecRef(result);
     } else {
         py.ErrClear();
@@ -473,21 +471,6 @@ static ModuleDictGuard protect_module_dict(const char* resource_location) {
     }
     if (uri != NULL) py.DecRef(uri);
     if (globals != NULL) py.DecRef(globals);
-    if (guard.dict != NULL) guard.before = Py_REFCNT(guard.dict) - 1;
-    py.GILStateRelease(gil);
-    return guard;
-}
-
-static void restore_module_dict(ModuleDictGuard guard) {
-    if (guard.dict == NULL) return;
-    PyGILState_STATE gil = py.GILStateEnsure();
-    Py_ssize_t change = Py_REFCNT(guard.dict) - 1 - guard.before; /* without our reference */
-    if (change < 0) {
-        for (Py_ssize_t i = 0; i < -change - 1; ++i) py.IncRef(guard.dict); /* ours stays too */
-        debug("restored %zd reference(s) to the slave module's __dict__", -change);
-    } else {
-        py.DecRef(guard.dict);
-    }
     py.GILStateRelease(gil);
 }
 
@@ -594,13 +577,9 @@ SHIM_EXPORT fmi2Component fmi2Instantiate(fmi2String instance_name, fmi2Type fmu
     inst->wrapped.componentEnvironment = inst;
     inst->host_logging = logging_on;
     ensure_thread_state();
-    /* serialised so that the reference count seen by restore_module_dict is this call's */
-    pthread_mutex_lock(&instantiate_mutex);
-    ModuleDictGuard guard = protect_module_dict(resource_location);
+    compensate_module_dict(resource_location);
     inst->inner = target.fmi2Instantiate(instance_name, fmu_type, guid, resource_location,
                                          &inst->wrapped, visible, fmi2True);
-    restore_module_dict(guard);
-    pthread_mutex_unlock(&instantiate_mutex);
     if (inst->inner == NULL) {
         free(inst);
         return NULL;
