@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import re
 import sys
 import tempfile
@@ -37,6 +38,7 @@ import time
 import warnings
 import zipfile
 from collections.abc import Iterable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
@@ -83,7 +85,14 @@ SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 
-__all__ = ["build_all", "build_fmu", "write_ssp", "unit_exponents", "model_description"]
+__all__ = [
+    "build_all",
+    "build_fmu",
+    "build_fmus",
+    "write_ssp",
+    "unit_exponents",
+    "model_description",
+]
 
 
 # ============================================================================ units
@@ -342,6 +351,85 @@ def _zip_dir(directory: Path, archive: Path) -> None:
     tmp.replace(archive)
 
 
+def _prepare_fmu(name: str, work: Path) -> tuple[Path, str]:
+    """pythonfmu build + rewritten model description + requirements, unzipped in ``work``.
+
+    Returns the unzipped FMU directory and its model identifier.
+    """
+    from pythonfmu import FmuBuilder
+
+    raw = FmuBuilder.build_FMU(
+        FMU_DIR / f"{name}.py",
+        dest=work,
+        project_files={PACKAGE_DIR, ADAPTER},
+        needsExecutionTool="false",
+        canGetAndSetFMUstate="true",
+        canSerializeFMUstate="true",
+    )
+    unpacked = work / "fmu"
+    with zipfile.ZipFile(raw) as zf:
+        zf.extractall(unpacked)
+    original = ET.parse(unpacked / "modelDescription.xml").getroot()
+    cosim = dict(original.find("CoSimulation").attrib)
+    cosim.update(
+        needsExecutionTool="false",
+        canGetAndSetFMUstate="true",
+        canSerializeFMUstate="true",
+        canHandleVariableCommunicationStepSize="true",
+    )
+    slave = _slave_class(name)(instance_name="build", resources=str(unpacked / "resources"))
+    xml = model_description(slave, original.get("guid"), cosim)
+    (unpacked / "modelDescription.xml").write_bytes(xml)
+    (unpacked / "resources" / "requirements.txt").write_text(RUNTIME_REQUIREMENTS)
+    return unpacked, cosim["modelIdentifier"]
+
+
+def build_fmus(
+    names: Iterable[str], out: Path, *, shim: bool = True
+) -> dict[str, tuple[Path, str, float]]:
+    """Build ``out/<name>.fmu`` for each name; the C shims compile in parallel.
+
+    Parameters
+    ----------
+    names : iterable of str
+        FMU model names (``"Ship"``).
+    out : Path
+        Destination directory.
+    shim : bool
+        Install the C shim (``fmus/shim``) if possible.
+
+    Returns
+    -------
+    dict
+        ``name -> (fmu path, note on its binary, seconds spent on it)``.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(names)
+    results: dict[str, tuple[Path, str, float]] = {}
+    with tempfile.TemporaryDirectory(prefix="gyrostab_build_") as tmp:
+        prepared: dict[str, tuple[Path, str, float]] = {}
+        for name in names:  # pythonfmu's builder imports modules: keep it sequential
+            t0 = time.perf_counter()
+            work = Path(tmp) / name
+            work.mkdir()
+            unpacked, identifier = _prepare_fmu(name, work)
+            prepared[name] = (unpacked, identifier, time.perf_counter() - t0)
+
+        def finish(name: str) -> tuple[str, tuple[Path, str, float]]:
+            unpacked, identifier, spent = prepared[name]
+            t0 = time.perf_counter()
+            note = _install_shim(unpacked, identifier) if shim else "plain binary"
+            target = out / f"{name}.fmu"
+            _zip_dir(unpacked, target)
+            return name, (target, note, spent + time.perf_counter() - t0)
+
+        # the shim compiles are separate compiler processes: run them side by side
+        with ThreadPoolExecutor(max_workers=max(1, os.cpu_count() or 1)) as pool:
+            for name, result in pool.map(finish, names):
+                results[name] = result
+    return results
+
+
 def build_fmu(name: str, out: Path, *, shim: bool = True) -> tuple[Path, str]:
     """Build ``out/<name>.fmu`` from ``fmus/<name>.py``.
 
@@ -359,38 +447,8 @@ def build_fmu(name: str, out: Path, *, shim: bool = True) -> tuple[Path, str]:
     (Path, str)
         The FMU and a note on its binary.
     """
-    from pythonfmu import FmuBuilder
-
-    out.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix=f"gyrostab_{name}_") as tmp:
-        tmp_dir = Path(tmp)
-        raw = FmuBuilder.build_FMU(
-            FMU_DIR / f"{name}.py",
-            dest=tmp_dir,
-            project_files={PACKAGE_DIR, ADAPTER},
-            needsExecutionTool="false",
-            canGetAndSetFMUstate="true",
-            canSerializeFMUstate="true",
-        )
-        unpacked = tmp_dir / "fmu"
-        with zipfile.ZipFile(raw) as zf:
-            zf.extractall(unpacked)
-        original = ET.parse(unpacked / "modelDescription.xml").getroot()
-        cosim = dict(original.find("CoSimulation").attrib)
-        cosim.update(
-            needsExecutionTool="false",
-            canGetAndSetFMUstate="true",
-            canSerializeFMUstate="true",
-            canHandleVariableCommunicationStepSize="true",
-        )
-        slave = _slave_class(name)(instance_name="build", resources=str(unpacked / "resources"))
-        xml = model_description(slave, original.get("guid"), cosim)
-        (unpacked / "modelDescription.xml").write_bytes(xml)
-        (unpacked / "resources" / "requirements.txt").write_text(RUNTIME_REQUIREMENTS)
-        note = _install_shim(unpacked, cosim["modelIdentifier"]) if shim else "plain binary"
-        target = out / f"{name}.fmu"
-        _zip_dir(unpacked, target)
-    return target, note
+    path, note, _ = build_fmus([name], out, shim=shim)[name]
+    return path, note
 
 
 # ============================================================================ SSP
@@ -553,15 +611,11 @@ def build_all(out: Path, *, verbose: bool = True, names: Iterable[str] | None = 
     wanted = [m for m, _ in FMUS if names is None or m in set(names)]
     started = time.perf_counter()
     files: dict[str, Path] = {}
-    for model in wanted:
-        t0 = time.perf_counter()
-        path, note = build_fmu(model, out)
+    for model, (path, note, spent) in build_fmus(wanted, out).items():
         files[model] = path
         if verbose:
             size = path.stat().st_size / 1024
-            print(
-                f"  {model + '.fmu':<16} {size:7.0f} kB  {time.perf_counter() - t0:5.2f} s  {note}"
-            )
+            print(f"  {model + '.fmu':<16} {size:7.0f} kB  {spent:5.2f} s  {note}")
     built = list(files.values())
     if len(files) == len(FMUS):
         t0 = time.perf_counter()
