@@ -159,14 +159,15 @@ def unit_exponents(unit: str) -> tuple[dict[str, int], float] | None:
 
 
 def _unit_element(tag: str, name: str, *, ssc: bool = False) -> ET.Element:
-    """``<Unit name><BaseUnit .../></Unit>`` (FMI) or ``ssc:Unit``/``ssc:BaseUnit`` (SSP)."""
+    """``<Unit name><BaseUnit .../></Unit>`` (FMI) or ``ssc:Unit``/``ssc:BaseUnit`` (SSP).
+
+    A unit without integer SI exponents (the sensor noise densities ``rad/s/Hz0.5`` and
+    ``m/s2/Hz0.5``) gets no ``BaseUnit``: FMI 2.0 allows that, SSP 1.0 does not, so the SSD
+    leaves such units off its connectors (see :func:`ssd_document`).
+    """
     unit = ET.Element(tag, {"name": name})
     parsed = unit_exponents(name)
     if parsed is None:
-        warnings.warn(
-            f"unit {name!r} has no integer SI base-unit exponents; written without BaseUnit",
-            stacklevel=2,
-        )
         return unit
     exponents, factor = parsed
     attributes = {k: str(v) for k, v in exponents.items()}
