@@ -167,6 +167,7 @@ def _run_info(result: Any) -> dict[str, Any]:
         "start_time": float(time[0]) if time.size else None,
         "stop_time": float(time[-1]) if time.size else None,
         "steps": int(steps) if steps is not None else None,
+        "completed": meta.get("completed"),
         "wall_time": wall,
         "real_time_factor": (simulated / wall) if wall else None,
     }
@@ -203,7 +204,8 @@ def summarize(
     -------
     dict
         Keys: ``system``, ``parameter_set``, ``scenario``, ``algorithm``, ``step_size`` [s],
-        ``start_time``/``stop_time`` [s], ``steps``, ``wall_time`` [s], ``real_time_factor``,
+        ``start_time``/``stop_time`` [s], ``steps``, ``completed`` (the master reached its
+        stop time; ``None`` if unknown), ``wall_time`` [s], ``real_time_factor``,
         ``window`` [s, s], ``window_source``, ``roll_rms_deg``, ``roll_max_deg``,
         ``precession_rms_deg``, ``precession_max_deg``, ``baseline_roll_rms_deg``,
         ``baseline_roll_max_deg``, ``baseline_wall_time`` [s], ``power_ratio``,
@@ -316,7 +318,8 @@ def format_summary(summary: Mapping[str, Any]) -> str:
         ("simulated", f"{_fmt(summary.get('start_time'), 'g')}..."
          f"{_fmt(summary.get('stop_time'), 'g', ' s')} in {_fmt(summary.get('steps'))} steps",
          ""),
-        ("wall time", _fmt(summary.get("wall_time"), ".2f", " s"), ""),
+        ("wall time", _fmt(summary.get("wall_time"), ".2f", " s")
+         + (" (ended early)" if summary.get("completed") is False else ""), ""),
         ("real-time factor", _fmt(summary.get("real_time_factor"), ".1f", "x"), ""),
         ("window", f"{_fmt(t0, 'g')}..{_fmt(t1, 'g', ' s')} ({summary.get('window_source')})",
          ""),
