@@ -67,3 +67,35 @@ def test_step_size_hint_only_for_components_slower_than_the_base_step(builder, t
     with zipfile.ZipFile(archive, "w") as zf:
         zf.writestr("SystemStructure.ssd", ssd)
     read_ssd(str(archive))  # still valid SSP 1.0 (raises otherwise)
+
+
+@pytest.mark.fmu
+def test_fmu_without_shim_still_runs_in_python_and_reports_errors(builder, tmp_path):
+    # the fallback when no C compiler exists: pythonfmu's plain binary, Python hosts only
+    from fmpy import simulate_fmu
+    from fmpy.validation import validate_fmu
+
+    import gyrostab.ship  # noqa: F401 - the FMU then reuses the installed modules
+
+    path, note = builder.build_fmu("Ship", tmp_path, shim=False)
+    assert note == "plain binary"
+    with zipfile.ZipFile(path) as zf:
+        assert not any(n.endswith("_pythonfmu.so") for n in zf.namelist())
+    assert validate_fmu(str(path)) == []
+    result = simulate_fmu(
+        str(path), stop_time=0.01, step_size=1e-3, start_values={"initial_roll": 0.2}
+    )
+    assert result["roll"][0] == 0.2
+    messages = []
+    refused = simulate_fmu(
+        str(path),
+        stop_time=0.01,
+        step_size=1e-3,
+        start_values={"inertia": -1.0},
+        debug_logging=True,
+        logger=lambda *args: messages.append(args),
+    )
+    # pythonfmu alone: fmi2OK at initialisation, fmi2Discard at the first step (fmpy then
+    # stops at t = 0), and the named error still reaches the host's logger
+    assert refused["time"].max() == 0.0  # never advanced
+    assert [m[-1] for m in messages if m[2] == 3][0] == b"ship.inertia = -1.0: must be > 0"
