@@ -214,6 +214,13 @@ class Exchange:
         for U, idx, vals in self._u_force_arrays:
             U[idx] = vals
 
+    apply_input_forces = _apply_input_forces
+
+    @property
+    def has_input_forces(self) -> bool:
+        """Whether any input is currently overridden."""
+        return bool(self._u_force_arrays)
+
     # ------------------------------------------------------------------ overrides
     def force_input(self, name: str, value: float | None) -> None:
         """Hold input ``"inst.var"`` at ``value`` regardless of its connection (None = release)."""
@@ -353,8 +360,8 @@ def gauss_seidel_order(
     """Deterministic Gauss-Seidel stepping order from the connection graph.
 
     The graph has an edge ``a → b`` for every connection from ``a`` to ``b``. An edge is
-    *strong* when some output of ``b`` depends directly on the connected input (from
-    ``ModelStructure``; unknown dependencies count as strong), *weak* otherwise.
+    *strong* when some *connected* output of ``b`` depends directly on the connected input
+    (from ``ModelStructure``; unknown dependencies count as strong), *weak* otherwise.
 
     Kahn's topological sort; ties are broken by the order of declaration in the system. When
     every remaining component has an incoming edge (a cycle), the one with the fewest strong
@@ -370,12 +377,15 @@ def gauss_seidel_order(
     names = [c.name for c in components]
     comp_by = {c.name: c for c in components}
     incoming: dict[str, list[tuple[str, bool]]] = {n: [] for n in names}
+    used = {}  # outputs of each component that feed a connection
+    for c in connections:
+        used.setdefault(c.start_element, set()).add(c.start_connector)
     for c in connections:
         if c.start_element == c.end_element:
             continue
         consumer = comp_by[c.end_element]
-        outputs = [v.name for v in consumer.variables.values() if v.causality == "output"]
-        strong = any(consumer.depends(o, c.end_connector) for o in outputs) if outputs else False
+        outputs = sorted(used.get(c.end_element, ()))
+        strong = any(consumer.depends(o, c.end_connector) for o in outputs)
         incoming[c.end_element].append((c.start_element, strong))
     remaining = list(names)
     order: list[str] = []
@@ -418,8 +428,9 @@ def initialize_coupled(
     """
     residual = 0.0
     converged = False
-    it = 0
-    for it in range(1, max_iterations + 1):
+    passes = 0
+    for _ in range(max_iterations):
+        passes += 1
         before = exchange.snapshot_u()
         for s in exchange.slaves:
             s.set_inputs()
@@ -432,7 +443,7 @@ def initialize_coupled(
             break
     for s in exchange.slaves:
         s.set_inputs()
-    return residual, it, converged
+    return residual, passes, converged
 
 
 def _scaled_change(now: Mapping[str, np.ndarray], before: Mapping[str, np.ndarray]) -> float:
@@ -486,19 +497,37 @@ class JacobiAlgorithm(Algorithm):
 
     name = "jacobi"
 
+    def bind(self, exchange: Exchange, factors: Sequence[int], base_step: float) -> None:  # noqa: D102
+        super().bind(exchange, factors, base_step)
+        self._uniform = self.schedule.uniform
+        self._all = [(s, s.set_inputs, s.do_step, s.get_outputs, i, self.step_sizes[i])
+                     for i, s in enumerate(self.slaves)]
+
     def step(self, n: int, t: float) -> None:  # noqa: D102
-        slaves, hs, ex = self.slaves, self.step_sizes, self.exchange
-        stepping, reading = self.schedule.at(n)
-        for i in stepping:
-            s = slaves[i]
-            s.set_inputs()
-            s.do_step(t, hs[i])
+        ex = self.exchange
         forces = ex.output_forces
-        for i in reading:
-            slaves[i].get_outputs()
-            if forces[i]:
-                for arr, j, value in forces[i]:
-                    arr[j] = value
+        if self._uniform:  # every slave steps and is read every base step
+            entries = self._all
+            for _, set_inputs, do_step, _, _, h in entries:
+                set_inputs()
+                do_step(t, h)
+            for _, _, _, get_outputs, i, _ in entries:
+                get_outputs()
+                if forces[i]:
+                    for arr, j, value in forces[i]:
+                        arr[j] = value
+        else:
+            slaves, hs = self.slaves, self.step_sizes
+            stepping, reading = self.schedule.at(n)
+            for i in stepping:
+                s = slaves[i]
+                s.set_inputs()
+                s.do_step(t, hs[i])
+            for i in reading:
+                slaves[i].get_outputs()
+                if forces[i]:
+                    for arr, j, value in forces[i]:
+                        arr[j] = value
         ex.copy_all()
 
 
@@ -530,23 +559,40 @@ class GaussSeidelAlgorithm(Algorithm):
             raise ValueError(f"Gauss-Seidel order {self.order_names} must list every instance "
                              f"{names} exactly once")
         self.order = [exchange.index[n] for n in self.order_names]
-        self._order_tables = {}
+        self._plans: dict[int, list[tuple]] = {}
+
+    def _plan(self, n: int) -> list[tuple]:
+        """Per schedule phase: ``(slave, index, steps?, reads?, step size)`` in order."""
+        phase = n % self.schedule.period
+        plan = self._plans.get(phase)
+        if plan is None:
+            stepping, reading = self.schedule.at(n)
+            plan = [(self.slaves[i], i, i in stepping, i in reading, self.step_sizes[i])
+                    for i in self.order if i in stepping or i in reading]
+            if self.schedule.period <= Schedule._MAX_TABLE:
+                self._plans[phase] = plan
+        return plan
 
     def step(self, n: int, t: float) -> None:  # noqa: D102
-        slaves, hs, ex = self.slaves, self.step_sizes, self.exchange
-        stepping, reading = self.schedule.at(n)
+        ex = self.exchange
         forces = ex.output_forces
-        for i in self.order:
-            if i in stepping:
-                s = slaves[i]
+        copies = ex.copies_from
+        for s, i, steps, reads, h in self._plan(n):
+            if steps:
                 s.set_inputs()
-                s.do_step(t, hs[i])
-            if i in reading:
-                slaves[i].get_outputs()
+                s.do_step(t, h)
+            if reads:
+                s.get_outputs()
                 if forces[i]:
                     for arr, j, value in forces[i]:
                         arr[j] = value
-                ex.copy_from(i)
+                for Y, U, src, dst, fac, off, identity in copies[i]:
+                    if identity:
+                        U[dst] = Y[src]
+                    else:
+                        U[dst] = Y[src] * fac + off
+                if ex.has_input_forces:
+                    ex.apply_input_forces()
 
 
 class IterativeJacobiAlgorithm(Algorithm):
