@@ -40,6 +40,7 @@ import zipfile
 from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 from xml.etree import ElementTree as ET
 
 ROOT = Path(__file__).resolve().parent
@@ -200,7 +201,7 @@ def _slave_class(name: str) -> type:
     return getattr(importlib.import_module(name), name)
 
 
-def output_dependencies(slave) -> dict[str, list[str]]:
+def output_dependencies(slave: Any) -> dict[str, list[str]]:
     """Inputs each output depends on directly, probed over all named parameter sets."""
     from gyrostab_slave import feedthrough_matrix
 
@@ -229,7 +230,7 @@ def output_dependencies(slave) -> dict[str, list[str]]:
     }
 
 
-def model_description(slave, guid: str, cosim_attributes: dict[str, str]) -> bytes:
+def model_description(slave: Any, guid: str, cosim_attributes: dict[str, str]) -> bytes:
     """The complete ``modelDescription.xml`` of one slave.
 
     Parameters

@@ -12,10 +12,9 @@ FMI variables (value references in this order)
 * every field of the Params dataclass, under its own name (``<name>_param`` if that name is
   also an input/output name, as gyro's ``spin_speed``): causality ``parameter``; Real fields
   are ``tunable`` (a change between steps is validated and takes effect at the next
-  ``do_step``), except
-  initial conditions (``initial_*``) and ``sample_period``, which are ``fixed`` like every
-  Integer / Boolean / String field; start = the block's ``default`` set from
-  :func:`gyrostab.parameters.load`;
+  ``do_step``), except initial conditions (``initial_*``) and ``sample_period``, which are
+  ``fixed`` like every Integer / Boolean / String field; start = the block's ``default`` set
+  from :func:`gyrostab.parameters.load`;
 * the inputs and outputs of ``BLOCK.input_names`` / ``BLOCK.output_names``;
 * one ``local`` per block state, named ``state.<state name>``.
 
@@ -25,6 +24,9 @@ Semantics (docs/ARCHITECTURE.md, "FMU semantics")
   the values at ``t + h``. Outputs with direct feedthrough (found by probing ``outputs`` with
   perturbed inputs at initialisation) are recomputed when an input is set afterwards, so a
   Gauss-Seidel master sees ``y(t, x, u_new)``.
+* In initialisation mode the outputs already follow the parameters and inputs set there
+  (masters exchange values before the first step); the step size is rounded to 12
+  significant digits (see :meth:`GyrostabSlave.do_step`).
 * Discrete blocks keep an integer sample index ``k``; every instant ``k * T`` in ``[t, t + h)``
   triggers one ``BLOCK.update`` with the held inputs (with ``h == T`` that is the single
   sample at the start of each step); the output is held in between.
