@@ -355,3 +355,63 @@ def test_outputs_in_initialisation_mode_follow_parameters_and_inputs():
     assert errors(slave) == []
     assert slave.exit_initialization_mode() == Fmi2Status.error
     assert errors(slave) == ["lag.time_constant = -3.0: must be > 0"]
+
+
+# ---------------------------------------------------------------------------- the real six
+#: docs/ARCHITECTURE.md "Block names, FMU model names and FMU variable names", with units.
+CONTRACT = {
+    "Wave": ("wave", {}, {"tau_wave": "N.m"}),
+    "Ship": (
+        "ship",
+        {"tau_wave": "N.m", "tau_gyro": "N.m"},
+        {"roll": "rad", "roll_rate": "rad/s", "roll_acc": "rad/s2"},
+    ),
+    "Gyro": (
+        "gyro",
+        {"roll_rate": "rad/s", "precession": "rad", "precession_rate": "rad/s"},
+        {
+            "tau_roll": "N.m",
+            "tau_precession": "N.m",
+            "spin_speed": "rad/s",
+            "angular_momentum": "N.m.s",
+        },
+    ),
+    "Motor": (
+        "motor",
+        {"rate_cmd": "rad/s", "load_torque": "N.m"},
+        {"precession": "rad", "precession_rate": "rad/s", "current": "A", "voltage": "V"},
+    ),
+    "Sensor": (
+        "sensor",
+        {"roll": "rad", "roll_rate": "rad/s", "roll_acc": "rad/s2", "precession": "rad"},
+        {"roll_meas": "rad", "roll_rate_meas": "rad/s", "precession_meas": "rad"},
+    ),
+    "Controller": (
+        "controller",
+        {"roll_meas": "rad", "roll_rate_meas": "rad/s", "precession_meas": "rad"},
+        {"rate_cmd": "rad/s"},
+    ),
+}
+
+
+@pytest.mark.parametrize("model", list(CONTRACT))
+def test_real_slaves_follow_the_wiring_contract(model):
+    import importlib
+
+    from gyrostab import parameters
+
+    block_name, inputs, outputs = CONTRACT[model]
+    slave = getattr(importlib.import_module(model), model)(instance_name=block_name)
+    assert slave.block.name == block_name
+    by_causality = {
+        c: {v.name: v.unit for v in slave.variable_info if v.causality == c}
+        for c in ("input", "output")
+    }
+    assert by_causality["input"] == inputs
+    assert by_causality["output"] == outputs
+    # every Params field is a parameter, start = the default set
+    default = parameters.load(block_name).to_dict()
+    starts = {v.name: v.start for v in slave.variable_info if v.causality == "parameter"}
+    assert starts == {slave.parameter_fmi_names[k]: value for k, value in default.items()}
+    names = [v.name for v in slave.variable_info]
+    assert len(names) == len(set(names))  # FMI names are unique
