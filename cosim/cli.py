@@ -254,12 +254,14 @@ def _one_line(exc: BaseException) -> str:
     if isinstance(exc, SystemValidationError):
         return f"invalid system {exc.source}: {len(exc.problems)} problem(s): " + "; ".join(
             exc.problems)
-    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    lines = [line.strip().removeprefix("- ") for line in str(exc).splitlines() if line.strip()]
     head = lines[0] if lines else type(exc).__name__
     log = getattr(exc, "log", None)
     if log:
         # An FMU error: the FMU's last log line carries "<block>.<name> = <value>: <reason>".
         head += f" -- {str(log[-1]).strip()}"
+    elif len(lines) > 1:  # a header and a list of problems: keep them all on the line
+        head += " " + "; ".join(lines[1:])
     if isinstance(exc, KeyError) and exc.args:
         head = str(exc.args[0])
     return head
@@ -480,7 +482,7 @@ def _cmd_run(args: argparse.Namespace, out: TextIO) -> int:
                              f"system {system.name!r}")
 
     def fresh_scenario() -> Any:  # a Scenario keeps state while it runs: one per run
-        return Scenario(events, name="command line") if events else None
+        return Scenario(events, name="run") if events else None
 
     # The thesis scenario behind the set (window, stop time, thesis figures), if any.
     thesis_case = summary_mod.scenario_for(set_name) if (

@@ -84,6 +84,21 @@ def test_delegated_command_without_module_is_a_usage_error(capsys):
         assert "not available" in capsys.readouterr().err
 
 
+def test_errors_are_reported_on_one_line_naming_instance_and_variable():
+    from cosim import FMUError, ScenarioError, SystemValidationError
+
+    fmu_error = FMUError("ship", "fmi2ExitInitializationMode", 0.0, 3,
+                         ["[Error] logStatusError: ship.inertia = -1.0: must be > 0"])
+    line = cli._one_line(fmu_error)
+    assert "\n" not in line and line.startswith("ship: fmi2ExitInitializationMode")
+    assert line.endswith("ship.inertia = -1.0: must be > 0")
+    scenario = cli._one_line(ScenarioError("scenario 'x':\n  event a: bad\n  event b: worse"))
+    assert scenario == "scenario 'x': event a: bad; event b: worse"
+    invalid = cli._one_line(SystemValidationError(["p one", "p two"], "sys.ssp"))
+    assert "\n" not in invalid and "p one" in invalid and "p two" in invalid
+    assert cli._is_usage_error(ScenarioError("x")) and not cli._is_usage_error(fmu_error)
+
+
 # ----------------------------------------------------------------------------- default build
 def test_default_system_is_built_only_when_missing_or_stale(tmp_path, monkeypatch):
     calls: list[Path] = []
