@@ -391,7 +391,7 @@ def _baseline_worker(ssp: str, events: list[Any], kwargs: dict[str, Any]) -> tup
     import cosim
 
     try:
-        scenario = cosim.Scenario(events, name="command line") if events else None
+        scenario = cosim.Scenario(events, name="baseline") if events else None
         result = cosim.simulate(ssp, scenario=scenario, **kwargs)
     except Exception as exc:  # exceptions with custom __init__ do not unpickle: send text
         return ("error", _one_line(exc))
