@@ -189,12 +189,12 @@ def oscillator_fmu(tmp_path_factory) -> Path:
     )
 
 
-@pytest.fixture()
-def shimmed_oscillator(oscillator_fmu, tmp_path) -> Unpacked:
-    """The oscillator unzipped into a fresh directory with the shim compiled in."""
+@pytest.fixture(scope="session")
+def shimmed_oscillator(oscillator_fmu, tmp_path_factory) -> Unpacked:
+    """The oscillator unzipped with the shim compiled in (tests only read it)."""
     if find_compiler() is None:
         pytest.skip("no C compiler (cc/gcc/clang) on PATH")
-    fmu = unpack(oscillator_fmu, tmp_path / "Oscillator")
+    fmu = unpack(oscillator_fmu, tmp_path_factory.mktemp("shimmed") / "Oscillator")
     assert compile_shim(fmu.root, fmu.model_identifier)
     return fmu
 
