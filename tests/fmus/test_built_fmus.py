@@ -411,3 +411,35 @@ def test_ssp_layout_and_osp_annotations(built_dir):
             and (ssd.split(f'<ssd:Component name="{block.name}"')[1].split("</ssd:Component>")[0])
         )
         assert ("osp:StepSizeHint" in hinted) == (period > 0.001 * (1 + 1e-9))
+
+
+FRESH_PROCESS = """
+import sys
+from fmpy import simulate_fmu
+built = sys.argv[1]
+for name in ["Wave", "Ship", "Gyro", "Motor", "Sensor", "Controller", "Ship", "Ship", "Wave"]:
+    result = simulate_fmu(f"{built}/{name}.fmu", stop_time=0.01, step_size=1e-3)
+    assert len(result) == 11, (name, len(result))
+import gyrostab
+print("gyrostab from", gyrostab.__file__)
+"""
+
+
+def test_fmus_run_one_after_another_in_a_fresh_python_process(built_dir, tmp_path):
+    # No gyrostab imported beforehand: each FMU imports its bundled copy from an unzip folder
+    # that fmpy deletes afterwards (stale modules), and Ship/Wave are instantiated again
+    # (pythonfmu's stolen module-dict reference); see gyrostab_slave.fresh_base.
+    import subprocess
+    import sys
+
+    script = tmp_path / "fresh.py"
+    script.write_text(FRESH_PROCESS)
+    run = subprocess.run(
+        [sys.executable, str(script), str(built_dir)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "resources/gyrostab/__init__.py" in run.stdout  # the FMU's own copy was used
