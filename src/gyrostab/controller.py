@@ -424,9 +424,10 @@ def update(t: float, x: np.ndarray, u: np.ndarray, p: ControllerParams,
         If an input is NaN or infinite.
     """
     roll, roll_rate, precession = float(u[0]), float(u[1]), float(u[2])
-    for name, value in zip(INPUT_NAMES, (roll, roll_rate, precession), strict=True):
-        if not math.isfinite(value):
-            raise InputError(_NAME, name, value, t)
+    if not math.isfinite(roll + roll_rate + precession):  # one test per sample
+        for name, value in zip(INPUT_NAMES, (roll, roll_rate, precession), strict=True):
+            if not math.isfinite(value):
+                raise InputError(_NAME, name, value, t)
     error_integral = float(x[1])
     precession_integral = float(x[2])
     virtual_rate = float(x[3])

@@ -299,9 +299,12 @@ def step(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams, h: float) -> np.
     InputError
         If an input is NaN or infinite.
     """
-    for name, value in zip(INPUT_NAMES, u, strict=True):
-        if not math.isfinite(value):
-            raise InputError(_NAME, name, float(value), t)
+    roll_rate, precession, precession_rate = float(u[0]), float(u[1]), float(u[2])
+    if not math.isfinite(roll_rate + precession + precession_rate):  # one test per step
+        for name, value in zip(INPUT_NAMES, (roll_rate, precession, precession_rate),
+                               strict=True):
+            if not math.isfinite(value):
+                raise InputError(_NAME, name, value, t)
     speed = float(x[0])
     a = p.spin_acceleration
     if a == 0.0:

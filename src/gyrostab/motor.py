@@ -601,8 +601,7 @@ def step(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams, h: float) -> np
                                 row(full[2], x0, x1, x2, x3, rate_cmd, load), integral))
         if new is None:
             new = _rk4_dc(x, rate_cmd, load, p, h)
-    if not (math.isfinite(new[0]) and math.isfinite(new[1]) and math.isfinite(new[2])
-            and math.isfinite(new[3])):
+    if not math.isfinite(float(new[0]) + float(new[1]) + float(new[2]) + float(new[3])):
         raise ModelError(f"motor: non-finite state {new!r} at t = {t + h:.6g} s")
     return new
 

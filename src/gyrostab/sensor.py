@@ -210,10 +210,12 @@ def update(t: float, x: np.ndarray, u: np.ndarray, p: SensorParams,
     InputError
         If an input is NaN or infinite.
     """
-    roll, roll_rate, roll_acc, precession = (float(v) for v in u)
-    for name, value in zip(INPUT_NAMES, (roll, roll_rate, roll_acc, precession), strict=True):
-        if not math.isfinite(value):
-            raise InputError(_NAME, name, value, t)
+    roll, roll_rate, roll_acc, precession = float(u[0]), float(u[1]), float(u[2]), float(u[3])
+    if not math.isfinite(roll + roll_rate + roll_acc + precession):  # one test per sample
+        for name, value in zip(INPUT_NAMES, (roll, roll_rate, roll_acc, precession),
+                               strict=True):
+            if not math.isfinite(value):
+                raise InputError(_NAME, name, value, t)
     f_y, f_z = specific_force(roll, roll_rate, roll_acc, p.lever_arm)
     gyro = roll_rate
     if p.noise:
