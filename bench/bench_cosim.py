@@ -95,14 +95,15 @@ def floor_breakdown(plan: list[tuple], first_step: int, n_steps: int, t0: float,
 
 def measure_overhead(ssp: Path, steps: int, blocks: int, record: tuple[str, ...]) -> dict:
     """Alternate master and floor blocks on two side-by-side executions (see module doc)."""
-    import cosim
+    from cosim.execution import Execution
+    from cosim.observers import Recorder
 
-    master = cosim.Execution(ssp, parameter_set=PARAMETER_SET, step_size=STEP_SIZE)
-    floor = cosim.Execution(ssp, parameter_set=PARAMETER_SET, step_size=STEP_SIZE)
+    master = Execution(ssp, parameter_set=PARAMETER_SET, step_size=STEP_SIZE)
+    floor = Execution(ssp, parameter_set=PARAMETER_SET, step_size=STEP_SIZE)
     try:
         for ex in (master, floor):
             if record:
-                ex.add_observer(cosim.Recorder(record))
+                ex.add_observer(Recorder(record))
             ex.setup()  # both sets of instances alive side by side
         master.initialize()
         floor.initialize()
@@ -146,9 +147,9 @@ def measure_overhead(ssp: Path, steps: int, blocks: int, record: tuple[str, ...]
 
 _FULL_RUN = """
 import json, sys, time
-import cosim
+from cosim.execution import simulate
 started, cpu_started = time.perf_counter(), time.process_time()
-r = cosim.simulate(sys.argv[1], parameter_set=sys.argv[2], stop_time=float(sys.argv[3]))
+r = simulate(sys.argv[1], parameter_set=sys.argv[2], stop_time=float(sys.argv[3]))
 print(json.dumps({"wall_time": time.perf_counter() - started,
                   "cpu_time": time.process_time() - cpu_started,
                   "run_time": r.meta.get("run_time"), "steps": r.steps,

@@ -388,11 +388,13 @@ class BaselineError(RuntimeError):
 
 def _baseline_worker(ssp: str, events: list[Any], kwargs: dict[str, Any]) -> tuple:
     """Child-process body of :class:`BaselineJob`: simulate, return plain picklable data."""
-    import cosim
+    # Submodule imports: they work even where ``cosim`` resolves as a namespace package.
+    from cosim.execution import simulate
+    from cosim.manipulators import Scenario
 
     try:
-        scenario = cosim.Scenario(events, name="baseline") if events else None
-        result = cosim.simulate(ssp, scenario=scenario, **kwargs)
+        scenario = Scenario(events, name="baseline") if events else None
+        result = simulate(ssp, scenario=scenario, **kwargs)
     except Exception as exc:  # exceptions with custom __init__ do not unpickle: send text
         return ("error", _one_line(exc))
     return ("ok", result.time, list(result.names), result.data, result.meta, result.logs)
@@ -435,7 +437,7 @@ class BaselineJob:
         BaselineError
             If the baseline simulation failed.
         """
-        import cosim
+        from .execution import SimulationResult
 
         job = self._job
         if job is None:  # one core: run it now, still in the child process
@@ -447,7 +449,7 @@ class BaselineJob:
         if reply[0] == "error":
             raise BaselineError(f"baseline run (controller.mode = off): {reply[1]}")
         _, time, names, data, meta, logs = reply
-        return cosim.SimulationResult(time, names, data, meta, logs)
+        return SimulationResult(time, names, data, meta, logs)
 
     def close(self) -> None:
         """Stop the child process (also when the damped run failed)."""
@@ -456,9 +458,8 @@ class BaselineJob:
 
 
 def _cmd_run(args: argparse.Namespace, out: TextIO) -> int:
-    import cosim
-
     from . import summary as summary_mod
+    from .execution import simulate
     from .system import load_system
 
     ssp = args.ssp if args.ssp is not None else ensure_default_system()
@@ -520,7 +521,7 @@ def _cmd_run(args: argparse.Namespace, out: TextIO) -> int:
         # out_dir: the master writes results.csv + meta.json, partially even if the run fails.
         bar = _progress_bar("run", start_time, stop_time)
         try:
-            result = cosim.simulate(system, params=params, scenario=fresh_scenario(),
+            result = simulate(system, params=params, scenario=fresh_scenario(),
                                     record=record, out_dir=out_dir, progress=bar, **common)
         finally:
             if bar is not None:

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import SimulationResult, cli
+from cosim import cli
+from cosim.execution import SimulationResult
 from cosim.plots import amplitude_spectrum, plot_run
 from cosim.progress import ProgressBar, format_duration
 
@@ -85,7 +86,9 @@ def test_delegated_command_without_module_is_a_usage_error(capsys):
 
 
 def test_errors_are_reported_on_one_line_naming_instance_and_variable():
-    from cosim import FMUError, ScenarioError, SystemValidationError
+    from cosim.manipulators import ScenarioError
+    from cosim.slave import FMUError
+    from cosim.system import SystemValidationError
 
     fmu_error = FMUError("ship", "fmi2ExitInitializationMode", 0.0, 3,
                          ["[Error] logStatusError: ship.inertia = -1.0: must be > 0"])

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim import SimulationResult
+from cosim.execution import SimulationResult
 from cosim.summary import (
     DEFAULT_WINDOW_FRACTION,
     GOAL_POWER_RATIO,
