@@ -43,7 +43,7 @@ def test_required_scenarios_exist_default_first():
     required = {
         "lqr_1000", "lqr_1500", "lqr_2000", "pvpi_1000", "pvpi_1500", "pvpi_2000",
         "free_decay_lqr", "free_decay_pvpi", "chirp_identification", "undamped",
-        "lqr_1000_tm125", "lqr_1500_tm125", "lqr_2000_tm125", "lqr_1000_t1",
+        "lqr_1000_tm125", "lqr_1500_tm125", "lqr_2000_tm125", "lqr_1000_tp",
         "pvpi_1000_tm125", "pvpi_1500_tm125", "pvpi_2000_tm125",
     }
     assert required <= set(names)
