@@ -9,6 +9,11 @@ amortised O(1) per sample). It writes fmpy's result layout as CSV (``time`` then
 Pattern semantics: wildcards match outputs, inputs and locals of type Real, Integer or Boolean;
 parameters are recorded only when named exactly (``"wave.gain"``), so ``"*"`` gives the
 signals without repeating constant parameters every row.
+
+What a row holds: the row of time ``t_n+1`` is read from the slaves right after the step
+``[t_n, t_n+1]``, so outputs are their values at ``t_n+1`` and *inputs* are the values that were
+held over that step (libcosim's observers read them the same way). Variables of a decimated
+slave are refreshed only when that slave is read (see :mod:`cosim.algorithms`).
 """
 
 from __future__ import annotations

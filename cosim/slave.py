@@ -101,6 +101,10 @@ class FMUError(RuntimeError):
             msg += "\n  FMU log:\n" + "\n".join(f"    {line}" for line in self.log[-10:])
         super().__init__(msg)
 
+    def __reduce__(self):  # picklable across processes (custom __init__ arguments)
+        return (type(self), (self.instance, self.function, self.time, self.status, self.log,
+                             self.detail))
+
 
 class FMUTerminated(FMUError):  # noqa: N818 - not an error: a requested end
     """A slave asked to end the simulation (``fmi2Discard`` and ``fmi2Terminated`` true)."""

@@ -97,6 +97,9 @@ class SystemValidationError(ValueError):
         head = f"{len(self.problems)} problem(s) in system {source}".rstrip()
         super().__init__(head + ":\n" + "\n".join(f"  - {p}" for p in self.problems))
 
+    def __reduce__(self):  # picklable across processes (custom __init__ arguments)
+        return (type(self), (self.problems, self.source))
+
 
 @dataclasses.dataclass(frozen=True)
 class Variable:

@@ -109,3 +109,16 @@ def test_two_instances_of_one_fmu(tmp_path, test_fmus):
     r = simulate(root, step_size=0.01, stop_time=0.5, params={"p2.x0": 0.0})
     assert r["p1.x"][0] == 1.0 and r["p2.x"][0] == 0.0
     assert r["p2.x"][-1] != 0.0  # driven by p1 through the connection
+
+
+def test_errors_survive_pickling():
+    import pickle
+
+    from cosim import SystemValidationError
+
+    e = pickle.loads(pickle.dumps(FMUError("gyro", "fmi2DoStep", 1.5, 3, ["[Error] boom"])))
+    assert (e.instance, e.function, e.time, e.status, e.log) == (
+        "gyro", "fmi2DoStep", 1.5, 3, ["[Error] boom"])
+    assert "gyro: fmi2DoStep returned Error at t = 1.5 s" in str(e)
+    v = pickle.loads(pickle.dumps(SystemValidationError(["a", "b"], "x.ssp")))
+    assert v.problems == ["a", "b"] and v.source == "x.ssp"
