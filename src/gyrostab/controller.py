@@ -23,7 +23,9 @@ precession-rate set point of the motor's speed loop. Modes (``mode``):
     (Table 5.4 and the Fig 6.1 set) on the Table 5.5 experimental ship at 1000-2000 rpm.
     Eq 4.17 as printed shifts the L terms down by one power of s (``a3`` without
     ``L K_T K_V``, ``a0 = C K_EI + L K_P K_I``) and is unstable with the same gains: see
-    :func:`pvpi_characteristic_polynomial` and :func:`thesis_eq_4_17_polynomial`.
+    :func:`pvpi_characteristic_polynomial` and :func:`thesis_eq_4_17_polynomial`. (As a
+    5-state system the realisation also has one eigenvalue at 0: equal and opposite offsets
+    of the two integrators cancel in the command and are invisible in roll and precession.)
 ``body_state``
     Eq 2.39, ``alpha'_cmd = K_2 phi'`` (``k_body``); adds roll damping ``n L K_2`` (eq 2.40).
 ``precession_state``
