@@ -34,7 +34,7 @@ Semantics (docs/ARCHITECTURE.md, "FMU semantics")
   ``"<block>.<name> = <value>: <reason>"``; a non-finite input is reported naming the input
   and the time (:class:`gyrostab.errors.InputError`).
 * FMU state get/set copies ALL hidden state (block state, inputs, outputs, parameters, RNG
-  ``Generator`` state, sample index, time) as one pickle; serialisation is that pickle.
+  ``Generator`` state, sample index, time); serialisation pickles that snapshot.
 
 Error statuses and pythonfmu 0.7.0
 ----------------------------------
@@ -850,24 +850,55 @@ class GyrostabSlave(Fmi2Slave):
                 raise self._bad_type(vr, "String") from None
 
     # ------------------------------------------------------------------ FMU state
-    def _get_fmu_state(self) -> bytes:
-        """Snapshot of ALL hidden state as one pickle (FMI ``fmi2GetFMUstate``)."""
-        snapshot = {name: getattr(self, name) for name in _STATE_ATTRIBUTES}
+    #: Mutable containers among _STATE_ATTRIBUTES: copied on get AND on set, so a snapshot
+    #: is never aliased by the running instance and can be restored any number of times.
+    _COPIED: ClassVar[dict[str, Callable[[Any], Any]]] = {
+        "_param_values": dict,
+        "_init_values": dict,
+        "_state": np.copy,
+        "_inputs": np.copy,
+        "_outputs": list,
+    }
+
+    def _get_fmu_state(self) -> dict[str, Any]:
+        """Snapshot of ALL hidden state (FMI ``fmi2GetFMUstate``).
+
+        Containers are copied, immutable values (the frozen Params record, floats, tuples)
+        shared; the RNG is kept as its ``bit_generator.state`` (a small dict of ints, exact).
+        This costs a few microseconds, against ~40 us for pickling (mostly the
+        ``Generator``); pickling happens only when the state is serialised.
+        """
+        copied = self._COPIED
+        snapshot = {
+            name: copied[name](getattr(self, name)) if name in copied else getattr(self, name)
+            for name in _STATE_ATTRIBUTES
+            if name != "_rng"
+        }
+        snapshot["_rng"] = None if self._rng is None else self._rng.bit_generator.state
         if self._kind == "discrete" and self._initialized:
             snapshot["_period"] = self._period
-        return pickle.dumps(snapshot, protocol=pickle.HIGHEST_PROTOCOL)
+        return snapshot
 
-    def _set_fmu_state(self, state: bytes) -> None:
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
         """Restore a snapshot taken by :meth:`_get_fmu_state` (``fmi2SetFMUstate``)."""
-        for name, value in pickle.loads(state).items():
-            setattr(self, name, value)
+        copied = self._COPIED
+        for name, value in state.items():
+            if name == "_rng":
+                if value is None:
+                    self._rng = None
+                else:
+                    if self._rng is None:
+                        self._rng = np.random.default_rng(0)
+                    self._rng.bit_generator.state = value
+            else:
+                setattr(self, name, copied[name](value) if name in copied else value)
 
     @staticmethod
-    def _fmu_state_to_bytes(state: bytes) -> bytes:
-        """Serialised state = the snapshot pickle itself."""
-        return bytes(state)
+    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
+        """Serialise a snapshot (``fmi2SerializeFMUstate``): one pickle."""
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
 
     @staticmethod
-    def _fmu_state_from_bytes(state: bytes) -> bytes:
-        """Inverse of :meth:`_fmu_state_to_bytes`."""
-        return bytes(state)
+    def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
+        """Inverse of :meth:`_fmu_state_to_bytes` (``fmi2DeSerializeFMUstate``)."""
+        return pickle.loads(bytes(state))
