@@ -438,7 +438,7 @@ class FMUSlave(Slave):
         raise self._fail(st, "fmi2DoStep")
 
     def close(self) -> None:
-        """Terminate (unless the FMU failed with Error/Fatal) and free; idempotent."""
+        """Terminate (if initialised and not failed) and free; idempotent."""
         if self._fmu is None:
             return
         if self._worst >= _FATAL:
@@ -448,7 +448,8 @@ class FMUSlave(Slave):
             self._phase = "closed"
             return
         try:
-            if self._c is not None and self._phase in ("initializing", "stepping"):
+            # fmi2Terminate is legal after initialisation only (FMI 2.0 CS state machine)
+            if self._c is not None and self._phase == "stepping":
                 try:
                     self._fn["fmi2Terminate"](self._c)
                 except Exception:  # pragma: no cover - never let terminate block freeing
