@@ -91,3 +91,13 @@ def test_sensor_fault_override(gyro_system):
     assert np.all(r["sensor.roll_meas"][after] == 0.0)
     assert np.all(r["controller.roll_meas"][r.time > 0.1015] == 0.0)
     assert np.all(r["ship.roll"][after] != 0.0)
+
+
+def test_invalid_parameter_fails_at_initialisation_naming_block_and_value(gyro_system):
+    from cosim import FMUError
+
+    with pytest.raises(FMUError) as info:
+        simulate(gyro_system, params={"motor.dc_gain": -1.0}, stop_time=0.01)
+    e = info.value
+    assert (e.instance, e.function, e.time) == ("motor", "fmi2ExitInitializationMode", 0.0)
+    assert any("motor.dc_gain = -1.0: must be > 0" in line for line in e.log)
