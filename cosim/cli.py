@@ -26,6 +26,7 @@ line naming the instance and variable; ``--debug`` adds the Python traceback.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import importlib.util
 import math
@@ -43,7 +44,10 @@ __all__ = [
     "REPO_ROOT",
     "DEFAULT_BUILD_DIR",
     "UsageError",
+    "RunPlan",
+    "BaselineJob",
     "build_parser",
+    "plan_run",
     "ensure_default_system",
     "parse_param",
     "main",
@@ -457,9 +461,65 @@ class BaselineJob:
         self._pool.join()
 
 
-def _cmd_run(args: argparse.Namespace, out: TextIO) -> int:
+@dataclasses.dataclass
+class RunPlan:
+    """Everything ``run`` decided from its arguments before simulating.
+
+    Attributes
+    ----------
+    ssp : Path
+        The system file.
+    system : cosim.System
+        The loaded, validated system.
+    set_name : str or None
+        SSP parameter set (``None``: the first set of each component).
+    params : dict
+        ``--param`` overrides, converted to the variables' FMI types.
+    events : list of Event
+        ``--scenario`` file events followed by ``--event`` ones.
+    thesis_case : gyrostab.parameters.Scenario or None
+        The thesis scenario the set names (window, stop time, thesis figures).
+    start_time, stop_time : float
+        Simulated interval [s].
+    out_dir : Path
+        Output directory.
+    simulate_options : dict
+        ``parameter_set``, ``step_size``, ``algorithm``, ``stop_time`` for
+        :func:`cosim.simulate` (the same for the damped and the baseline run).
+    record : tuple of str
+        Recorder patterns of the damped run.
+    """
+
+    ssp: Path
+    system: Any
+    set_name: str | None
+    params: dict[str, Any]
+    events: list[Any]
+    thesis_case: Any
+    start_time: float
+    stop_time: float | None
+    out_dir: Path
+    simulate_options: dict[str, Any]
+    record: tuple[str, ...]
+
+    def scenario(self, name: str = "run") -> Any:
+        """A fresh :class:`cosim.Scenario` of the events (a scenario keeps state while it
+        runs, so every run gets its own), or ``None``."""
+        from .manipulators import Scenario
+
+        return Scenario(self.events, name=name) if self.events else None
+
+
+def plan_run(args: argparse.Namespace) -> RunPlan:
+    """Load the system and check every ``run`` argument against it.
+
+    Raises
+    ------
+    UsageError, SystemValidationError, ScenarioError
+        Unknown set, parameter or event target, malformed values (exit status 2).
+    """
     from . import summary as summary_mod
-    from .execution import simulate
+    from .manipulators import load_scenario, parse_event
     from .system import load_system
 
     ssp = args.ssp if args.ssp is not None else ensure_default_system()
@@ -472,83 +532,98 @@ def _cmd_run(args: argparse.Namespace, out: TextIO) -> int:
         raise UsageError(f"--set {set_name}: system {system.name!r} has no such parameter "
                          f"set (available: {available})")
     params = dict(parse_param(p, system) for p in args.param)
-
-    from .manipulators import Scenario, load_scenario, parse_event
-
     events = list(load_scenario(args.scenario).events) if args.scenario is not None else []
     events += [parse_event(e) for e in args.event]
     for event in events:
         if not _has_variable(system, event.target):
             raise UsageError(f"event at t = {event.time:g} s: no variable {event.target!r} in "
                              f"system {system.name!r}")
-
-    def fresh_scenario() -> Any:  # a Scenario keeps state while it runs: one per run
-        return Scenario(events, name="run") if events else None
-
-    # The thesis scenario behind the set (window, stop time, thesis figures), if any.
     thesis_case = summary_mod.scenario_for(set_name) if (
         (set_name or DEFAULT_SET) in system.parameter_set_names) else None
-    start_time = system.default_experiment.start_time
     stop_time = args.stop_time
     if stop_time is None and thesis_case is not None:
         stop_time = float(thesis_case.stop_time)
     if stop_time is None:
         stop_time = system.default_experiment.stop_time
-    out_dir = args.out if args.out is not None else Path("results") / (set_name or "default")
-    out_dir.mkdir(parents=True, exist_ok=True)
-
-    common = dict(parameter_set=set_name or None, step_size=args.step,
-                  algorithm=args.algorithm, stop_time=stop_time)
     record = tuple(args.record) if args.record else ("*",)
     if args.record:  # the summary and the plots need roll and precession whatever is asked
         record += tuple(n for n in (summary_mod.ROLL, summary_mod.PRECESSION)
                         if _has_variable(system, n) and n not in record)
+    return RunPlan(
+        ssp=Path(ssp), system=system, set_name=set_name, params=params, events=events,
+        thesis_case=thesis_case, start_time=system.default_experiment.start_time,
+        stop_time=stop_time,
+        out_dir=args.out if args.out is not None else Path("results") / (set_name or "default"),
+        simulate_options=dict(parameter_set=set_name or None, step_size=args.step,
+                              algorithm=args.algorithm, stop_time=stop_time),
+        record=record,
+    )
 
-    baseline_job = None
-    if not args.no_baseline:
-        if _has_variable(system, "controller.mode") and _has_variable(system, "ship.roll"):
-            base_params = dict(params)
-            base_params["controller.mode"] = "off"
-            # same sea, controller off: an event switching the controller on is left out
-            baseline_job = BaselineJob(
-                ssp, params=base_params,
-                events=[e for e in events if e.target != "controller.mode"],
-                record=(summary_mod.ROLL, summary_mod.PRECESSION), **common)
-        else:
-            print("note: no controller.mode / ship.roll in this system; skipping the baseline",
-                  file=sys.stderr)
+
+def _start_baseline(plan: RunPlan) -> BaselineJob | None:
+    """Start the undamped run of the same sea (same set, ``controller.mode = "off"``)."""
+    from . import summary as summary_mod
+
+    if not (_has_variable(plan.system, "controller.mode")
+            and _has_variable(plan.system, summary_mod.ROLL)):
+        print("note: no controller.mode / ship.roll in this system; skipping the baseline",
+              file=sys.stderr)
+        return None
+    params = {**plan.params, "controller.mode": "off"}
+    # same sea, controller off: an event switching the controller on is left out
+    events = [e for e in plan.events if e.target != "controller.mode"]
+    record = tuple(n for n in (summary_mod.ROLL, summary_mod.PRECESSION)
+                   if _has_variable(plan.system, n))
+    return BaselineJob(plan.ssp, params=params, events=events, record=record,
+                       **plan.simulate_options)
+
+
+def _simulate_both(plan: RunPlan, with_baseline: bool) -> tuple[Any, Any]:
+    """The damped run (in this process, with a progress bar) and the baseline (child)."""
+    from .execution import simulate
+
+    baseline_job = _start_baseline(plan) if with_baseline else None
     try:
-        # out_dir: the master writes results.csv + meta.json, partially even if the run fails.
-        bar = _progress_bar("run", start_time, stop_time)
+        bar = _progress_bar("run", plan.start_time, plan.stop_time)
+        ok = False
         try:
-            result = simulate(system, params=params, scenario=fresh_scenario(),
-                                    record=record, out_dir=out_dir, progress=bar, **common)
+            # out_dir: the master writes results.csv + meta.json, partially even on failure.
+            result = simulate(plan.system, params=plan.params, scenario=plan.scenario(),
+                              record=plan.record, out_dir=plan.out_dir, progress=bar,
+                              **plan.simulate_options)
+            ok = True
         finally:
             if bar is not None:
-                bar.close()
-        baseline = None
-        if baseline_job is not None:
-            baseline = baseline_job.result()
-            baseline.to_csv(out_dir / "baseline.csv")
+                bar.close(final_line=ok)
+        baseline = baseline_job.result() if baseline_job is not None else None
     finally:
         if baseline_job is not None:
             baseline_job.close()
+    return result, baseline
 
-    summary = summary_mod.summarize(result, baseline=baseline, scenario=thesis_case)
-    summary["system"] = str(ssp)
-    summary["parameter_set"] = set_name or None
-    summary["params"] = {k: v for k, v in params.items()}
-    summary["events"] = [f"{e.time:g}:{e.target} {e.action} {e.value!r}" for e in events]
-    summary_mod.write_summary(summary, out_dir / "summary.json")
-    written = [out_dir / "results.csv", out_dir / "meta.json", out_dir / "summary.json"]
+
+def _cmd_run(args: argparse.Namespace, out: TextIO) -> int:
+    from . import summary as summary_mod
+
+    plan = plan_run(args)
+    plan.out_dir.mkdir(parents=True, exist_ok=True)
+    result, baseline = _simulate_both(plan, with_baseline=not args.no_baseline)
+    written = [plan.out_dir / "results.csv", plan.out_dir / "meta.json"]
     if baseline is not None:
-        written.insert(1, out_dir / "baseline.csv")
+        written.append(baseline.to_csv(plan.out_dir / "baseline.csv"))
+
+    summary = summary_mod.summarize(result, baseline=baseline, scenario=plan.thesis_case)
+    summary["system"] = str(plan.ssp)
+    summary["parameter_set"] = plan.set_name or None
+    summary["params"] = dict(plan.params)
+    summary["events"] = [f"{e.time:g}:{e.target} {e.action} {e.value!r}" for e in plan.events]
+    written.append(summary_mod.write_summary(summary, plan.out_dir / "summary.json"))
     if not args.no_plot:
         from .plots import plot_run
 
         window = tuple(summary["window"]) if summary.get("window") else None
-        written += plot_run(result, out_dir, baseline=baseline,
-                            enable_time=_enable_time(system, set_name, params, events),
+        enable = _enable_time(plan.system, plan.set_name, plan.params, plan.events)
+        written += plot_run(result, plan.out_dir, baseline=baseline, enable_time=enable,
                             window=window)
     print(summary_mod.format_summary(summary), file=out)
     print("wrote " + ", ".join(str(p) for p in written), file=out)

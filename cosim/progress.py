@@ -193,15 +193,27 @@ class ProgressBar:
         """
         self.update(time)
 
-    def close(self, time: float | None = None) -> None:
-        """Finish: erase the live bar (if drawn) and write the final line. Idempotent."""
+    def close(self, time: float | None = None, *, final_line: bool = True) -> None:
+        """Finish: erase the live bar (if drawn) and write the final line. Idempotent.
+
+        Parameters
+        ----------
+        time : float, optional
+            Simulated time reached [s] (default: the last update).
+        final_line : bool
+            Write the one-line summary (``False`` after a failed run: the error message
+            follows instead).
+        """
         if self._closed:
             return
         if time is not None:
             self.time = float(time)
         self._closed = True
         prefix = "\r\033[K" if self._drawn else ""
-        self.stream.write(prefix + self.final_line() + "\n")
+        if final_line:
+            self.stream.write(prefix + self.final_line() + "\n")
+        elif prefix:
+            self.stream.write(prefix)
         self.stream.flush()
 
     def __enter__(self) -> ProgressBar:
