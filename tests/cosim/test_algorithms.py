@@ -81,16 +81,20 @@ def test_time_grid_is_exact_integer_multiples():
     assert r.steps == 700
 
 
-def test_decimated_slave_steps_on_its_grid_with_its_step():
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel", "iterative"])
+def test_decimated_slave_steps_on_its_grid_with_its_step(algorithm):
     h = 0.01
     fast, slow = adder("fast"), clock("slow")
     system = in_memory_system([fast, slow], [("slow.y", "fast.u")],
                               step_size_hints={"slow": 3 * h})
-    run(system, [fast, slow], step_size=h, stop_time=0.12)
+    run(system, [fast, slow], step_size=h, stop_time=0.12, algorithm=algorithm)
+    # (iterative: the step log lives in the slave state, so rolled-back attempts vanish)
     steps = slow.extra_state["steps"]
     assert [t for t, _ in steps] == [0.0 + (3 * k) * h for k in range(4)]
     assert all(s == 3 * h for _, s in steps)
-    assert sum(1 for c, _ in fast.calls if c == "do_step") == 12
+    fast_steps = sum(1 for c, _ in fast.calls if c == "do_step")
+    # the call log is not part of the state: iterative retries count extra attempts
+    assert fast_steps == 12 if algorithm != "iterative" else fast_steps >= 12
 
 
 @pytest.mark.parametrize("visibility", ["end", "start"])
