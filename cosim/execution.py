@@ -98,19 +98,23 @@ class SimulationResult:
         self._col = {n: j for j, n in enumerate(self.names)}
 
     @property
-    def wall_time(self) -> float:  # noqa: D102
+    def wall_time(self) -> float:
+        """Wall-clock time of the run [s]."""
         return float(self.meta.get("wall_time", math.nan))
 
     @property
-    def steps(self) -> int:  # noqa: D102
+    def steps(self) -> int:
+        """Base steps taken."""
         return int(self.meta.get("steps", 0))
 
     @property
-    def init_residual(self) -> float:  # noqa: D102
+    def init_residual(self) -> float:
+        """Final residual of the initialisation fixed point."""
         return float(self.meta.get("init_residual", math.nan))
 
     @property
-    def completed(self) -> bool:  # noqa: D102
+    def completed(self) -> bool:
+        """Whether the stop time was reached."""
         return bool(self.meta.get("completed", False))
 
     def __getitem__(self, name: str) -> np.ndarray:

@@ -234,7 +234,7 @@ class Scenario(Manipulator):
     def __add__(self, other: Scenario) -> Scenario:
         return Scenario([*self.events, *other.events], name=f"{self.name}+{other.name}")
 
-    def targets(self, execution: Execution) -> Sequence[str]:  # noqa: D102
+    def targets(self, execution: Execution) -> Sequence[str]:
         names = []
         for e in self.events:
             if e.target not in names:
@@ -282,7 +282,7 @@ class Scenario(Manipulator):
             self._ramps.append((e.target, time, time + e.duration, start, float(e.value)))
         self.applied.append((time, e))
 
-    def step_commencing(self, step: int, time: float) -> None:  # noqa: D102
+    def step_commencing(self, step: int, time: float) -> None:
         if self._next < len(self._pending) and self._pending[self._next][0] <= step:
             self._fire_due(step, time)
         if self._ramps:

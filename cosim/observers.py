@@ -154,11 +154,11 @@ class Recorder(Observer):
         self._last_step = -1
 
     # ------------------------------------------------------------------ hooks
-    def variables(self, execution: Execution) -> Sequence[str]:  # noqa: D102
+    def variables(self, execution: Execution) -> Sequence[str]:
         self.names = select_variables(execution, self.patterns)
         return self.names
 
-    def start(self, execution: Execution) -> None:  # noqa: D102
+    def start(self, execution: Execution) -> None:
         self._execution = execution
         ex = execution.exchange
         self._plan = []
@@ -177,7 +177,7 @@ class Recorder(Observer):
         self._h = execution.step_size
         self._sample(0, execution.current_time)
 
-    def step_complete(self, step: int, time: float) -> None:  # noqa: D102
+    def step_complete(self, step: int, time: float) -> None:
         if step % self.every == 0:
             self._sample(step, time)
 

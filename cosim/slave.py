@@ -482,7 +482,7 @@ class FMUSlave(Slave):
             self._unzip = None
 
     # ------------------------------------------------------------------ exchange
-    def bind(self, get, set_) -> None:  # noqa: D102 - documented on Slave
+    def bind(self, get, set_) -> None:
         from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
         ptr_types = {"Real": ctypes.POINTER(fmi2Real),
@@ -634,14 +634,14 @@ class InMemorySlave(Slave):
         self._get: list[tuple[list[str], np.ndarray]] = []
         self._set: list[tuple[list[str], np.ndarray]] = []
 
-    def instantiate(self) -> None:  # noqa: D102
+    def instantiate(self) -> None:
         self.calls.append(("instantiate", None))
 
-    def setup_experiment(self, start_time: float, stop_time: float | None) -> None:  # noqa: D102
+    def setup_experiment(self, start_time: float, stop_time: float | None) -> None:
         self.time = start_time
         self.calls.append(("setup_experiment", start_time))
 
-    def exit_initialization_mode(self) -> None:  # noqa: D102
+    def exit_initialization_mode(self) -> None:
         self.calls.append(("exit_initialization_mode", self.time))
         if self._init_fn is not None:
             self._run("fmi2ExitInitializationMode", self._init_fn, self)
@@ -667,42 +667,42 @@ class InMemorySlave(Slave):
             raise FMUError(self.name, function, self.time, _ERROR, list(self.log),
                            str(exc)) from exc
 
-    def close(self) -> None:  # noqa: D102
+    def close(self) -> None:
         if not self.closed:
             self.calls.append(("close", self.time))
         self.closed = True
 
-    def bind(self, get, set_) -> None:  # noqa: D102
+    def bind(self, get, set_) -> None:
         names = {v.value_reference: v.name for v in self.variables.values()}
         self._get = [([names[int(r)] for r in refs], buf) for refs, buf in get.values()
                      if len(refs)]
         self._set = [([names[int(r)] for r in refs], buf) for refs, buf in set_.values()
                      if len(refs)]
 
-    def get_outputs(self) -> None:  # noqa: D102
+    def get_outputs(self) -> None:
         for names, buf in self._get:
             for i, n in enumerate(names):
                 buf[i] = self.values[n]
 
-    def set_inputs(self) -> None:  # noqa: D102
+    def set_inputs(self) -> None:
         for names, buf in self._set:
             for i, n in enumerate(names):
                 v = buf[i]
                 self.values[n] = float(v) if buf.dtype == np.float64 else int(v)
 
-    def get_values(self, kind: str, refs: Sequence[int]) -> list[Any]:  # noqa: D102
+    def get_values(self, kind: str, refs: Sequence[int]) -> list[Any]:
         return [self.values[self._by_ref[int(r)].name] for r in refs]
 
-    def set_values(self, kind: str, refs: Sequence[int], values: Sequence[Any]) -> None:  # noqa: D102
+    def set_values(self, kind: str, refs: Sequence[int], values: Sequence[Any]) -> None:
         for r, v in zip(refs, values, strict=True):
             self.values[self._by_ref[int(r)].name] = v
 
-    def get_state(self, previous: Any = None) -> Any:  # noqa: D102
+    def get_state(self, previous: Any = None) -> Any:
         if not self.can_get_and_set_state:
             return super().get_state(previous)
         return copy.deepcopy((self.values, self.extra_state))
 
-    def set_state(self, state: Any) -> None:  # noqa: D102
+    def set_state(self, state: Any) -> None:
         if not self.can_get_and_set_state:
             super().set_state(state)
         values, extra = copy.deepcopy(state)
