@@ -800,7 +800,9 @@ class Execution:
                 try:
                     s.close()
                 except Exception as exc:  # pragma: no cover - keep freeing the others
-                    errors.append(exc)
+                    errors.append(f"{s.name}: {exc}")
+            if errors:
+                self.meta["close_errors"] = errors
             self._phase = "closed"
 
     def __enter__(self) -> Execution:
