@@ -79,17 +79,21 @@ def raw_floor(plan: list[tuple], first_step: int, n_steps: int, t0: float, h: fl
 
 def floor_breakdown(plan: list[tuple], first_step: int, n_steps: int, t0: float,
                     h: float) -> dict[str, float]:
-    """Floor time per instance [s per step], each instance stepped alone for ``n_steps``."""
+    """Floor CPU time per instance [s per step], each instance stepped alone for ``n_steps``.
+
+    CPU time (:func:`time.process_time`), not wall time: on a shared machine it is the
+    figure that does not depend on what else runs.
+    """
     out = {}
     for name, c, setters, do_step, getters in plan:
-        started = time.perf_counter()
+        started = time.process_time()
         for n in range(first_step, first_step + n_steps):
             for fn, vr, count, buf, _fname in setters:
                 fn(c, vr, count, buf)
             do_step(c, t0 + n * h, h, 1)
             for fn, vr, count, buf, _fname in getters:
                 fn(c, vr, count, buf)
-        out[name] = (time.perf_counter() - started) / n_steps
+        out[name] = (time.process_time() - started) / n_steps
     return out
 
 
@@ -214,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"   ratio of CPU times {over['cpu_ratio']:.3f} (less sensitive to other load)")
         floor_rtf = 1.0 / (over["floor_us_per_step"] * 1e-6 / STEP_SIZE)
         print(f"   the floor alone allows at most {floor_rtf:.1f}x real time at h = 1 ms")
-        print("   floor per instance (set + doStep + get, us/step): " + ", ".join(
+        print("   floor per instance (set + doStep + get, CPU us/step): " + ", ".join(
             f"{k} {v:.1f}" for k, v in over["breakdown_us_per_step"].items()))
 
     if args.skip_full:
