@@ -156,14 +156,15 @@ def _libcosim_observe(execution, stop_time: float, step_size: float, variables: 
 
 def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
                  variables: list[str], overrides: dict | None = None,
-                 scenario: str | None = None,
-                 zero_inputs_first_step: bool = False) -> tuple[dict, dict]:
+                 scenario: str | None = None, zero_inputs_first_step: bool = False,
+                 worker_pool: bool = False) -> tuple[dict, dict]:
     """libcosim through libcosimpy ``from_ssp_file``; see the module docstring.
 
     ``overrides`` (``{"instance.name": value}``) are applied as initial values after the set;
     ``scenario`` is a libcosim scenario JSON/YAML file. ``zero_inputs_first_step`` reproduces
     fmpy's start-up: a generated scenario overrides every connected input with 0.0 for the
-    step from t = 0 and removes the overrides at t = h.
+    step from t = 0 and removes the overrides at t = h. ``worker_pool`` passes the step size
+    explicitly, which makes libcosim step the FMUs on its default thread pool (benchmarks).
     """
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
@@ -176,7 +177,7 @@ def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
     h_ns = round(step_size * NANO)
     annotated = system.experiment.base_step_size
     t0 = time.perf_counter()
-    if annotated is not None and round(annotated * NANO) == h_ns:
+    if annotated is not None and round(annotated * NANO) == h_ns and not worker_pool:
         execution = CosimExecution.from_ssp_file(ssp)
         algorithm = f"SSD annotation (numWorkerThreads={system.experiment.num_worker_threads})"
     else:
@@ -220,11 +221,13 @@ def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
 
 
 def run_ecospy(ssp: str, set_name: str, stop_time: float, step_size: float,
-               variables: list[str]) -> tuple[dict, dict]:
-    """ecospy in process under a 1-CPU affinity; see the module docstring."""
+               variables: list[str], pin: bool = True) -> tuple[dict, dict]:
+    """ecospy in process under a 1-CPU affinity (``pin=False``: all CPUs, TBB workers)."""
     if "ecospy" in sys.modules:
         raise RuntimeError("ecospy must be imported after the CPU affinity is set")
-    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    if pin:
+        cpus = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpus[os.getpid() % len(cpus)]})
     from ecospy import EcosLib, EcosSimulation
 
     EcosLib.set_log_level("err")

@@ -24,8 +24,9 @@ STOP_TIME = 60.0
 STEP_SIZE = 1e-3
 #: The default set (LQR, 1000 rpm) and one PV-PI set.
 SETS = ("default", "pvpi_1000")
-#: Roll [rad] and precession [rad], the two signals every thesis figure shows.
-VARIABLES = ("ship.roll", "motor.precession")
+#: Roll [rad] and precession [rad], the two signals every thesis figure shows, and the wave
+#: torque [N.m] that drives them (the fmpy start-up bound needs its value at t = 0).
+VARIABLES = ("ship.roll", "motor.precession", "wave.tau_wave")
 #: Agreement where the step semantics are identical [rad]. The engines do the same arithmetic
 #: in the same FMUs; what differs is how the step size and time reach the FMU (libcosim: an
 #: integer-nanosecond clock converted to double, Ecos: a double accumulated step by step),

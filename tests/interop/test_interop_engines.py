@@ -52,7 +52,7 @@ def _max_difference(a: dict, b: dict, variable: str, start: int = 0) -> tuple[fl
 def _assert_close(engine_run: dict, master_run: dict, tol: float, engine: str) -> None:
     for variable in VARIABLES:
         worst, k = _max_difference(engine_run, master_run, variable)
-        assert worst <= tol, (f"{engine} vs master: max |Δ{variable}| = {worst:.3e} rad at "
+        assert worst <= tol, (f"{engine} vs master: max |Δ{variable}| = {worst:.3e} at "
                               f"t = {master_run['time'][k]:.3f} s > {tol:.1e}")
 
 
@@ -65,7 +65,11 @@ def test_runs_are_not_trivial(runs):
         assert np.all(np.isfinite(roll))
         # 1e-3 rad = 0.06 deg: the thesis's roll traces are degrees in amplitude.
         assert np.ptp(roll) > 1e-3, f"{set_name}: roll hardly moves ({np.ptp(roll):.2e} rad)"
-        assert np.ptp(master["motor.precession"]) > 1e-3, f"{set_name}: no precession"
+        # The controller starts at 40 s (the sets' enable_time): the runs must cover it, so the
+        # comparison exercises the control law, not only the uncontrolled rig.
+        enable = round(40.0 / STEP_SIZE)
+        precession = master["motor.precession"]
+        assert np.ptp(precession[enable:]) > 10 * np.ptp(precession[:enable]), set_name
 
 
 @pytest.mark.parametrize("set_name", SETS)
@@ -136,10 +140,10 @@ def test_fmpy_start_up_difference_is_the_missing_wave_impulse(runs, set_name):
     therefore misses an impulse τ_w(0)·h on the ship; the roll response of
     I·φ'' + B·φ' + C·φ to an impulse J is at most J / sqrt(I·C) (its energy J²/2I can at most
     all become C·φ²/2). Measured: 4.3e-5 rad against this bound of 4.8e-5 rad for 5 s.
-    Checked until the controller starts (it changes the dynamics of the difference).
+    Checked until the controller starts (it changes the dynamics of the difference). Measured
+    over the whole 60 s: 4.33e-5 rad roll, 1.8e-8 rad precession, for both sets.
     """
-    master = _ok(runs.get("master", set_name, variables=VARIABLES + ("wave.tau_wave",)),
-                 "master")
+    master = _ok(runs.get("master", set_name), "master")
     run = _ok(runs.get("fmpy", set_name), "fmpy")
     ship = dict((p.name, p.value) for p in read_system(runs.ssp).parameter_set(set_name)["ship"])
     controller = dict((p.name, p.value)
