@@ -33,7 +33,11 @@ at its current limit against an end stop. Only a step in which the regime change
 to fixed RK4 sub-steps of at most ``max_substep``. (The electrical pole, about -5500 rad/s,
 makes explicit integration at the communication step unstable.) RK4 across the regime switch
 is only first-order accurate in the switching instant: the anti-windup switch makes the
-integrator's rate jump, so such steps carry errors ~ ``max_substep * |e|`` in ``z``.
+integrator's rate jump, so such a step carries a relative error of about 1e-3 in the current
+and 2e-5 in the speed at ``max_substep = 5e-5`` (measured, tests/unit/test_motor.py). Leaving
+the current limit, the conditional integration slides along the limit for a few tens of
+milliseconds, alternating regimes every step (about 25 RK4 steps after a 5 rad/s command
+step from rest); none occurred in the thesis's 180 s LQR/PV-PI runs.
 """
 
 from __future__ import annotations

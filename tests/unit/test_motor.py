@@ -138,15 +138,30 @@ def test_current_limited_exact_step_agrees_with_fine_rk4(params):
     np.testing.assert_allclose(x_exact, x_rk4, rtol=0.0, atol=1e-9)
 
 
-def test_rk4_fallback_converges(params):
-    p = params.replace(model="dc")
-    x0 = motor.initial_state(p)
-    u = np.array([5.0, 0.0])  # current limited from the first step
-    coarse = motor.step(0.0, x0, u, p.replace(max_substep=5e-5), H)
-    fine = motor.step(0.0, x0, u, p.replace(max_substep=5e-6), H)
-    # fourth order: 10x finer sub-steps -> the coarse error is ~1e4 times the fine one;
-    # at 5e-5 s (0.27 tau_e) the angle/speed/current agree to ~1e-6 relative
-    np.testing.assert_allclose(coarse, fine, rtol=1e-5, atol=1e-9)
+def test_regime_change_step_falls_back_to_rk4_with_first_order_switch_error(params):
+    p = params.replace(model="dc", max_substep=5e-5)
+    u = np.array([5.0, 0.0])  # from rest: current limited, then the PI takes over
+    x = motor.initial_state(p)
+    for k in range(200):
+        new = motor.step(k * H, x, u, p, H)
+        if motor._regime(x[1], x[3], u[0], p) != motor._regime(new[1], new[3], u[0], p):
+            break
+        x = new
+    else:
+        pytest.fail("no regime change within 200 ms")
+    # the fallback is what step used on this step
+    np.testing.assert_array_equal(new, motor._rk4_dc(x, u[0], u[1], p, H))
+    reference = motor._rk4_dc(x, u[0], u[1], p.replace(max_substep=5e-7), H)
+    scale = np.maximum(np.abs(reference), 1.0)
+    coarse = np.abs(new - reference) / scale
+    finer = np.abs(motor._rk4_dc(x, u[0], u[1], p.replace(max_substep=5e-6), H)
+                   - reference) / scale
+    # the anti-windup switch makes the right-hand side jump, so RK4 converges only to first
+    # order across it: 10x finer sub-steps cut the current's error ~10x (5..20 allows for
+    # where the switch falls within a sub-step); at 5e-5 s it stays within 0.3 %
+    assert 5.0 < coarse[2] / finer[2] < 20.0
+    assert coarse[2] < 3e-3
+    assert coarse[1] < 1e-4  # speed: the jump enters only through the integrated current
 
 
 def test_constant_load_torque_is_rejected_by_the_integral(params):
