@@ -37,7 +37,8 @@ integrator's rate jump, so such a step carries a relative error of about 1e-3 in
 and 2e-5 in the speed at ``max_substep = 5e-5`` (measured, tests/unit/test_motor.py). Leaving
 the current limit, the conditional integration slides along the limit for a few tens of
 milliseconds, alternating regimes every step (about 25 RK4 steps after a 5 rad/s command
-step from rest); none occurred in the thesis's 180 s LQR/PV-PI runs.
+step from rest); none occurred in 180 s runs of the lqr_1000, pvpi_1000 and lqr_2000
+scenarios (1 ms Jacobi coupling of the six blocks).
 """
 
 from __future__ import annotations
