@@ -134,6 +134,7 @@ def test_progress_bar_eta_and_real_time_factor():
     bar = ProgressBar(180.0, stream=stream, interactive=True, clock=clock)
     clock.now += 2.0
     bar(0.25, 45.0)  # the master's progress(fraction, time) callback
+    # Fake-clock arithmetic on small decimals: equal up to float rounding (default rel 1e-6).
     assert bar.fraction == pytest.approx(0.25)
     assert bar.eta() == pytest.approx(6.0)  # 2 s for 25 % -> 6 s for the other 75 %
     assert bar.real_time_factor() == pytest.approx(22.5)
@@ -173,7 +174,7 @@ def test_progress_bar_rejects_bad_times_and_formats_durations():
 def test_amplitude_spectrum_peak_equals_sine_amplitude():
     time = np.arange(0.0, 100.0, 0.01)  # 100 s: 0.4 Hz falls exactly on bin 40
     freq, amp = amplitude_spectrum(time, 3.0 * np.sin(2 * np.pi * 0.4 * time))
-    assert freq[np.argmax(amp)] == pytest.approx(0.4, abs=1e-12)
+    assert freq[np.argmax(amp)] == pytest.approx(0.4, abs=1e-12)  # k/T with T = 100 s exactly
     assert amp.max() == pytest.approx(3.0, rel=1e-9)  # on-bin sine: exact up to rounding
 
 
@@ -292,12 +293,14 @@ def test_short_run_writes_results_summary_and_plots(built_dir, tmp_path):
     assert header[0] == "time" and "ship.roll" in header and "motor.precession" in header
     rows = np.loadtxt(out / "results.csv", delimiter=",", skiprows=1)
     assert rows.shape[0] == round(stop_time / step) + 1  # every step recorded, t0 included
+    # The master's grid is t0 + n*h; the CSV keeps 17 significant digits: far below 1e-12 s.
     np.testing.assert_allclose(rows[:, 0], np.arange(rows.shape[0]) * step, atol=1e-12)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == round(stop_time / step)
     assert summary["parameter_set"] == "lqr_1000" and summary["algorithm"] == "jacobi"
     assert summary["power_ratio"] is not None  # the baseline ran
-    assert summary["window"] == pytest.approx([0.4, 1.0])  # last 60 %: run ends before 70 s
+    # last 60 % of the run (it ends before the thesis window 70-180 s); float rounding only
+    assert summary["window"] == pytest.approx([0.4, 1.0], abs=1e-12)
     assert summary["events"] == ["0.5:wave.gain set 2.0"]
     for name in ("roll.png", "precession.png", "spectra.png"):
         assert (out / name).read_bytes()[:8] == PNG_SIGNATURE

@@ -67,14 +67,14 @@ def test_power_ratio_of_noisy_signal_against_itself_is_one():
     noisy = make_result(1.0, seed=1234)
     summary = summarize(noisy, baseline=make_result(1.0, seed=1234))
     assert summary["power_ratio"] == pytest.approx(1.0, rel=1e-12)  # identical signals
-    assert summary["roll_reduction_percent"] == pytest.approx(0.0, abs=1e-9)
+    assert summary["roll_reduction_percent"] == pytest.approx(0.0, abs=1e-9)  # 100·(1 − 1)
 
 
 @pytest.mark.parametrize(("scale", "passed"), [(0.3, True), (0.38, True), (0.39, False)])
 def test_pass_fail_against_the_thesis_goal(scale, passed):
     # power ratio = scale²: 0.09, 0.1444 pass (< 0.15); 0.1521 fails.
     summary = summarize(make_result(2.0 * scale), baseline=make_result(2.0))
-    assert summary["power_ratio"] == pytest.approx(scale**2, rel=1e-9)
+    assert summary["power_ratio"] == pytest.approx(scale**2, rel=1e-9)  # exact scaling
     assert summary["goal_power_ratio"] == GOAL_POWER_RATIO == 0.15
     assert summary["passed"] is passed
 
@@ -106,7 +106,7 @@ def test_missing_precession_gives_none_not_an_error():
 def test_run_figures_wall_time_real_time_factor_steps():
     summary = summarize(make_result(1.0, wall_time=4.0))
     assert summary["wall_time"] == 4.0
-    assert summary["real_time_factor"] == pytest.approx(180.0 / 4.0, rel=1e-12)
+    assert summary["real_time_factor"] == pytest.approx(180.0 / 4.0, rel=1e-12)  # one division
     assert summary["steps"] == 18000
     assert summary["algorithm"] == "jacobi" and summary["step_size"] == DT
 
@@ -116,15 +116,16 @@ def test_window_comes_from_the_thesis_scenario_named_by_the_set():
     summary = summarize(make_result(1.0, parameter_set="lqr_1000"))
     assert summary["window"] == [70.0, 180.0]  # thesis Table 6.5, 1000 rpm
     assert summary["window_source"] == "scenario lqr_1000"
-    assert summary["thesis"]["roll_rms_deg"] == pytest.approx(0.3497)
+    assert summary["thesis"]["roll_rms_deg"] == 0.3497  # copied from the data file
     # The thesis's FFT-area ratio for LQR at 1000 rpm: 0.0389 / 0.3890.
-    assert summary["thesis"]["fft_area_ratio"] == pytest.approx(0.1, rel=1e-9)
+    assert summary["thesis"]["fft_area_ratio"] == pytest.approx(0.1, rel=1e-9)  # one division
     assert summary["thesis_comparable"] is True
 
 
 def test_window_is_the_last_60_percent_without_a_scenario():
     result = make_result(1.0, stop_time=50.0, parameter_set="not_a_thesis_case")
     window, source = resolve_window(result)
+    # (t_end − 0.6·span, t_end): two float operations on round numbers
     assert window == pytest.approx((50.0 * (1 - DEFAULT_WINDOW_FRACTION), 50.0), abs=1e-12)
     assert source == "last 60 % of the run"
     assert summarize(result)["thesis"] == {}
@@ -132,7 +133,7 @@ def test_window_is_the_last_60_percent_without_a_scenario():
 
 def test_run_shorter_than_the_scenario_window_falls_back_and_is_not_comparable():
     summary = summarize(make_result(1.0, stop_time=20.0, parameter_set="lqr_1000"))
-    assert summary["window"] == pytest.approx([8.0, 20.0], abs=1e-12)
+    assert summary["window"] == pytest.approx([8.0, 20.0], abs=1e-12)  # 20 − 0.6·20, rounding
     assert summary["thesis_comparable"] is False
     assert "thesis" not in format_summary(summary).splitlines()[0]
 
@@ -151,7 +152,7 @@ def test_summary_json_round_trip_has_no_nan(tmp_path):
     summary = summarize(make_result(0.3), baseline=make_result(2.0))
     path = write_summary(summary, tmp_path / "out" / "summary.json")
     loaded = json.loads(path.read_text())
-    assert loaded["power_ratio"] == pytest.approx(summary["power_ratio"], rel=1e-15)
+    assert loaded["power_ratio"] == summary["power_ratio"]  # JSON floats round-trip exactly
     assert loaded["passed"] is True
     assert "NaN" not in path.read_text()
 
