@@ -181,7 +181,11 @@ class Exchange:
             fac = np.array([c.factor for c in sel], dtype=np.float64)
             off = np.array([c.offset for c in sel], dtype=np.float64)
             identity = all(c.is_identity for c in sel)
-            out.append((self.Y[kind], self.U[kind], src, dst, fac, off, identity))
+            if identity and len(sel) == 1:  # a scalar assignment is ~5x cheaper than fancy
+                out.append((self.Y[kind], self.U[kind], int(src[0]), int(dst[0]), fac, off,
+                            True))
+            else:
+                out.append((self.Y[kind], self.U[kind], src, dst, fac, off, identity))
         return out
 
     # ------------------------------------------------------------------ copying
@@ -594,7 +598,7 @@ class GaussSeidelAlgorithm(Algorithm):
                         U[dst] = Y[src]
                     else:
                         U[dst] = Y[src] * fac + off
-                if ex.has_input_forces:
+                if ex._u_force_arrays:
                     ex.apply_input_forces()
 
 
