@@ -34,6 +34,10 @@ Noise: white, band-limited to ``*_bandwidth``; per-sample standard deviation
 caller's ``rng`` (gyro, f_y, f_z) when ``noise`` is true and none when it is false, so
 identical seeds give identical noise. With ``noise = False`` there is no noise and no bias: the
 outputs are exact apart from the quantisation that is enabled (a step of 0 disables it).
+
+Not modelled: the MPU-6050's DLPF lag (the bandwidths only set the noise level) and sensor
+dynamics in general; the thesis identifies the whole feedback path as ``1/(0.0001 s + 0.91)``
+(Table 5.3), a 0.1 ms lag, below the 1 ms sample period.
 """
 
 from __future__ import annotations
