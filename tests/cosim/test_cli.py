@@ -179,12 +179,12 @@ def test_amplitude_spectrum_peak_equals_sine_amplitude():
 
 
 def test_plot_run_writes_three_pngs(tmp_path):
-    time = np.arange(0.0, 60.0, 0.01)
+    time = np.arange(0.0, 40.0, 0.05)  # coarse on purpose: rendering time, not accuracy
     roll = np.radians(1.0) * np.sin(2 * np.pi * 0.4 * time)
     damped = SimulationResult(time, ["ship.roll", "motor.precession"],
                               np.column_stack([0.3 * roll, 10 * roll]), {})
     baseline = SimulationResult(time, ["ship.roll"], roll[:, None], {})
-    files = plot_run(damped, tmp_path, baseline=baseline, enable_time=20.0, window=(30.0, 60.0))
+    files = plot_run(damped, tmp_path, baseline=baseline, enable_time=10.0, window=(20.0, 40.0))
     assert [f.name for f in files] == ["roll.png", "precession.png", "spectra.png"]
     for f in files:
         assert f.read_bytes()[:8] == PNG_SIGNATURE and f.stat().st_size > 10_000
