@@ -7,8 +7,10 @@ the interop harness ``tests/interop/engines.py``, recording roll and precession 
 as the interop tests do. Printed per engine:
 
 * ``step µs``: wall time of the stepping alone, per macro step (load and initialisation
-  excluded where the engine separates them; fmpy's ``simulate_ssp`` and our ``simulate`` are
-  timed as one call, so their figure includes loading);
+  excluded; our master reports its own ``run_time``; fmpy's ``simulate_ssp`` and the ecos CLI
+  are timed as one call, so their figure includes loading);
+* ``cpu µs``: CPU time (user + system, children included) of the same span per step, the
+  better figure on a shared machine;
 * ``total µs``: the whole child process per macro step (interpreter start, imports, FMU
   loading, stepping, teardown);
 * ``÷ libcosim``: ``step µs`` relative to libcosim inline (``numWorkerThreads="0"``).
@@ -62,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         for label, engine, options in CASES:
             if args.only and not any(text in label for text in args.only):
                 continue
-            steps, totals, note = [], [], ""
+            steps, cpus, totals, note = [], [], [], ""
             for k in range(args.repeat):
                 out = pathlib.Path(work, f"{engine}_{k}.npz")
                 run = engines.run(engine, args.ssp, args.set_name, args.stop, args.step,
@@ -73,23 +75,28 @@ def main(argv: list[str] | None = None) -> int:
                             f"{(meta.get('stderr') or run['stderr']).strip()[-120:]}")
                     break
                 steps.append(meta["step"] / n_steps * 1e6)
+                cpus.append(meta.get("step_cpu", float("nan")) / n_steps * 1e6)
                 totals.append(run["wall"] / n_steps * 1e6)
             rows.append((label, statistics.median(steps) if steps else None,
+                         statistics.median(cpus) if cpus else None,
                          statistics.median(totals) if totals else None, note))
             print(f"  ran {label}", file=sys.stderr)
     reference = next((r[1] for r in rows if r[0] == "libcosim inline" and r[1]), None)
-    print(f"{'engine':24s} {'step µs':>9s} {'total µs':>9s} {'÷ libcosim':>10s}")
-    for label, step, total, note in rows:
+    cpu_reference = next((r[2] for r in rows if r[0] == "libcosim inline" and r[2]), None)
+    print(f"{'engine':24s} {'step µs':>9s} {'cpu µs':>9s} {'total µs':>9s} {'÷ libcosim':>10s}"
+          f" {'cpu ÷':>6s}")
+    for label, step, cpu, total, note in rows:
         if step is None:
             print(f"{label:24s} {note}")
             continue
         ratio = f"{step / reference:10.2f}" if reference else f"{'-':>10s}"
-        print(f"{label:24s} {step:9.1f} {total:9.1f} {ratio}")
-    master = next((r[1] for r in rows if r[0].startswith("master") and r[1]), None)
+        cpu_ratio = f"{cpu / cpu_reference:6.2f}" if cpu_reference else f"{'-':>6s}"
+        print(f"{label:24s} {step:9.1f} {cpu:9.1f} {total:9.1f} {ratio} {cpu_ratio}")
+    master = next((r for r in rows if r[0].startswith("master") and r[1]), None)
     if master and reference:
-        verdict = "meets" if master <= reference else "misses"
-        print(f"our master / libcosim inline = {master / reference:.2f} per step "
-              f"({verdict} the goal <= 1)")
+        verdict = "meets" if master[1] <= reference else "misses"
+        print(f"our master / libcosim inline = {master[1] / reference:.2f} per step wall, "
+              f"{master[2] / cpu_reference:.2f} CPU ({verdict} the goal <= 1)")
     return 0
 
 

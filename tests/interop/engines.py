@@ -44,6 +44,7 @@ import argparse
 import json
 import os
 import pathlib
+import resource
 import subprocess
 import sys
 import tempfile
@@ -66,6 +67,13 @@ def ecos_binary() -> pathlib.Path:
     if not os.access(binary, os.X_OK):
         binary.chmod(binary.stat().st_mode | 0o111)  # the wheel ships it without +x
     return binary
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and its waited-for children (user + system)."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def _grid(stop_time: float, step_size: float) -> tuple[int, np.ndarray]:
@@ -127,9 +135,9 @@ def _libcosim_observe(execution, stop_time: float, step_size: float, variables: 
         execution.add_manipulator(manager)
         if not execution.load_scenario(manager, scenario):
             raise RuntimeError(f"libcosim: cannot load scenario {scenario}")
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), _cpu()
     execution.simulate_until(n_steps * h_ns)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), _cpu()
     # libcosimpy's own time_series_real_samples drops one sample (it trims every step number
     # equal to 0, including step 0 itself), so the C function is called directly.
     count = n_steps + 1
@@ -151,7 +159,8 @@ def _libcosim_observe(execution, stop_time: float, step_size: float, variables: 
         values[step_numbers] = np.frombuffer(samples, dtype=np.float64)[:got]
         out[var] = values
         steps_taken = max(steps_taken, int(step_numbers.max()))
-    return out, {"steps": steps_taken, "load": t1 - t0, "step": t2 - t1, "scenario": scenario}
+    return out, {"steps": steps_taken, "load": t1 - t0, "step": t2 - t1, "step_cpu": c2 - c1,
+                 "scenario": scenario}
 
 
 def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
@@ -240,7 +249,7 @@ def run_ecospy(ssp: str, set_name: str, stop_time: float, step_size: float,
     if not sim.init(parameter_set=set_name):
         raise RuntimeError(f"ecospy: init(parameter_set={set_name!r}) failed: "
                            f"{EcosLib.get_last_error()}")
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), _cpu()
     get = sim.get_real
     for array, ident in zip(arrays, ids, strict=True):
         array[0] = get(ident)
@@ -249,11 +258,12 @@ def run_ecospy(ssp: str, set_name: str, stop_time: float, step_size: float,
         step(1)
         for array, ident in zip(arrays, ids, strict=True):
             array[k] = get(ident)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), _cpu()
     final_time = sim.get_time()
     sim.terminate()
     sim.free()
     meta = {"steps": n_steps, "final_time": final_time, "load": t1 - t0, "step": t2 - t1,
+            "step_cpu": c2 - c1,
             "affinity": sorted(os.sched_getaffinity(0))}
     return out, meta
 
@@ -294,13 +304,13 @@ def run_ecos_cli(ssp: str, set_name: str, stop_time: float, step_size: float,
                    "--logLevel", "warn"]
         if scenario is not None:
             command += ["--scenarioConfig", str(pathlib.Path(scenario).resolve())]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu()
         proc = subprocess.run(command, cwd=work, env=env, capture_output=True, text=True,
                               timeout=900)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), _cpu()
         meta = {"returncode": proc.returncode, "command": command, "preload": preload,
                 "stderr": proc.stderr[-2000:], "stdout": proc.stdout[-2000:],
-                "load": float("nan"), "step": t1 - t0}
+                "load": float("nan"), "step": t1 - t0, "step_cpu": c1 - c0}
         if proc.returncode != 0:
             return {}, meta
         csv = pathlib.Path(work, f"{system.name}.csv")
@@ -352,10 +362,10 @@ def run_fmpy(ssp: str, set_name: str, stop_time: float, step_size: float,
         for par in values:
             parameters.parameters.append(Parameter(name=f"{instance}.{par.name}",
                                                    type=fmpy_types[par.kind], value=par.value))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu()
     rows = fmpy_ssp.simulate_ssp(ssp, stop_time=stop_time, step_size=step_size,
                                  parameter_set=parameters)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), _cpu()
     # Row i is labelled t_i (accumulated in floating point) and holds the values after the
     # step from t_i, i.e. at t_i + h: put it at grid index i + 1.
     taken = len(rows)
@@ -367,23 +377,33 @@ def run_fmpy(ssp: str, set_name: str, stop_time: float, step_size: float,
         out[var] = values
     meta = {"steps": taken, "extra_steps": taken - n_steps, "load": float("nan"),
             "patches": ["set_value: String parameters via fmi2SetString"],
-            "step": t1 - t0, "last_row_time": float(rows["time"][-1])}
+            "step": t1 - t0, "step_cpu": c1 - c0, "last_row_time": float(rows["time"][-1])}
     return out, meta
 
 
 def run_master(ssp: str, set_name: str, stop_time: float, step_size: float,
                variables: list[str], **options) -> tuple[dict, dict]:
-    """Our master, ``cosim.simulate(..., algorithm="jacobi")``, with extra ``options``."""
-    import cosim
+    """Our master (Jacobi), with extra ``cosim.Execution`` ``options``.
 
-    simulate = getattr(cosim, "simulate", None)
-    if simulate is None:  # the package may not re-export it yet
-        from cosim.execution import simulate
-    n_steps, grid = _grid(stop_time, step_size)
+    Same steps as ``cosim.simulate(ssp, parameter_set=..., stop_time=..., step_size=...,
+    algorithm="jacobi", record=variables)``, spelled out so that loading + initialisation and
+    the stepping are timed apart like the other engines.
+    """
+    from cosim.execution import Execution
+    from cosim.observers import Recorder
+
+    n_steps, _ = _grid(stop_time, step_size)
     t0 = time.perf_counter()
-    result = simulate(ssp, parameter_set=set_name, stop_time=stop_time,
-                            step_size=step_size, algorithm="jacobi", **options)
-    t1 = time.perf_counter()
+    execution = Execution(ssp, parameter_set=set_name, stop_time=stop_time,
+                          step_size=step_size, algorithm="jacobi", **options)
+    execution.add_observer(Recorder(list(variables)))
+    execution.setup()
+    execution.initialize()
+    t1, c1 = time.perf_counter(), _cpu()
+    execution.simulate_until(stop_time)
+    t2, c2 = time.perf_counter(), _cpu()
+    execution.close()
+    result = execution.result()
     index = np.rint(np.asarray(result.time) / step_size).astype(int)
     keep = (index >= 0) & (index <= n_steps)
     out = {}
@@ -391,8 +411,8 @@ def run_master(ssp: str, set_name: str, stop_time: float, step_size: float,
         values = np.full(n_steps + 1, np.nan)
         values[index[keep]] = np.asarray(result[var])[keep]
         out[var] = values
-    meta = {"steps": int(index.max()), "samples": len(index), "load": float("nan"),
-            "step": t1 - t0, "options": options}
+    meta = {"steps": int(index.max()), "samples": len(index), "load": t1 - t0,
+            "step": t2 - t1, "step_cpu": c2 - c1, "options": options}
     return out, meta
 
 

@@ -34,6 +34,12 @@ pytestmark = [pytest.mark.interop, pytest.mark.fmu]
 
 
 
+def _controller(runs, set_name: str) -> dict:
+    """``{parameter: value}`` of the controller in ``set_name``."""
+    return {p.name: p.value
+            for p in read_system(runs.ssp).parameter_set(set_name)["controller"]}
+
+
 def _ok(run: dict, engine: str) -> dict:
     assert run["returncode"] == 0, f"{engine} failed (rc {run['returncode']}):\n{run['stderr']}"
     return run
@@ -65,9 +71,10 @@ def test_runs_are_not_trivial(runs):
         assert np.all(np.isfinite(roll))
         # 1e-3 rad = 0.06 deg: the thesis's roll traces are degrees in amplitude.
         assert np.ptp(roll) > 1e-3, f"{set_name}: roll hardly moves ({np.ptp(roll):.2e} rad)"
-        # The controller starts at 40 s (the sets' enable_time): the runs must cover it, so the
+        # The controller starts at the set's enable_time (40 s): the runs must cover it, so the
         # comparison exercises the control law, not only the uncontrolled rig.
-        enable = round(40.0 / STEP_SIZE)
+        enable = round(_controller(runs, set_name)["enable_time"] / STEP_SIZE)
+        assert enable < len(roll) - 1000
         precession = master["motor.precession"]
         assert np.ptp(precession[enable:]) > 10 * np.ptp(precession[:enable]), set_name
 
@@ -145,9 +152,8 @@ def test_fmpy_start_up_difference_is_the_missing_wave_impulse(runs, set_name):
     """
     master = _ok(runs.get("master", set_name), "master")
     run = _ok(runs.get("fmpy", set_name), "fmpy")
-    ship = dict((p.name, p.value) for p in read_system(runs.ssp).parameter_set(set_name)["ship"])
-    controller = dict((p.name, p.value)
-                      for p in read_system(runs.ssp).parameter_set(set_name)["controller"])
+    ship = {p.name: p.value for p in read_system(runs.ssp).parameter_set(set_name)["ship"]}
+    controller = _controller(runs, set_name)
     impulse = abs(master["wave.tau_wave"][0]) * STEP_SIZE
     bound = impulse / np.sqrt(ship["inertia"] * ship["stiffness"])
     assert impulse > 0, "no wave torque at t = 0: this test would be vacuous"
