@@ -13,17 +13,19 @@ into one directory::
     README.txt                    the exact command for each engine
 
 The OSP structure carries one named parameter set (``default`` unless asked otherwise) as
-``<InitialValues>``, because the OSP format has no named sets. The controller-enable event is
-the controller parameter ``enable_time`` [s] (``--enable-variable`` overrides the name): the
-scenario files switch the controller on at that time by overriding the variable, which is how a
-user of those tools would script the same experiment.
+``<InitialValues>``, because the OSP format has no named sets. The controller-enable event
+acts on the tunable controller parameter ``enable_time`` [s] (``--enable-variable`` overrides
+the name): the scenario files hold the controller off from t = 0 (``enable_time`` :=
+:data:`CONTROLLER_OFF`) and switch it on at T (``enable_time`` := T), so the run equals one
+whose set has ``enable_time = T`` (checked in ``tests/interop/test_interop_export.py`` in
+libcosim and the ecos CLI).
 
-The SSD is read with literal ``ssd:``/``ssc:``/``ssv:``/``osp:`` prefixes resolved through
-their SSP 1.0 namespace URIs, so any conforming SSP 1.0 file is understood (the engines
-themselves need the literal prefixes; see ``docs/interop.md``).
+The SSD is read by namespace URI, so any prefix works here (libcosim and Ecos themselves need
+the literal ``ssd:``/``ssc:``/``ssv:``/``osp:`` prefixes; see ``docs/interop.md``).
 
-The CLI hook is :func:`main` (``python -m cosim export SSP --out DIR`` when wired by the CLI
-owner, or ``python -m cosim.export SSP --out DIR`` directly).
+The CLI hook is :func:`main`, reached as ``python -m cosim export SSP --out DIR`` (the CLI
+forwards to it) or ``python -m cosim.export SSP --out DIR``; :func:`add_arguments` and
+:func:`run_from_args` are its two halves for a host parser.
 """
 
 from __future__ import annotations
