@@ -41,15 +41,23 @@ from collections.abc import Sequence
 from lxml import etree
 
 __all__ = [
+    "CONTROLLER_OFF",
     "Component",
     "Connection",
+    "Event",
     "Experiment",
+    "ExportError",
     "ParameterValue",
     "SystemDescription",
+    "add_arguments",
+    "ecos_csv_config",
+    "ecos_scenario",
     "export",
+    "libcosim_scenario",
     "main",
     "osp_system_structure",
     "read_system",
+    "run_from_args",
 ]
 
 NS = {
