@@ -649,7 +649,11 @@ class IterativeJacobiAlgorithm(Algorithm):
         stepping, reading = self.schedule.at(n)
         states = self._states
         for i in stepping:
-            states[i] = slaves[i].get_state(states[i])
+            # free + get: pythonfmu 0.7.0 allocates a new snapshot even when handed an old
+            # one to overwrite (FMI allows reuse), so reuse leaked ~200 B per step and slave
+            if states[i] is not None:
+                slaves[i].free_state(states[i])
+            states[i] = slaves[i].get_state(None)
         forces = ex.output_forces
         residual = math.inf
         it = 0
