@@ -1,0 +1,108 @@
+"""Sweep: grid loading/expansion (no FMUs) and a 4-run dask sweep with one failing run."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import pytest
+
+from cosim import sweep
+
+
+def _write(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_expand_grid_is_the_cartesian_product_in_axis_order(tmp_path):
+    grid = sweep.load_grid(_write(tmp_path, "g.toml", """
+base_set = "pvpi_1000"
+stop_time = 12.0
+[grid]
+seed = [1, 2]
+rpm = [1000, 1500, 2000]
+[params]
+"ship.damping" = [1.41, 3.0]
+"""))
+    points = sweep.expand_grid(grid)
+    assert len(points) == 2 * 3 * 2
+    assert [p["run"] for p in points] == list(range(12))
+    # GRID_AXES order (rpm before seed), then params; the last axis varies fastest
+    assert list(points[0])[:4] == ["run", "rpm", "seed", "ship.damping"]
+    assert [(p["rpm"], p["seed"], p["ship.damping"]) for p in points[:3]] == [
+        (1000, 1, 1.41), (1000, 1, 3.0), (1000, 2, 1.41)]
+    assert all(p["base_set"] == "pvpi_1000" and p["stop_time"] == 12.0 for p in points)
+    assert len({json.dumps(p, sort_keys=True) for p in points}) == 12
+
+
+def test_json_grid_and_scalars_become_one_element_axes(tmp_path):
+    grid = sweep.load_grid(_write(tmp_path, "g.json", json.dumps(
+        {"grid": {"tm": 1.5, "controller": ["lqr_1000", "pvpi"]}, "baseline": False})))
+    points = sweep.expand_grid(grid)
+    assert [(p["controller"], p["tm"]) for p in points] == [("lqr_1000", 1.5), ("pvpi", 1.5)]
+    assert points[0]["baseline"] is False and points[0]["base_set"] == "lqr_1000"
+
+
+def test_point_overrides_map_table_2_1_and_the_period_reading():
+    mean = sweep.point_overrides({"sea_state": 2, "spectrum": "ittc", "rpm": 1500,
+                                  "tm": 1.25, "seed": 7, "ship.damping": 2.0})
+    assert mean["wave.hs"] == 0.67 and mean["wave.t1"] == 4.8 and "wave.tp" not in mean
+    # 1500 rpm = 1500 * 2 pi / 60 rad/s; exact up to float rounding
+    assert math.isclose(mean["gyro.spin_speed"], 50.0 * math.pi, rel_tol=1e-12)
+    assert (mean["wave.gain"], mean["wave.seed"], mean["ship.damping"]) == (1.25, 7, 2.0)
+    peak = sweep.point_overrides({"sea_state": 3, "spectrum": "pm"})
+    assert peak["wave.tp"] == 6.5 and peak["wave.hs"] == 1.40 and "wave.t1" not in peak
+    ctrl = sweep.point_overrides({"controller": "pvpi"})
+    assert ctrl["controller.mode"] == "pvpi"
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ('[grid]\nsea_state = [9]\n', "sea_state = 9"),
+    ('[grid]\nwind = [1]\n', "unknown axis"),
+    ('[grid]\nrpm = []\n', "empty list"),
+    ('colour = "red"\n', "unknown key"),
+    ('[params]\ninertia = [1.0]\n', "instance.variable"),
+    ('[grid]\nspectrum = ["foo"]\n', "spectrum = 'foo'"),
+])
+def test_bad_grids_name_the_key(tmp_path, text, fragment):
+    with pytest.raises(sweep.GridError, match=None) as info:
+        sweep.load_grid(_write(tmp_path, "bad.toml", text))
+    assert fragment in str(info.value)
+
+
+def test_cli_usage_error_for_a_missing_grid(tmp_path, capsys):
+    assert sweep.main([str(tmp_path / "nope.toml")]) == 2
+    assert "nope.toml" in capsys.readouterr().err
+
+
+@pytest.mark.fmu
+@pytest.mark.slow
+def test_four_runs_on_two_workers_one_reported_failure(tmp_path, built_dir):
+    grid = sweep.load_grid(_write(tmp_path, "g.toml", """
+base_set = "lqr_1000"
+stop_time = 2.0
+baseline = false
+[grid]
+controller = ["pvpi"]
+[params]
+"ship.inertia" = [1.82, -1.0, 2.5, 3.0]
+"""))
+    points = sweep.expand_grid(grid)
+    assert len(points) == 4
+    out = tmp_path / "sweep.csv"
+    rows = sweep.run_sweep(points, out, ssp=built_dir / "GyroStabilizer.ssp", workers=2)
+    with out.open() as fh:
+        table = list(csv.DictReader(fh))
+    assert len(rows) == len(table) == 4
+    ok = [r for r in table if r["status"] == "ok"]
+    bad = [r for r in table if r["status"] == "error"]
+    assert len(ok) == 3 and len(bad) == 1
+    assert float(bad[0]["ship.inertia"]) == -1.0
+    assert "ship" in bad[0]["error"] and "inertia" in bad[0]["error"]
+    for r in ok:
+        assert r["error"] == ""
+        assert float(r["roll_rms_deg"]) >= 0.0 and float(r["wall_time"]) > 0.0
+    assert len({r["worker"] for r in table}) >= 1
