@@ -10,8 +10,8 @@ libpython) cannot take pytest down with it::
 ENGINE is one of
 
 ``master``
-    our master, ``cosim.simulate(..., algorithm="jacobi")`` (``--kw`` passes its options).
-
+    our master, ``cosim.Execution(..., algorithm="jacobi")`` stepped like ``cosim.simulate``
+    (``--kw`` passes Execution options).
 ``libcosim``
     libcosimpy 0.0.6 ``CosimExecution.from_ssp_file``. The SSD's ``osp:FixedStepAlgorithm``
     annotation is used when its ``baseStepSize`` equals ``H`` (``numWorkerThreads="0"`` steps
@@ -35,7 +35,8 @@ ENGINE is one of
 Output (``.npz``): ``time`` = k·h for k = 0..N (N = round(T/H)), one array per ``--var`` of
 length N + 1 holding the value at that communication point (NaN where the engine gives none),
 and ``meta`` (JSON): engine, wall times [s] (``load``: create + initialise, ``step``: stepping
-only, ``total``), number of steps the engine actually took, and engine-specific notes.
+only, ``total``), ``step_cpu`` [s] (CPU of the stepping, children included), the number of
+steps the engine actually took, and engine-specific notes.
 """
 
 from __future__ import annotations
