@@ -62,6 +62,10 @@ _PERF_ROWS = (
     ("lqr_1000", "undamped_1000", "Tab 6.5 / Fig 6.4"),
     ("lqr_1500", "undamped_1500", "Tab 6.6 / Fig 6.6"),
     ("lqr_2000", "undamped_2000", "Tab 6.5 / Fig 6.5"),
+    ("pvpi_1000_tm125", "undamped_1000_tm125", "Tab 6.3 (T_M 1.25)"),
+    ("pvpi_2000_tm125", "undamped_2000_tm125", "Tab 6.3 (T_M 1.25)"),
+    ("lqr_1000_tm125", "undamped_1000_tm125", "Tab 6.6 (T_M 1.25)"),
+    ("lqr_2000_tm125", "undamped_2000_tm125", "Tab 6.6 (T_M 1.25)"),
     ("pvpi_1000_tp", "undamped_tp", "Tab 6.2, T = 4 s as Tp"),
     ("lqr_1000_tp", "undamped_tp", "Tab 6.5, T = 4 s as Tp"),
 )
@@ -187,7 +191,8 @@ def build_cases(quick: bool = False) -> list[Case]:
         cases.append(_perf_case(name, name, quick))
     baselines = {"undamped_1000": "lqr_1000"} if quick else {
         "undamped_1000": "lqr_1000", "undamped_1500": "lqr_1500",
-        "undamped_2000": "lqr_2000", "undamped_tp": "lqr_1000_tp"}
+        "undamped_2000": "lqr_2000", "undamped_1000_tm125": "lqr_1000_tm125",
+        "undamped_2000_tm125": "lqr_2000_tm125", "undamped_tp": "lqr_1000_tp"}
     for name, set_name in baselines.items():  # same set, same sea, controller off
         cases.append(_perf_case(name, set_name, quick, off))
     decay_stop = 10.0 if quick else 20.0
@@ -416,16 +421,18 @@ def _section_lqr(rep: _Report, theo: Any, ident: Any) -> None:
     comments = {1: "Unstable System", 2: "Unstable System", 3: "Stable, Bad Performance",
                 4: "Stable, High Precession Slippage", 5: "Stable, Good Performance"}
     plant = ident.replace(angular_momentum=momentum)
-    if True:
-        for i, row in enumerate(analysis.table_6_4(plant), 1):
-            k = row["K_thesis_convention"]
-            kt = row["K_thesis_printed"]
-            lqr_rows.append([i, "diag(" + ", ".join(f"{q:g}" for q in row["Q"]) + ")",
-                             f"{row['R']:g}", "[" + ", ".join(f"{v:.4g}" for v in k) + "]",
-                             "[" + ", ".join(f"{v:.4g}" for v in kt) + "]",
-                             _rel(float(k[2]), float(kt[2])), _f(row["stable"]),
-                             comments[i]])
-    text += (_table(["exp", "Q", "R", "K ours (thesis sign)", "K thesis", "ΔK3",
+    theo_rows = analysis.table_6_4(theo.replace(angular_momentum=momentum))
+    for i, row in enumerate(analysis.table_6_4(plant), 1):
+        k = row["K_thesis_convention"]
+        kt = row["K_thesis_printed"]
+        k_theo = theo_rows[i - 1]["K_thesis_convention"]
+        lqr_rows.append([i, "diag(" + ", ".join(f"{q:g}" for q in row["Q"]) + ")",
+                         f"{row['R']:g}", "[" + ", ".join(f"{v:.4g}" for v in k) + "]",
+                         "[" + ", ".join(f"{v:.4g}" for v in k_theo) + "]",
+                         "[" + ", ".join(f"{v:.4g}" for v in kt) + "]",
+                         _rel(float(k[2]), float(kt[2])), _f(row["stable"]), comments[i]])
+    text += (_table(["exp", "Q", "R", "K ours, identified plant (thesis sign)",
+                     "K ours, theoretical plant", "K thesis", "ΔK3",
                      "stable (linear)", "thesis comment"], lqr_rows)
              + "\n\nK3 = √(Q33/R) exactly (the third column of A is zero). Rows 1–3 obey this; "
                "rows 4–5 do not with the printed Q33 (K3 = 1 needs Q33 = 1e-3, K3 = 0.4082 "
