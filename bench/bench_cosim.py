@@ -141,6 +141,8 @@ def measure_overhead(ssp: Path, steps: int, blocks: int, record: tuple[str, ...]
         "floor_us_per_step": 1e6 * floor_step,
         "ratio": master_step / floor_step,
         "cpu_ratio": statistics.median(master_cpu) / statistics.median(floor_cpu),
+        "master_cpu_us_per_step": 1e6 * statistics.median(master_cpu),
+        "floor_cpu_us_per_step": 1e6 * statistics.median(floor_cpu),
         "master_us_spread": [1e6 * min(master_times), 1e6 * max(master_times)],
         "floor_us_spread": [1e6 * min(floor_times), 1e6 * max(floor_times)],
         "fmi_calls_per_step": calls,
@@ -215,7 +217,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"   overhead {over['master_us_per_step'] - over['floor_us_per_step']:9.1f} "
               f"us/step; ratio {over['ratio']:.3f} (goal <= {OVERHEAD_GOAL}: "
               f"{_verdict(over['ratio'] <= OVERHEAD_GOAL)})")
-        print(f"   ratio of CPU times {over['cpu_ratio']:.3f} (less sensitive to other load)")
+        print(f"   CPU time: master {over['master_cpu_us_per_step']:.1f}, floor "
+              f"{over['floor_cpu_us_per_step']:.1f} us/step; ratio {over['cpu_ratio']:.3f} "
+              f"(less sensitive to other load)")
         floor_rtf = 1.0 / (over["floor_us_per_step"] * 1e-6 / STEP_SIZE)
         print(f"   the floor alone allows at most {floor_rtf:.1f}x real time at h = 1 ms")
         print("   floor per instance (set + doStep + get, CPU us/step): " + ", ".join(
