@@ -79,10 +79,25 @@ def test_parse_param_rejects_malformed_text(text):
         cli.parse_param(text)
 
 
-def test_delegated_command_without_module_is_a_usage_error(capsys):
-    assert cli.main(["sweep"]) in (cli.EXIT_OK, cli.EXIT_USAGE)
-    if not (Path(cli.__file__).parent / "sweep.py").exists():
-        assert "not available" in capsys.readouterr().err
+def test_delegated_commands_forward_their_arguments(monkeypatch, capsys):
+    seen: list[list[str]] = []
+
+    class FakeModule:
+        @staticmethod
+        def main(argv):
+            seen.append(argv)
+            return 0
+
+    def fake_import(name):
+        if name == "cosim.sweep":
+            return FakeModule
+        raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+
+    monkeypatch.setattr(cli.importlib, "import_module", fake_import)
+    assert cli.main(["sweep", "grid.toml", "--workers", "2"]) == cli.EXIT_OK
+    assert seen == [["grid.toml", "--workers", "2"]]
+    assert cli.main(["report", "--quick"]) == cli.EXIT_USAGE  # module missing here
+    assert "not available" in capsys.readouterr().err
 
 
 def test_errors_are_reported_on_one_line_naming_instance_and_variable():
