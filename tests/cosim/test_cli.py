@@ -282,6 +282,7 @@ def test_run_with_unknown_parameter_or_set_is_one_usage_line(built_dir, tmp_path
 
 
 @pytest.mark.fmu
+@pytest.mark.slow  # two interpreters instantiating six FMUs: ~4 s idle, 11 s loaded
 def test_run_with_invalid_parameter_value_is_a_simulation_error(built_dir, tmp_path):
     proc = run_cli("run", built_dir / "GyroStabilizer.ssp", "--param", "ship.inertia=-1",
                    "--stop-time", "0.1", "--no-baseline", "--no-plot", "--out", tmp_path)
