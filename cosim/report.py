@@ -237,6 +237,39 @@ def _run_case(ssp: str, case: Case) -> Run:
                float(result.wall_time), int(result.steps))
 
 
+def _case_key(case: Case) -> str:
+    """A text that changes whenever anything that defines the run changes."""
+    return repr((case.parameter_set, sorted(case.params.items()), case.stop_time,
+                 case.step_size, case.record))
+
+
+def save_run(run: Run, directory: Path) -> Path:
+    """Store a successful run as ``directory/<name>.npz`` (signals, time, case key, wall)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f"{run.case.name}.npz"
+    arrays = {f"signal:{k}": v for k, v in run.signals.items()}
+    np.savez_compressed(path, time=run.time, case_key=np.array(_case_key(run.case)),
+                        wall_time=np.array(run.wall_time), steps=np.array(run.steps), **arrays)
+    return path
+
+
+def load_run(case: Case, directory: Path) -> Run | None:
+    """The stored run of ``case`` if there is one made with the same definition, else None."""
+    path = directory / f"{case.name}.npz"
+    if not path.exists():
+        return None
+    try:
+        with np.load(path) as data:
+            if str(data["case_key"]) != _case_key(case):
+                return None
+            signals = {k.removeprefix("signal:"): data[k] for k in data.files
+                       if k.startswith("signal:")}
+            return Run(case, data["time"], signals, float(data["wall_time"]),
+                       int(data["steps"]))
+    except (OSError, KeyError, ValueError):
+        return None
+
+
 def run_cases(ssp: Path, cases: Sequence[Case], jobs: int = 2,
               stream: Any = None) -> dict[str, Run]:
     """Run the cases in ``jobs`` parallel spawn processes; return ``name -> Run``.
@@ -563,7 +596,12 @@ def _section_root_locus(rep: _Report, theo: Any, ident: Any) -> None:
         ax.loglog(omega, mag_cl, color=colour, label=f"CL {label} (PV-PI, 1000 rpm)")
         band = (omega >= 1.25) & (omega <= 3.12)
         k = int(np.argmax(mag_ol))
-        bode_rows.append([label, f"{omega[k]:.2f}",
+        ratio = mag_cl / mag_ol
+        notch = int(np.argmin(ratio))
+        above = float(np.max(ratio))
+        bode_rows.append([label, f"{omega[notch]:.2f} ({20 * math.log10(ratio[notch]):.0f} dB)",
+                          f"{omega[int(np.argmax(ratio))]:.1f} ({20 * math.log10(above):+.1f} dB)",
+                          f"{omega[k]:.2f}",
                           f"{20 * math.log10(mag_cl[k] / mag_ol[k]):.1f}",
                           f"{20 * math.log10(np.max(mag_cl[band] / mag_ol[band])):.1f}"])
     ax.axvspan(1.25, 3.12, color="gray", alpha=0.15)
@@ -575,13 +613,18 @@ def _section_root_locus(rep: _Report, theo: Any, ident: Any) -> None:
     rep.add("## 5. Root locus and closed-loop Bode (Figs 5.10, 5.11)\n\n"
             + _table(["plant", "max Re(pole) over 0–5000 rpm [rad/s]",
                       "stable for all speeds (thesis: yes)"], rows)
-            + "\n\n" + _table(["plant", "OL peak ω [rad/s]", "CL/OL at the peak [dB]",
+            + "\n\n" + _table(["plant", "deepest CL/OL at ω [rad/s]",
+                               "largest CL/OL at ω [rad/s]", "OL peak ω [rad/s]",
+                               "CL/OL at the peak [dB]",
                                "worst CL/OL in 1.25–3.12 rad/s [dB]"], bode_rows)
             + "\n\nThe PV-PI law is our realisation of eq 4.16 (one integrator fewer than "
               "printed; eq 4.17 as printed is unstable with the thesis gains, see "
-              "`gyrostab.analysis.eq_4_17_printed`), ideal actuator. The thesis says the "
-              "reduction is around 1 rad/s; the roll resonance of both plants is at "
-              "5–6 rad/s, which is where our closed loop removes the peak.\n\n"
+              "`gyrostab.analysis.eq_4_17_printed`), ideal actuator. The thesis's 'significant "
+              "reduction around 1 rad/s' is reproduced: the precession loop "
+              "s² + K_E s + K_EI puts closed-loop zeros at √K_EI = 1 rad/s, a deep notch. "
+              "The roll resonance peak (5–6 rad/s) is removed as well; by the waterbed "
+              "effect the closed loop exceeds the open loop only above it (largest CL/OL "
+              "column), outside the 0.2–0.5 Hz (1.25–3.12 rad/s, shaded) comfort band.\n\n"
             + img1 + "\n\n" + img2)
     stable = all(r[2] == "yes" for r in rows)
     rep.row("PV-PI stable for all flywheel speeds", "yes" if stable else "no", "yes", "")
@@ -847,6 +890,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="parallel co-simulation processes (default min(2, cores))")
     parser.add_argument("--ssp", type=Path, default=None,
                         help="system to run (default build/GyroStabilizer.ssp, built if stale)")
+    parser.add_argument("--reuse", action="store_true",
+                        help="reuse runs stored in DIR/runs/*.npz by an earlier report with "
+                             "the same case definitions (only the rest is simulated)")
     return parser
 
 
@@ -867,9 +913,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"error: --ssp {ssp}: no such file", file=sys.stderr)
             return 2
     cases = build_cases(args.quick)
+    args.out.mkdir(parents=True, exist_ok=True)
     print(f"report: {len(cases)} co-simulations on {args.jobs} process(es) ...",
           file=sys.stderr, flush=True)
-    runs = run_cases(ssp, cases, args.jobs)
+    store = args.out / "runs"
+    reused = {}
+    if args.reuse:
+        reused = {c.name: r for c in cases if (r := load_run(c, store)) is not None}
+        print(f"report: reusing {len(reused)} stored run(s) from {store}", file=sys.stderr)
+    runs = dict(reused)
+    runs.update(run_cases(ssp, [c for c in cases if c.name not in reused], args.jobs))
+    for run in runs.values():
+        if run.error is None and run.case.name not in reused:
+            save_run(run, store)
     path = write_report(args.out, runs, args.quick, _time.perf_counter() - started, ssp,
                         args.jobs)
     print(f"wrote {path}")

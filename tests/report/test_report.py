@@ -75,3 +75,16 @@ def test_quick_report_numbers_against_the_thesis(quick_report):
     assert abs(wn - math.sqrt(48.85 / 1.82)) < 0.02  # 2 decimals printed + fit on 30 s only
     assert "rank 3" in text  # controllable with B44 = 0 (the thesis's claim does not hold)
     assert "| PV-PI stable for all flywheel speeds | yes | yes |" in text
+
+
+def test_stored_runs_are_reused_only_for_the_same_case(tmp_path):
+    case = report.Case("x", "lqr_1000", {"wave.seed": 3}, 2.0)
+    t = np.linspace(0.0, 2.0, 5)
+    run = report.Run(case, t, {"ship.roll": np.sin(t)}, 1.5, 4)
+    report.save_run(run, tmp_path)
+    back = report.load_run(case, tmp_path)
+    assert back is not None and back.wall_time == 1.5 and back.steps == 4
+    np.testing.assert_array_equal(back["ship.roll"], np.sin(t))  # stored exactly (npz)
+    changed = report.Case("x", "lqr_1000", {"wave.seed": 4}, 2.0)
+    assert report.load_run(changed, tmp_path) is None
+    assert report.load_run(report.Case("y", "lqr_1000", {}, 2.0), tmp_path) is None
