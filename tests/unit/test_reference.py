@@ -1,0 +1,122 @@
+"""Tests of the monolithic reference simulation (gyrostab.reference).
+
+The oracle costs ~1–4 ms of wall time per sample interval, so the tests use short runs and,
+where the discrete blocks do not matter, a 10 ms sample period.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from gyrostab import analysis, parameters, reference
+from gyrostab.errors import ParameterError
+
+
+def _slow_sampling(p, period=0.01):
+    return p.with_overrides(
+        {"sensor.sample_period": period, "controller.sample_period": period}
+    )
+
+
+@pytest.fixture(scope="module")
+def uncoupled_decay():
+    """20 deg free decay, no sea, flywheel not spinning (L = 0): a pure linear oscillator."""
+    p = parameters.scenario("free_decay_lqr").params
+    p = _slow_sampling(p.with_overrides({"gyro.spin_speed": 0.0, "controller.mode": "off"}))
+    return p, reference.simulate(p, 2.0)
+
+
+def test_free_decay_matches_the_analytic_oscillator(uncoupled_decay):
+    p, result = uncoupled_decay
+    roll, rate = analysis.analytic_free_decay(
+        result.time, p.ship.inertia, p.ship.damping, p.ship.stiffness,
+        p.ship.initial_roll, p.ship.initial_roll_rate,
+    )
+    # rtol 1e-10 in solve_ivp: the global error over 2 s (~2 periods) is ~1e-10 of the
+    # 0.35 rad amplitude; 1e-8 rad leaves two orders of margin.
+    np.testing.assert_allclose(result["ship.roll"], roll, atol=1e-8)
+    np.testing.assert_allclose(result["ship.roll_rate"], rate, atol=1e-7)
+    assert result["gyro.tau_roll"] == pytest.approx(np.zeros_like(result.time))
+
+
+def test_result_records_every_fmu_output_on_the_sample_grid(uncoupled_decay):
+    p, result = uncoupled_decay
+    assert result.names() == reference.signal_names()
+    for name in ("ship.roll", "motor.precession", "controller.rate_cmd", "wave.tau_wave",
+                 "gyro.tau_roll", "sensor.roll_meas"):
+        assert result[name].shape == result.time.shape
+    np.testing.assert_allclose(result.time, np.arange(201) * 0.01, atol=1e-12)
+
+
+def test_to_csv_uses_the_fmpy_layout(uncoupled_decay, tmp_path):
+    _, result = uncoupled_decay
+    path = tmp_path / "out.csv"
+    result.to_csv(path)
+    with open(path) as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0][0] == "time" and rows[0][1:] == list(result.names())
+    assert len(rows) == result.time.size + 1
+    assert float(rows[5][rows[0].index("ship.roll")]) == result["ship.roll"][4]
+
+
+def test_sensor_samples_the_roll_at_each_instant(uncoupled_decay):
+    p, result = uncoupled_decay
+    ideal = p.with_overrides({"sensor.noise": False, "sensor.gyro_quantization": 0.0,
+                              "sensor.accel_quantization": 0.0, "sensor.encoder_counts": 0})
+    res = reference.simulate(ideal, 0.2)
+    # Noise-free gyro channel: the measured rate is the true rate sampled at t_n (exact).
+    np.testing.assert_allclose(res["sensor.roll_rate_meas"][1:], res["ship.roll_rate"][1:],
+                               rtol=0, atol=1e-15)
+
+
+@pytest.mark.slow
+def test_oracle_converges_as_the_tolerance_tightens():
+    # Coupled run: LQR on from t = 0 without ramp (free_decay scenario), gyro at 1000 rpm,
+    # 0.1 deg initial roll so that the motor current stays below its 5 A limit.
+    p = parameters.scenario("free_decay_lqr").params
+    # Ideal sensor: quantisation would turn 1e-9 state differences into different discrete
+    # decisions and hide the convergence.
+    p = _slow_sampling(p.with_overrides({
+        "ship.initial_roll": math.radians(0.1), "sensor.noise": False,
+        "sensor.gyro_quantization": 0.0, "sensor.accel_quantization": 0.0,
+        "sensor.encoder_counts": 0,
+    }))
+    ref = reference.simulate(p, 0.2, rtol=1e-12, atol=1e-14)
+    errors = []
+    for rtol in (1e-5, 1e-7):
+        r = reference.simulate(p, 0.2, rtol=rtol, atol=rtol * 1e-2)
+        assert r.stats["n_fallback_intervals"] == 0
+        errors.append(np.max(np.abs(r["ship.roll"] - ref["ship.roll"])))
+    # Radau is order 5 with error control per step: tightening rtol 100x must cut the error
+    # by well over 10x (observed ~100x); equality would mean the tolerance is not the limit.
+    assert errors[1] < errors[0] / 10.0
+    assert errors[1] < 1e-7
+
+
+@pytest.mark.slow
+def test_oracle_solvers_agree_on_the_coupled_system():
+    p = parameters.scenario("free_decay_lqr").params
+    p = _slow_sampling(p.with_overrides({"ship.initial_roll": math.radians(0.1)}))
+    a = reference.simulate(p, 0.1, solver="Radau")
+    b = reference.simulate(p, 0.1, solver="DOP853")
+    # Two independent methods at rtol 1e-10: agreement to ~1e-10 relative of 0.0017 rad.
+    np.testing.assert_allclose(a["ship.roll"], b["ship.roll"], atol=1e-10)
+    np.testing.assert_allclose(a["motor.precession"], b["motor.precession"], atol=1e-10)
+    # Same seed, same draw order: the noise sequences are identical (to the rounding of the
+    # true rate they are added to).
+    np.testing.assert_allclose(a["sensor.roll_rate_meas"] - a["ship.roll_rate"],
+                               b["sensor.roll_rate_meas"] - b["ship.roll_rate"], atol=1e-9)
+
+
+def test_bad_arguments_name_the_variable():
+    p = parameters.system("default")
+    with pytest.raises(ParameterError, match="reference.stop_time"):
+        reference.simulate(p, -1.0)
+    with pytest.raises(ParameterError, match="reference.method"):
+        reference.simulate(p, 1.0, method="euler")
+    with pytest.raises(ParameterError, match="reference.record_step"):
+        reference.simulate(p, 1.0, record_step=0.0)
