@@ -95,7 +95,7 @@ def test_every_fmu_is_freed_after_a_failure(plant_pd_dir):
 
 
 def test_two_instances_of_one_fmu(tmp_path, test_fmus):
-    from conftest import SSD_HEAD, write_ssp_dir
+    from ssp_helpers import SSD_HEAD, write_ssp_dir
 
     ssd = SSD_HEAD + """  <ssd:System name="Root"><ssd:Elements>
       <ssd:Component name="p1" source="resources/Plant.fmu"/>

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from conftest import SSD_HEAD, ssv, write_ssp_dir, zip_dir
+from ssp_helpers import SSD_HEAD, ssv, write_ssp_dir, zip_dir
 
 from cosim import SystemValidationError, load_system
 
