@@ -536,7 +536,10 @@ def _section_free_decay(rep: _Report, runs: Mapping[str, Run]) -> None:
             prec_text = ("neither controller brings α back within 1° inside the run "
                          "(not reproduced)")
         else:
-            prec_text = (f"ours: α within 1° after {pv_p:.2f} s (PV-PI) vs {lqr_p:.2f} s "
+            def when(x: float) -> str:
+                return "not within the run" if math.isinf(x) else f"after {x:.2f} s"
+
+            prec_text = (f"ours: α within 1° {when(pv_p)} (PV-PI) vs {when(lqr_p)} "
                          f"(LQR) → {'agrees' if pv_p <= lqr_p else 'differs'}")
         verdict = (f"Thesis: LQR damps the roll better (ours: LQR roll within 2° after "
                    f"{lqr:.2f} s, PV-PI after {pv:.2f} s → "
@@ -752,6 +755,7 @@ def _section_performance(rep: _Report, runs: Mapping[str, Run]) -> None:
 
     plt = _pyplot()
     rows_sim, rows_power = [], []
+    stats: dict[str, dict[str, Any]] = {}
     rows = [r for r in _PERF_ROWS if r[0] in runs]
     window_q = (8.0, 20.0) if rep.quick else None
     for name, base_name, label in rows:
@@ -763,6 +767,7 @@ def _section_performance(rep: _Report, runs: Mapping[str, Run]) -> None:
             continue
         base_ok = base if base is not None and not base.error else None
         s = _stats(run, base_ok, name, window_q)
+        stats[name] = s
         win = f"{s['window'][0]:g}–{s['window'][1]:g}"
 
         rows_sim.append([name, label, win, _pair(s, th, "roll_rms_deg", ".4f"),
@@ -811,6 +816,27 @@ def _section_performance(rep: _Report, runs: Mapping[str, Run]) -> None:
         axes[2].legend(fontsize=7)
         axes[0].set_title(f"{name} ({label}), co-simulation")
         rep.save(fig, f"perf_{name}.png")
+    reading_rows = []
+    for name in ("lqr_1000", "pvpi_1000"):
+        th = dict(parameters.scenario(name).thesis)
+        for suffix, label in (("", "T1 = 4 s (default)"), ("_tp", "Tp = 4 s (*_tp)")):
+            st = stats.get(name + suffix)
+            if st is None:
+                continue
+            reading_rows.append([name + suffix, label, _f(st["baseline_roll_rms_deg"], ".3f"),
+                                 _f(st["roll_rms_deg"], ".4f"),
+                                 f"{th['roll_rms_deg']:.4f} "
+                                 f"({_rel(st['roll_rms_deg'], th['roll_rms_deg'])})",
+                                 f"{th['exp_roll_rms_deg']:.4f} "
+                                 f"({_rel(st['roll_rms_deg'], th['exp_roll_rms_deg'])})",
+                                 _f(st["precession_rms_deg"], ".2f"),
+                                 f"{th['precession_rms_deg']:.2f}"])
+    reading = ("\n\n**The two readings of 'T = 4 s' (1000 rpm).**\n\n" + _table(
+        ["case", "reading", "undamped roll RMS [deg]", "roll RMS [deg]", "thesis sim (Δ)",
+         "thesis exp (Δ)", "precession RMS [deg]", "thesis sim"], reading_rows)
+        + "\n\nThe reading whose roll RMS lies closer to Tables 6.2/6.5 is the better "
+          "interpretation of the thesis's sea; the peak-period reading puts more energy "
+          "near the roll resonance (0.82 Hz) and about doubles the roll.") if reading_rows else ""
     figs = " ".join(f"![perf_{r[0]}](perf_{r[0]}.png)" for r in rows if not runs[r[0]].error)
     note_quick = ("\n\n**--quick:** 20 s runs, flywheel at speed from t = 0, controller on at 2 s "
                   "with a 3 s ramp, window 8–20 s: not comparable with the thesis's "
@@ -824,7 +850,7 @@ def _section_performance(rep: _Report, runs: Mapping[str, Run]) -> None:
             + "\n\n" + _table(["case", "undamped roll RMS [deg]", "RR [%]",
                                "power ratio (PSD area)", "goal < 0.15", "FFT-area ratio",
                                "thesis FFT-area ratio (areas)"], rows_power)
-            + note_quick
+            + note_quick + reading
             + "\n\n**Reading the comparison.** The thesis's power figures 0.0389 / 0.0427 "
               "(1000 rpm) and 0.0540 / 0.0411 (2000 rpm) against the undamped 0.3890 / "
               "0.4335 are areas under FFT *amplitude* curves; their ratios (0.100, 0.110, "
