@@ -428,10 +428,7 @@ def simulate(
             _NAME, "discrete_chain", discrete_chain, "must be 'same_instant' or 'delayed'"
         )
     if method == "fast":
-        from . import _fast
-
-        return _fast.simulate_fast(params, stop_time, record_step=record_step,
-                                   discrete_chain=discrete_chain)
+        return _simulate_fast_single(params, stop_time, record_step, discrete_chain)
     grid = _grid(params, stop_time, record_step)
     return _simulate_oracle(params, grid, rtol, atol, solver, discrete_chain)
 
@@ -524,27 +521,616 @@ def simulate_batch(
     *,
     record_step: float | None = None,
     signals: Sequence[str] | None = None,
+    engine: str = "loop",
+    processes: int = 1,
 ) -> BatchResult:
-    """Fast method vectorised over a batch of parameter sets (sweeps, tuning).
+    """Fast method over a batch of parameter sets (sweeps, tuning).
 
     Parameters
     ----------
     params_list : sequence of SystemParams
-        The runs. They must share the sensor and controller sample periods.
+        The runs. They must share the sample periods (common time grid).
     stop_time : float
         End time [s].
     record_step : float, optional
         Recording interval [s] (default: the controller sample period).
     signals : sequence of str, optional
-        Signals to record (default all of :func:`signal_names`).
+        Signals to keep (default all of :func:`signal_names`).
+    engine : {"loop", "vectorised"}
+        ``"loop"``: the single-run fast method per run (the blocks' own sensor and controller
+        updates), optionally in ``processes`` worker processes. ``"vectorised"``: one time
+        loop over numpy arrays of shape (n_runs, ...) with an array replica of the sensor and
+        controller updates (modes lqr, pvpi, body_state, off); it agrees with ``"loop"`` to
+        rounding (tested) but, with ~150 small numpy operations per step, it is only faster
+        for very large batches.
+    processes : int
+        Worker processes for ``engine="loop"`` (2 on this machine's 2 cores).
 
     Returns
     -------
     BatchResult
         Arrays of shape (n_runs, n_samples).
     """
-    from . import _fast
+    params_list = list(params_list)
+    if not params_list:
+        raise ParameterError(_NAME, "params_list", params_list, "must not be empty")
+    if engine == "vectorised":
+        return _simulate_fast(params_list, stop_time, record_step, signals, "same_instant")
+    if engine != "loop":
+        raise ParameterError(_NAME, "engine", engine, "must be 'loop' or 'vectorised'")
+    wall0 = _time.perf_counter()
+    names = list(signal_names()) if signals is None else list(signals)
+    for name in names:
+        if name not in signal_names():
+            raise ParameterError(_NAME, "signals", name, "unknown signal name")
+    jobs = [(p, stop_time, record_step, tuple(names)) for p in params_list]
+    if processes > 1:
+        import concurrent.futures
 
-    return _fast.simulate_batch(params_list, stop_time, record_step=record_step,
-                                signals=signals)
+        with concurrent.futures.ProcessPoolExecutor(max_workers=processes) as pool:
+            parts = list(pool.map(_batch_job, jobs))
+    else:
+        parts = [_batch_job(job) for job in jobs]
+    time_axis = parts[0][0]
+    for part in parts[1:]:
+        if part[0].shape != time_axis.shape:
+            raise ParameterError(_NAME, "sample_period", None,
+                                 "all runs of a batch need the same time grid")
+    signals_out = {n: np.stack([part[1][n] for part in parts]) for n in names}
+    return BatchResult(time=time_axis, signals=signals_out,
+                       stats={"wall_time": _time.perf_counter() - wall0,
+                              "n_runs": float(len(parts))})
 
+
+def _batch_job(job: tuple[Any, float, float | None, tuple[str, ...]]
+               ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    p, stop_time, record_step, names = job
+    res = _simulate_fast_single(p, stop_time, record_step, "same_instant")
+    return res.time, {n: res.signals[n] for n in names}
+
+
+# --------------------------------------------------------------------------- fast method
+_KAPPA_POINTS = 129
+
+
+class _FastRun:
+    """Per-run constants and κ-tables of the exact step of the linear continuous part.
+
+    Continuous state z = [φ, φ', α, ω, i, z_int] (ship, motor; ω motor-shaft speed, i
+    current, z_int speed-error integral). With κ = L cos α frozen and inputs
+    u = [rate_cmd (ZOH), τ_wave(t_n), (τ_wave(t_n+1) − τ_wave(t_n))/h (FOH slope),
+    τ_held (ZOH: −C_g sin α)], ``z(t_n + h) = F(κ) @ [z, u]`` exactly, F from the matrix
+    exponential of the augmented system; F is tabulated on a uniform κ grid and interpolated
+    linearly.
+    """
+
+    def __init__(self, p: Any, h: float) -> None:
+        ship, gyro, motor = p.ship, p.gyro, p.motor
+        if ship.model != "linear":
+            raise ParameterError(
+                _NAME, "ship.model", ship.model, "the fast method supports the linear ship only"
+            )
+        self.p = p
+        self.h = h
+        self.n = gyro.n_gyros
+        self.inertia, self.damping, self.stiffness = ship.inertia, ship.damping, ship.stiffness
+        self.dc = motor.model == "dc"
+        mot = importlib.import_module("gyrostab.motor")
+        self.j_eff = mot.effective_inertia(motor)
+        self.kappa_max = max(gyro.spin_inertia * gyro.spin_speed, 1e-12) * 1.0000001
+        grid = np.linspace(0.0, self.kappa_max, _KAPPA_POINTS)
+        self.dkappa = grid[1] - grid[0]
+        self.table = np.array([self._f_matrix(k) for k in grid])  # (K, 6, 10)
+
+    def a_matrix(self, kappa: float) -> tuple[np.ndarray, np.ndarray]:
+        m, g = self.p.motor, self.p.gyro
+        nr = m.gear_ratio
+        a = np.zeros((6, 6))
+        b = np.zeros((6, 4))
+        i44 = self.inertia
+        a[0, 1] = 1.0
+        a[1, 0] = -self.stiffness / i44
+        a[1, 1] = -self.damping / i44
+        a[1, 3] = -self.n * kappa / (nr * i44)  # τ_roll = −n κ α', α' = ω/N
+        b[1, 1] = 1.0 / i44
+        b[1, 2] = 0.0
+        a[2, 3] = 1.0 / nr
+        if self.dc:
+            load = 1.0 / (nr * m.gear_efficiency * self.j_eff)
+            a[3, 1] = kappa * load  # gimbal torque κ φ'
+            a[3, 3] = -m.viscous_friction / self.j_eff - g.precession_damping / nr * load
+            a[3, 4] = m.torque_constant / self.j_eff
+            b[3, 3] = load
+            a[4, 3] = -(m.speed_kp + m.back_emf_constant) / m.inductance
+            a[4, 4] = -m.resistance / m.inductance
+            a[4, 5] = m.speed_ki / m.inductance
+            b[4, 0] = m.speed_kp * nr / m.inductance
+            a[5, 3] = -1.0
+            b[5, 0] = nr
+        else:
+            a[3, 3] = -1.0 / m.time_constant
+            b[3, 0] = nr * m.dc_gain / m.time_constant
+        return a, b
+
+    def _f_matrix(self, kappa: float) -> np.ndarray:
+        a, b = self.a_matrix(kappa)
+        m = np.zeros((10, 10))
+        m[:6, :6] = a
+        m[:6, 6:] = b
+        m[7, 8] = 1.0  # τ_wave' = slope (first-order hold)
+        e = _expm_small(m * self.h)
+        return np.ascontiguousarray(e[:6, :])
+
+
+def _expm_small(m: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a small dense matrix by scaling and squaring with Taylor terms.
+
+    ``scipy.linalg.expm`` costs ~14 ms for a 10×10 matrix on this machine (call overhead);
+    this costs ~0.1 ms. Scaling makes ‖M/2^s‖₁ ≤ 1/2, where 18 Taylor terms leave a truncation
+    error below 0.5^19/19! ≈ 2e-23 (relative), far under double rounding.
+    """
+    norm = float(np.linalg.norm(m, 1))
+    s = max(0, int(math.ceil(math.log2(norm / 0.5)))) if norm > 0.5 else 0
+    a = m / (2.0**s)
+    term = np.eye(m.shape[0])
+    out = term.copy()
+    for k in range(1, 19):
+        term = term @ a / k
+        out = out + term
+    for _ in range(s):
+        out = out @ out
+    return out
+
+
+def _spin_step(speed: np.ndarray, target: np.ndarray, accel: np.ndarray, h: float,
+               settle: float) -> np.ndarray:
+    """Vectorised exact solution of gyro's spin ramp (gyrostab.gyro.step)."""
+    out = np.where(accel == 0.0, target, speed)
+    ramp = accel > 0.0
+    if not np.any(ramp):
+        return out
+    error = target - speed
+    band = accel * settle
+    far = np.abs(error) > band
+    ramp_time = np.where(far, (np.abs(error) - band) / np.where(ramp, accel, 1.0), 0.0)
+    remaining = np.where(far, h - ramp_time, h)
+    in_ramp = far & (ramp_time >= h)
+    err_after = np.where(far, np.copysign(band, error), error) * np.exp(
+        -np.maximum(remaining, 0.0) / settle
+    )
+    new = np.where(in_ramp, speed + np.copysign(accel * h, error), target - err_after)
+    return np.where(ramp, new, out)
+
+
+def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float | None,
+                   signals: Sequence[str] | None, discrete_chain: str) -> BatchResult:
+    wall0 = _time.perf_counter()
+    if not params_list:
+        raise ParameterError(_NAME, "params_list", params_list, "must not be empty")
+    gyro_mod = importlib.import_module("gyrostab.gyro")
+    sens_mod = importlib.import_module("gyrostab.sensor")
+    ctrl_mod = importlib.import_module("gyrostab.controller")
+    wave_mod = importlib.import_module("gyrostab.wave")
+    grids = [_grid(p, stop_time, record_step) for p in params_list]
+    g0 = grids[0]
+    for gi in grids:
+        if gi != g0:
+            raise ParameterError(
+                _NAME, "sample_period", None, "all runs of a batch need the same sample periods"
+            )
+    if g0.sensor != g0.controller:
+        raise ParameterError(
+            _NAME, "sensor.sample_period", g0.sensor * TICK,
+            "the fast method needs equal sensor and controller sample periods",
+        )
+    if g0.record % g0.controller:
+        raise ParameterError(_NAME, "record_step", g0.record * TICK,
+                             "must be a multiple of the controller sample period (fast method)")
+    for p in params_list:
+        if p.controller.mode not in ("lqr", "pvpi", "body_state", "off"):
+            raise ParameterError(
+                _NAME, "controller.mode", p.controller.mode,
+                "the fast method supports lqr, pvpi, body_state and off",
+            )
+    h = g0.controller * TICK
+    n_steps = g0.stop // g0.controller
+    every = g0.record // g0.controller
+    runs = [_FastRun(p, h) for p in params_list]
+    R = len(runs)
+
+    def col(getter: Any) -> np.ndarray:
+        return np.array([float(getter(p)) for p in params_list])
+
+    # --- per-run constants as arrays
+    inertia = col(lambda p: p.ship.inertia)
+    damping = col(lambda p: p.ship.damping)
+    stiffness = col(lambda p: p.ship.stiffness)
+    n_gyro = col(lambda p: p.gyro.n_gyros)
+    j_spin = col(lambda p: p.gyro.spin_inertia)
+    spin_target = col(lambda p: p.gyro.spin_speed)
+    spin_acc = col(lambda p: p.gyro.spin_acceleration)
+    c_g = col(lambda p: p.gyro.pendulum_stiffness)
+    b_g = col(lambda p: p.gyro.precession_damping)
+    limit = col(lambda p: p.gyro.precession_limit)
+    gear = col(lambda p: p.motor.gear_ratio)
+    eta = col(lambda p: p.motor.gear_efficiency)
+    dc = np.array([r.dc for r in runs])
+    j_eff = np.array([r.j_eff for r in runs])
+    kt_m = col(lambda p: p.motor.torque_constant)
+    kb_m = col(lambda p: p.motor.back_emf_constant)
+    res = col(lambda p: p.motor.resistance)
+    ind = col(lambda p: p.motor.inductance)
+    visc = col(lambda p: p.motor.viscous_friction)
+    skp = col(lambda p: p.motor.speed_kp)
+    ski = col(lambda p: p.motor.speed_ki)
+    vmax = col(lambda p: p.motor.voltage_limit)
+    imax = col(lambda p: p.motor.current_limit)
+    tau_m = col(lambda p: p.motor.time_constant)
+    kdc = col(lambda p: p.motor.dc_gain)
+    tables = np.stack([r.table for r in runs])  # (R, K, 6, 10)
+    dkappa = np.array([r.dkappa for r in runs])
+    n_kappa = tables.shape[1]
+    ridx = np.arange(R)
+
+    # --- wave on the whole grid (exact values at the step ends; FOH in between)
+    t_grid = np.arange(n_steps + 1) * h
+    tau_w_all = np.stack([np.asarray(wave_mod.tau_wave(t_grid, p.wave), dtype=float)
+                          for p in params_list])
+
+    # --- sensor constants
+    s_noise = np.array([bool(p.sensor.noise) for p in params_list])
+    rngs = [np.random.default_rng(p.sensor.seed) for p in params_list]
+    gyro_sigma = col(lambda p: p.sensor.gyro_noise_density * math.sqrt(p.sensor.gyro_bandwidth))
+    acc_sigma = col(lambda p: p.sensor.accel_noise_density * math.sqrt(p.sensor.accel_bandwidth))
+    gyro_bias = col(lambda p: p.sensor.gyro_bias)
+    acc_bias = col(lambda p: p.sensor.accel_bias)
+    q_gyro = col(lambda p: p.sensor.gyro_quantization)
+    q_acc = col(lambda p: p.sensor.accel_quantization)
+    q_enc = col(lambda p: sens_mod.encoder_step(p.sensor))
+    lever = col(lambda p: p.sensor.lever_arm)
+    k_comp = col(lambda p: p.sensor.comp_gain)
+    s_dt = col(lambda p: p.sensor.sample_period)
+    grav = float(sens_mod.G)
+
+    def quant(v: np.ndarray, q: np.ndarray) -> np.ndarray:
+        if not np.any(q > 0.0):
+            return v
+        return np.where(q > 0.0, q * np.floor(v / np.where(q > 0, q, 1.0) + 0.5), v)
+
+    # --- controller constants
+    mode = [p.controller.mode for p in params_list]
+    is_lqr = np.array([m == "lqr" for m in mode])
+    is_pvpi = np.array([m == "pvpi" for m in mode])
+    is_off = np.array([m == "off" for m in mode])
+    gains = np.array([ctrl_mod.state_feedback_gain(p.controller) if m == "lqr" else (0, 0, 0)
+                      for p, m in zip(params_list, mode, strict=True)], dtype=float)
+    c_en = col(lambda p: p.controller.enable_time)
+    c_ramp = col(lambda p: p.controller.ramp_time)
+    kp, kv, ktt, ki, ke, kei = (col(lambda p, n=n: getattr(p.controller, n))
+                                for n in ("kp", "kv", "kt", "ki", "ke", "kei"))
+    k_body = col(lambda p: p.controller.k_body)
+    c_lim = col(lambda p: p.controller.precession_limit)
+    rate_lim = col(lambda p: p.controller.rate_limit)
+    int_lim = col(lambda p: p.controller.integrator_limit)
+    c_dt = col(lambda p: p.controller.sample_period)
+
+    def clamp_int(v: np.ndarray, gain: np.ndarray) -> np.ndarray:
+        bound = np.where(gain != 0.0, int_lim / np.where(gain != 0, np.abs(gain), 1.0), np.inf)
+        return np.clip(v, -bound, bound)
+
+    # --- states
+    z = np.zeros((R, 6))
+    z[:, 0] = col(lambda p: p.ship.initial_roll)
+    z[:, 1] = col(lambda p: p.ship.initial_roll_rate)
+    z[:, 2] = col(lambda p: p.motor.initial_precession)
+    spin = np.where(spin_acc == 0.0, spin_target, 0.0)
+    sens_state = np.zeros((R, 3))
+    sens_init = np.zeros(R, dtype=bool)
+    c_rate = np.zeros(R)
+    c_eint = np.zeros(R)
+    c_pint = np.zeros(R)
+
+    names = list(signal_names()) if signals is None else list(signals)
+    known = set(signal_names())
+    for name in names:
+        if name not in known:
+            raise ParameterError(_NAME, "signals", name, "unknown signal name")
+    n_rec = n_steps // every + 1
+    rec = {name: np.empty((R, n_rec)) for name in names}
+    rec_time = np.arange(n_rec) * every * h
+    n_fallback = 0
+    settle = float(gyro_mod.SPIN_SETTLE_TIME)
+    ramp_fade = float(gyro_mod.STOP_DAMPING_RAMP)
+    stop_k = col(lambda p: p.gyro.stop_stiffness)
+    stop_c = col(lambda p: p.gyro.stop_damping)
+
+    def voltage(zz: np.ndarray, cmd: np.ndarray) -> tuple[np.ndarray, ...]:
+        v_star = skp * (gear * cmd - zz[:, 3]) + ski * zz[:, 5]
+        emf = kb_m * zz[:, 3]
+        lo = np.maximum(emf - res * imax, -vmax)
+        hi = np.minimum(emf + res * imax, vmax)
+        return v_star, np.clip(v_star, lo, hi), lo, hi
+
+    def stop_torque(alpha: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        pen = np.abs(alpha) - limit
+        side = np.where(alpha > 0.0, 1.0, -1.0)
+        fade = np.minimum(1.0, np.maximum(pen, 0.0) / ramp_fade)
+        force = np.maximum(0.0, stop_k * pen + stop_c * fade * side * rate)
+        return np.where(pen > 0.0, -side * force, 0.0)
+
+    def nonlinear_rhs(zz: np.ndarray, mom: np.ndarray, cmd: np.ndarray, tw: np.ndarray
+                      ) -> np.ndarray:
+        alpha, omega = zz[:, 2], zz[:, 3]
+        arate = omega / gear
+        cosa = np.cos(alpha)
+        d = np.empty_like(zz)
+        d[:, 0] = zz[:, 1]
+        d[:, 1] = (tw - n_gyro * mom * arate * cosa - damping * zz[:, 1]
+                   - stiffness * zz[:, 0]) / inertia
+        d[:, 2] = arate
+        load = mom * zz[:, 1] * cosa - c_g * np.sin(alpha) - b_g * arate + stop_torque(
+            alpha, arate)
+        v_star, v, lo, hi = voltage(zz, cmd)
+        err = gear * cmd - omega
+        hold = ((v_star > hi) & (err > 0.0)) | ((v_star < lo) & (err < 0.0))
+        d_dc1 = (kt_m * zz[:, 4] - visc * omega + load / (gear * eta)) / j_eff
+        d[:, 3] = np.where(dc, d_dc1, (gear * kdc * cmd - omega) / tau_m)
+        d[:, 4] = np.where(dc, (v - res * zz[:, 4] - kb_m * omega) / ind, 0.0)
+        d[:, 5] = np.where(dc & ~hold, err, 0.0)
+        return d
+
+    def record(k: int, tw: np.ndarray) -> None:
+        mom = j_spin * spin
+        alpha, arate = z[:, 2], z[:, 3] / gear
+        cosa = np.cos(alpha)
+        tau_roll = -n_gyro * mom * arate * cosa
+        tau_prec = (mom * z[:, 1] * cosa - c_g * np.sin(alpha) - b_g * arate
+                    + stop_torque(alpha, arate))
+        roll_acc = (tw + tau_roll - damping * z[:, 1] - stiffness * z[:, 0]) / inertia
+        if any(n.startswith("motor.") for n in names):
+            _, v, _, _ = voltage(z, c_rate)
+            accel_fo = (gear * kdc * c_rate - z[:, 3]) / tau_m
+            cur_fo = (j_eff * accel_fo + visc * z[:, 3] - tau_prec / (gear * eta)) / kt_m
+            current = np.where(dc, z[:, 4], cur_fo)
+            volt = np.where(dc, v, res * cur_fo + kb_m * z[:, 3])
+        else:
+            current = volt = None
+        values = {
+            "wave.tau_wave": tw, "ship.roll": z[:, 0], "ship.roll_rate": z[:, 1],
+            "ship.roll_acc": roll_acc, "gyro.tau_roll": tau_roll,
+            "gyro.tau_precession": tau_prec, "gyro.spin_speed": spin,
+            "gyro.angular_momentum": mom, "motor.precession": alpha,
+            "motor.precession_rate": arate, "motor.current": current, "motor.voltage": volt,
+            "sensor.roll_meas": sens_state[:, 0], "sensor.roll_rate_meas": sens_state[:, 1],
+            "sensor.precession_meas": sens_state[:, 2], "controller.rate_cmd": c_rate,
+        }
+        for name in names:
+            rec[name][:, k] = values[name]
+
+    chunk = 1000
+    draws = np.zeros((R, 0, 3))
+    for step_k in range(n_steps + 1):
+        t = step_k * h
+        tw = tau_w_all[:, step_k]
+        # ---- sensor sample at t (continuous outputs at t)
+        j = step_k % chunk
+        if j == 0 and np.any(s_noise):
+            draws = np.stack([
+                rngs[r].standard_normal((min(chunk, n_steps + 1 - step_k), 3))
+                if s_noise[r] else np.zeros((min(chunk, n_steps + 1 - step_k), 3))
+                for r in range(R)
+            ])
+        mom = j_spin * spin
+        alpha, arate = z[:, 2], z[:, 3] / gear
+        cosa = np.cos(alpha)
+        roll_acc = (tw - n_gyro * mom * arate * cosa - damping * z[:, 1]
+                    - stiffness * z[:, 0]) / inertia
+        f_y = grav * np.sin(z[:, 0]) - lever * roll_acc
+        f_z = grav * np.cos(z[:, 0]) - lever * z[:, 1] * z[:, 1]
+        gyro_m = z[:, 1].copy()
+        if np.any(s_noise):
+            dr = draws[:, j, :]
+            gyro_m = np.where(s_noise, gyro_m + gyro_bias + gyro_sigma * dr[:, 0], gyro_m)
+            f_y = np.where(s_noise, f_y + acc_bias + acc_sigma * dr[:, 1], f_y)
+            f_z = np.where(s_noise, f_z + acc_sigma * dr[:, 2], f_z)
+        gyro_m = quant(gyro_m, q_gyro)
+        acc_roll = np.arctan2(quant(f_y, q_acc), quant(f_z, q_acc))
+        prev_sens = sens_state.copy()
+        roll_m = np.where(sens_init, k_comp * (sens_state[:, 0] + gyro_m * s_dt)
+                          + (1.0 - k_comp) * acc_roll, acc_roll)
+        sens_state = np.column_stack([roll_m, gyro_m, quant(alpha, q_enc)])
+        sens_init[:] = True
+        seen = sens_state if discrete_chain == "same_instant" else prev_sens
+        # ---- controller sample at t
+        active = (~is_off) & (t >= c_en)
+        gain = np.where(c_ramp > 0.0, np.clip((t - c_en) / np.where(c_ramp > 0, c_ramp, 1.0),
+                                              0.0, 1.0), 1.0)
+        cmd_lqr = -(gains[:, 0] * seen[:, 0] + gains[:, 1] * seen[:, 1]
+                    + gains[:, 2] * seen[:, 2])
+        err = kp * seen[:, 0] + kv * seen[:, 1]
+        cmd_pv = ktt * err + ki * c_eint - ke * seen[:, 2] - kei * c_pint
+        upd = active & is_pvpi
+        c_eint = np.where(upd, clamp_int(c_eint + c_dt * err, ki), c_eint)
+        c_pint = np.where(upd, clamp_int(c_pint + c_dt * seen[:, 2], kei), c_pint)
+        cmd = np.where(is_lqr, cmd_lqr, np.where(is_pvpi, cmd_pv, k_body * seen[:, 1])) * gain
+        cut = ((seen[:, 2] >= c_lim) & (cmd > 0.0)) | ((seen[:, 2] <= -c_lim) & (cmd < 0.0))
+        cmd = np.clip(np.where(cut, 0.0, cmd), -rate_lim, rate_lim)
+        c_rate = np.where(active, cmd, 0.0)
+        if step_k % every == 0:
+            record(step_k // every, tw)
+        if step_k == n_steps:
+            break
+        # ---- continuous step t -> t + h
+        spin_next = _spin_step(spin, spin_target, spin_acc, h, settle)
+        mom_mid = 0.5 * j_spin * (spin + spin_next)
+        alpha_mid = alpha + 0.5 * h * arate
+        kappa = mom_mid * np.cos(alpha_mid)
+        q = np.clip(kappa / dkappa, 0.0, n_kappa - 1 - 1e-9)
+        i0 = q.astype(int)
+        w = (q - i0)[:, None, None]
+        fmat = tables[ridx, i0] * (1.0 - w) + tables[ridx, i0 + 1] * w
+        tw_next = tau_w_all[:, step_k + 1]
+        u = np.column_stack([z, c_rate, tw, (tw_next - tw) / h, -c_g * np.sin(alpha_mid)])
+        z_new = np.einsum("rij,rj->ri", fmat, u)
+        # ---- nonlinear events on this step: redo with fine RK4 on the full RHS
+        v_star0, _, lo0, hi0 = voltage(z, c_rate)
+        v_star1, _, lo1, hi1 = voltage(z_new, c_rate)
+        sat = dc & ((v_star0 < lo0) | (v_star0 > hi0) | (v_star1 < lo1) | (v_star1 > hi1))
+        contact = (np.abs(z[:, 2]) > limit) | (np.abs(z_new[:, 2]) > limit)
+        bad = sat | contact
+        if np.any(bad):
+            n_fallback += 1
+            n_sub = 100
+            hs = h / n_sub
+            zz = z.copy()
+            for i in range(n_sub):
+                frac0, frac1 = i / n_sub, (i + 0.5) / n_sub
+                tw0 = tw + (tw_next - tw) * frac0
+                twm = tw + (tw_next - tw) * frac1
+                tw1 = tw + (tw_next - tw) * (i + 1) / n_sub
+                k1 = nonlinear_rhs(zz, mom_mid, c_rate, tw0)
+                k2 = nonlinear_rhs(zz + 0.5 * hs * k1, mom_mid, c_rate, twm)
+                k3 = nonlinear_rhs(zz + 0.5 * hs * k2, mom_mid, c_rate, twm)
+                k4 = nonlinear_rhs(zz + hs * k3, mom_mid, c_rate, tw1)
+                zz = zz + (hs / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            z_new = np.where(bad[:, None], zz, z_new)
+        z = z_new
+        spin = spin_next
+        if not np.all(np.isfinite(z)):
+            raise ModelError(f"reference: non-finite state in the fast method at t = {t:.6g} s")
+    stats = {
+        "wall_time": _time.perf_counter() - wall0,
+        "n_intervals": float(n_steps),
+        "n_fallback_steps": float(n_fallback),
+    }
+    return BatchResult(time=rec_time, signals=rec, stats=stats)
+
+
+def _simulate_fast_single(params: Any, stop_time: float, record_step: float | None,
+                          discrete_chain: str) -> Result:
+    """Fast method for one run: scalar loop, the blocks' own sensor/controller updates.
+
+    Continuous part as in :class:`_FastRun` (exact step with κ = L cos α frozen at mid-step,
+    FOH wave torque); a step on which the motor's voltage window is left or the gimbal is in
+    an end stop is redone with 100 RK4 sub-steps of the composed block right-hand side
+    (:class:`_Plant`), i.e. the exact block equations.
+    """
+    wall0 = _time.perf_counter()
+    grid = _grid(params, stop_time, record_step)
+    if grid.sensor != grid.controller or grid.record % grid.controller:
+        raise ParameterError(
+            _NAME, "record_step", grid.record * TICK,
+            "the fast method needs sensor period = controller period and a record step that "
+            "is a multiple of it",
+        )
+    p = params
+    run = _FastRun(p, grid.controller * TICK)
+    plant = _Plant(p)
+    sensor, controller = _block("sensor"), _block("controller")
+    gyro_mod = importlib.import_module("gyrostab.gyro")
+    wave_mod = importlib.import_module("gyrostab.wave")
+    motor = plant.motor
+    h = run.h
+    n_steps = grid.stop // grid.controller
+    every = grid.record // grid.controller
+    table = run.table
+    dtable = np.diff(table, axis=0)
+    n_kappa = table.shape[0]
+    ps, pg, pm = p.ship, p.gyro, p.motor
+    inertia, damping, stiffness = ps.inertia, ps.damping, ps.stiffness
+    n_gyro, j_spin, c_g, b_g = pg.n_gyros, pg.spin_inertia, pg.pendulum_stiffness, \
+        pg.precession_damping
+    limit = pg.precession_limit
+    gear = pm.gear_ratio
+    dc = run.dc
+    kb, res, imax, vmax = pm.back_emf_constant, pm.resistance, pm.current_limit, \
+        pm.voltage_limit
+    skp, ski = pm.speed_kp, pm.speed_ki
+    t_grid = np.arange(n_steps + 1) * h
+    tau_all = np.asarray(wave_mod.tau_wave(t_grid, p.wave), dtype=float)
+    rng = np.random.default_rng(p.sensor.seed)
+    x_ship = np.asarray(plant.ship.initial_state(ps), dtype=float)
+    x_gyro = np.asarray(plant.gyro.initial_state(pg), dtype=float)
+    x_motor = np.asarray(motor.initial_state(pm), dtype=float)
+    z = np.zeros(6)
+    z[0], z[1] = x_ship
+    z[2], z[3] = x_motor[0], x_motor[1]
+    if dc:
+        z[4], z[5] = x_motor[2], x_motor[3]
+    spin = float(x_gyro[0])
+    xs = np.asarray(sensor.initial_state(p.sensor), dtype=float)
+    xc = np.asarray(controller.initial_state(p.controller), dtype=float)
+    sensor_y = sensor.outputs(0.0, xs, p.sensor)
+    rate_cmd = 0.0
+    names = signal_names()
+    n_rec = n_steps // every + 1
+    data = np.empty((n_rec, len(names)))
+    spin_step = gyro_mod.step
+    n_fallback = 0
+    u = np.empty(10)
+    for k in range(n_steps + 1):
+        t = k * h
+        tw = float(tau_all[k])
+        phi, rate, alpha, omega = float(z[0]), float(z[1]), float(z[2]), float(z[3])
+        arate = omega / gear
+        mom = j_spin * spin
+        cosa = math.cos(alpha)
+        tau_roll = -n_gyro * mom * arate * cosa
+        roll_acc = (tw + tau_roll - damping * rate - stiffness * phi) / inertia
+        prev = sensor_y
+        xs = sensor.update(t, xs, (phi, rate, roll_acc, alpha), p.sensor, rng)
+        sensor_y = xs[:3]
+        seen = sensor_y if discrete_chain == "same_instant" else prev
+        xc = controller.update(t, xc, seen, p.controller, None)
+        rate_cmd = float(xc[0])
+        if k % every == 0:
+            x_motor_now = np.array([alpha, omega, z[4], z[5]])
+            tau_prec = (mom * rate * cosa - c_g * math.sin(alpha) - b_g * arate
+                        + gyro_mod.end_stop_torque(alpha, arate, pg))
+            my = motor.outputs(t, x_motor_now, np.array([rate_cmd, tau_prec]), pm)
+            data[k // every] = (
+                tw, phi, rate, roll_acc, tau_roll, tau_prec, spin, mom,
+                alpha, arate, my[2], my[3], sensor_y[0], sensor_y[1], sensor_y[2], rate_cmd,
+            )
+        if k == n_steps:
+            break
+        spin_next = float(spin_step(t, np.array([spin]), (rate, alpha, arate), pg, h)[0])
+        alpha_mid = alpha + 0.5 * h * arate
+        kappa = 0.5 * j_spin * (spin + spin_next) * math.cos(alpha_mid)
+        q = kappa / run.dkappa
+        i0 = min(max(int(q), 0), n_kappa - 2)
+        w = q - i0
+        tw_next = float(tau_all[k + 1])
+        u[:6] = z
+        u[6] = rate_cmd
+        u[7] = tw
+        u[8] = (tw_next - tw) / h
+        u[9] = -c_g * math.sin(alpha_mid)
+        z_new = (table[i0] + w * dtable[i0]) @ u
+        bad = abs(alpha) > limit or abs(float(z_new[2])) > limit
+        if dc and not bad:
+            for zz in (z, z_new):
+                v_star = skp * (gear * rate_cmd - zz[3]) + ski * zz[5]
+                emf = kb * zz[3]
+                if not (max(emf - res * imax, -vmax) <= v_star <= min(emf + res * imax, vmax)):
+                    bad = True
+                    break
+        if bad:
+            n_fallback += 1
+            x = np.array([z[0], z[1], spin, z[2], z[3], z[4], z[5]]) if dc else np.array(
+                [z[0], z[1], spin, z[2], z[3], 0.0, 0.0])
+            x = plant.rk4(t, t + h, x, rate_cmd, 100)
+            z_new = np.array([x[0], x[1], x[3], x[4], x[5] if dc else 0.0, x[6] if dc else 0.0])
+            spin_next = float(x[2])
+        z = z_new
+        spin = spin_next
+        if not (math.isfinite(z[0]) and math.isfinite(z[2])):
+            raise ModelError(f"reference: non-finite state in the fast method at t = {t:.6g} s")
+    stats = {
+        "wall_time": _time.perf_counter() - wall0,
+        "n_intervals": float(n_steps),
+        "n_fallback_steps": float(n_fallback),
+    }
+    time_axis = np.arange(n_rec) * every * h
+    return Result(time=time_axis, signals={n: data[:, i].copy() for i, n in enumerate(names)},
+                  method="fast", stats=stats)

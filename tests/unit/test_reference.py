@@ -120,3 +120,55 @@ def test_bad_arguments_name_the_variable():
         reference.simulate(p, 1.0, method="euler")
     with pytest.raises(ParameterError, match="reference.record_step"):
         reference.simulate(p, 1.0, record_step=0.0)
+
+
+def _lqr_on_small_roll(period=0.001):
+    """LQR on from t = 0 (free-decay scenario) from 0.1 deg, default noisy sensor, 1000 rpm."""
+    p = parameters.scenario("free_decay_lqr").params
+    return p.with_overrides({"ship.initial_roll": math.radians(0.1)})
+
+
+@pytest.mark.slow
+def test_fast_method_agrees_with_the_oracle():
+    p = _lqr_on_small_roll()
+    oracle = reference.simulate(p, 0.3)
+    fast = reference.simulate(p, 0.3, method="fast")
+    assert fast.stats["n_fallback_steps"] == 0
+    # Measured: roll 7e-12 rad of 1.7e-3 (4e-9 relative), precession ~1e-11 rad. The fast
+    # step is exact for the linear part; its errors are the frozen mid-step kappa = L cos(a)
+    # (O(h^2)) and the kappa-table interpolation (129 points, O(dk^2)). 1e-8 rad is a bound
+    # two orders above what was observed and 1e-5 of the signals.
+    np.testing.assert_allclose(fast["ship.roll"], oracle["ship.roll"], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(fast["motor.precession"], oracle["motor.precession"],
+                               rtol=0, atol=1e-8)
+    np.testing.assert_allclose(fast["controller.rate_cmd"], oracle["controller.rate_cmd"],
+                               rtol=0, atol=1e-6)
+
+
+def test_fast_method_reproduces_the_free_decay_closed_form():
+    p = parameters.scenario("free_decay_lqr").params
+    p = p.with_overrides({"gyro.spin_speed": 0.0, "controller.mode": "off"})
+    res = reference.simulate(p, 5.0, method="fast")
+    roll, _ = analysis.analytic_free_decay(res.time, p.ship.inertia, p.ship.damping,
+                                           p.ship.stiffness, p.ship.initial_roll)
+    # The exact discretisation is exact for the uncoupled linear ship: only rounding remains
+    # (observed ~1e-15 rad); 1e-11 allows for 5000 steps of accumulated rounding.
+    np.testing.assert_allclose(res["ship.roll"], roll, atol=1e-11)
+
+
+def test_batch_loop_and_vectorised_engines_agree_with_single_runs():
+    base = parameters.scenario("free_decay_lqr").params
+    runs = [base.with_overrides({"ship.initial_roll": math.radians(a), "sensor.seed": s})
+            for a, s in ((0.1, 1), (0.2, 2))]
+    singles = [reference.simulate(p, 0.5, method="fast") for p in runs]
+    loop = reference.simulate_batch(runs, 0.5, signals=["ship.roll", "sensor.roll_meas"])
+    vec = reference.simulate_batch(runs, 0.5, signals=["ship.roll", "sensor.roll_meas"],
+                                   engine="vectorised")
+    assert loop["ship.roll"].shape == (2, 501)
+    for i, single in enumerate(singles):
+        np.testing.assert_array_equal(loop["ship.roll"][i], single["ship.roll"])
+        # The vectorised engine re-implements sensor + controller with arrays: equal to the
+        # blocks' scalar updates up to rounding (1e-12 rad).
+        np.testing.assert_allclose(vec["ship.roll"][i], single["ship.roll"], atol=1e-12)
+        np.testing.assert_allclose(vec["sensor.roll_meas"][i], single["sensor.roll_meas"],
+                                   atol=1e-12)
