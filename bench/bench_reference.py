@@ -26,12 +26,13 @@ def main() -> None:
     p = sc.params
     stop = sc.stop_time
 
-    t_fast = stop if args.full else 10.0
-    t0 = time.perf_counter()
-    reference.simulate(p, t_fast, method="fast")
-    wall = time.perf_counter() - t0
-    print(f"fast, 1 run: {t_fast:g} s simulated in {wall:.2f} s -> {wall * stop / t_fast:.1f} s "
-          f"for {stop:g} s (goal <= 5 s)")
+    t_fast = stop if args.full else 60.0
+    for rec in (None, 0.01):
+        t0 = time.perf_counter()
+        reference.simulate(p, t_fast, method="fast", record_step=rec)
+        wall = time.perf_counter() - t0
+        print(f"fast, 1 run, record every {rec or 0.001:g} s: {t_fast:g} s simulated in "
+              f"{wall:.2f} s -> {wall * stop / t_fast:.1f} s for {stop:g} s (goal <= 5 s)")
 
     t_or = 2.0 if not args.full else stop
     t0 = time.perf_counter()
@@ -48,13 +49,14 @@ def main() -> None:
                           "sensor.seed": int(i)})
         for i, f in enumerate(rng.uniform(0.8, 1.2, n_runs))
     ]
-    t_b = stop if args.full else 5.0
-    t0 = time.perf_counter()
-    reference.simulate_batch(batch, t_b, record_step=0.01,
-                             signals=["ship.roll", "motor.precession"])
-    wall = time.perf_counter() - t0
-    print(f"fast batch, {n_runs} runs: {t_b:g} s simulated in {wall:.2f} s -> "
-          f"{wall * stop / t_b:.0f} s for {stop:g} s (goal <= 30 s)")
+    t_b = stop if args.full else 3.0
+    for engine, procs in (("loop", 2), ("vectorised", 1)):
+        t0 = time.perf_counter()
+        reference.simulate_batch(batch, t_b, record_step=0.01, engine=engine, processes=procs,
+                                 signals=["ship.roll", "motor.precession"])
+        wall = time.perf_counter() - t0
+        print(f"fast batch ({engine}, {procs} process(es)), {n_runs} runs: {t_b:g} s simulated "
+              f"in {wall:.2f} s -> {wall * stop / t_b:.0f} s for {stop:g} s (goal <= 30 s)")
 
 
 if __name__ == "__main__":

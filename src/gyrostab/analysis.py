@@ -160,12 +160,12 @@ def lqr_plant(plant: ShipPlant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     Bw : ndarray, shape (3, 1)
         ``[0, 1/I, 0]ᵀ`` for the wave torque τ_wave.
     """
-    i, b, c = plant.inertia, plant.damping, plant.stiffness
-    nl = plant.n_gyros * plant.angular_momentum
-    A = np.array([[0.0, 1.0, 0.0], [-c / i, -b / i, 0.0], [0.0, 0.0, 0.0]])
-    B = np.array([[0.0], [-nl / i], [1.0]])
-    Bw = np.array([[0.0], [1.0 / i], [0.0]])
-    return A, B, Bw
+    from .controller import lqr_plant as _controller_plant  # the one implementation
+
+    A, B = _controller_plant(plant.inertia, plant.damping, plant.stiffness,
+                             plant.angular_momentum, plant.n_gyros)
+    Bw = np.array([[0.0], [1.0 / plant.inertia], [0.0]])
+    return np.asarray(A, dtype=float), np.asarray(B, dtype=float), Bw
 
 
 def thesis_printed_plant(plant: ShipPlant) -> tuple[np.ndarray, np.ndarray]:
@@ -552,9 +552,12 @@ def pvpi_transfer_function(
              = [K_T K_V s² + (K_T K_P + K_I K_V) s + K_I K_P] / s
                · s² G_DC / (s² + K_E G_DC s + K_EI G_DC)
 
-    Eq 4.16 as printed has ``/s²`` in the first factor, i.e. one more integrator than this
-    realisation (see :func:`eq_4_16_printed`). The starter ramp is a time-varying gain and is
-    not part of the LTI model (full gain assumed).
+    Eq 4.16's printed right-hand side, with ``/s²`` in the first factor, is exactly this
+    realisation's α/φ (θ2/θ1); its printed left side θ2'/θ1 has one s too many (the same
+    reading as :mod:`gyrostab.controller`). Eq 4.17 substitutes the printed expression as
+    α'/φ, i.e. with one integrator too many (:func:`eq_4_16_printed`,
+    :func:`eq_4_17_printed`). The starter ramp is a time-varying gain and is not part of the
+    LTI model (full gain assumed).
     """
     s = ct.tf("s")
     g = ct.tf([1.0], [1.0]) if actuator is None else ct.tf(actuator)
@@ -567,7 +570,10 @@ def eq_4_16_printed(
     kp: float, kv: float, kt: float, ki: float, ke: float, kei: float,
     actuator: ct.TransferFunction | None = None,
 ) -> ct.TransferFunction:
-    """Eq 4.16 exactly as printed (first factor over s²), α'(s)/φ(s)."""
+    """Eq 4.16 exactly as printed (first factor over s²), taken as α'(s)/φ(s) (as eq 4.17 does).
+
+    Read as α(s)/φ(s) instead, it equals :func:`pvpi_transfer_function` divided by s.
+    """
     s = ct.tf("s")
     g = ct.tf([1.0], [1.0]) if actuator is None else ct.tf(actuator)
     upper = (kt * kv * s**2 + (kt * kp + ki * kv) * s + ki * kp) / s**2

@@ -227,3 +227,21 @@ def test_fit_rejects_non_uniform_or_non_finite_data():
     y_bad[5] = np.nan
     with pytest.raises(InputError, match="output"):
         an.fit_second_order(t, u, y_bad)
+
+
+def test_table_6_4_from_the_data_sets():
+    rows = an.table_6_4(IDENTIFIED)
+    assert [r["set"] for r in rows] == [f"lqr_exp{i}" for i in range(1, 6)]
+    for row, q in zip(rows, TABLE_6_4_Q, strict=True):
+        assert tuple(row["Q"]) == pytest.approx(q)
+        assert row["residual"] < 1e-9  # see test_lqr_riccati_residual_and_k3
+        assert row["stable"]
+
+
+def test_lqr_design_agrees_with_the_controller_module():
+    from gyrostab import controller
+
+    k = controller.lqr_gain(1.82, 1.41, 48.85, L_1000, 1, TABLE_6_4_Q[4], 0.001)
+    # Two ARE solvers (control.lqr and scipy's solve_continuous_are): rounding-level.
+    np.testing.assert_allclose(an.lqr_design(TABLE_6_4_Q[4], 0.001, IDENTIFIED).K, k,
+                               rtol=1e-8)
