@@ -134,10 +134,10 @@ def test_fast_method_agrees_with_the_oracle():
     oracle = reference.simulate(p, 0.3)
     fast = reference.simulate(p, 0.3, method="fast")
     assert fast.stats["n_fallback_steps"] == 0
-    # Measured: roll 7e-12 rad of 1.7e-3 (4e-9 relative), precession ~1e-11 rad. The fast
-    # step is exact for the linear part; its errors are the frozen mid-step kappa = L cos(a)
-    # (O(h^2)) and the kappa-table interpolation (129 points, O(dk^2)). 1e-8 rad is a bound
-    # two orders above what was observed and 1e-5 of the signals.
+    # Measured: roll 8e-13 rad of 1.7e-3, precession 3e-14 rad of 6e-3, rate_cmd identical.
+    # The fast step is exact for the linear part; its errors are the frozen mid-step
+    # kappa = L cos(a) (O(h^2), alpha tiny here) and the kappa-table interpolation (129
+    # points, O(dk^2)). 1e-8 rad bounds larger-alpha runs too and is 1e-5 of the signals.
     np.testing.assert_allclose(fast["ship.roll"], oracle["ship.roll"], rtol=0, atol=1e-8)
     np.testing.assert_allclose(fast["motor.precession"], oracle["motor.precession"],
                                rtol=0, atol=1e-8)
