@@ -245,3 +245,18 @@ def test_lqr_design_agrees_with_the_controller_module():
     # Two ARE solvers (control.lqr and scipy's solve_continuous_are): rounding-level.
     np.testing.assert_allclose(an.lqr_design(TABLE_6_4_Q[4], 0.001, IDENTIFIED).K, k,
                                rtol=1e-8)
+
+
+def test_fit_second_order_on_the_reference_chirp_response():
+    from gyrostab import parameters, reference
+
+    sc = parameters.scenario("chirp_identification")
+    res = reference.simulate(sc.params, 30.0, method="fast")
+    fit = an.fit_second_order(res.time, res["wave.tau_wave"], res["ship.roll"])
+    ship = sc.params.ship
+    # The reference is a continuous-time chirp integrated with a first-order-hold step; the
+    # fitter simulates the model with the same linear interpolation of the 1 ms samples, so
+    # the only mismatch is the chirp's curvature between samples (O((h w)^2) ~ 1e-5). 1 %
+    # (Table 5.1 quotes 2-3 digits) is the brief's bound; observed agreement is ~2e-10.
+    np.testing.assert_allclose(fit.den, [ship.inertia, ship.damping, ship.stiffness], rtol=1e-2)
+    assert fit.fit_percent > 99.9
