@@ -38,7 +38,7 @@ def main() -> None:
     t0 = time.perf_counter()
     res = reference.simulate(p, t_or, method="oracle")
     wall = time.perf_counter() - t0
-    print(f"oracle (Radau, rtol 1e-10), 1 run: {t_or:g} s simulated in {wall:.2f} s "
+    print(f"oracle (DOP853, rtol 1e-10), 1 run: {t_or:g} s simulated in {wall:.2f} s "
           f"({res.stats['n_rhs'] / res.stats['n_intervals']:.1f} RHS calls per 1 ms interval)"
           f" -> {wall * stop / t_or:.0f} s for {stop:g} s")
 

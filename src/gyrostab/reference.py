@@ -14,8 +14,13 @@ Two methods
 -----------
 ``method="oracle"``
     The continuous blocks (ship, gyro, motor) form ONE state vector integrated by
-    :func:`scipy.integrate.solve_ivp` (default ``Radau``, implicit: the motor's electrical
-    pole near −5500 rad/s and the end-stop spring are stiff) at tight tolerance. Inside it the
+    :func:`scipy.integrate.solve_ivp` at tight tolerance. Method choice, measured: the
+    motor's electrical pole (≈ −5500 rad/s open loop) is stiff relative to the 1 ms sample
+    interval, but at rtol 1e-10 the steps are accuracy-limited (≈ 0.1 ms, hλ ≈ 0.5, inside
+    the explicit method's stability region), so the default is ``DOP853``: on an LQR run it
+    needs ~140 RHS calls per 1 ms interval, while the implicit ``Radau`` needs ~1400 (its
+    finite-difference Newton iteration is slowed by the kinks of the motor's voltage window)
+    and agrees to 2e-16 rad. ``solver="Radau"`` stays available. Inside it the
     coupling ship ↔ gyro ↔ motor is instantaneous (algebraic, no delay). The discrete sensor
     and controller are exact zero-order-hold sample events: the system is integrated sample
     interval by sample interval; at each sample instant t_n = n·T the sensor samples the
@@ -383,7 +388,7 @@ def simulate(
     rtol: float = 1e-10,
     atol: float = 1e-12,
     record_step: float | None = None,
-    solver: str = "Radau",
+    solver: str = "DOP853",
     discrete_chain: str = "same_instant",
 ) -> Result:
     """Simulate the complete system monolithically.
@@ -404,7 +409,11 @@ def simulate(
         Recording interval [s]; default the controller's sample period. Every recording
         instant is an exact integration end point (no interpolation).
     solver : str
-        ``solve_ivp`` method for the oracle (``"Radau"``, ``"BDF"``, ``"LSODA"``, ``"DOP853"``).
+        ``solve_ivp`` method for the oracle (``"DOP853"`` default, ``"Radau"``, ``"BDF"``,
+        ``"LSODA"``; see the module docstring for the measured choice). An interval on which
+        the adaptive solver needs more than 1500 RHS calls (a sliding mode on a switching
+        surface, e.g. the motor's conditional anti-windup at its current limit) is redone
+        with 5 µs fixed RK4 sub-steps (counted in ``stats["n_fallback_intervals"]``).
     discrete_chain : {"same_instant", "delayed"}
         ``"same_instant"``: at a common sample instant the controller uses the sensor output
         updated at that instant (ideal sampled-data loop). ``"delayed"``: it uses the sensor

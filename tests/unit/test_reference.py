@@ -73,7 +73,6 @@ def test_sensor_samples_the_roll_at_each_instant(uncoupled_decay):
                                rtol=0, atol=1e-15)
 
 
-@pytest.mark.slow
 def test_oracle_converges_as_the_tolerance_tightens():
     # Coupled run: LQR on from t = 0 without ramp (free_decay scenario), gyro at 1000 rpm,
     # 0.1 deg initial roll so that the motor current stays below its 5 A limit.
@@ -91,13 +90,12 @@ def test_oracle_converges_as_the_tolerance_tightens():
         r = reference.simulate(p, 0.2, rtol=rtol, atol=rtol * 1e-2)
         assert r.stats["n_fallback_intervals"] == 0
         errors.append(np.max(np.abs(r["ship.roll"] - ref["ship.roll"])))
-    # Radau is order 5 with error control per step: tightening rtol 100x must cut the error
-    # by well over 10x (observed ~100x); equality would mean the tolerance is not the limit.
+    # DOP853 (order 8) with error control per step: tightening rtol 100x must cut the error
+    # by well over 10x; equality would mean the tolerance is not the limit.
     assert errors[1] < errors[0] / 10.0
     assert errors[1] < 1e-7
 
 
-@pytest.mark.slow
 def test_oracle_solvers_agree_on_the_coupled_system():
     p = parameters.scenario("free_decay_lqr").params
     p = _slow_sampling(p.with_overrides({"ship.initial_roll": math.radians(0.1)}))
@@ -128,7 +126,6 @@ def _lqr_on_small_roll(period=0.001):
     return p.with_overrides({"ship.initial_roll": math.radians(0.1)})
 
 
-@pytest.mark.slow
 def test_fast_method_agrees_with_the_oracle():
     p = _lqr_on_small_roll()
     oracle = reference.simulate(p, 0.3)
