@@ -134,7 +134,7 @@ def parse_param(text: str, system: Any = None) -> tuple[str, Any]:
     Parameters
     ----------
     text : str
-        E.g. ``"gyro.spin_speed_param=157.08"``, ``"controller.mode=off"``.
+        E.g. ``"gyro.target_spin_speed=157.08"``, ``"controller.mode=off"``.
     system : cosim.System, optional
         When given, the variable must exist and the value is converted to its FMI type
         (Real, Integer, Boolean, String); otherwise numbers / true / false are guessed.

@@ -131,7 +131,7 @@ class ShipPlant:
 def plant_from_params(params: Any) -> ShipPlant:
     """Build the design model from a :class:`~gyrostab.parameters.SystemParams`.
 
-    Uses ``ship.inertia/damping/stiffness`` and ``gyro.spin_inertia·gyro.spin_speed`` (the
+    Uses ``ship.inertia/damping/stiffness`` and ``gyro.spin_inertia·gyro.target_spin_speed`` (the
     target spin speed, i.e. after spin-up) and ``gyro.n_gyros``.
     """
     ship, gyro = params.ship, params.gyro
@@ -139,7 +139,7 @@ def plant_from_params(params: Any) -> ShipPlant:
         inertia=float(ship.inertia),
         damping=float(ship.damping),
         stiffness=float(ship.stiffness),
-        angular_momentum=float(gyro.spin_inertia) * float(gyro.spin_speed),
+        angular_momentum=float(gyro.spin_inertia) * float(gyro.target_spin_speed),
         n_gyros=int(getattr(gyro, "n_gyros", 1)),
     )
 

@@ -4,7 +4,7 @@ One block stands for ``n_gyros`` identical single-gimbal units with a vertical s
 precession 0 (the rig has one). It does *not* integrate the gimbal: the precession motor
 (:mod:`gyrostab.motor`) owns the gimbal's angle and rate and receives this block's
 ``tau_precession`` as its load torque. The only state is the flywheel speed, which follows a
-spin-up ramp towards the (tunable) target ``spin_speed``.
+spin-up ramp towards the (tunable) ``target_spin_speed``.
 
 Equations (physics.md section 1.1; thesis eqs 2.37-2.38 with the sign the physics requires)::
 
@@ -75,11 +75,11 @@ class GyroParams(BlockParams):
     spin_inertia : float
         Flywheel inertia about its spin axis J_spin [kg.m2]; Table 3.1 J3_33 = 0.01834
         (eq 4.14 prints J3_11, a typo, see the module docstring).
-    spin_speed : float
+    target_spin_speed : float
         Target flywheel speed Omega = theta3' [rad/s]; the thesis runs 1000/1500/2000 rpm
         (104.72/157.08/209.44 rad/s). Tunable: a change during a run starts a new ramp.
     spin_acceleration : float
-        Spin-up ramp rate [rad/s2]; 0 = the flywheel spins at ``spin_speed`` from t = 0 and a
+        Spin-up ramp rate [rad/s2]; 0 = the flywheel spins at ``target_spin_speed`` from t = 0 and a
         target change is a step. Suggested 2.618 (25 rpm/s: 1000 rpm after 40 s).
     pendulum_stiffness : float
         Gimbal pendulum stiffness C_g = m g h [N.m/rad] (eq 2.38). 0 for the rig: the flywheel
@@ -105,7 +105,7 @@ class GyroParams(BlockParams):
         minimum=0.0,
         exclusive_minimum=True,
     )
-    spin_speed: float = param(
+    target_spin_speed: float = param(
         "rad/s", "target flywheel speed Omega = theta3' (eq 4.14)", minimum=0.0
     )
     spin_acceleration: float = param(
@@ -156,7 +156,7 @@ def initial_state(p: GyroParams) -> np.ndarray:
     ndarray, shape (1,)
         ``[spin_speed]``.
     """
-    return np.array([p.spin_speed if p.spin_acceleration == 0.0 else 0.0])
+    return np.array([p.target_spin_speed if p.spin_acceleration == 0.0 else 0.0])
 
 
 def _spin_rate(spin_speed: float, p: GyroParams) -> float:
@@ -165,7 +165,7 @@ def _spin_rate(spin_speed: float, p: GyroParams) -> float:
     if a == 0.0:
         return 0.0
     band = a * SPIN_SETTLE_TIME
-    error = p.spin_speed - spin_speed
+    error = p.target_spin_speed - spin_speed
     if error > band:
         return a
     if error < -band:
@@ -274,7 +274,7 @@ def step(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams, h: float) -> np.
 
     The ramp ODE of :func:`derivatives` is piecewise linear and solved in closed form: a
     constant acceleration until within ``a * SPIN_SETTLE_TIME`` of the target, then an
-    exponential approach. A target change (``p.spin_speed``) starts a new ramp from the
+    exponential approach. A target change (``p.target_spin_speed``) starts a new ramp from the
     current speed. The inputs do not affect the state; they are only checked to be finite.
 
     Parameters
@@ -308,8 +308,8 @@ def step(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams, h: float) -> np.
     speed = float(x[0])
     a = p.spin_acceleration
     if a == 0.0:
-        return np.array([p.spin_speed])
-    error = p.spin_speed - speed
+        return np.array([p.target_spin_speed])
+    error = p.target_spin_speed - speed
     band = a * SPIN_SETTLE_TIME
     remaining = h
     if abs(error) > band:
@@ -319,7 +319,7 @@ def step(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams, h: float) -> np.
         remaining -= ramp_time
         error = math.copysign(band, error)
     error *= math.exp(-remaining / SPIN_SETTLE_TIME)
-    return np.array([p.spin_speed - error])
+    return np.array([p.target_spin_speed - error])
 
 
 BLOCK = ContinuousBlock(

@@ -626,7 +626,7 @@ class _FastRun:
         self.dc = motor.model == "dc"
         mot = importlib.import_module("gyrostab.motor")
         self.j_eff = mot.effective_inertia(motor)
-        self.kappa_max = max(gyro.spin_inertia * gyro.spin_speed, 1e-12) * 1.0000001
+        self.kappa_max = max(gyro.spin_inertia * gyro.target_spin_speed, 1e-12) * 1.0000001
         grid = np.linspace(0.0, self.kappa_max, _KAPPA_POINTS)
         self.dkappa = grid[1] - grid[0]
         self.table = np.array([self._f_matrix(k) for k in grid])  # (K, 6, 10)
@@ -756,7 +756,7 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     stiffness = col(lambda p: p.ship.stiffness)
     n_gyro = col(lambda p: p.gyro.n_gyros)
     j_spin = col(lambda p: p.gyro.spin_inertia)
-    spin_target = col(lambda p: p.gyro.spin_speed)
+    spin_target = col(lambda p: p.gyro.target_spin_speed)
     spin_acc = col(lambda p: p.gyro.spin_acceleration)
     c_g = col(lambda p: p.gyro.pendulum_stiffness)
     b_g = col(lambda p: p.gyro.precession_damping)

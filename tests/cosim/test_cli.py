@@ -67,7 +67,7 @@ def test_usage_errors_exit_2(argv, capsys):
 
 
 def test_parse_param_without_system_guesses_types():
-    assert cli.parse_param("gyro.spin_speed_param=157.08") == ("gyro.spin_speed_param", 157.08)
+    assert cli.parse_param("gyro.target_spin_speed=157.08") == ("gyro.target_spin_speed", 157.08)
     assert cli.parse_param("wave.seed=7") == ("wave.seed", 7)
     assert cli.parse_param("sensor.noise=false") == ("sensor.noise", False)
     assert cli.parse_param("controller.mode = off") == ("controller.mode", "off")

@@ -19,7 +19,7 @@ def thesis_gyro() -> GyroParams:
     return GyroParams(
         n_gyros=1,
         spin_inertia=0.01834,
-        spin_speed=1000.0 * RPM,
+        target_spin_speed=1000.0 * RPM,
         spin_acceleration=25.0 * RPM,
         pendulum_stiffness=0.0,
         precession_damping=0.0,
@@ -80,7 +80,7 @@ def test_torques_match_hand_formulas_and_signs():
 
 def test_sign_conventions_at_zero_precession():
     p = thesis_gyro()
-    x = np.array([p.spin_speed])
+    x = np.array([p.target_spin_speed])
     # positive precession rate -> roll torque opposes positive roll (eq 2.37: -n L alpha')
     tau_roll, _, _, momentum = gyro.outputs(0.0, x, np.array([0.0, 0.0, 1.0]), p)
     assert tau_roll == pytest.approx(-momentum)
@@ -97,7 +97,7 @@ def test_spin_up_reaches_target_after_speed_over_acceleration():
     x = gyro.initial_state(p)
     assert x[0] == 0.0
     u = np.zeros(3)
-    target = p.spin_speed
+    target = p.target_spin_speed
     reach_step = None
     for k in range(45_000):
         x = gyro.step(k * h, x, u, p, h)
@@ -111,7 +111,7 @@ def test_spin_up_reaches_target_after_speed_over_acceleration():
 
 def test_spin_ramp_step_agrees_with_rk4_of_derivatives():
     p = thesis_gyro()
-    x_exact = np.array([p.spin_speed - 0.001])  # inside the exponential band
+    x_exact = np.array([p.target_spin_speed - 0.001])  # inside the exponential band
     x_rk4 = x_exact.copy()
     from gyrostab.integrate import rk4_step
 
@@ -126,8 +126,8 @@ def test_spin_ramp_step_agrees_with_rk4_of_derivatives():
 def test_flywheel_speed_step_during_run_ramps_to_new_target():
     p = thesis_gyro().replace(spin_acceleration=0.0)
     x = gyro.initial_state(p)
-    assert x[0] == p.spin_speed  # no ramp: spinning from t = 0
-    p2 = thesis_gyro().replace(spin_speed=2000.0 * RPM)
+    assert x[0] == p.target_spin_speed  # no ramp: spinning from t = 0
+    p2 = thesis_gyro().replace(target_spin_speed=2000.0 * RPM)
     h = 1e-3
     for k in range(20_000):  # 20 s at 25 rpm/s: +500 rpm
         x = gyro.step(k * h, x, np.zeros(3), p2, h)
@@ -157,7 +157,7 @@ def test_end_stop_holds_maximum_motor_torque_without_tunnelling():
     pg = thesis_gyro().replace(precession_limit=math.radians(10.0))
     pm = thesis_motor()
     h = 1e-3
-    xg = np.array([pg.spin_speed])
+    xg = np.array([pg.target_spin_speed])
     xm = motor.initial_state(pm)
     rate_cmd = 3.0  # rad/s, far beyond what the stop allows: the drive saturates
     ym = motor.outputs(0.0, xm, np.array([rate_cmd, 0.0]), pm)

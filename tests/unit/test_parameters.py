@@ -82,7 +82,7 @@ def test_rig_data_matches_tables_3_1_and_3_2():
                                                ("rpm2000", 2000)])
 def test_gyro_speed_sets_are_in_rad_per_s(set_name, rpm):
     gyro = gp.load("gyro", set_name)
-    assert gyro.spin_speed == pytest.approx(rpm_to_rad_s(rpm), rel=1e-15)  # rounding only
+    assert gyro.target_spin_speed == pytest.approx(rpm_to_rad_s(rpm), rel=1e-15)  # rounding only
     assert gyro.spin_inertia == 0.01834
 
 
@@ -142,7 +142,7 @@ def test_wave_gain_sets():
 def test_thesis_test_scenarios(name, rpm, gain, enable, window):
     sc = gp.scenario(name)
     p = sc.params
-    assert p.gyro.spin_speed == pytest.approx(rpm_to_rad_s(rpm), rel=1e-15)
+    assert p.gyro.target_spin_speed == pytest.approx(rpm_to_rad_s(rpm), rel=1e-15)
     assert p.wave.gain == gain
     assert p.controller.enable_time == enable and p.controller.ramp_time == 30.0
     assert sc.window == window and sc.stop_time == 180.0
@@ -153,7 +153,7 @@ def test_thesis_test_scenarios(name, rpm, gain, enable, window):
 def test_flywheel_reaches_speed_before_the_controller_starts(name):
     p = gp.scenario(name).params
     if p.controller.mode != "off" and p.gyro.spin_acceleration > 0:
-        spin_up_time = p.gyro.spin_speed / p.gyro.spin_acceleration
+        spin_up_time = p.gyro.target_spin_speed / p.gyro.spin_acceleration
         assert spin_up_time < p.controller.enable_time
 
 
