@@ -1015,14 +1015,59 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     return BatchResult(time=rec_time, signals=rec, stats=stats)
 
 
+#: Controller modes the fast paths replicate inline (others call the block's own update).
+_INLINE_MODES = ("lqr", "pvpi", "body_state", "off")
+#: Sensor samples drawn from the generator at once (same stream as one draw per sample).
+_DRAW_CHUNK = 4096
+#: Samples per block of the wave-torque matrix product (:func:`_wave_on_grid`).
+_WAVE_BLOCK = 1024
+
+
+def _wave_on_grid(p_wave: Any, n_samples: int, h: float) -> np.ndarray:
+    """τ_wave(k h), k = 0 … n_samples − 1 [N·m], for the whole run at once.
+
+    For the ``"spectrum"`` signal, τ(t) = Σ_i a_i cos(ω_i (t − t_0) + φ_i) (wave module,
+    eq 2.7 realisation) on the uniform grid t = (s B + b) h is evaluated as
+    Re(E @ C) with E[b, i] = exp(j ω_i b h) and C[i, s] = a_i exp(j (ω_i (s B h − t_0) + φ_i)):
+    one complex matrix product instead of n_samples × n_components cosines (measured ~20×
+    faster for 180 s at 1 kHz). The phases are formed directly (no recursion), so the result
+    equals :func:`gyrostab.wave.tau_wave` to rounding (≈ 1e-15 relative). Other signals use
+    :func:`gyrostab.wave.tau_wave` on the grid.
+    """
+    wave_mod = importlib.import_module("gyrostab.wave")
+    t_grid = np.arange(n_samples) * h
+    if p_wave.signal != "spectrum":
+        return np.asarray(wave_mod.tau_wave(t_grid, p_wave), dtype=float)
+    rel = wave_mod.realisation(p_wave)
+    omega = np.asarray(rel.frequencies, dtype=float)
+    block = min(_WAVE_BLOCK, n_samples)
+    n_blocks = -(-n_samples // block)
+    e = np.exp(1j * np.multiply.outer(np.arange(block) * h, omega))  # (B, n)
+    starts = np.arange(n_blocks) * (block * h) - p_wave.start_time
+    c = rel.amplitudes[:, None] * np.exp(1j * (np.multiply.outer(omega, starts)
+                                               + np.asarray(rel.phases)[:, None]))  # (n, S)
+    values = (e @ c).real.T.ravel()[:n_samples]
+    return np.where(t_grid - p_wave.start_time >= 0.0, values, 0.0)
+
+
 def _simulate_fast_single(params: Any, stop_time: float, record_step: float | None,
                           discrete_chain: str) -> Result:
-    """Fast method for one run: scalar loop, the blocks' own sensor/controller updates.
+    """Fast method for one run: a loop over plain Python floats.
 
     Continuous part as in :class:`_FastRun` (exact step with κ = L cos α frozen at mid-step,
     FOH wave torque); a step on which the motor's voltage window is left or the gimbal is in
     an end stop is redone with 100 RK4 sub-steps of the composed block right-hand side
     (:class:`_Plant`), i.e. the exact block equations.
+
+    Speed (the per-step cost is the whole cost): the wave torque is evaluated once for the
+    whole run (vectorised over t); the sensor noise is drawn in chunks of
+    ``_DRAW_CHUNK`` samples (the same stream as three draws per sample, as
+    :func:`gyrostab.sensor.update` makes); the sensor (eq 4.2), the controller modes of
+    ``_INLINE_MODES`` (eqs 4.6 / 4.16 and the body-state law) and the spin ramp
+    (:func:`gyrostab.gyro.step`) are replicated inline with the blocks' own expressions in
+    the same order, on ``float`` s and the :mod:`math` module; the only numpy call per step is
+    one 12×10 matrix-vector product (the κ-table row and its difference). Other controller
+    modes use :func:`gyrostab.controller.update`.
     """
     wall0 = _time.perf_counter()
     grid = _grid(params, stop_time, record_step)
@@ -1035,111 +1080,236 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     p = params
     run = _FastRun(p, grid.controller * TICK)
     plant = _Plant(p)
-    sensor, controller = _block("sensor"), _block("controller")
+    controller = _block("controller")
     gyro_mod = importlib.import_module("gyrostab.gyro")
-    wave_mod = importlib.import_module("gyrostab.wave")
+    sens_mod = importlib.import_module("gyrostab.sensor")
     motor = plant.motor
     h = run.h
     n_steps = grid.stop // grid.controller
     every = grid.record // grid.controller
     table = run.table
-    dtable = np.diff(table, axis=0)
-    n_kappa = table.shape[0]
-    ps, pg, pm = p.ship, p.gyro, p.motor
+    # rows 0-5: F(κ_i); rows 6-11: F(κ_{i+1}) − F(κ_i), so F(κ) @ u = r[:6] + w r[6:]
+    table_pair = np.ascontiguousarray(np.concatenate([table[:-1], np.diff(table, axis=0)],
+                                                     axis=1))
+    i_max = table.shape[0] - 2
+    inv_dkappa = 1.0 / run.dkappa
+    ps, pg, pm, pse, pc = p.ship, p.gyro, p.motor, p.sensor, p.controller
     inertia, damping, stiffness = ps.inertia, ps.damping, ps.stiffness
     n_gyro, j_spin, c_g, b_g = pg.n_gyros, pg.spin_inertia, pg.pendulum_stiffness, \
         pg.precession_damping
     limit = pg.precession_limit
+    spin_target, spin_acc = pg.target_spin_speed, pg.spin_acceleration
+    settle = gyro_mod.SPIN_SETTLE_TIME
+    spin_band = spin_acc * settle
     gear = pm.gear_ratio
     dc = run.dc
     kb, res, imax, vmax = pm.back_emf_constant, pm.resistance, pm.current_limit, \
         pm.voltage_limit
     skp, ski = pm.speed_kp, pm.speed_ki
-    t_grid = np.arange(n_steps + 1) * h
-    tau_all = np.asarray(wave_mod.tau_wave(t_grid, p.wave), dtype=float)
-    rng = np.random.default_rng(p.sensor.seed)
-    x_ship = np.asarray(plant.ship.initial_state(ps), dtype=float)
-    x_gyro = np.asarray(plant.gyro.initial_state(pg), dtype=float)
-    x_motor = np.asarray(motor.initial_state(pm), dtype=float)
-    z = np.zeros(6)
-    z[0], z[1] = x_ship
-    z[2], z[3] = x_motor[0], x_motor[1]
-    if dc:
-        z[4], z[5] = x_motor[2], x_motor[3]
-    spin = float(x_gyro[0])
-    xs = np.asarray(sensor.initial_state(p.sensor), dtype=float)
-    xc = np.asarray(controller.initial_state(p.controller), dtype=float)
-    sensor_y = sensor.outputs(0.0, xs, p.sensor)
+    reserve = res * imax
+    # --- sensor constants (sensor.update's expressions)
+    grav = sens_mod.G
+    lever = pse.lever_arm
+    noise = bool(pse.noise)
+    gyro_bias, acc_bias = pse.gyro_bias, pse.accel_bias
+    gyro_sigma = pse.gyro_noise_density * math.sqrt(pse.gyro_bandwidth)
+    acc_sigma = pse.accel_noise_density * math.sqrt(pse.accel_bandwidth)
+    q_gyro, q_acc = pse.gyro_quantization, pse.accel_quantization
+    q_enc = sens_mod.encoder_step(pse)
+    k_comp, s_dt = pse.comp_gain, pse.sample_period
+    floor, atan2, sin, cos, exp = math.floor, math.atan2, math.sin, math.cos, math.exp
+    copysign, isfinite = math.copysign, math.isfinite
+    # --- controller constants (controller.update's expressions)
+    mode = pc.mode
+    inline_ctrl = mode in _INLINE_MODES
+    ctrl_mod = importlib.import_module("gyrostab.controller")
+    k1, k2, k3 = ctrl_mod.state_feedback_gain(pc) if mode == "lqr" else (0.0, 0.0, 0.0)
+    c_en, c_ramp, c_dt = pc.enable_time, pc.ramp_time, pc.sample_period
+    c_lim, rate_lim, int_lim = pc.precession_limit, pc.rate_limit, pc.integrator_limit
+    kp, kv, ktt, ki, ke, kei, k_body = pc.kp, pc.kv, pc.kt, pc.ki, pc.ke, pc.kei, pc.k_body
+    eint_bound = int_lim / abs(ki) if ki != 0.0 else math.inf
+    pint_bound = int_lim / abs(kei) if kei != 0.0 else math.inf
+    # --- whole-run inputs
+    tau_all = _wave_on_grid(p.wave, n_steps + 1, h).tolist()
+    rng = np.random.default_rng(pse.seed)
+    draws: list[list[float]] = []
+    # --- states as floats
+    x_ship = [float(v) for v in plant.ship.initial_state(ps)]
+    x_motor = [float(v) for v in motor.initial_state(pm)]
+    phi, rate = x_ship[0], x_ship[1]
+    alpha, omega = x_motor[0], x_motor[1]
+    current, speed_int = (x_motor[2], x_motor[3]) if dc else (0.0, 0.0)
+    spin = float(plant.gyro.initial_state(pg)[0])
+    xs = [float(v) for v in sens_mod.initial_state(pse)]
+    s_roll, s_rate, s_prec, s_init = xs
+    xc = np.asarray(controller.initial_state(pc), dtype=float)
+    c_eint, c_pint = float(xc[1]), float(xc[2])
     rate_cmd = 0.0
     names = signal_names()
     n_rec = n_steps // every + 1
-    data = np.empty((n_rec, len(names)))
-    spin_step = gyro_mod.step
+    rows: list[tuple[float, ...]] = []
+    same_instant = discrete_chain == "same_instant"
+    prev = (s_roll, s_rate, s_prec)
     n_fallback = 0
     u = np.empty(10)
     for k in range(n_steps + 1):
         t = k * h
-        tw = float(tau_all[k])
-        phi, rate, alpha, omega = float(z[0]), float(z[1]), float(z[2]), float(z[3])
+        tw = tau_all[k]
         arate = omega / gear
         mom = j_spin * spin
-        cosa = math.cos(alpha)
+        cosa = cos(alpha)
         tau_roll = -n_gyro * mom * arate * cosa
         roll_acc = (tw + tau_roll - damping * rate - stiffness * phi) / inertia
-        prev = sensor_y
-        xs = sensor.update(t, xs, (phi, rate, roll_acc, alpha), p.sensor, rng)
-        sensor_y = xs[:3]
-        seen = sensor_y if discrete_chain == "same_instant" else prev
-        xc = controller.update(t, xc, seen, p.controller, None)
-        rate_cmd = float(xc[0])
+        # ---- sensor sample at t (sensor.update, eq 4.2)
+        if not same_instant:
+            prev = (s_roll, s_rate, s_prec)
+        f_y = grav * sin(phi) - lever * roll_acc
+        f_z = grav * cos(phi) - lever * rate * rate
+        g_meas = rate
+        if noise:
+            j = k % _DRAW_CHUNK
+            if j == 0:
+                draws = rng.standard_normal((min(_DRAW_CHUNK, n_steps + 1 - k), 3)).tolist()
+            d0, d1, d2 = draws[j]
+            g_meas += gyro_bias + gyro_sigma * d0
+            f_y += acc_bias + acc_sigma * d1
+            f_z += acc_sigma * d2
+        if q_gyro > 0.0:
+            g_meas = q_gyro * floor(g_meas / q_gyro + 0.5)
+        if q_acc > 0.0:
+            f_y = q_acc * floor(f_y / q_acc + 0.5)
+            f_z = q_acc * floor(f_z / q_acc + 0.5)
+        acc_roll = atan2(f_y, f_z)
+        if s_init > 0.5:
+            s_roll = k_comp * (s_roll + g_meas * s_dt) + (1.0 - k_comp) * acc_roll
+        else:
+            s_roll = acc_roll
+        s_rate = g_meas
+        s_prec = q_enc * floor(alpha / q_enc + 0.5) if q_enc > 0.0 else alpha
+        s_init = 1.0
+        if same_instant:
+            m_roll, m_rate, m_prec = s_roll, s_rate, s_prec
+        else:
+            m_roll, m_rate, m_prec = prev
+        # ---- controller sample at t (controller.update)
+        if not inline_ctrl:
+            xc = controller.update(t, xc, (m_roll, m_rate, m_prec), pc, None)
+            rate_cmd = float(xc[0])
+        elif mode == "off" or t < c_en:
+            rate_cmd = 0.0
+        else:
+            if c_ramp <= 0.0:
+                gain = 1.0
+            else:
+                gain = (t - c_en) / c_ramp
+                if gain > 1.0:
+                    gain = 1.0
+            if mode == "lqr":
+                command = -(k1 * m_roll + k2 * m_rate + k3 * m_prec)
+            elif mode == "pvpi":
+                error = kp * m_roll + kv * m_rate
+                command = ktt * error + ki * c_eint - ke * m_prec - kei * c_pint
+                c_eint = min(max(c_eint + c_dt * error, -eint_bound), eint_bound)
+                c_pint = min(max(c_pint + c_dt * m_prec, -pint_bound), pint_bound)
+            else:  # body_state
+                command = k_body * m_rate
+            command *= gain
+            if (m_prec >= c_lim and command > 0.0) or (m_prec <= -c_lim and command < 0.0):
+                command = 0.0
+            if command > rate_lim:
+                command = rate_lim
+            elif command < -rate_lim:
+                command = -rate_lim
+            rate_cmd = command
         if k % every == 0:
-            x_motor_now = np.array([alpha, omega, z[4], z[5]])
-            tau_prec = (mom * rate * cosa - c_g * math.sin(alpha) - b_g * arate
-                        + gyro_mod.end_stop_torque(alpha, arate, pg))
-            my = motor.outputs(t, x_motor_now, np.array([rate_cmd, tau_prec]), pm)
-            data[k // every] = (
-                tw, phi, rate, roll_acc, tau_roll, tau_prec, spin, mom,
-                alpha, arate, my[2], my[3], sensor_y[0], sensor_y[1], sensor_y[2], rate_cmd,
-            )
+            tau_prec = mom * rate * cosa - c_g * sin(alpha) - b_g * arate
+            if abs(alpha) > limit:
+                tau_prec += gyro_mod.end_stop_torque(alpha, arate, pg)
+            if dc:  # motor.outputs: the PI voltage clipped to the window (motor._voltage)
+                m_current = current
+                emf = kb * omega
+                lo = max(emf - reserve, -vmax)
+                hi = min(emf + reserve, vmax)
+                v_star = skp * (gear * rate_cmd - omega) + ski * speed_int
+                m_voltage = lo if v_star < lo else (hi if v_star > hi else v_star)
+            else:
+                my = motor.outputs(t, np.array([alpha, omega, 0.0, 0.0]),
+                                   np.array([rate_cmd, tau_prec]), pm)
+                m_current, m_voltage = float(my[2]), float(my[3])
+            rows.append((tw, phi, rate, roll_acc, tau_roll, tau_prec, spin, mom, alpha, arate,
+                         m_current, m_voltage, s_roll, s_rate, s_prec, rate_cmd))
         if k == n_steps:
             break
-        spin_next = float(spin_step(t, np.array([spin]), (rate, alpha, arate), pg, h)[0])
+        # ---- spin ramp t -> t + h (gyro.step, closed form)
+        if spin_acc == 0.0:
+            spin_next = spin_target
+        else:
+            error = spin_target - spin
+            remaining = h
+            spin_next = None
+            if abs(error) > spin_band:
+                ramp_time = (abs(error) - spin_band) / spin_acc
+                if ramp_time >= remaining:
+                    spin_next = spin + copysign(spin_acc * remaining, error)
+                else:
+                    remaining -= ramp_time
+                    error = copysign(spin_band, error)
+            if spin_next is None:
+                spin_next = spin_target - error * exp(-remaining / settle)
+        # ---- exact linear step with κ frozen at mid-step
         alpha_mid = alpha + 0.5 * h * arate
-        kappa = 0.5 * j_spin * (spin + spin_next) * math.cos(alpha_mid)
-        q = kappa / run.dkappa
-        i0 = min(max(int(q), 0), n_kappa - 2)
+        q = 0.5 * j_spin * (spin + spin_next) * cos(alpha_mid) * inv_dkappa
+        i0 = int(q)
+        i0 = 0 if i0 < 0 else (i_max if i0 > i_max else i0)
         w = q - i0
-        tw_next = float(tau_all[k + 1])
-        u[:6] = z
+        tw_next = tau_all[k + 1]
+        u[0] = phi
+        u[1] = rate
+        u[2] = alpha
+        u[3] = omega
+        u[4] = current
+        u[5] = speed_int
         u[6] = rate_cmd
         u[7] = tw
         u[8] = (tw_next - tw) / h
-        u[9] = -c_g * math.sin(alpha_mid)
-        z_new = (table[i0] + w * dtable[i0]) @ u
-        bad = abs(alpha) > limit or abs(float(z_new[2])) > limit
-        if dc and not bad:
-            for zz in (z, z_new):
-                v_star = skp * (gear * rate_cmd - zz[3]) + ski * zz[5]
-                emf = kb * zz[3]
-                if not (max(emf - res * imax, -vmax) <= v_star <= min(emf + res * imax, vmax)):
-                    bad = True
-                    break
+        u[9] = -c_g * sin(alpha_mid)
+        r = table_pair[i0].dot(u).tolist()
+        n_phi = r[0] + w * r[6]
+        n_rate = r[1] + w * r[7]
+        n_alpha = r[2] + w * r[8]
+        n_omega = r[3] + w * r[9]
+        n_current = r[4] + w * r[10]
+        n_int = r[5] + w * r[11]
+        bad = abs(alpha) > limit or abs(n_alpha) > limit
+        if dc and not bad:  # the voltage window (motor._voltage) at both ends of the step
+            target = gear * rate_cmd
+            v_star = skp * (target - omega) + ski * speed_int
+            emf = kb * omega
+            if v_star < emf - reserve or v_star > emf + reserve or v_star < -vmax \
+                    or v_star > vmax:
+                bad = True
+            else:
+                v_star = skp * (target - n_omega) + ski * n_int
+                emf = kb * n_omega
+                bad = v_star < emf - reserve or v_star > emf + reserve or v_star < -vmax \
+                    or v_star > vmax
         if bad:
             n_fallback += 1
-            x = np.array([z[0], z[1], spin, z[2], z[3], z[4], z[5]]) if dc else np.array(
-                [z[0], z[1], spin, z[2], z[3], 0.0, 0.0])
-            x = plant.rk4(t, t + h, x, rate_cmd, 100)
-            z_new = np.array([x[0], x[1], x[3], x[4], x[5] if dc else 0.0, x[6] if dc else 0.0])
-            spin_next = float(x[2])
-        z = z_new
+            x = np.array([phi, rate, spin, alpha, omega, current, speed_int])
+            x = plant.rk4(t, t + h, x, rate_cmd, 100).tolist()
+            n_phi, n_rate, spin_next, n_alpha, n_omega = x[:5]
+            n_current, n_int = (x[5], x[6]) if dc else (0.0, 0.0)
+        phi, rate, alpha, omega, current, speed_int = n_phi, n_rate, n_alpha, n_omega, \
+            n_current, n_int
         spin = spin_next
-        if not (math.isfinite(z[0]) and math.isfinite(z[2])):
+        if not isfinite(phi + rate + alpha + omega):
             raise ModelError(f"reference: non-finite state in the fast method at t = {t:.6g} s")
     stats = {
         "wall_time": _time.perf_counter() - wall0,
         "n_intervals": float(n_steps),
         "n_fallback_steps": float(n_fallback),
     }
+    data = np.array(rows, dtype=float).reshape(n_rec, len(names))
     time_axis = np.arange(n_rec) * every * h
     return Result(time=time_axis, signals={n: data[:, i].copy() for i, n in enumerate(names)},
                   method="fast", stats=stats)
