@@ -433,7 +433,7 @@ def _section_lqr(rep: _Report, theo: Any, ident: Any) -> None:
     from gyrostab import analysis, parameters
 
     gyro = parameters.load("gyro", "rpm1000")
-    momentum = float(gyro.spin_inertia * gyro.spin_speed)
+    momentum = float(gyro.spin_inertia * gyro.target_spin_speed)
     rows = []
     for label, plant in (("theoretical, B44 = 0", theo), ("identified, B44 = 1.41", ident)):
         plant = plant.replace(angular_momentum=momentum)
@@ -874,13 +874,21 @@ def write_report(out: Path, runs: Mapping[str, Run], quick: bool, wall: float,
     out.mkdir(parents=True, exist_ok=True)
     rep = _Report(out, quick)
     theo, ident = _section_ship(rep)
-    _section_motor(rep)
-    _section_lqr(rep, theo, ident)
-    _section_free_decay(rep, runs)
-    _section_root_locus(rep, theo, ident)
-    _section_sysid(rep, runs)
-    _section_wave(rep, runs)
-    _section_performance(rep, runs)
+    sections = (
+        ("2. Precession motor", lambda: _section_motor(rep)),
+        ("3. Controllability and LQR", lambda: _section_lqr(rep, theo, ident)),
+        ("4. Free decay", lambda: _section_free_decay(rep, runs)),
+        ("5. Root locus", lambda: _section_root_locus(rep, theo, ident)),
+        ("6. System identification", lambda: _section_sysid(rep, runs)),
+        ("7. Wave disturbance", lambda: _section_wave(rep, runs)),
+        ("8. Performance", lambda: _section_performance(rep, runs)),
+    )
+    for title, make in sections:
+        try:
+            make()
+        except Exception as exc:  # one broken section must not lose the others
+            rep.add(f"## {title}\n\n**This section failed:** {_one_line(exc)}")
+            rep.row(title, "section failed", "–", _one_line(exc)[:80])
     failed = [r for r in runs.values() if r.error]
     cosim_wall = sum(r.wall_time for r in runs.values())
     head = [

@@ -9,7 +9,7 @@ GRID is a small TOML or JSON file of lists; their Cartesian product is the set o
     [grid]
     sea_state  = [1, 2, 3]            # Table 2.1 -> wave.hs and the period T
     spectrum   = ["ittc", "pm"]       # ittc: T is the mean period T1; pm/jonswap: T is Tp
-    rpm        = [1000, 2000]         # gyro.spin_speed
+    rpm        = [1000, 2000]         # gyro.target_spin_speed
     controller = ["lqr_1000", "pvpi"] # controller parameter sets (gyrostab/data/controller.toml)
     tm         = [1.0, 1.5]           # wave.gain (the thesis's disturbance gain T_M)
     seed       = [2024, 7]            # wave.seed (the random phases of the sea)
@@ -187,7 +187,7 @@ def point_overrides(point: Mapping[str, Any]) -> dict[str, Any]:
     * ``sea_state`` n → ``wave.hs`` = Hs(n) and the period T(n) of Table 2.1, as ``wave.t1``
       for the mean-period spectra (ittc, issc) or ``wave.tp`` for the peak-period ones
       (pm, bretschneider, jonswap); the spectrum defaults to the base set's.
-    * ``spectrum`` → ``wave.spectrum``; ``rpm`` → ``gyro.spin_speed`` [rad/s];
+    * ``spectrum`` → ``wave.spectrum``; ``rpm`` → ``gyro.target_spin_speed`` [rad/s];
       ``controller`` → every field of that controller parameter set; ``tm`` → ``wave.gain``;
       ``seed`` → ``wave.seed``; ``params`` entries as given.
     """
@@ -208,7 +208,7 @@ def point_overrides(point: Mapping[str, Any]) -> dict[str, Any]:
         out["wave.hs"] = hs
         out["wave.t1" if spectrum in _SPECTRA_T1 else "wave.tp"] = period
     if "rpm" in point:
-        out["gyro.spin_speed"] = float(rpm_to_rad_s(float(point["rpm"])))
+        out["gyro.target_spin_speed"] = float(rpm_to_rad_s(float(point["rpm"])))
     if "tm" in point:
         out["wave.gain"] = float(point["tm"])
     if "seed" in point:

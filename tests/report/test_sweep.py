@@ -51,7 +51,7 @@ def test_point_overrides_map_table_2_1_and_the_period_reading():
                                   "tm": 1.25, "seed": 7, "ship.damping": 2.0})
     assert mean["wave.hs"] == 0.67 and mean["wave.t1"] == 4.8 and "wave.tp" not in mean
     # 1500 rpm = 1500 * 2 pi / 60 rad/s; exact up to float rounding
-    assert math.isclose(mean["gyro.spin_speed"], 50.0 * math.pi, rel_tol=1e-12)
+    assert math.isclose(mean["gyro.target_spin_speed"], 50.0 * math.pi, rel_tol=1e-12)
     assert (mean["wave.gain"], mean["wave.seed"], mean["ship.damping"]) == (1.25, 7, 2.0)
     peak = sweep.point_overrides({"sea_state": 3, "spectrum": "pm"})
     assert peak["wave.tp"] == 6.5 and peak["wave.hs"] == 1.40 and "wave.t1" not in peak
