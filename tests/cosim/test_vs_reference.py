@@ -11,7 +11,10 @@ What is checked
 1. Jacobi at h = 1 ms reproduces the reference: roll RMS within 0.5 %, precession RMS within
    0.15 %, maximum differences a few percent of the signal; the fast reference itself agrees
    with the solve_ivp oracle on the first 2.5 s far below the co-simulation error.
-2. The Jacobi error is first order in h: halving h (1 ms -> 0.5 ms) halves it.
+0. The scenario is what it claims: the sensor noise sequences of the two runs are identical
+   (to one gyro LSB) and the controller acts.
+2. The Jacobi error is first order in h: halving h (1 ms -> 0.5 ms) halves it, in RMS and
+   pointwise (Richardson residual), and against the ideal loop it does not (see below).
 3. Gauss-Seidel at h = 1 ms is at least as accurate as Jacobi.
 
 Like with like (item 2)
@@ -36,7 +39,9 @@ on the 1 ms grid (every 2nd sample).
 Measured (2 idle cores, fmpy 0.3.32; see the final report of engineer H): Jacobi 1 ms roll
 RMS +0.22 %, precession RMS -0.03 %, max |d roll| 1.2e-3 rad, max |d precession| 5.4e-3 rad;
 RMS of d roll vs "delayed" 1.49e-4 (1 ms) / 7.41e-5 (0.5 ms) rad, ratio 2.01 (precession
-1.98); Gauss-Seidel vs the ideal loop 1.28e-4 rad (Jacobi 2.06e-4). Cost of the file ~30 s.
+1.98), pointwise Richardson residual 1.6 % / 8.1 %; Gauss-Seidel vs the ideal loop
+1.28e-4 rad (Jacobi 2.06e-4); fast vs oracle on [0, 2.5] s 2.5e-7 rad roll (co-simulation
+3.0e-4). Cost of the file ~22 s wall (3 co-simulations 3-5 s each, oracle window ~6 s).
 """
 
 from __future__ import annotations
@@ -53,6 +58,8 @@ STOP_TIME = 20.0  # [s]
 SAMPLE_PERIOD = 1e-3  # [s] sensor and controller sample period (SSP default)
 ORACLE_WINDOW = 2.5  # [s] the oracle costs ~2.4 ms of wall time per 1 ms interval
 SIGNALS = ("ship.roll", "motor.precession")
+#: Also recorded, for the noise-sequence check.
+NOISE_SIGNALS = ("ship.roll_rate", "sensor.roll_rate_meas")
 
 #: Overrides applied identically to the FMUs ("instance.variable") and to the reference
 #: ("block.name"); the names coincide for these parameters.
@@ -82,13 +89,14 @@ def cosim_runs(built_dir):
     for algorithm, step in (("jacobi", 1e-3), ("jacobi", 5e-4), ("gauss-seidel", 1e-3)):
         result = simulate(built_dir / "GyroStabilizer.ssp", parameter_set="default",
                           params=OVERRIDES, stop_time=STOP_TIME, step_size=step,
-                          algorithm=algorithm, record=SIGNALS)
+                          algorithm=algorithm, record=SIGNALS + NOISE_SIGNALS)
         assert result.completed, (algorithm, step, result.meta.get("error"))
         every = round(SAMPLE_PERIOD / step)
         np.testing.assert_allclose(result.time[::every],
                                    np.arange(round(STOP_TIME / SAMPLE_PERIOD) + 1)
                                    * SAMPLE_PERIOD, rtol=0, atol=1e-9)
-        out[(algorithm, step)] = {name: result[name][::every] for name in SIGNALS}
+        out[(algorithm, step)] = {name: result[name][::every]
+                                  for name in SIGNALS + NOISE_SIGNALS}
     return out
 
 
@@ -113,6 +121,24 @@ def test_scenario_is_what_it_claims(system_params, references):
     # tenths of a radian (measured RMS 0.27 rad); a controller left off would give 0
     on = ref.time >= 5.0
     assert _rms(ref["motor.precession"][on]) > 0.05
+
+
+def test_noise_sequences_are_identical(system_params, cosim_runs, references):
+    # gyro reading = quantise(roll_rate + noise) (lever_arm 0, bias 0). The co-simulation
+    # reports the sample taken at t_k at t_{k+1} (reference.py, "Recorded signals"), the
+    # reference at t_k. The noise + quantisation part of each reading is reading - true rate.
+    run, ref = cosim_runs[("jacobi", 1e-3)], references["same_instant"]
+    noise_cosim = run["sensor.roll_rate_meas"][1:] - run["ship.roll_rate"][:-1]
+    noise_ref = ref["sensor.roll_rate_meas"][:-1] - ref["ship.roll_rate"][:-1]
+    lsb = system_params.sensor.gyro_quantization
+    # Same draws: the two parts differ by the two rounding errors only, each at most half an
+    # LSB, so by at most one LSB (1.33e-4 rad/s; measured max 1.324e-4, RMS 5.4e-5) — a hard
+    # bound, the 1e-9 only absorbs float rounding. Different draws differ by ~sigma * sqrt(2)
+    # (sigma = 5.8e-4 rad/s; measured max 3.6e-3 with seed 8), i.e. up to 27 LSB.
+    assert np.max(np.abs(noise_cosim - noise_ref)) <= lsb * (1 + 1e-9)
+    # and the noise is really on: its RMS is the datasheet sigma = 5.8e-4 rad/s (measured
+    # 5.76e-4 over 20000 samples; 2 LSB rules out quantisation alone)
+    assert _rms(noise_ref) > 2 * lsb
 
 
 def test_jacobi_1ms_matches_the_reference(cosim_runs, references):
@@ -167,6 +193,22 @@ def test_jacobi_error_is_first_order_in_the_step(cosim_runs, references):
         # once c > 11 % (the "same_instant" comparison has c ~ 30 %, ratio 1.55); 2.2 fails
         # for a second-order term of 20 %, i.e. well before the scheme looks like order 2.
         assert 1.8 < ratio < 2.2, (name, e_1ms, e_halfms, ratio)
+
+
+def test_jacobi_error_halves_pointwise(cosim_runs, references):
+    # Stronger than the RMS ratio: if the error is e(t; h) = C1(t) h + C2(t) h^2, then
+    # e(1 ms) - 2 e(0.5 ms) = -C2 h^2 / 2 is second order. Measured RMS of that residual
+    # relative to RMS e(1 ms): 1.6 % (roll), 8.1 % (precession). Not the encoder (2e6 counts
+    # give the same 8.2 %); with sensor noise off it is 3.9 %, so about half is the gyro LSB
+    # rounding slightly different rates + noise differently in the two runs, which is not
+    # smooth in h. Bounds are 3x the measurements;
+    # a part of the error that does not scale with h stays in full in the residual, so the
+    # bounds also cap such a part at 5 % / 25 % of e(1 ms).
+    ref = references["delayed"]
+    for name, bound in (("ship.roll", 0.05), ("motor.precession", 0.25)):
+        e_1ms = cosim_runs[("jacobi", 1e-3)][name] - ref[name]
+        e_halfms = cosim_runs[("jacobi", 5e-4)][name] - ref[name]
+        assert _rms(e_1ms - 2 * e_halfms) < bound * _rms(e_1ms), name
 
 
 def test_ideal_loop_error_has_a_part_that_does_not_scale(cosim_runs, references):
