@@ -719,7 +719,6 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     gyro_mod = importlib.import_module("gyrostab.gyro")
     sens_mod = importlib.import_module("gyrostab.sensor")
     ctrl_mod = importlib.import_module("gyrostab.controller")
-    wave_mod = importlib.import_module("gyrostab.wave")
     grids = [_grid(p, stop_time, record_step) for p in params_list]
     g0 = grids[0]
     for gi in grids:
@@ -744,7 +743,15 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     h = g0.controller * TICK
     n_steps = g0.stop // g0.controller
     every = g0.record // g0.controller
-    runs = [_FastRun(p, h) for p in params_list]
+    # Runs that share the continuous-part parameters share one κ-table (a sweep over
+    # controller gains builds it once instead of n_runs times; 129 matrix exponentials each).
+    table_cache: dict[str, _FastRun] = {}
+    runs = []
+    for p in params_list:
+        key = repr((p.ship, p.gyro, p.motor))
+        if key not in table_cache:
+            table_cache[key] = _FastRun(p, h)
+        runs.append(table_cache[key])
     R = len(runs)
 
     def col(getter: Any) -> np.ndarray:
@@ -782,9 +789,12 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     ridx = np.arange(R)
 
     # --- wave on the whole grid (exact values at the step ends; FOH in between)
-    t_grid = np.arange(n_steps + 1) * h
-    tau_w_all = np.stack([np.asarray(wave_mod.tau_wave(t_grid, p.wave), dtype=float)
-                          for p in params_list])
+    wave_cache: dict[str, np.ndarray] = {}
+    for p in params_list:
+        if repr(p.wave) not in wave_cache:
+            wave_cache[repr(p.wave)] = _wave_on_grid(p.wave, n_steps + 1, h)
+    tau_w_all = np.ascontiguousarray(np.stack(
+        [wave_cache[repr(p.wave)] for p in params_list], axis=1))  # (n_steps + 1, R)
 
     # --- sensor constants
     s_noise = np.array([bool(p.sensor.noise) for p in params_list])
@@ -802,9 +812,16 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     grav = float(sens_mod.G)
 
     def quant(v: np.ndarray, q: np.ndarray) -> np.ndarray:
-        if not np.any(q > 0.0):
+        """sensor.quantize on arrays; the all/none cases skip the np.where."""
+        mode = quant_mode[id(q)]
+        if mode == 0:
             return v
+        if mode == 1:
+            return q * np.floor(v / q + 0.5)
         return np.where(q > 0.0, q * np.floor(v / np.where(q > 0, q, 1.0) + 0.5), v)
+
+    quant_mode = {id(q): (0 if not np.any(q > 0.0) else 1 if np.all(q > 0.0) else 2)
+                  for q in (q_gyro, q_acc, q_enc)}
 
     # --- controller constants
     mode = [p.controller.mode for p in params_list]
@@ -916,78 +933,133 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
         for name in names:
             rec[name][:, k] = values[name]
 
-    chunk = 1000
-    draws = np.zeros((R, 0, 3))
+    # Per-step work is a fixed list of ufunc calls on length-R arrays (no loop over runs):
+    # the wave is precomputed (tau_w_all, shape (n_steps + 1, R)), the noise is drawn in
+    # chunks into an array of shape (chunk, 3, R), the κ-table pair (F_i, F_{i+1} − F_i) of
+    # every run is gathered with one flat index and applied with one batched matmul.
+    chunk = _DRAW_CHUNK
+    any_noise = bool(np.any(s_noise))
+    all_noise = bool(np.all(s_noise))
+    draws = np.zeros((0, 3, R))
+    same_instant = discrete_chain == "same_instant"
+    any_pvpi, any_lqr = bool(np.any(is_pvpi)), bool(np.any(is_lqr))
+    any_off_mode = bool(np.any(is_off))
+    any_ramp = bool(np.any(c_ramp > 0.0))
+    c_ramp_safe = np.where(c_ramp > 0.0, c_ramp, 1.0)
+    eint_bound = np.where(ki != 0.0, int_lim / np.where(ki != 0, np.abs(ki), 1.0), np.inf)
+    pint_bound = np.where(kei != 0.0, int_lim / np.where(kei != 0, np.abs(kei), 1.0), np.inf)
+    k_cmd_body = np.where(is_lqr | is_pvpi, 0.0, k_body)
+    g1, g2, g3 = gains[:, 0].copy(), gains[:, 1].copy(), gains[:, 2].copy()
+    any_dc = bool(np.any(dc))
+    reserve = res * imax
+    inv_dkappa = 1.0 / dkappa
+    pair = np.concatenate([tables[:, :-1], np.diff(tables, axis=1)], axis=2)
+    pair = np.ascontiguousarray(pair.reshape(R * (n_kappa - 1), 12, 10))
+    row0 = ridx * (n_kappa - 1)
+    q_hi = n_kappa - 1 - 1e-9
+    u_all = np.empty((R, 10))
+    spin_settled = bool(np.all((spin_acc == 0.0) | (spin == spin_target)))
+    half_h = 0.5 * h
     for step_k in range(n_steps + 1):
         t = step_k * h
-        tw = tau_w_all[:, step_k]
-        # ---- sensor sample at t (continuous outputs at t)
-        j = step_k % chunk
-        if j == 0 and np.any(s_noise):
-            draws = np.stack([
-                rngs[r].standard_normal((min(chunk, n_steps + 1 - step_k), 3))
-                if s_noise[r] else np.zeros((min(chunk, n_steps + 1 - step_k), 3))
-                for r in range(R)
-            ])
+        tw = tau_w_all[step_k]
+        # ---- sensor sample at t (continuous outputs at t; sensor.update, eq 4.2)
         mom = j_spin * spin
-        alpha, arate = z[:, 2], z[:, 3] / gear
+        alpha, rate = z[:, 2], z[:, 1]
+        arate = z[:, 3] / gear
         cosa = np.cos(alpha)
-        roll_acc = (tw - n_gyro * mom * arate * cosa - damping * z[:, 1]
+        roll_acc = (tw - n_gyro * mom * arate * cosa - damping * rate
                     - stiffness * z[:, 0]) / inertia
         f_y = grav * np.sin(z[:, 0]) - lever * roll_acc
-        f_z = grav * np.cos(z[:, 0]) - lever * z[:, 1] * z[:, 1]
-        gyro_m = z[:, 1].copy()
-        if np.any(s_noise):
-            dr = draws[:, j, :]
-            gyro_m = np.where(s_noise, gyro_m + gyro_bias + gyro_sigma * dr[:, 0], gyro_m)
-            f_y = np.where(s_noise, f_y + acc_bias + acc_sigma * dr[:, 1], f_y)
-            f_z = np.where(s_noise, f_z + acc_sigma * dr[:, 2], f_z)
+        f_z = grav * np.cos(z[:, 0]) - lever * rate * rate
+        gyro_m = rate
+        if any_noise:
+            j = step_k % chunk
+            if j == 0:
+                m = min(chunk, n_steps + 1 - step_k)
+                draws = np.zeros((m, 3, R))
+                for r in range(R):  # once per chunk: each run's own generator stream
+                    if s_noise[r]:
+                        draws[:, :, r] = rngs[r].standard_normal((m, 3))
+            dr = draws[j]
+            if all_noise:
+                gyro_m = gyro_m + (gyro_bias + gyro_sigma * dr[0])
+                f_y = f_y + (acc_bias + acc_sigma * dr[1])
+                f_z = f_z + acc_sigma * dr[2]
+            else:
+                gyro_m = np.where(s_noise, gyro_m + (gyro_bias + gyro_sigma * dr[0]), gyro_m)
+                f_y = np.where(s_noise, f_y + (acc_bias + acc_sigma * dr[1]), f_y)
+                f_z = np.where(s_noise, f_z + acc_sigma * dr[2], f_z)
         gyro_m = quant(gyro_m, q_gyro)
         acc_roll = np.arctan2(quant(f_y, q_acc), quant(f_z, q_acc))
-        prev_sens = sens_state.copy()
-        roll_m = np.where(sens_init, k_comp * (sens_state[:, 0] + gyro_m * s_dt)
-                          + (1.0 - k_comp) * acc_roll, acc_roll)
-        sens_state = np.column_stack([roll_m, gyro_m, quant(alpha, q_enc)])
+        if not same_instant:
+            prev_sens = sens_state.copy()
+        if step_k == 0:
+            roll_m = np.where(sens_init, k_comp * (sens_state[:, 0] + gyro_m * s_dt)
+                              + (1.0 - k_comp) * acc_roll, acc_roll)
+        else:
+            roll_m = k_comp * (sens_state[:, 0] + gyro_m * s_dt) + (1.0 - k_comp) * acc_roll
+        sens_state[:, 0] = roll_m
+        sens_state[:, 1] = gyro_m
+        sens_state[:, 2] = quant(alpha, q_enc)
         sens_init[:] = True
-        seen = sens_state if discrete_chain == "same_instant" else prev_sens
-        # ---- controller sample at t
-        active = (~is_off) & (t >= c_en)
-        gain = np.where(c_ramp > 0.0, np.clip((t - c_en) / np.where(c_ramp > 0, c_ramp, 1.0),
-                                              0.0, 1.0), 1.0)
-        cmd_lqr = -(gains[:, 0] * seen[:, 0] + gains[:, 1] * seen[:, 1]
-                    + gains[:, 2] * seen[:, 2])
-        err = kp * seen[:, 0] + kv * seen[:, 1]
-        cmd_pv = ktt * err + ki * c_eint - ke * seen[:, 2] - kei * c_pint
-        upd = active & is_pvpi
-        c_eint = np.where(upd, clamp_int(c_eint + c_dt * err, ki), c_eint)
-        c_pint = np.where(upd, clamp_int(c_pint + c_dt * seen[:, 2], kei), c_pint)
-        cmd = np.where(is_lqr, cmd_lqr, np.where(is_pvpi, cmd_pv, k_body * seen[:, 1])) * gain
-        cut = ((seen[:, 2] >= c_lim) & (cmd > 0.0)) | ((seen[:, 2] <= -c_lim) & (cmd < 0.0))
-        cmd = np.clip(np.where(cut, 0.0, cmd), -rate_lim, rate_lim)
+        seen = sens_state if same_instant else prev_sens
+        m_roll, m_rate, m_prec = seen[:, 0], seen[:, 1], seen[:, 2]
+        # ---- controller sample at t (controller.update)
+        active = t >= c_en
+        if any_off_mode:
+            active &= ~is_off
+        cmd = k_cmd_body * m_rate
+        if any_lqr:
+            cmd = np.where(is_lqr, -(g1 * m_roll + g2 * m_rate + g3 * m_prec), cmd)
+        if any_pvpi:
+            err = kp * m_roll + kv * m_rate
+            cmd_pv = ktt * err + ki * c_eint - ke * m_prec - kei * c_pint
+            upd = active & is_pvpi
+            c_eint = np.where(upd, np.clip(c_eint + c_dt * err, -eint_bound, eint_bound),
+                              c_eint)
+            c_pint = np.where(upd, np.clip(c_pint + c_dt * m_prec, -pint_bound, pint_bound),
+                              c_pint)
+            cmd = np.where(is_pvpi, cmd_pv, cmd)
+        if any_ramp:
+            cmd = cmd * np.where(c_ramp > 0.0,
+                                 np.minimum(np.maximum((t - c_en) / c_ramp_safe, 0.0), 1.0), 1.0)
+        cut = ((m_prec >= c_lim) & (cmd > 0.0)) | ((m_prec <= -c_lim) & (cmd < 0.0))
+        cmd = np.minimum(np.maximum(np.where(cut, 0.0, cmd), -rate_lim), rate_lim)
         c_rate = np.where(active, cmd, 0.0)
         if step_k % every == 0:
             record(step_k // every, tw)
         if step_k == n_steps:
             break
         # ---- continuous step t -> t + h
-        spin_next = _spin_step(spin, spin_target, spin_acc, h, settle)
+        if spin_settled:
+            spin_next = spin
+        else:
+            spin_next = _spin_step(spin, spin_target, spin_acc, h, settle)
+            spin_settled = bool(np.all((spin_acc == 0.0) | (spin_next == spin_target)))
         mom_mid = 0.5 * j_spin * (spin + spin_next)
-        alpha_mid = alpha + 0.5 * h * arate
-        kappa = mom_mid * np.cos(alpha_mid)
-        q = np.clip(kappa / dkappa, 0.0, n_kappa - 1 - 1e-9)
-        i0 = q.astype(int)
-        w = (q - i0)[:, None, None]
-        fmat = tables[ridx, i0] * (1.0 - w) + tables[ridx, i0 + 1] * w
-        tw_next = tau_w_all[:, step_k + 1]
-        u = np.column_stack([z, c_rate, tw, (tw_next - tw) / h, -c_g * np.sin(alpha_mid)])
-        z_new = np.einsum("rij,rj->ri", fmat, u)
+        alpha_mid = alpha + half_h * arate
+        q = np.minimum(np.maximum(mom_mid * np.cos(alpha_mid) * inv_dkappa, 0.0), q_hi)
+        i0 = q.astype(np.intp)
+        w = q - i0
+        tw_next = tau_w_all[step_k + 1]
+        u_all[:, :6] = z
+        u_all[:, 6] = c_rate
+        u_all[:, 7] = tw
+        u_all[:, 8] = (tw_next - tw) / h
+        u_all[:, 9] = -c_g * np.sin(alpha_mid)
+        r_pair = np.matmul(pair[row0 + i0], u_all[:, :, None])[:, :, 0]
+        z_new = r_pair[:, :6] + w[:, None] * r_pair[:, 6:]
         # ---- nonlinear events on this step: redo with fine RK4 on the full RHS
-        v_star0, _, lo0, hi0 = voltage(z, c_rate)
-        v_star1, _, lo1, hi1 = voltage(z_new, c_rate)
-        sat = dc & ((v_star0 < lo0) | (v_star0 > hi0) | (v_star1 < lo1) | (v_star1 > hi1))
-        contact = (np.abs(z[:, 2]) > limit) | (np.abs(z_new[:, 2]) > limit)
-        bad = sat | contact
-        if np.any(bad):
+        bad = (np.abs(alpha) > limit) | (np.abs(z_new[:, 2]) > limit)
+        if any_dc:
+            target = gear * c_rate
+            for zz in (z, z_new):
+                v_star = skp * (target - zz[:, 3]) + ski * zz[:, 5]
+                emf = kb_m * zz[:, 3]
+                bad |= dc & ((v_star < emf - reserve) | (v_star > emf + reserve)
+                             | (np.abs(v_star) > vmax))
+        if bad.any():
             n_fallback += 1
             n_sub = 100
             hs = h / n_sub
@@ -1005,7 +1077,7 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
             z_new = np.where(bad[:, None], zz, z_new)
         z = z_new
         spin = spin_next
-        if not np.all(np.isfinite(z)):
+        if not np.isfinite(z).all():
             raise ModelError(f"reference: non-finite state in the fast method at t = {t:.6g} s")
     stats = {
         "wall_time": _time.perf_counter() - wall0,
