@@ -691,24 +691,36 @@ def _expm_small(m: np.ndarray) -> np.ndarray:
     return out
 
 
-def _spin_step(speed: np.ndarray, target: np.ndarray, accel: np.ndarray, h: float,
-               settle: float) -> np.ndarray:
-    """Vectorised exact solution of gyro's spin ramp (gyrostab.gyro.step)."""
-    out = np.where(accel == 0.0, target, speed)
-    ramp = accel > 0.0
-    if not np.any(ramp):
-        return out
-    error = target - speed
+def _spin_trajectory(p_gyro: Any, h: float, n_steps: int) -> list[float]:
+    """Flywheel speed Ω(k h) [rad/s] of the spin-up ramp until it equals the target exactly.
+
+    The ramp does not depend on the other states, so a batch computes it once per distinct
+    gyro parameter set before the time loop. Returns Ω at k = 0, 1, … up to (excluding) the
+    first step at which Ω == ``target_spin_speed`` (from then on Ω stays at the target: the
+    exponential approach of :func:`gyrostab.gyro.step` underflows to exactly 0 within ~750
+    steps of 1 ms). Same expressions, in the same order, as :func:`gyrostab.gyro.step`.
+    """
+    gyro_mod = importlib.import_module("gyrostab.gyro")
+    target, accel = p_gyro.target_spin_speed, p_gyro.spin_acceleration
+    speed = target if accel == 0.0 else 0.0
+    settle = gyro_mod.SPIN_SETTLE_TIME
     band = accel * settle
-    far = np.abs(error) > band
-    ramp_time = np.where(far, (np.abs(error) - band) / np.where(ramp, accel, 1.0), 0.0)
-    remaining = np.where(far, h - ramp_time, h)
-    in_ramp = far & (ramp_time >= h)
-    err_after = np.where(far, np.copysign(band, error), error) * np.exp(
-        -np.maximum(remaining, 0.0) / settle
-    )
-    new = np.where(in_ramp, speed + np.copysign(accel * h, error), target - err_after)
-    return np.where(ramp, new, out)
+    out: list[float] = []
+    for _ in range(n_steps + 1):
+        if speed == target:
+            break
+        out.append(speed)
+        error = target - speed
+        remaining = h
+        if abs(error) > band:
+            ramp_time = (abs(error) - band) / accel
+            if ramp_time >= remaining:
+                speed = speed + math.copysign(accel * remaining, error)
+                continue
+            remaining -= ramp_time
+            error = math.copysign(band, error)
+        speed = target - error * math.exp(-remaining / settle)
+    return out
 
 
 def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float | None,
@@ -764,7 +776,6 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     n_gyro = col(lambda p: p.gyro.n_gyros)
     j_spin = col(lambda p: p.gyro.spin_inertia)
     spin_target = col(lambda p: p.gyro.target_spin_speed)
-    spin_acc = col(lambda p: p.gyro.spin_acceleration)
     c_g = col(lambda p: p.gyro.pendulum_stiffness)
     b_g = col(lambda p: p.gyro.precession_damping)
     limit = col(lambda p: p.gyro.precession_limit)
@@ -849,7 +860,24 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     z[:, 0] = col(lambda p: p.ship.initial_roll)
     z[:, 1] = col(lambda p: p.ship.initial_roll_rate)
     z[:, 2] = col(lambda p: p.motor.initial_precession)
-    spin = np.where(spin_acc == 0.0, spin_target, 0.0)
+    # spin-up ramp per distinct gyro parameter set (exogenous: independent of the states)
+    spin_lists: dict[str, list[float]] = {}
+    for p in params_list:
+        if repr(p.gyro) not in spin_lists:
+            spin_lists[repr(p.gyro)] = _spin_trajectory(p.gyro, h, n_steps)
+    n_ramp = max(len(v) for v in spin_lists.values())
+    spin_rows: Any
+    if len(spin_lists) == 1:  # plain floats broadcast cheaper than arrays
+        spin_rows = next(iter(spin_lists.values()))
+        spin_final: Any = float(spin_target[0])
+    else:
+        spin_rows = np.empty((n_ramp, R))
+        for r, p in enumerate(params_list):
+            traj = spin_lists[repr(p.gyro)]
+            spin_rows[:len(traj), r] = traj
+            spin_rows[len(traj):, r] = spin_target[r]
+        spin_final = spin_target
+    spin = spin_rows[0] if n_ramp > 0 else spin_final
     sens_state = np.zeros((R, 3))
     sens_init = np.zeros(R, dtype=bool)
     c_rate = np.zeros(R)
@@ -865,7 +893,6 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     rec = {name: np.empty((R, n_rec)) for name in names}
     rec_time = np.arange(n_rec) * every * h
     n_fallback = 0
-    settle = float(gyro_mod.SPIN_SETTLE_TIME)
     ramp_fade = float(gyro_mod.STOP_DAMPING_RAMP)
     stop_k = col(lambda p: p.gyro.stop_stiffness)
     stop_c = col(lambda p: p.gyro.stop_damping)
@@ -944,6 +971,12 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     same_instant = discrete_chain == "same_instant"
     any_pvpi, any_lqr = bool(np.any(is_pvpi)), bool(np.any(is_lqr))
     any_off_mode = bool(np.any(is_off))
+    all_off = bool(np.all(is_off))
+    all_lqr = bool(np.all(is_lqr))
+    all_on = any_off_mode  # some run never becomes active: keep the mask to the end
+    c_en_min, c_en_max = float(np.min(c_en)), float(np.max(c_en))
+    ramp_end = float(np.max(c_en + c_ramp))
+    zeros = np.zeros(R)
     any_ramp = bool(np.any(c_ramp > 0.0))
     c_ramp_safe = np.where(c_ramp > 0.0, c_ramp, 1.0)
     eint_bound = np.where(ki != 0.0, int_lim / np.where(ki != 0, np.abs(ki), 1.0), np.inf)
@@ -958,11 +991,11 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     row0 = ridx * (n_kappa - 1)
     q_hi = n_kappa - 1 - 1e-9
     u_all = np.empty((R, 10))
-    spin_settled = bool(np.all((spin_acc == 0.0) | (spin == spin_target)))
     half_h = 0.5 * h
     for step_k in range(n_steps + 1):
         t = step_k * h
         tw = tau_w_all[step_k]
+        spin = spin_rows[step_k] if step_k < n_ramp else spin_final
         # ---- sensor sample at t (continuous outputs at t; sensor.update, eq 4.2)
         mom = j_spin * spin
         alpha, rate = z[:, 2], z[:, 1]
@@ -1006,37 +1039,43 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
         seen = sens_state if same_instant else prev_sens
         m_roll, m_rate, m_prec = seen[:, 0], seen[:, 1], seen[:, 2]
         # ---- controller sample at t (controller.update)
-        active = t >= c_en
-        if any_off_mode:
-            active &= ~is_off
-        cmd = k_cmd_body * m_rate
-        if any_lqr:
-            cmd = np.where(is_lqr, -(g1 * m_roll + g2 * m_rate + g3 * m_prec), cmd)
-        if any_pvpi:
-            err = kp * m_roll + kv * m_rate
-            cmd_pv = ktt * err + ki * c_eint - ke * m_prec - kei * c_pint
-            upd = active & is_pvpi
-            c_eint = np.where(upd, np.clip(c_eint + c_dt * err, -eint_bound, eint_bound),
-                              c_eint)
-            c_pint = np.where(upd, np.clip(c_pint + c_dt * m_prec, -pint_bound, pint_bound),
-                              c_pint)
-            cmd = np.where(is_pvpi, cmd_pv, cmd)
-        if any_ramp:
-            cmd = cmd * np.where(c_ramp > 0.0,
-                                 np.minimum(np.maximum((t - c_en) / c_ramp_safe, 0.0), 1.0), 1.0)
-        cut = ((m_prec >= c_lim) & (cmd > 0.0)) | ((m_prec <= -c_lim) & (cmd < 0.0))
-        cmd = np.minimum(np.maximum(np.where(cut, 0.0, cmd), -rate_lim), rate_lim)
-        c_rate = np.where(active, cmd, 0.0)
+        if t < c_en_min or all_off:  # every run still off: rate_cmd = 0, integrators kept
+            c_rate = zeros
+        else:
+            if all_on or t < c_en_max:
+                active = t >= c_en
+                if any_off_mode:
+                    active &= ~is_off
+            else:
+                active = None  # every run active from here on
+            if all_lqr:
+                cmd = -(g1 * m_roll + g2 * m_rate + g3 * m_prec)
+            else:
+                cmd = k_cmd_body * m_rate
+                if any_lqr:
+                    cmd = np.where(is_lqr, -(g1 * m_roll + g2 * m_rate + g3 * m_prec), cmd)
+            if any_pvpi:
+                err = kp * m_roll + kv * m_rate
+                cmd_pv = ktt * err + ki * c_eint - ke * m_prec - kei * c_pint
+                upd = is_pvpi if active is None else active & is_pvpi
+                c_eint = np.where(upd, np.minimum(np.maximum(c_eint + c_dt * err, -eint_bound),
+                                                  eint_bound), c_eint)
+                c_pint = np.where(upd, np.minimum(np.maximum(c_pint + c_dt * m_prec,
+                                                             -pint_bound), pint_bound), c_pint)
+                cmd = np.where(is_pvpi, cmd_pv, cmd)
+            if any_ramp and t < ramp_end:
+                cmd = cmd * np.where(c_ramp > 0.0,
+                                     np.minimum(np.maximum((t - c_en) / c_ramp_safe, 0.0), 1.0),
+                                     1.0)
+            cut = ((m_prec >= c_lim) & (cmd > 0.0)) | ((m_prec <= -c_lim) & (cmd < 0.0))
+            cmd = np.minimum(np.maximum(np.where(cut, 0.0, cmd), -rate_lim), rate_lim)
+            c_rate = cmd if active is None else np.where(active, cmd, 0.0)
         if step_k % every == 0:
             record(step_k // every, tw)
         if step_k == n_steps:
             break
         # ---- continuous step t -> t + h
-        if spin_settled:
-            spin_next = spin
-        else:
-            spin_next = _spin_step(spin, spin_target, spin_acc, h, settle)
-            spin_settled = bool(np.all((spin_acc == 0.0) | (spin_next == spin_target)))
+        spin_next = spin_rows[step_k + 1] if step_k + 1 < n_ramp else spin_final
         mom_mid = 0.5 * j_spin * (spin + spin_next)
         alpha_mid = alpha + half_h * arate
         q = np.minimum(np.maximum(mom_mid * np.cos(alpha_mid) * inv_dkappa, 0.0), q_hi)
@@ -1076,9 +1115,10 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
                 zz = zz + (hs / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             z_new = np.where(bad[:, None], zz, z_new)
         z = z_new
-        spin = spin_next
-        if not np.isfinite(z).all():
-            raise ModelError(f"reference: non-finite state in the fast method at t = {t:.6g} s")
+        if step_k % 64 == 0 and not np.isfinite(z).all():  # NaN/inf persist: found within 64
+            raise ModelError(f"reference: non-finite state in the fast method by t = {t:.6g} s")
+    if not np.isfinite(z).all():
+        raise ModelError("reference: non-finite state in the fast method at the stop time")
     stats = {
         "wall_time": _time.perf_counter() - wall0,
         "n_intervals": float(n_steps),
