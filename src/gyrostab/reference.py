@@ -932,7 +932,14 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
         d[:, 5] = np.where(dc & ~hold, err, 0.0)
         return d
 
+    state_only = {"ship.roll": 0, "ship.roll_rate": 1, "motor.precession": 2}
+    direct_only = all(n in state_only for n in names)
+
     def record(k: int, tw: np.ndarray) -> None:
+        if direct_only:  # only state columns requested: skip the derived outputs
+            for name in names:
+                rec[name][:, k] = z[:, state_only[name]]
+            return
         mom = j_spin * spin
         alpha, arate = z[:, 2], z[:, 3] / gear
         cosa = np.cos(alpha)
@@ -984,6 +991,7 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     k_cmd_body = np.where(is_lqr | is_pvpi, 0.0, k_body)
     g1, g2, g3 = gains[:, 0].copy(), gains[:, 1].copy(), gains[:, 2].copy()
     any_dc = bool(np.any(dc))
+    all_dc = bool(np.all(dc))
     reserve = res * imax
     inv_dkappa = 1.0 / dkappa
     pair = np.concatenate([tables[:, :-1], np.diff(tables, axis=1)], axis=2)
@@ -992,6 +1000,7 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     q_hi = n_kappa - 1 - 1e-9
     u_all = np.empty((R, 10))
     half_h = 0.5 * h
+    contact_now = np.abs(z[:, 2]) > limit
     for step_k in range(n_steps + 1):
         t = step_k * h
         tw = tau_w_all[step_k]
@@ -1014,15 +1023,19 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
                 for r in range(R):  # once per chunk: each run's own generator stream
                     if s_noise[r]:
                         draws[:, :, r] = rngs[r].standard_normal((m, 3))
+                # the noise terms sensor.update adds: bias + sigma * draw (same rounding)
+                draws[:, 0] = gyro_bias + gyro_sigma * draws[:, 0]
+                draws[:, 1] = acc_bias + acc_sigma * draws[:, 1]
+                draws[:, 2] = acc_sigma * draws[:, 2]
             dr = draws[j]
             if all_noise:
-                gyro_m = gyro_m + (gyro_bias + gyro_sigma * dr[0])
-                f_y = f_y + (acc_bias + acc_sigma * dr[1])
-                f_z = f_z + acc_sigma * dr[2]
+                gyro_m = gyro_m + dr[0]
+                f_y = f_y + dr[1]
+                f_z = f_z + dr[2]
             else:
-                gyro_m = np.where(s_noise, gyro_m + (gyro_bias + gyro_sigma * dr[0]), gyro_m)
-                f_y = np.where(s_noise, f_y + (acc_bias + acc_sigma * dr[1]), f_y)
-                f_z = np.where(s_noise, f_z + acc_sigma * dr[2], f_z)
+                gyro_m = np.where(s_noise, gyro_m + dr[0], gyro_m)
+                f_y = np.where(s_noise, f_y + dr[1], f_y)
+                f_z = np.where(s_noise, f_z + dr[2], f_z)
         gyro_m = quant(gyro_m, q_gyro)
         acc_roll = np.arctan2(quant(f_y, q_acc), quant(f_z, q_acc))
         if not same_instant:
@@ -1090,14 +1103,16 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
         r_pair = np.matmul(pair[row0 + i0], u_all[:, :, None])[:, :, 0]
         z_new = r_pair[:, :6] + w[:, None] * r_pair[:, 6:]
         # ---- nonlinear events on this step: redo with fine RK4 on the full RHS
-        bad = (np.abs(alpha) > limit) | (np.abs(z_new[:, 2]) > limit)
-        if any_dc:
+        contact_next = np.abs(z_new[:, 2]) > limit
+        bad = contact_next if contact_now is None else contact_now | contact_next
+        if any_dc:  # motor._voltage's window |v* − K_b ω| ≤ R i_max, |v*| ≤ v_max, both ends
             target = gear * c_rate
             for zz in (z, z_new):
-                v_star = skp * (target - zz[:, 3]) + ski * zz[:, 5]
-                emf = kb_m * zz[:, 3]
-                bad |= dc & ((v_star < emf - reserve) | (v_star > emf + reserve)
-                             | (np.abs(v_star) > vmax))
+                omega_z = zz[:, 3]
+                emf = kb_m * omega_z
+                v_star = skp * (target - omega_z) + ski * zz[:, 5]
+                out = (np.abs(v_star - emf) > reserve) | (np.abs(v_star) > vmax)
+                bad = bad | (out if all_dc else dc & out)
         if bad.any():
             n_fallback += 1
             n_sub = 100
@@ -1114,7 +1129,9 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
                 k4 = nonlinear_rhs(zz + hs * k3, mom_mid, c_rate, tw1)
                 zz = zz + (hs / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             z_new = np.where(bad[:, None], zz, z_new)
+            contact_next = None  # the end state changed: test it afresh on the next step
         z = z_new
+        contact_now = contact_next
         if step_k % 64 == 0 and not np.isfinite(z).all():  # NaN/inf persist: found within 64
             raise ModelError(f"reference: non-finite state in the fast method by t = {t:.6g} s")
     if not np.isfinite(z).all():
