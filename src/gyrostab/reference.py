@@ -41,7 +41,11 @@ Two methods
     full nonlinear right-hand side instead. Sensor and controller are the blocks' own
     ``update`` functions (single run) or an array replica of them (:func:`simulate_batch`).
     Supported: linear ship model, both motor models, every controller mode and sensor
-    option. See :func:`simulate` for the measured agreement with the oracle.
+    option. See :func:`simulate` for the measured agreement with the oracle. Speed
+    (bench/bench_reference.py, default scenario, 180 s at 1 kHz): one run ~2.5 s (a loop over
+    Python floats with the sensor, controller and spin ramp inline and one 12×10 numpy
+    product per step; the wave torque of the whole run is one complex matrix product), a
+    vectorised batch of 100 runs ~20 s.
 
 Recorded signals
 ----------------
@@ -550,8 +554,12 @@ def simulate_batch(
         updates), optionally in ``processes`` worker processes. ``"vectorised"``: one time
         loop over numpy arrays of shape (n_runs, ...) with an array replica of the sensor and
         controller updates (modes lqr, pvpi, body_state, off); it agrees with ``"loop"`` to
-        rounding (tested) but, with ~150 small numpy operations per step, it is only faster
-        for very large batches.
+        rounding (tested). Each step is ~100 ufunc calls on length-n_runs arrays plus one
+        gather and one batched 12×10 matmul; measured (bench/bench_reference.py) 100 runs ×
+        180 s of the default scenario in ~20 s on one core, against ~400 s for ``"loop"`` on
+        two processes. A step on which any run needs the RK4 fallback costs ~30 ms for
+        the whole batch (400 right-hand sides), so batches that often hit the motor's
+        current limit or the end stops are slow.
     processes : int
         Worker processes for ``engine="loop"`` (2 on this machine's 2 cores).
 
