@@ -1006,7 +1006,8 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     pair = np.ascontiguousarray(pair.reshape(R * (n_kappa - 1), 12, 10))
     row0 = ridx * (n_kappa - 1)
     q_hi = n_kappa - 1 - 1e-9
-    u_all = np.empty((R, 10))
+    u_all = np.zeros((R, 10))
+    any_pendulum = bool(np.any(c_g != 0.0))
     half_h = 0.5 * h
     contact_now = np.abs(z[:, 2]) > limit
     for step_k in range(n_steps + 1):
@@ -1056,7 +1057,8 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
         sens_state[:, 0] = roll_m
         sens_state[:, 1] = gyro_m
         sens_state[:, 2] = quant(alpha, q_enc)
-        sens_init[:] = True
+        if step_k == 0:
+            sens_init[:] = True
         seen = sens_state if same_instant else prev_sens
         m_roll, m_rate, m_prec = seen[:, 0], seen[:, 1], seen[:, 2]
         # ---- controller sample at t (controller.update)
@@ -1107,7 +1109,8 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
         u_all[:, 6] = c_rate
         u_all[:, 7] = tw
         u_all[:, 8] = (tw_next - tw) / h
-        u_all[:, 9] = -c_g * np.sin(alpha_mid)
+        if any_pendulum:  # held pendulum torque −C_g sin α (a zero column otherwise)
+            u_all[:, 9] = -c_g * np.sin(alpha_mid)
         r_pair = np.matmul(pair[row0 + i0], u_all[:, :, None])[:, :, 0]
         z_new = r_pair[:, :6] + w[:, None] * r_pair[:, 6:]
         # ---- nonlinear events on this step: redo with fine RK4 on the full RHS
