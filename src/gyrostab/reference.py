@@ -1013,13 +1013,18 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     for step_k in range(n_steps + 1):
         t = step_k * h
         tw = tau_w_all[step_k]
-        spin = spin_rows[step_k] if step_k < n_ramp else spin_final
+        if step_k <= n_ramp:  # spin-dependent factors; constant once the ramp has settled
+            spin = spin_rows[step_k] if step_k < n_ramp else spin_final
+            spin_next = spin_rows[step_k + 1] if step_k + 1 < n_ramp else spin_final
+            mom = j_spin * spin
+            n_mom = n_gyro * mom
+            mom_mid = 0.5 * j_spin * (spin + spin_next)
+            kappa_scale = mom_mid * inv_dkappa
         # ---- sensor sample at t (continuous outputs at t; sensor.update, eq 4.2)
-        mom = j_spin * spin
         alpha, rate = z[:, 2], z[:, 1]
         arate = z[:, 3] / gear
         cosa = np.cos(alpha)
-        roll_acc = (tw - n_gyro * mom * arate * cosa - damping * rate
+        roll_acc = (tw - n_mom * arate * cosa - damping * rate
                     - stiffness * z[:, 0]) / inertia
         f_y = grav * np.sin(z[:, 0]) - lever * roll_acc
         f_z = grav * np.cos(z[:, 0]) - lever * rate * rate
@@ -1098,10 +1103,8 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
         if step_k == n_steps:
             break
         # ---- continuous step t -> t + h
-        spin_next = spin_rows[step_k + 1] if step_k + 1 < n_ramp else spin_final
-        mom_mid = 0.5 * j_spin * (spin + spin_next)
         alpha_mid = alpha + half_h * arate
-        q = np.minimum(np.maximum(mom_mid * np.cos(alpha_mid) * inv_dkappa, 0.0), q_hi)
+        q = np.minimum(np.maximum(kappa_scale * np.cos(alpha_mid), 0.0), q_hi)
         i0 = q.astype(np.intp)
         w = q - i0
         tw_next = tau_w_all[step_k + 1]
