@@ -26,7 +26,7 @@ def _slow_sampling(p, period=0.01):
 def uncoupled_decay():
     """20 deg free decay, no sea, flywheel not spinning (L = 0): a pure linear oscillator."""
     p = parameters.scenario("free_decay_lqr").params
-    p = _slow_sampling(p.with_overrides({"gyro.spin_speed": 0.0, "controller.mode": "off"}))
+    p = _slow_sampling(p.with_overrides({"gyro.target_spin_speed": 0.0, "controller.mode": "off"}))
     return p, reference.simulate(p, 2.0)
 
 
@@ -144,7 +144,7 @@ def test_fast_method_agrees_with_the_oracle():
 
 def test_fast_method_reproduces_the_free_decay_closed_form():
     p = parameters.scenario("free_decay_lqr").params
-    p = p.with_overrides({"gyro.spin_speed": 0.0, "controller.mode": "off"})
+    p = p.with_overrides({"gyro.target_spin_speed": 0.0, "controller.mode": "off"})
     res = reference.simulate(p, 5.0, method="fast")
     roll, _ = analysis.analytic_free_decay(res.time, p.ship.inertia, p.ship.damping,
                                            p.ship.stiffness, p.ship.initial_roll)
