@@ -28,7 +28,8 @@ File format (JSON or TOML; ``.toml`` uses ``[[events]]`` tables)::
       {"time": 0,  "target": "wave.gain", "action": "set", "value": 0.5},
       {"time": 40, "target": "sensor.roll_meas", "value": 0.0},
       {"time": 60, "target": "sensor.roll_meas", "action": "reset"},
-      {"time": 80, "target": "gyro.target_spin_speed", "action": "ramp", "value": 100, "duration": 5}
+      {"time": 80, "target": "gyro.target_spin_speed", "action": "ramp", "value": 100,
+       "duration": 5}
     ]}
 
 A bare JSON list of events is accepted too. On the command line, :func:`parse_event` reads
