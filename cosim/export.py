@@ -20,8 +20,10 @@ the name): the scenario files hold the controller off from t = 0 (``enable_time`
 whose set has ``enable_time = T`` (checked in ``tests/interop/test_interop_export.py`` in
 libcosim and the ecos CLI).
 
-The SSD is read by namespace URI, so any prefix works here (libcosim and Ecos themselves need
-the literal ``ssd:``/``ssc:``/``ssv:``/``osp:`` prefixes; see ``docs/interop.md``).
+The SSP is read (and validated against its FMUs) by the master's :func:`cosim.system.load_system`;
+the writers take its :class:`cosim.system.System`. It matches elements by namespace URI, so any
+prefix works here (libcosim and Ecos themselves need the literal ``ssd:``/``ssc:``/``ssv:``/``osp:``
+prefixes; see ``docs/interop.md``).
 
 The CLI hook is :func:`main`, reached as ``python -m cosim export SSP --out DIR`` (the CLI
 forwards to it) or ``python -m cosim.export SSP --out DIR``; :func:`add_arguments` and
@@ -35,20 +37,16 @@ import dataclasses
 import json
 import pathlib
 import shutil
-import zipfile
 from collections.abc import Sequence
 
 from lxml import etree
 
+from .system import ParameterValue, System, load_system
+
 __all__ = [
     "CONTROLLER_OFF",
-    "Component",
-    "Connection",
     "Event",
-    "Experiment",
     "ExportError",
-    "ParameterValue",
-    "SystemDescription",
     "add_arguments",
     "ecos_csv_config",
     "ecos_scenario",
@@ -56,22 +54,16 @@ __all__ = [
     "libcosim_scenario",
     "main",
     "osp_system_structure",
-    "read_system",
     "run_from_args",
 ]
 
-NS = {
-    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
-    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
-    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
-}
 OSP_STRUCTURE_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 ECOS_SCENARIO_NS = "http://github.com/Ecos-platform/libecos/resources/schema/ScenarioConfig"
 ECOS_CSV_NS = "http://github.com/Ecos-platform/libecos/resources/schema/CsvConfig"
 
-_SSV_KINDS = {"Real": "real", "Integer": "integer", "Boolean": "boolean", "String": "string",
-              "Enumeration": "integer"}
+#: OSP ``<InitialValue>`` element of each SSP parameter type (an enumeration is an integer).
+_OSP_TYPES = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean",
+              "String": "String"}
 
 #: Signals logged by the exported Ecos CSV configuration (the thesis's plotted quantities).
 LOGGED_SIGNALS: tuple[str, ...] = (
@@ -81,252 +73,18 @@ LOGGED_SIGNALS: tuple[str, ...] = (
 
 
 class ExportError(ValueError):
-    """The SSP cannot be read or exported; the message names the file and the element."""
+    """The SSP cannot be exported; the message names the file and the element.
 
-
-@dataclasses.dataclass(frozen=True)
-class ParameterValue:
-    """One parameter of one named set.
-
-    Attributes
-    ----------
-    name : str
-        FMU variable name (``"K_P"``).
-    kind : {"real", "integer", "boolean", "string"}
-        FMI base type.
-    value : float or int or bool or str
-        The value, converted to the Python type of ``kind``.
+    An SSP that cannot be read raises :class:`cosim.system.SystemValidationError` instead.
     """
 
-    name: str
-    kind: str
-    value: float | int | bool | str
 
-
-@dataclasses.dataclass(frozen=True)
-class Component:
-    """One ``ssd:Component`` of a flat SSP system.
-
-    Attributes
-    ----------
-    name : str
-        Instance name (``"ship"``).
-    source : str
-        FMU path inside the SSP (``"resources/Ship.fmu"``).
-    inputs, outputs : tuple of str
-        Connector names by kind.
-    parameter_sets : dict
-        ``{set name: (ParameterValue, ...)}`` in file order; the first entry is the set libcosim
-        applies when no set is named.
-    step_size_hint : float or None
-        ``osp:StepSizeHint`` value [s], if any.
-    """
-
-    name: str
-    source: str
-    inputs: tuple[str, ...]
-    outputs: tuple[str, ...]
-    parameter_sets: dict[str, tuple[ParameterValue, ...]]
-    step_size_hint: float | None
-
-
-@dataclasses.dataclass(frozen=True)
-class Connection:
-    """One ``ssd:Connection`` ``start_element.start_connector -> end_element.end_connector``.
-
-    ``factor`` and ``offset`` come from an ``ssc:LinearTransformation`` (1 and 0 without one);
-    the end value is ``factor * start + offset``.
-    """
-
-    start_element: str
-    start_connector: str
-    end_element: str
-    end_connector: str
-    factor: float = 1.0
-    offset: float = 0.0
-
-
-@dataclasses.dataclass(frozen=True)
-class Experiment:
-    """``ssd:DefaultExperiment`` and its OSP algorithm annotation.
-
-    Attributes
-    ----------
-    start_time, stop_time : float or None
-        [s].
-    base_step_size : float or None
-        ``osp:FixedStepAlgorithm baseStepSize`` [s].
-    num_worker_threads : int or None
-        ``osp:FixedStepAlgorithm numWorkerThreads`` (0 = libcosim steps inline on the caller's
-        thread, which pythonfmu FMUs need to be fast).
-    """
-
-    start_time: float | None
-    stop_time: float | None
-    base_step_size: float | None
-    num_worker_threads: int | None
-
-
-@dataclasses.dataclass(frozen=True)
-class SystemDescription:
-    """What the exporters and the interop harness need from an SSP.
-
-    Attributes
-    ----------
-    name : str
-        ``SystemStructureDescription/@name``.
-    components : tuple of Component
-    connections : tuple of Connection
-    experiment : Experiment
-    """
-
-    name: str
-    components: tuple[Component, ...]
-    connections: tuple[Connection, ...]
-    experiment: Experiment
-
-    def component(self, name: str) -> Component:
-        """Return the component called ``name``; raise :class:`ExportError` if there is none."""
-        for comp in self.components:
-            if comp.name == name:
-                return comp
-        raise ExportError(f"{self.name}: no component {name!r} "
-                          f"(have {[c.name for c in self.components]})")
-
-    def parameter_set_names(self) -> tuple[str, ...]:
-        """All set names used by any component, in order of first appearance."""
-        names: dict[str, None] = {}
-        for comp in self.components:
-            names.update(dict.fromkeys(comp.parameter_sets))
-        return tuple(names)
-
-    def parameter_set(self, set_name: str) -> dict[str, tuple[ParameterValue, ...]]:
-        """``{instance: parameters}`` of one named set (components without it are omitted).
-
-        Raises
-        ------
-        ExportError
-            If no component has a set called ``set_name``.
-        """
-        found = {c.name: c.parameter_sets[set_name] for c in self.components
-                 if set_name in c.parameter_sets}
-        if not found:
-            raise ExportError(f"{self.name}: no parameter set {set_name!r} "
-                              f"(have {list(self.parameter_set_names())})")
-        return found
-
-
-def _convert(kind: str, text: str) -> float | int | bool | str:
-    if kind == "real":
-        return float(text)
-    if kind == "integer":
-        return int(text)
-    if kind == "boolean":
-        return text.strip().lower() in ("true", "1")
-    return text
-
-
-def _parse_parameter_set(element: etree._Element, where: str) -> tuple[str, tuple]:
-    set_name = element.get("name", "")
-    values = []
-    for par in element.iterfind("ssv:Parameters/ssv:Parameter", NS):
-        typed = [child for child in par if isinstance(child.tag, str)]
-        if not typed:
-            raise ExportError(f"{where}: parameter {par.get('name')!r} has no value element")
-        ssv_type = etree.QName(typed[0]).localname
-        if ssv_type not in _SSV_KINDS:
-            raise ExportError(f"{where}: parameter {par.get('name')!r} has unsupported type "
-                              f"ssv:{ssv_type}")
-        kind = _SSV_KINDS[ssv_type]
-        values.append(ParameterValue(par.get("name"), kind, _convert(kind, typed[0].get("value"))))
-    return set_name, tuple(values)
-
-
-def _read_member(ssp: pathlib.Path, member: str) -> bytes:
-    if ssp.is_dir():
-        return (ssp / member).read_bytes()
-    with zipfile.ZipFile(ssp) as archive:
-        return archive.read(member)
-
-
-def read_system(ssp_path: str | pathlib.Path) -> SystemDescription:
-    """Read the flat system of an SSP 1.0 archive (or unpacked directory).
-
-    Parameters
-    ----------
-    ssp_path : str or pathlib.Path
-        ``.ssp`` zip file or a directory holding ``SystemStructure.ssd``.
-
-    Returns
-    -------
-    SystemDescription
-        Components with their named parameter sets (inline and ``.ssv`` bindings), the
-        connections with any linear transformation, and the default experiment.
-
-    Raises
-    ------
-    ExportError
-        If the file is missing, is not SSP 1.0, or has a nested system.
-    """
-    ssp = pathlib.Path(ssp_path)
-    if not ssp.exists():
-        raise ExportError(f"{ssp}: no such SSP file or directory")
+def _set_values(system: System, set_name: str) -> dict[str, tuple[ParameterValue, ...]]:
+    """``{instance: parameters}`` of one named set (components without it are omitted)."""
     try:
-        root = etree.fromstring(_read_member(ssp, "SystemStructure.ssd"))
-    except (KeyError, FileNotFoundError) as exc:
-        raise ExportError(f"{ssp}: no SystemStructure.ssd at the archive root") from exc
-    if root.tag != f"{{{NS['ssd']}}}SystemStructureDescription":
-        raise ExportError(f"{ssp}: root element is {root.tag}, not ssd:SystemStructureDescription")
-    system = root.find("ssd:System", NS)
-    components = []
-    for comp in system.iterfind("ssd:Elements/*", NS):
-        if etree.QName(comp).localname != "Component":
-            raise ExportError(f"{ssp}: element {comp.get('name')!r} is a nested "
-                              f"{etree.QName(comp).localname}; only flat systems are supported")
-        name = comp.get("name")
-        kinds: dict[str, list[str]] = {"input": [], "output": [], "parameter": []}
-        for con in comp.iterfind("ssd:Connectors/ssd:Connector", NS):
-            kinds.setdefault(con.get("kind"), []).append(con.get("name"))
-        sets: dict[str, tuple[ParameterValue, ...]] = {}
-        for binding in comp.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
-            source = binding.get("source")
-            if source:
-                element = etree.fromstring(_read_member(ssp, source))
-                where = f"{ssp}!{source}"
-            else:
-                element = binding.find("ssd:ParameterValues/ssv:ParameterSet", NS)
-                where = f"{ssp}: component {name!r}"
-            if element is None:
-                continue
-            set_name, values = _parse_parameter_set(element, where)
-            sets[set_name] = sets.get(set_name, ()) + values
-        hint = comp.find("ssd:Annotations/ssc:Annotation/osp:StepSizeHint", NS)
-        components.append(Component(
-            name=name, source=comp.get("source"), inputs=tuple(kinds["input"]),
-            outputs=tuple(kinds["output"]), parameter_sets=sets,
-            step_size_hint=None if hint is None else float(hint.get("value"))))
-    connections = []
-    for con in system.iterfind("ssd:Connections/ssd:Connection", NS):
-        lt = con.find("ssc:LinearTransformation", NS)
-        connections.append(Connection(
-            con.get("startElement"), con.get("startConnector"), con.get("endElement"),
-            con.get("endConnector"),
-            factor=1.0 if lt is None else float(lt.get("factor", 1.0)),
-            offset=0.0 if lt is None else float(lt.get("offset", 0.0))))
-    exp = root.find("ssd:DefaultExperiment", NS)
-    algo = None if exp is None else exp.find(
-        "ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
-
-    def _opt(element, attribute, convert):
-        value = None if element is None else element.get(attribute)
-        return None if value is None else convert(value)
-
-    experiment = Experiment(
-        start_time=_opt(exp, "startTime", float), stop_time=_opt(exp, "stopTime", float),
-        base_step_size=_opt(algo, "baseStepSize", float),
-        num_worker_threads=_opt(algo, "numWorkerThreads", int))
-    return SystemDescription(root.get("name", ssp.stem), tuple(components), tuple(connections),
-                             experiment)
+        return {inst: pset.values for inst, pset in system.parameter_set(set_name).items()}
+    except KeyError as exc:
+        raise ExportError(exc.args[0]) from None
 
 
 def _fmt(value: float | int | bool | str) -> str:
@@ -337,15 +95,15 @@ def _fmt(value: float | int | bool | str) -> str:
     return str(value)
 
 
-def osp_system_structure(system: SystemDescription, fmu_dir: str = "fmus",
+def osp_system_structure(system: System, fmu_dir: str = "fmus",
                          parameter_set: str = "default", step_size: float | None = None,
                          stop_time: float | None = None) -> bytes:
     """The system as an ``OspSystemStructure.xml`` (libcosim / cosim-cli format, version 0.1).
 
     Parameters
     ----------
-    system : SystemDescription
-        From :func:`read_system`.
+    system : cosim.system.System
+        From :func:`cosim.system.load_system`.
     fmu_dir : str
         Directory of the FMUs relative to the XML file; ``<Simulator source>`` is
         ``<fmu_dir>/<file name of the SSP component's source>``.
@@ -369,12 +127,12 @@ def osp_system_structure(system: SystemDescription, fmu_dir: str = "fmus",
     ExportError
         If ``parameter_set`` does not exist or no base step size is known.
     """
-    values = system.parameter_set(parameter_set)
-    base_step = step_size if step_size is not None else system.experiment.base_step_size
+    values = _set_values(system, parameter_set)
+    base_step = step_size if step_size is not None else system.base_step_size
     if base_step is None or not base_step > 0:
         raise ExportError(f"{system.name}: no base step size (give step_size=, or add an "
                           f"osp:FixedStepAlgorithm annotation); got {base_step!r}")
-    end = stop_time if stop_time is not None else system.experiment.stop_time
+    end = stop_time if stop_time is not None else system.default_experiment.stop_time
     root = etree.Element(f"{{{OSP_STRUCTURE_NS}}}OspSystemStructure",
                          nsmap={None: OSP_STRUCTURE_NS}, version="0.1")
 
@@ -385,14 +143,13 @@ def osp_system_structure(system: SystemDescription, fmu_dir: str = "fmus",
             element.text = text
         return element
 
-    sub(root, "StartTime", _fmt(float(system.experiment.start_time or 0.0)))
+    sub(root, "StartTime", _fmt(float(system.default_experiment.start_time or 0.0)))
     if end is not None:
         sub(root, "EndTime", _fmt(float(end)))
     sub(root, "BaseStepSize", _fmt(float(base_step)))
     sub(root, "Algorithm", "fixedStep")
     simulators = sub(root, "Simulators")
-    osp_types = {"real": "Real", "integer": "Integer", "boolean": "Boolean", "string": "String"}
-    for comp in system.components:
+    for comp in system.components.values():
         hint = None if comp.step_size_hint is None else _fmt(float(comp.step_size_hint))
         sim = sub(simulators, "Simulator", name=comp.name,
                   source=f"{fmu_dir}/{pathlib.PurePosixPath(comp.source).name}", stepSize=hint)
@@ -400,7 +157,7 @@ def osp_system_structure(system: SystemDescription, fmu_dir: str = "fmus",
             initial = sub(sim, "InitialValues")
             for par in values[comp.name]:
                 iv = sub(initial, "InitialValue", variable=par.name)
-                sub(iv, osp_types[par.kind], value=_fmt(par.value))
+                sub(iv, _OSP_TYPES[par.type], value=_fmt(par.value))
     transformed = [c for c in system.connections if (c.factor, c.offset) != (1.0, 0.0)]
     if transformed:
         functions = sub(root, "Functions")
@@ -519,7 +276,7 @@ CONTROLLER_OFF = 1.0e9
 _LIBCOSIM_SCENARIO_END = 1.0e6
 
 
-def _enable_events(system: SystemDescription, parameter_set: str, variable: str,
+def _enable_events(system: System, parameter_set: str, variable: str,
                    enable_time: float | None) -> list[Event]:
     """The controller-enable event as two overrides of ``variable`` (a tunable time [s]).
 
@@ -529,13 +286,13 @@ def _enable_events(system: SystemDescription, parameter_set: str, variable: str,
     parameter set had that enable time.
     """
     instance, _, name = variable.partition(".")
-    values = {p.name: p for p in system.parameter_set(parameter_set).get(instance, ())}
+    values = {p.name: p for p in _set_values(system, parameter_set).get(instance, ())}
     if name not in values:
         raise ExportError(f"{system.name}: parameter set {parameter_set!r} has no {variable}; "
                           f"cannot write the controller-enable event")
     par = values[name]
-    if par.kind != "real":
-        raise ExportError(f"{system.name}: {variable} is {par.kind}, expected a real time [s]")
+    if par.type != "Real":
+        raise ExportError(f"{system.name}: {variable} is {par.type}, expected a real time [s]")
     when = float(par.value) if enable_time is None else float(enable_time)
     if not 0.0 <= when < CONTROLLER_OFF:
         raise ExportError(f"{system.name}: {variable} = {when!r}: enable time must be in "
@@ -576,10 +333,15 @@ def export(ssp_path: str | pathlib.Path, out_dir: str | pathlib.Path,
     Raises
     ------
     ExportError
-        If the SSP cannot be read, has no such set, or the set lacks ``enable_variable``.
+        If the SSP is an unpacked directory, has no such set, or the set lacks
+        ``enable_variable``.
+    cosim.system.SystemValidationError
+        If the SSP cannot be read or does not match its FMUs.
     """
     ssp = pathlib.Path(ssp_path)
-    system = read_system(ssp)
+    if ssp.is_dir():
+        raise ExportError(f"{ssp}: export needs the .ssp archive, not an unpacked directory")
+    system = load_system(ssp)
     out = pathlib.Path(out_dir)
     fmu_dir = out / "fmus"
     fmu_dir.mkdir(parents=True, exist_ok=True)
@@ -589,20 +351,17 @@ def export(ssp_path: str | pathlib.Path, out_dir: str | pathlib.Path,
              "libcosim_scenario": out / "libcosim_scenario.json",
              "ecos_csv_config": out / "ecos_csv_config.xml",
              "readme": out / "README.txt"}
-    if ssp.is_dir():
-        raise ExportError(f"{ssp}: export needs the .ssp archive, not an unpacked directory")
     shutil.copyfile(ssp, paths["ssp"])
-    for comp in system.components:
-        (fmu_dir / pathlib.PurePosixPath(comp.source).name).write_bytes(
-            _read_member(ssp, comp.source))
+    for comp in system.components.values():
+        shutil.copyfile(comp.fmu_path, fmu_dir / pathlib.PurePosixPath(comp.source).name)
     paths["osp"].write_bytes(osp_system_structure(system, "fmus", parameter_set,
                                                   stop_time=stop_time))
     events = _enable_events(system, parameter_set, enable_variable, enable_time)
     paths["ecos_scenario"].write_bytes(ecos_scenario(events))
     paths["libcosim_scenario"].write_text(libcosim_scenario(events, end=_LIBCOSIM_SCENARIO_END))
     paths["ecos_csv_config"].write_bytes(ecos_csv_config())
-    step = system.experiment.base_step_size
-    stop = stop_time if stop_time is not None else system.experiment.stop_time
+    step = system.base_step_size
+    stop = stop_time if stop_time is not None else system.default_experiment.stop_time
     paths["readme"].write_text(_README.format(
         ssp=ssp.name, set=parameter_set, step=step, stop=stop, enable=events[-1].time,
         variable=enable_variable))

@@ -306,6 +306,24 @@ class System:
                     seen.setdefault(pset.name, None)
         return tuple(seen)
 
+    def parameter_set(self, set_name: str | None = None) -> dict[str, ParameterSet]:
+        """The parameter set a set name applies to each component, ``{instance: ParameterSet}``.
+
+        Same selection and errors as :meth:`parameter_values`, keeping each value's SSP type.
+        """
+        name = set_name or ""
+        if name and name not in self.parameter_set_names:
+            available = ", ".join(repr(n) for n in self.parameter_set_names) or "none"
+            raise KeyError(
+                f"system {self.name!r} has no parameter set {name!r} (available: {available})"
+            )
+        out: dict[str, ParameterSet] = {}
+        for comp in self.components.values():
+            pset = comp.parameter_set(name)
+            if pset is not None:
+                out[comp.name] = pset
+        return out
+
     def parameter_values(self, set_name: str | None = None) -> dict[str, dict[str, ParamScalar]]:
         """The parameter values a set applies, ``{instance: {variable: value}}``.
 
@@ -320,18 +338,8 @@ class System:
         KeyError
             If no component has a set called ``set_name``.
         """
-        name = set_name or ""
-        if name and name not in self.parameter_set_names:
-            available = ", ".join(repr(n) for n in self.parameter_set_names) or "none"
-            raise KeyError(
-                f"system {self.name!r} has no parameter set {name!r} (available: {available})"
-            )
-        out: dict[str, dict[str, ParamScalar]] = {}
-        for comp in self.components.values():
-            pset = comp.parameter_set(name)
-            if pset is not None:
-                out[comp.name] = {pv.name: pv.value for pv in pset.values}
-        return out
+        return {inst: {pv.name: pv.value for pv in pset.values}
+                for inst, pset in self.parameter_set(set_name).items()}
 
     def variable(self, qualified: str) -> tuple[Component, Variable]:
         """Resolve ``"instance.variable"``; raises ``KeyError`` naming what is missing."""

@@ -36,6 +36,11 @@ def test_load_unpacked_directory(plant_pd_dir):
     assert system.parameter_values("stiff") == {"plant": {"k": 80.0}, "pd": {"kp": 40.0}}
     with pytest.raises(KeyError, match="no parameter set 'rough'.*'initialValues', 'stiff'"):
         system.parameter_values("rough")
+    # the same selection with the SSP types kept
+    typed = system.parameter_set("stiff")
+    assert [(pv.name, pv.type, pv.value) for pv in typed["pd"].values] == [("kp", "Real", 40.0)]
+    with pytest.raises(KeyError, match="no parameter set 'rough'"):
+        system.parameter_set("rough")
 
 
 def test_load_archive_and_ssd_file(plant_pd_dir, tmp_path):

@@ -180,16 +180,16 @@ def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 
-    from cosim.export import read_system
+    from cosim.system import load_system
 
     log_output_level(CosimLogLevel.ERROR)
-    system = read_system(ssp)
+    system = load_system(ssp)
     h_ns = round(step_size * NANO)
-    annotated = system.experiment.base_step_size
+    annotated = system.base_step_size
     t0 = time.perf_counter()
     if annotated is not None and round(annotated * NANO) == h_ns and not worker_pool:
         execution = CosimExecution.from_ssp_file(ssp)
-        algorithm = f"SSD annotation (numWorkerThreads={system.experiment.num_worker_threads})"
+        algorithm = "SSD annotation (osp:FixedStepAlgorithm)"
     else:
         execution = CosimExecution.from_ssp_file(ssp, step_size=h_ns)
         algorithm = "explicit step size (default worker pool)"
@@ -200,8 +200,9 @@ def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
         CosimVariableType.BOOLEAN.value: execution.boolean_initial_value,
         CosimVariableType.STRING.value: execution.string_initial_value,
     }
-    values = [(instance, par.name, par.value)
-              for instance, pars in system.parameter_set(set_name).items() for par in pars]
+    values = [(instance, name, value)
+              for instance, pars in system.parameter_values(set_name).items()
+              for name, value in pars.items()]
     values += [(*_split(var), value) for var, value in (overrides or {}).items()]
     for instance, name, value in values:
         key = (instance, name)
@@ -279,10 +280,11 @@ def run_ecos_cli(ssp: str, set_name: str, stop_time: float, step_size: float,
 
     ``scenario`` is an Ecos ScenarioConfig XML passed as ``--scenarioConfig``.
     """
-    from cosim.export import ECOS_CSV_NS, read_system
+    from cosim.export import ECOS_CSV_NS
+    from cosim.system import load_system
 
     n_steps, _ = _grid(stop_time, step_size)
-    system = read_system(ssp)
+    system = load_system(ssp)
     env = dict(os.environ)
     env.pop("LD_PRELOAD", None)
     if preload:
@@ -340,7 +342,7 @@ def run_fmpy(ssp: str, set_name: str, stop_time: float, step_size: float,
     import fmpy.ssp.simulation as fmpy_ssp
     from fmpy.ssp.ssd import Parameter, ParameterSet
 
-    from cosim.export import read_system
+    from cosim.system import load_system
 
     # fmpy 0.3.32's set_value raises "Unsupported type: String" and our sets choose the
     # control law by a String parameter (controller.mode): add the missing branch.
@@ -356,13 +358,13 @@ def run_fmpy(ssp: str, set_name: str, stop_time: float, step_size: float,
     fmpy_ssp.set_value = set_value
 
     n_steps, _ = _grid(stop_time, step_size)
-    system = read_system(ssp)
-    fmpy_types = {"real": "Real", "integer": "Integer", "boolean": "Boolean", "string": "String"}
+    system = load_system(ssp)
     parameters = ParameterSet(name=set_name)
-    for instance, values in system.parameter_set(set_name).items():
-        for par in values:
-            parameters.parameters.append(Parameter(name=f"{instance}.{par.name}",
-                                                   type=fmpy_types[par.kind], value=par.value))
+    for instance, pset in system.parameter_set(set_name).items():
+        for par in pset.values:
+            kind = "Integer" if par.type == "Enumeration" else par.type
+            parameters.parameters.append(Parameter(name=f"{instance}.{par.name}", type=kind,
+                                                   value=par.value))
     t0, c0 = time.perf_counter(), _cpu()
     rows = fmpy_ssp.simulate_ssp(ssp, stop_time=stop_time, step_size=step_size,
                                  parameter_set=parameters)

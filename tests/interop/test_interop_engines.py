@@ -28,7 +28,7 @@ from interop_config import (
     VARIABLES,
 )
 
-from cosim.export import read_system
+from cosim.system import load_system
 
 pytestmark = [pytest.mark.interop, pytest.mark.fmu]
 
@@ -36,8 +36,7 @@ pytestmark = [pytest.mark.interop, pytest.mark.fmu]
 
 def _controller(runs, set_name: str) -> dict:
     """``{parameter: value}`` of the controller in ``set_name``."""
-    return {p.name: p.value
-            for p in read_system(runs.ssp).parameter_set(set_name)["controller"]}
+    return load_system(runs.ssp).parameter_values(set_name)["controller"]
 
 
 def _ok(run: dict, engine: str) -> dict:
@@ -152,7 +151,7 @@ def test_fmpy_start_up_difference_is_the_missing_wave_impulse(runs, set_name):
     """
     master = _ok(runs.get("master", set_name), "master")
     run = _ok(runs.get("fmpy", set_name), "fmpy")
-    ship = {p.name: p.value for p in read_system(runs.ssp).parameter_set(set_name)["ship"]}
+    ship = load_system(runs.ssp).parameter_values(set_name)["ship"]
     controller = _controller(runs, set_name)
     impulse = abs(master["wave.tau_wave"][0]) * STEP_SIZE
     bound = impulse / np.sqrt(ship["inertia"] * ship["stiffness"])

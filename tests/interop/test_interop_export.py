@@ -22,8 +22,8 @@ from cosim.export import (
     ECOS_SCENARIO_NS,
     ExportError,
     export,
-    read_system,
 )
+from cosim.system import load_system
 
 pytestmark = [pytest.mark.interop, pytest.mark.fmu]
 
@@ -48,16 +48,16 @@ def exported(ssp_path, tmp_path_factory):
 
 def test_export_writes_every_file(ssp_path, exported):
     assert exported["ssp"].read_bytes() == ssp_path.read_bytes()
-    system = read_system(ssp_path)
+    system = load_system(ssp_path)
     with zipfile.ZipFile(ssp_path) as archive:
-        for comp in system.components:
+        for comp in system.components.values():
             fmu = exported["fmus"] / comp.source.rsplit("/", 1)[-1]
             assert fmu.read_bytes() == archive.read(comp.source), fmu
     readme = exported["readme"].read_text()
     assert "ecos simulate" in readme and "from_osp_config_file" in readme
     osp = etree.parse(str(exported["osp"])).getroot()
     names = [s.get("name") for s in osp.iter("{*}Simulator")]
-    assert names == [c.name for c in system.components]
+    assert names == list(system.components)
     # every connection of the SSD is in the OSP structure
     assert len(list(osp.iter("{*}VariableConnection"))) == len(system.connections)
     initial = {(s.get("name"), iv.get("variable")): iv[0].get("value")
