@@ -73,6 +73,7 @@ import numpy as np
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status, Fmi2Variability
 
+from gyrostab import signals
 from gyrostab.block import ContinuousBlock, DiscreteBlock, SourceBlock
 from gyrostab.errors import GyrostabError, InputError, ParameterError
 from gyrostab.params import BlockParams, ParamInfo
@@ -510,69 +511,13 @@ class GyrostabSlave(Fmi2Slave):
         )
 
     # ------------------------------------------------------------------ metadata
-    #: Units of the signals (docs/ARCHITECTURE.md table), by variable name.
-    SIGNAL_UNITS: ClassVar[dict[str, str]] = {
-        "tau_wave": "N.m",
-        "tau_gyro": "N.m",
-        "tau_roll": "N.m",
-        "tau_precession": "N.m",
-        "load_torque": "N.m",
-        "roll": "rad",
-        "roll_meas": "rad",
-        "precession": "rad",
-        "precession_meas": "rad",
-        "roll_rate": "rad/s",
-        "roll_rate_meas": "rad/s",
-        "precession_rate": "rad/s",
-        "rate_cmd": "rad/s",
-        "spin_speed": "rad/s",
-        "roll_acc": "rad/s2",
-        "angular_momentum": "N.m.s",
-        "current": "A",
-        "voltage": "V",
-        # block states (locals state.<name>)
-        "motor_speed": "rad/s",
-        "speed_integral": "rad",
-        "precession_integral": "rad.s",
-        "virtual_precession_rate": "rad/s",
-    }
-
-    #: One-line descriptions of the signals (sign conventions of docs/ARCHITECTURE.md).
-    SIGNAL_DESCRIPTIONS: ClassVar[dict[str, str]] = {
-        "tau_wave": "wave roll-excitation moment on the ship (eq 2.36), + rolls starboard down",
-        "tau_gyro": "gyro reaction moment on the ship, = gyro.tau_roll",
-        "tau_roll": "gyro moment on the ship tau_gyro = -n L alpha' cos(alpha) (eq 2.37)",
-        "tau_precession": "gimbal torque L phi' cos(alpha) - C_g sin(alpha) - B_g alpha' + end "
-        "stop (eq 2.38 without the motor torque)",
-        "load_torque": "load torque on the motor output shaft, = gyro.tau_precession",
-        "roll": "roll angle phi (rig theta1), positive starboard down",
-        "roll_rate": "roll rate phi'",
-        "roll_acc": "roll acceleration phi''",
-        "precession": "precession angle alpha (rig theta2), 0 = spin axis vertical",
-        "precession_rate": "precession rate alpha'",
-        "roll_meas": "measured roll (complementary filter, eq 4.2)",
-        "roll_rate_meas": "measured roll rate (MPU-6050 gyro)",
-        "precession_meas": "measured precession angle (encoder)",
-        "rate_cmd": "commanded precession rate alpha'_cmd at the gimbal",
-        "spin_speed": "flywheel spin speed Omega",
-        "angular_momentum": "flywheel angular momentum L = J_spin Omega",
-        "current": "motor armature current",
-        "voltage": "motor terminal voltage",
-    }
-
     def signal_unit(self, name: str) -> str:
-        """SI unit of an input/output/state name; ``""`` when not known (dimensionless)."""
-        units = getattr(self.block, "signal_units", None)
-        if isinstance(units, dict) and name in units:
-            return units[name]
-        return self.SIGNAL_UNITS.get(name, "")
+        """SI unit of an input/output/state name (:mod:`gyrostab.signals`)."""
+        return signals.unit(name)
 
     def signal_description(self, name: str, causality: str) -> str:
-        """One-line description of an input or output."""
-        texts = getattr(self.block, "signal_descriptions", None)
-        if isinstance(texts, dict) and name in texts:
-            return texts[name]
-        return self.SIGNAL_DESCRIPTIONS.get(name, f"{causality} {name} of block {self.block.name}")
+        """One-line description of an input or output (:mod:`gyrostab.signals`)."""
+        return signals.description(name) or f"{causality} {name} of block {self.block.name}"
 
     # ------------------------------------------------------------------ block calls
     def _initial_state(self, p: BlockParams) -> np.ndarray:
