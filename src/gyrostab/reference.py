@@ -107,8 +107,25 @@ def signal_names() -> tuple[str, ...]:
 
 
 # --------------------------------------------------------------------------- results
+class _SignalLookup:
+    """``result["ship.roll"]`` / ``result["time"]`` for the result records below."""
+
+    time: np.ndarray
+    signals: dict[str, np.ndarray]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name == "time":
+            return self.time
+        try:
+            return self.signals[name]
+        except KeyError:
+            raise KeyError(
+                f"{name!r} is not a recorded signal; known: {', '.join(self.signals)}"
+            ) from None
+
+
 @dataclasses.dataclass
-class Result:
+class Result(_SignalLookup):
     """Time series of one simulation.
 
     Attributes
@@ -127,16 +144,6 @@ class Result:
     signals: dict[str, np.ndarray]
     method: str = "oracle"
     stats: dict[str, float] = dataclasses.field(default_factory=dict)
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        if name == "time":
-            return self.time
-        try:
-            return self.signals[name]
-        except KeyError:
-            raise KeyError(
-                f"{name!r} is not a recorded signal; known: {', '.join(self.signals)}"
-            ) from None
 
     def __contains__(self, name: object) -> bool:
         return name == "time" or name in self.signals
@@ -169,7 +176,7 @@ class Result:
 
 
 @dataclasses.dataclass
-class BatchResult:
+class BatchResult(_SignalLookup):
     """Time series of a batch of simulations on a common time grid.
 
     Attributes
@@ -182,16 +189,6 @@ class BatchResult:
     time: np.ndarray
     signals: dict[str, np.ndarray]
     stats: dict[str, float] = dataclasses.field(default_factory=dict)
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        if name == "time":
-            return self.time
-        try:
-            return self.signals[name]
-        except KeyError:
-            raise KeyError(
-                f"{name!r} is not a recorded signal; known: {', '.join(self.signals)}"
-            ) from None
 
     def __len__(self) -> int:
         return next(iter(self.signals.values())).shape[0] if self.signals else 0
