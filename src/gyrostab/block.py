@@ -13,21 +13,29 @@ Conventions
   the order of ``output_names``. Names are the FMU variable names.
 * ``p`` is the block's validated :class:`~gyrostab.schema.BlockParams` record.
 * All quantities are SI, angles in radians.
+* Fast paths (optional): ``ContinuousBlock.stepper``, ``DiscreteBlock.sampler`` and
+  ``SourceBlock.grid_outputs`` take and return Python floats, bit-identical to the array API
+  (which is a thin wrapper of the same code where both exist).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from .schema import BlockParams
 
-__all__ = ["ContinuousBlock", "DiscreteBlock", "NormalStream", "SourceBlock"]
+__all__ = ["Advance", "ContinuousBlock", "DiscreteBlock", "NormalStream", "Sample", "SourceBlock"]
 
 Array = np.ndarray
+
+#: Scalar step of a continuous block: ``(t, x, u) -> (x(t + h), y(t + h))``, lists of floats.
+Advance = Callable[[float, Sequence[float], Sequence[float]], tuple[list[float], list[float]]]
+#: Scalar update of a discrete block: ``(t, x, u, rng) -> (x_next, y)``, lists of floats.
+Sample = Callable[[float, Sequence[float], Sequence[float], Any], tuple[list[float], list[float]]]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +58,15 @@ class ContinuousBlock:
         hold), as an FMU does in ``do_step``. Blocks provide an exact discretisation where the
         dynamics are linear and a sub-stepped integrator otherwise
         (:func:`gyrostab.integrate.rk4_step`).
+    stepper : callable ``(p, h) -> advance`` or None
+        Optional scalar fast path. ``advance(t, x, u) -> (x_next, y)`` takes the state and
+        the inputs as sequences of Python floats and returns two new lists of floats: the
+        state ``x(t + h)`` and the outputs ``y(t + h)``, inputs held over the step. It is
+        bit-identical to ``step(t, x, u, p, h)`` followed by ``outputs(t + h, x_next, u, p)``
+        and raises the same :class:`~gyrostab.errors.InputError` /
+        :class:`~gyrostab.errors.ModelError` (block, variable and time in the message).
+        ``stepper`` unpacks ``p``'s coefficients once; callers make one ``advance`` per
+        ``(p, h)`` and keep it. ``None``: the block has only the array API.
     """
 
     name: str
@@ -61,6 +78,7 @@ class ContinuousBlock:
     derivatives: Callable[[float, Array, Array, Any], Array]
     outputs: Callable[[float, Array, Array, Any], Array]
     step: Callable[[float, Array, Array, Any, float], Array]
+    stepper: Callable[[Any, float], Advance] | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +103,13 @@ class DiscreteBlock:
         the update stored).
     sample_period : callable ``(p) -> float``
         Sampling period [s].
+    sampler : callable ``(p) -> sample`` or None
+        Optional scalar fast path. ``sample(t, x, u, rng) -> (x_next, y)`` takes the state
+        and the inputs as sequences of Python floats and returns two new lists of floats: the
+        state after the update at ``t`` and the outputs from it. It is bit-identical to
+        ``update(t, x, u, p, rng)`` followed by ``outputs(t, x_next, p)``, draws the same
+        variates from ``rng`` and raises the same errors. ``sampler`` unpacks ``p`` once;
+        callers make one ``sample`` per ``p`` and keep it. ``None``: array API only.
     """
 
     name: str
@@ -96,6 +121,7 @@ class DiscreteBlock:
     update: Callable[[float, Array, Array, Any, np.random.Generator], Array]
     outputs: Callable[[float, Array, Any], Array]
     sample_period: Callable[[Any], float]
+    sampler: Callable[[Any], Sample] | None = None
 
 
 @dataclasses.dataclass(frozen=True)
