@@ -46,16 +46,36 @@ second order (tests/unit/test_motor.py).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
-import scipy.linalg
 
 from .block import ContinuousBlock
 from .errors import InputError, ModelError
 from .integrate import substeps
-from .schema import BlockParams, param
+from .motor_params import (
+    _NAME,
+    INPUT_NAMES,
+    MODELS,
+    OUTPUT_NAMES,
+    STATE_NAMES,
+    MotorParams,
+    effective_inertia,
+    max_output_torque,
+    speed_pi_gains,
+    transfer_function,
+)
+from .motor_regimes import (
+    UNSATURATED,
+    Regime,
+    _affine_row,
+    _discretised,
+    _regime,
+    _voltage,
+    closed_loop_matrices,
+    regime_matrices,
+    tracking_gain,
+)
 
 __all__ = [
     "MotorParams",
@@ -70,338 +90,20 @@ __all__ = [
     "transfer_function",
     "closed_loop_matrices",
     "regime_matrices",
+    "tracking_gain",
+    "MODELS",
+    "STATE_NAMES",
+    "INPUT_NAMES",
+    "OUTPUT_NAMES",
+    "Regime",
+    "UNSATURATED",
 ]
 
-_NAME = "motor"
-MODELS = ("dc", "first_order")
-
-
-@dataclasses.dataclass(frozen=True)
-class MotorParams(BlockParams):
-    """Parameters of the ``motor`` block (SI units; Table 4.1 values where they exist).
-
-    Attributes
-    ----------
-    model : {"dc", "first_order"}
-        Electro-mechanical DC model with speed PI, or the identified first-order actuator.
-    resistance : float
-        Terminal resistance R_m [ohm] (Table 4.1: 0.196).
-    inductance : float
-        Terminal inductance L_m [H] (Table 4.1: 3.44e-5).
-    rotor_inertia : float
-        Rotor inertia J_m [kg.m2] (Table 4.1: 33.9e-7).
-    gearbox_inertia : float
-        Gearbox inertia at the motor shaft J_g [kg.m2] (Table 4.1: 0.7e-7).
-    back_emf_constant : float
-        K_b [V.s/rad] (Table 4.1: 0.0135).
-    torque_constant : float
-        K_m = K_t [N.m/A] (Table 4.1: 0.0103).
-    viscous_friction : float
-        b [N.m.s/rad] at the motor shaft (eq 4.4). 0: with b = 0 the datasheet values give
-        eq 4.8's coefficients (after the J L correction, see :func:`transfer_function`).
-    gear_ratio : float
-        N (Table 4.1: 159).
-    gear_efficiency : float
-        eta in (0, 1] (GP 32 C, 4 stages: about 0.6, maxon catalogue, unverified).
-    enclosure_inertia : float
-        I_p: gimbal inertia about the precession axis at the output shaft [kg.m2]; from
-        Table 3.1 the enclosure's J2_33 = 0.05093 plus the flywheel's transverse
-        J3_11 = 0.01177, i.e. 0.0627.
-    speed_kp : float
-        ESCON speed-PI proportional gain on motor-shaft speed [V.s/rad]. See
-        :func:`speed_pi_gains`: 0.0111 gives a 13 ms closed-loop time constant.
-    speed_ki : float
-        ESCON speed-PI integral gain [V/rad] (1.04 with the above).
-    voltage_limit : float
-        Supply voltage limit V_max [V] (the ESCON 50/5 allows up to 50; suggested 24).
-    current_limit : float
-        Current limit I_max [A] (ESCON 50/5: 5 A continuous).
-    time_constant : float
-        First-order model time constant [s] (Table 5.2: 0.013).
-    dc_gain : float
-        First-order model DC gain (Table 5.2: 1/1.005).
-    initial_precession : float
-        Gimbal angle alpha at t = 0 [rad].
-    max_substep : float
-        Largest RK4 sub-step [s] used while a limit is active (suggested 5e-5: 0.27 of the
-        electrical time constant).
-    """
-
-    block = _NAME
-
-    model: str = param("", "actuator model: dc (eqs 4.3-4.4) or first_order (Table 5.2)",
-                       kind="string", choices=MODELS)
-    resistance: float = param("Ohm", "terminal resistance R_m (Table 4.1)", minimum=0.0,
-                              exclusive_minimum=True)
-    inductance: float = param("H", "terminal inductance L_m (Table 4.1)", minimum=0.0,
-                              exclusive_minimum=True)
-    rotor_inertia: float = param("kg.m2", "rotor inertia J_m (Table 4.1)", minimum=0.0,
-                                 exclusive_minimum=True)
-    gearbox_inertia: float = param("kg.m2", "gearbox inertia at the motor shaft (Table 4.1)",
-                                   minimum=0.0)
-    back_emf_constant: float = param("V.s/rad", "back-emf constant K_b (eq 4.3)", minimum=0.0,
-                                     exclusive_minimum=True)
-    torque_constant: float = param("N.m/A", "torque constant K_m (eq 4.4)", minimum=0.0,
-                                   exclusive_minimum=True)
-    viscous_friction: float = param("N.m.s/rad", "viscous friction b at the motor shaft (eq 4.4)",
-                                    minimum=0.0)
-    gear_ratio: float = param("", "gear ratio N (GP 32 C 159:1)", minimum=0.0,
-                              exclusive_minimum=True)
-    gear_efficiency: float = param("", "gearbox efficiency eta", minimum=0.0,
-                                   exclusive_minimum=True, maximum=1.0)
-    enclosure_inertia: float = param(
-        "kg.m2", "gimbal inertia I_p about the precession axis (Table 3.1 J2_33 + J3_11)",
-        minimum=0.0)
-    speed_kp: float = param("V.s/rad", "ESCON speed PI proportional gain (motor shaft)",
-                            minimum=0.0)
-    speed_ki: float = param("V/rad", "ESCON speed PI integral gain (motor shaft)", minimum=0.0)
-    voltage_limit: float = param("V", "supply voltage limit V_max", minimum=0.0,
-                                 exclusive_minimum=True)
-    current_limit: float = param("A", "current limit I_max (ESCON 50/5: 5 A)", minimum=0.0,
-                                 exclusive_minimum=True)
-    time_constant: float = param("s", "first-order actuator time constant (Table 5.2)",
-                                 minimum=0.0, exclusive_minimum=True)
-    dc_gain: float = param("", "first-order actuator DC gain (Table 5.2: 1/1.005)",
-                           minimum=0.0, exclusive_minimum=True)
-    initial_precession: float = param("rad", "gimbal angle alpha at t = 0",
-                                      minimum=-0.5 * math.pi, maximum=0.5 * math.pi)
-    max_substep: float = param("s", "largest RK4 sub-step while a limit is active",
-                               minimum=0.0, exclusive_minimum=True)
-
-
-STATE_NAMES = ("precession", "motor_speed", "current", "speed_integral")
-INPUT_NAMES = ("rate_cmd", "load_torque")
-OUTPUT_NAMES = ("precession", "precession_rate", "current", "voltage")
-
-
-def effective_inertia(p: MotorParams) -> float:
-    """Inertia at the motor shaft J_eff = J_m + J_g + I_p / (N^2 eta) [kg.m2]."""
-    return (
-        p.rotor_inertia
-        + p.gearbox_inertia
-        + p.enclosure_inertia / (p.gear_ratio * p.gear_ratio * p.gear_efficiency)
-    )
-
-
-def max_output_torque(p: MotorParams) -> float:
-    """Largest steady torque the drive puts on the gimbal, N eta K_t I_max [N.m]."""
-    return p.gear_ratio * p.gear_efficiency * p.torque_constant * p.current_limit
-
-
-def speed_pi_gains(p: MotorParams, time_constant: float) -> tuple[float, float]:
-    """Speed-PI gains giving a first-order speed loop with the given time constant.
-
-    With the inductance neglected the plant is ``omega / v = K_t / (J_eff R s + D)``,
-    ``D = b R + K_t K_b``. The PI zero cancels the mechanical pole (``k_i / k_p =
-    D / (J_eff R)``), so the loop is ``k_p K_t / (J_eff R s)`` and the closed loop is
-    ``1 / (tau s + 1)`` with ``tau = J_eff R / (k_p K_t)``.
-
-    Parameters
-    ----------
-    p : MotorParams
-        Motor data (the PI gains in it are ignored).
-    time_constant : float
-        Desired closed-loop time constant tau [s] (Table 5.2 identifies 0.013).
-
-    Returns
-    -------
-    (float, float)
-        ``(speed_kp [V.s/rad], speed_ki [V/rad])``.
-    """
-    j_eff = effective_inertia(p)
-    damping = p.viscous_friction * p.resistance + p.torque_constant * p.back_emf_constant
-    kp = j_eff * p.resistance / (p.torque_constant * time_constant)
-    ki = damping / (p.torque_constant * time_constant)
-    return kp, ki
-
-
-def transfer_function(p: MotorParams, include_load: bool = False):
-    """Motor speed over voltage, eq 4.7, rebuilt from the datasheet values.
-
-    ``G(s) = K_m / (J L s^2 + (J R + b L) s + (b R + K_m K_b))`` with ``J = J_m + J_g``
-    (Table 4.1 lists both; ``include_load`` adds the reflected gimbal inertia).
-
-    With Table 4.1 the coefficients are ``J L = 1.190e-10`` (eq 4.8 prints 1.19e-9, a factor
-    10 error, physics.md section 7: with 1.19e-9 the poles would be complex,
-    -285 +- 189j), ``J R = 6.78e-7`` and ``K_m K_b = 1.39e-4``: real poles at about -212.9
-    and -5485 rad/s, corner about 200 rad/s (thesis Fig 4.4) and DC gain 74.1 rad/s/V.
-
-    Parameters
-    ----------
-    p : MotorParams
-    include_load : bool
-        Use ``J_eff`` (with the gimbal) instead of ``J_m + J_g``.
-
-    Returns
-    -------
-    control.TransferFunction
-        ``omega(s) / v(s)`` [rad/s per V] at the motor shaft.
-    """
-    import control
-
-    inertia = effective_inertia(p) if include_load else p.rotor_inertia + p.gearbox_inertia
-    b = p.viscous_friction
-    den = [
-        inertia * p.inductance,
-        inertia * p.resistance + b * p.inductance,
-        b * p.resistance + p.torque_constant * p.back_emf_constant,
-    ]
-    return control.tf([p.torque_constant], den)
-
-
-#: Operating regimes of the ``"dc"`` loop: ``(side, bound)`` with side 0 (voltage inside its
-#: window), +1 (clipped at the upper bound) or -1 (lower bound); bound "current"
-#: (``K_b omega +- R I_max``) or "voltage" (``+-V_max``). Each regime is an affine system.
-Regime = tuple[int, str]
-UNSATURATED: Regime = (0, "")
-
-#: (id(p), h, regime) -> (p, matrices). Keyed by identity: hashing a 19-field frozen dataclass
-#: on every step would cost more than the step itself; the stored ``p`` keeps the id valid.
-#: Rows of ``[Phi | Gamma]`` as plain floats.
-_Rows = tuple[tuple[float, ...], ...]
-_DISCRETISED: dict[tuple[int, float, Regime], tuple[MotorParams, tuple[_Rows, ...]]] = {}
-
-
-def _regime(speed: float, integral: float, rate_cmd: float, p: MotorParams) -> Regime | None:
-    """The regime of the ``"dc"`` loop at one state (None if the window is empty)."""
-    v_star, _, lo, hi = _voltage(speed, integral, rate_cmd, p)
-    if lo > hi:
-        return None
-    if lo <= v_star <= hi:
-        return UNSATURATED
-    emf = p.back_emf_constant * speed
-    reserve = p.resistance * p.current_limit
-    if v_star > hi:
-        return (1, "current" if emf + reserve < p.voltage_limit else "voltage")
-    return (-1, "current" if emf - reserve > -p.voltage_limit else "voltage")
-
-
-def tracking_gain(p: MotorParams) -> float:
-    """Back-calculation gain ``1 / k_p`` [rad/V] of ``z' = e + (v - v*) / k_p`` (0 if k_p = 0)."""
-    return 1.0 / p.speed_kp if p.speed_kp > 0.0 else 0.0
-
-
-def regime_matrices(p: MotorParams, regime: Regime = UNSATURATED) -> tuple[np.ndarray, np.ndarray]:
-    """Affine dynamics ``x' = A x + B [rate_cmd, load_torque, 1]`` of one ``"dc"`` regime.
-
-    Parameters
-    ----------
-    p : MotorParams
-    regime : (int, str)
-        ``(side, bound)``, see :data:`UNSATURATED`.
-
-    Returns
-    -------
-    (ndarray (4, 4), ndarray (4, 3))
-    """
-    side, bound = regime
-    n = p.gear_ratio
-    j_eff = effective_inertia(p)
-    ind = p.inductance
-    a = np.zeros((4, 4))
-    b = np.zeros((4, 3))
-    a[0, 1] = 1.0 / n
-    a[1, 1] = -p.viscous_friction / j_eff
-    a[1, 2] = p.torque_constant / j_eff
-    b[1, 1] = 1.0 / (n * p.gear_efficiency * j_eff)
-    a[2, 1] = -p.back_emf_constant / ind
-    a[2, 2] = -p.resistance / ind
-    if side == 0:  # v = k_p (N r - omega) + k_i z;  z' = e
-        a[2, 1] -= p.speed_kp / ind
-        a[2, 3] = p.speed_ki / ind
-        b[2, 0] = p.speed_kp * n / ind
-        a[3, 1] = -1.0
-        b[3, 0] = n
-        return a, b
-    # clipped: v = v_omega omega + v_0;  z' = (1 - g k_p) e + g v - g k_i z  (g: tracking gain)
-    if bound == "current":  # v = K_b omega +- R I_max
-        v_omega, v_0 = p.back_emf_constant, side * p.resistance * p.current_limit
-    else:  # v = +-V_max
-        v_omega, v_0 = 0.0, side * p.voltage_limit
-    a[2, 1] += v_omega / ind
-    b[2, 2] = v_0 / ind
-    g = tracking_gain(p)
-    a[3, 1] = -(1.0 - g * p.speed_kp) + g * v_omega
-    a[3, 3] = -g * p.speed_ki
-    b[3, 0] = n * (1.0 - g * p.speed_kp)
-    b[3, 2] = g * v_0
-    return a, b
-
-
-def closed_loop_matrices(p: MotorParams) -> tuple[np.ndarray, np.ndarray]:
-    """State matrices of the unsaturated ``"dc"`` closed loop ``x' = A x + B u``.
-
-    ``x = [precession, motor_speed, current, speed_integral]``,
-    ``u = [rate_cmd, load_torque]``.
-
-    Returns
-    -------
-    (ndarray (4, 4), ndarray (4, 2))
-    """
-    a, b = regime_matrices(p, UNSATURATED)
-    return a, b[:, :2].copy()
-
-
-def _discretised(p: MotorParams, h: float, regime: Regime) -> tuple[_Rows, ...]:
-    """Cached :func:`_discretise` (by parameter-record identity, step and regime).
-
-    Returns ``(full, half)``: the rows of ``[Phi | Gamma]`` over ``h`` and over ``h / 2``.
-    """
-    key = (id(p), h, regime)
-    entry = _DISCRETISED.get(key)
-    if entry is not None and entry[0] is p:
-        return entry[1]
-    if len(_DISCRETISED) > 256:
-        _DISCRETISED.clear()
-    matrices = _discretise(p, h, regime)
-    _DISCRETISED[key] = (p, matrices)
-    return matrices
-
-
-def _discretise(p: MotorParams, h: float, regime: Regime) -> tuple[_Rows, ...]:
-    """Exact ZOH matrices (Phi, Gamma) over h and over h/2 of one affine regime."""
-    a, b = regime_matrices(p, regime)
-    out = []
-    for dt in (h, 0.5 * h):
-        m = np.zeros((7, 7))
-        m[:4, :4] = a
-        m[:4, 4:] = b
-        e = scipy.linalg.expm(m * dt)
-        # rows of [Phi | Gamma] as plain floats: a scalar mat-vec of this size is faster
-        # than numpy's per-call overhead
-        out.append(tuple(tuple(float(v) for v in row) for row in e[:4, :]))
-    return tuple(out)
-
-
-def _affine_row(row: tuple[float, ...], x0: float, x1: float, x2: float, x3: float,
-                rate_cmd: float, load: float) -> float:
-    """One row of ``[Phi | Gamma] @ [x, rate_cmd, load, 1]``."""
-    return (row[0] * x0 + row[1] * x1 + row[2] * x2 + row[3] * x3
-            + row[4] * rate_cmd + row[5] * load + row[6])
 
 
 def initial_state(p: MotorParams) -> np.ndarray:
     """``[precession, motor_speed, current, speed_integral]`` at rest at ``initial_precession``."""
     return np.array([p.initial_precession, 0.0, 0.0, 0.0])
-
-
-def _voltage(speed: float, integral: float, rate_cmd: float, p: MotorParams):
-    """Return (unsaturated PI voltage, applied voltage, lower bound, upper bound) [V]."""
-    v_star = p.speed_kp * (p.gear_ratio * rate_cmd - speed) + p.speed_ki * integral
-    emf = p.back_emf_constant * speed
-    reserve = p.resistance * p.current_limit
-    lo = emf - reserve
-    if lo < -p.voltage_limit:
-        lo = -p.voltage_limit
-    hi = emf + reserve
-    if hi > p.voltage_limit:
-        hi = p.voltage_limit
-    v = v_star
-    if v < lo:
-        v = lo
-    if v > hi:
-        v = hi
-    return v_star, v, lo, hi
 
 
 def _dc_rates(x0, x1, x2, x3, rate_cmd, load, p):
