@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 # The FMUs and the SSP are rebuilt whenever a model, an adapter or the builder changes.
-FMU_SOURCES = build_fmus.py $(wildcard fmus/*.py fmus/shim/*.c src/gyrostab/*.py src/gyrostab/reference/*.py src/gyrostab/analysis/*.py src/gyrostab/data/*.toml)
+FMU_SOURCES = build_fmus.py $(wildcard fmus/*.py fmus/builder/*.py fmus/shim/*.c src/gyrostab/*.py src/gyrostab/reference/*.py src/gyrostab/analysis/*.py src/gyrostab/data/*.toml)
 $(BUILD)/GyroStabilizer.ssp: $(STAMP) $(FMU_SOURCES)
 	$(PY) build_fmus.py --out $(BUILD)
 

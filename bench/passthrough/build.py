@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-import build_fmus  # noqa: E402  (the project's FMU builder: shim, zip)
+from fmus import builder  # noqa: E402  (the project's FMU builder: shim, zip, SSD parts)
 
 #: Prefix of the pass-through model names (``PassShip``): distinct from ours, so both kinds
 #: can be loaded in one process without pythonfmu's module cache mixing them up.
@@ -94,7 +94,7 @@ def block_signals(block_name: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
 
 def block_extras(model: str) -> tuple[list[tuple[str, str, object]], list[str]]:
     """``(parameters as (name, kind, start), local names)`` of our FMU ``model``."""
-    slave = build_fmus._slave_class(model)(instance_name="passthrough")
+    slave = builder.slave_class(model)(instance_name="passthrough")
     parameters = [(v.name, v.kind, v.start) for v in slave.variable_info
                   if v.causality == "parameter"]
     return parameters, [v.name for v in slave.variable_info if v.causality == "local"]
@@ -133,10 +133,10 @@ def ssd_document(fmu_files: dict[str, Path]) -> bytes:
     root = ET.Element(
         "ssd:SystemStructureDescription",
         {
-            "xmlns:ssc": build_fmus.SSC_NS,
-            "xmlns:ssd": build_fmus.SSD_NS,
-            "xmlns:ssv": build_fmus.SSV_NS,
-            "xmlns:osp": build_fmus.OSP_NS,
+            "xmlns:ssc": builder.SSC_NS,
+            "xmlns:ssd": builder.SSD_NS,
+            "xmlns:ssv": builder.SSV_NS,
+            "xmlns:osp": builder.OSP_NS,
             "version": "1.0",
             "name": "PassThrough",
             "generationTool": "gyrostab bench/passthrough/build.py",
@@ -144,7 +144,7 @@ def ssd_document(fmu_files: dict[str, Path]) -> bytes:
     )
     system = ET.SubElement(root, "ssd:System", {"name": "PassThrough"})
     elements = ET.SubElement(system, "ssd:Elements")
-    for model, block_name in build_fmus.FMUS:
+    for model, block_name in builder.FMUS:
         component = ET.SubElement(
             elements,
             "ssd:Component",
@@ -167,14 +167,14 @@ def ssd_document(fmu_files: dict[str, Path]) -> bytes:
         values = ET.SubElement(binding, "ssd:ParameterValues")
         pset = ET.SubElement(values, "ssv:ParameterSet", {"version": "1.0", "name": "default"})
         ET.SubElement(pset, "ssv:Parameters")
-        build_fmus.add_step_size_hint(
-            component, build_fmus._sample_period(block_name, getattr(default, block_name))
+        builder.add_step_size_hint(
+            component, builder.sample_period(block_name, getattr(default, block_name))
         )
-    build_fmus.add_connections(system)
+    builder.add_connections(system)
     experiment = ET.SubElement(
         root,
         "ssd:DefaultExperiment",
-        {"startTime": "0", "stopTime": f"{build_fmus.STOP_TIME:g}"},
+        {"startTime": "0", "stopTime": f"{builder.STOP_TIME:g}"},
     )
     annotations = ET.SubElement(experiment, "ssd:Annotations")
     annotation = ET.SubElement(
@@ -184,7 +184,7 @@ def ssd_document(fmu_files: dict[str, Path]) -> bytes:
     ET.SubElement(
         algorithm,
         "osp:FixedStepAlgorithm",
-        {"baseStepSize": f"{build_fmus.BASE_STEP:g}", "numWorkerThreads": "0"},
+        {"baseStepSize": f"{builder.BASE_STEP:g}", "numWorkerThreads": "0"},
     )
     ET.indent(root)
     return ET.tostring(root, encoding="utf-8", xml_declaration=True)
@@ -205,29 +205,29 @@ def build(out: Path, *, verbose: bool = True, with_parameters: bool = False) -> 
     files: dict[str, Path] = {}
     with tempfile.TemporaryDirectory(prefix="passthrough_build_") as tmp:
         unpacked: dict[str, Path] = {}
-        for model, block_name in build_fmus.FMUS:  # pythonfmu's builder: keep it sequential
+        for model, block_name in builder.FMUS:  # pythonfmu's builder: keep it sequential
             work = Path(tmp) / model
             work.mkdir()
             unpacked[model] = _build_one(model, block_name, work, with_parameters)
 
         def finish(model: str) -> tuple[str, str]:
-            note = build_fmus._install_shim(unpacked[model], PREFIX + model)
+            note = builder.install_shim(unpacked[model], PREFIX + model)
             target = out / f"{PREFIX}{model}.fmu"
-            build_fmus._zip_dir(unpacked[model], target)
+            builder.zip_dir(unpacked[model], target)
             files[model] = target
             return model, note
 
         with ThreadPoolExecutor(max_workers=2) as pool:
-            notes = dict(pool.map(finish, [m for m, _ in build_fmus.FMUS]))
+            notes = dict(pool.map(finish, [m for m, _ in builder.FMUS]))
     ssp = out / SSP_NAME
     tmp_ssp = ssp.with_suffix(".ssp.tmp")
     with zipfile.ZipFile(tmp_ssp, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("SystemStructure.ssd", ssd_document(files))
-        for model, _ in build_fmus.FMUS:
+        for model, _ in builder.FMUS:
             zf.write(files[model], f"resources/{files[model].name}")
     tmp_ssp.replace(ssp)
     if verbose:
-        for model, _ in build_fmus.FMUS:
+        for model, _ in builder.FMUS:
             print(f"  {files[model].name:<22} {notes[model]}")
         print(f"built {ssp} in {time.perf_counter() - started:.1f} s")
     return ssp

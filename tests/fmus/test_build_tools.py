@@ -51,11 +51,8 @@ def test_step_size_hint_only_for_components_slower_than_the_base_step(builder, t
     files = {model: tmp_path / f"{model}.fmu" for model, _ in builder.FMUS}
     default_ssd = builder.ssd_document(files).decode()
     assert "osp:StepSizeHint" not in default_ssd  # sensor and controller sample at 1 ms
-    builder.BASE_STEP = 0.0005  # now both sampled blocks are slower than the base step
-    try:
-        ssd = builder.ssd_document(files).decode()
-    finally:
-        builder.BASE_STEP = 0.001
+    # a base step of 0.5 ms: now both sampled blocks are slower than the base step
+    ssd = builder.ssd_document(files, base_step=0.0005).decode()
     for name in ("sensor", "controller"):
         component = ssd.split(f'<ssd:Component name="{name}"')[1].split("</ssd:Component>")[0]
         assert '<osp:StepSizeHint value="0.001" />' in component

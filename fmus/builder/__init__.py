@@ -1,0 +1,42 @@
+"""The FMU builder behind ``python build_fmus.py``: six block FMUs and the SSP that wires them.
+
+Modules: :mod:`.settings` (paths, the six FMUs, base step and stop time), :mod:`.units` (SI
+exponents of unit strings), :mod:`.model_description` (``modelDescription.xml`` from an
+adapter's variable list), :mod:`.package` (pythonfmu build, requirements, C shim, zip) and
+:mod:`.ssp` (``SystemStructure.ssd`` and ``GyroStabilizer.ssp``). Their public names are
+re-exported here. The builder runs at build time only and is never bundled into an FMU.
+"""
+
+from __future__ import annotations
+
+from .model_description import format_value, model_description, output_dependencies
+from .package import (
+    ADAPTER,
+    PACKAGE_DIR,
+    RUNTIME_REQUIREMENTS,
+    build_fmu,
+    build_fmus,
+    install_shim,
+    zip_dir,
+)
+from .settings import BASE_STEP, FMU_DIR, FMUS, ROOT, START_TIME, STOP_TIME, slave_class
+from .ssp import (
+    OSP_NS,
+    SSC_NS,
+    SSD_NS,
+    SSV_NS,
+    add_connections,
+    add_step_size_hint,
+    sample_period,
+    ssd_document,
+    write_ssp,
+)
+from .units import unit_element, unit_exponents
+
+__all__ = [
+    "ADAPTER", "BASE_STEP", "FMU_DIR", "FMUS", "OSP_NS", "PACKAGE_DIR", "ROOT",
+    "RUNTIME_REQUIREMENTS", "SSC_NS", "SSD_NS", "SSV_NS", "START_TIME", "STOP_TIME",
+    "add_connections", "add_step_size_hint", "build_fmu", "build_fmus", "format_value",
+    "install_shim", "model_description", "output_dependencies", "sample_period",
+    "slave_class", "ssd_document", "unit_element", "unit_exponents", "write_ssp", "zip_dir",
+]

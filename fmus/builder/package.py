@@ -1,0 +1,177 @@
+"""Packaging one FMU: pythonfmu's build, our model description, run-time requirements, the shim.
+
+:func:`build_fmus` runs ``pythonfmu.FmuBuilder.build_FMU`` on ``fmus/<Name>.py`` with the
+``gyrostab`` package and the adapter base as project files, rewrites ``modelDescription.xml``
+(:mod:`.model_description`), adds ``resources/requirements.txt`` (``[project] dependencies`` of
+``pyproject.toml``) and a copy of the model description in ``resources/`` (an FMU takes its
+parameters from its start values and the host, not from the data files), then installs the C
+shim (:func:`fmus.shim.compile_shim`; without a C compiler the FMU ships pythonfmu's binary).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+import tomllib
+import warnings
+import zipfile
+from collections.abc import Iterable
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from .model_description import model_description
+from .settings import FMU_DIR, ROOT, slave_class
+
+__all__ = ["PACKAGE_DIR", "ADAPTER", "RUNTIME_REQUIREMENTS", "install_shim", "zip_dir",
+           "build_fmus", "build_fmu"]
+
+PACKAGE_DIR = ROOT / "src" / "gyrostab"
+ADAPTER = FMU_DIR / "gyrostab_slave.py"
+
+
+def _runtime_requirements() -> str:
+    """The FMUs' run-time packages: ``[project] dependencies`` of pyproject.toml, one a line."""
+    with (ROOT / "pyproject.toml").open("rb") as fh:
+        return "".join(f"{dep}\n" for dep in tomllib.load(fh)["project"]["dependencies"])
+
+
+RUNTIME_REQUIREMENTS = _runtime_requirements()
+
+
+def install_shim(fmu_dir: Path, model_identifier: str) -> str:
+    """Install the C shim in an unzipped FMU; returns a short note for the build log."""
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    try:
+        from fmus.shim import compile_shim
+    except ImportError as error:
+        warnings.warn(f"no C shim available ({error}); shipping pythonfmu's binary", stacklevel=2)
+        return "plain pythonfmu binary (no shim module)"
+    try:
+        ok = compile_shim(fmu_dir, model_identifier)
+    except Exception as error:  # noqa: BLE001 - a shim failure must not stop the build
+        warnings.warn(f"{model_identifier}: shim not installed: {error}", stacklevel=2)
+        return "plain pythonfmu binary (shim failed)"
+    return "C shim" if ok else "plain pythonfmu binary (no C compiler)"
+
+
+def zip_dir(directory: Path, archive: Path) -> None:
+    """Zip ``directory`` (no ``__pycache__``) to ``archive``, atomically."""
+    tmp = archive.with_suffix(".fmu.tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+        for path in sorted(directory.rglob("*")):
+            if path.is_file() and "__pycache__" not in path.parts:
+                zf.write(path, path.relative_to(directory).as_posix())
+    tmp.replace(archive)
+
+
+def _prepare_fmu(name: str, work: Path) -> tuple[Path, str]:
+    """pythonfmu build + rewritten model description + requirements, unzipped in ``work``.
+
+    Returns the unzipped FMU directory and its model identifier.
+    """
+    from pythonfmu import FmuBuilder
+
+    raw = FmuBuilder.build_FMU(
+        FMU_DIR / f"{name}.py",
+        dest=work,
+        project_files={PACKAGE_DIR, ADAPTER},
+        needsExecutionTool="false",
+        canGetAndSetFMUstate="true",
+        canSerializeFMUstate="true",
+    )
+    unpacked = work / "fmu"
+    with zipfile.ZipFile(raw) as zf:
+        zf.extractall(unpacked)
+    original = ET.parse(unpacked / "modelDescription.xml").getroot()
+    cosim_element = original.find("CoSimulation")
+    guid = original.get("guid")
+    if cosim_element is None or guid is None:
+        raise RuntimeError(f"{name}: pythonfmu wrote no CoSimulation element or guid")
+    cosim = dict(cosim_element.attrib)
+    cosim.update(
+        needsExecutionTool="false",
+        canGetAndSetFMUstate="true",
+        canSerializeFMUstate="true",
+        canHandleVariableCommunicationStepSize="true",
+    )
+    # no resources: the start values come from the data files (default_params), once, here
+    slave = slave_class(name)(instance_name="build")
+    xml = model_description(slave, guid, cosim)
+    (unpacked / "modelDescription.xml").write_bytes(xml)
+    (unpacked / "resources" / "requirements.txt").write_text(RUNTIME_REQUIREMENTS)
+    # the FMU takes its start values from this copy (hosts need not unpack the top-level
+    # file, fmpy's simulate_fmu does not) and the host, never from the packaged data files
+    # (they stay: a Python host that imported the FMU's gyrostab copy may still read them)
+    (unpacked / "resources" / "modelDescription.xml").write_bytes(xml)
+    return unpacked, cosim["modelIdentifier"]
+
+
+def build_fmus(
+    names: Iterable[str], out: Path, *, shim: bool = True
+) -> dict[str, tuple[Path, str, float]]:
+    """Build ``out/<name>.fmu`` for each name; the C shims compile in parallel.
+
+    Parameters
+    ----------
+    names : iterable of str
+        FMU model names (``"Ship"``).
+    out : Path
+        Destination directory.
+    shim : bool
+        Install the C shim (``fmus/shim``) if possible.
+
+    Returns
+    -------
+    dict
+        ``name -> (fmu path, note on its binary, seconds spent on it)``.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(names)
+    results: dict[str, tuple[Path, str, float]] = {}
+    with tempfile.TemporaryDirectory(prefix="gyrostab_build_") as tmp:
+        prepared: dict[str, tuple[Path, str, float]] = {}
+        for name in names:  # pythonfmu's builder imports modules: keep it sequential
+            t0 = time.perf_counter()
+            work = Path(tmp) / name
+            work.mkdir()
+            unpacked, identifier = _prepare_fmu(name, work)
+            prepared[name] = (unpacked, identifier, time.perf_counter() - t0)
+
+        def finish(name: str) -> tuple[str, tuple[Path, str, float]]:
+            unpacked, identifier, spent = prepared[name]
+            t0 = time.perf_counter()
+            note = install_shim(unpacked, identifier) if shim else "plain binary"
+            target = out / f"{name}.fmu"
+            zip_dir(unpacked, target)
+            return name, (target, note, spent + time.perf_counter() - t0)
+
+        # the shim compiles are separate compiler processes: run them side by side
+        with ThreadPoolExecutor(max_workers=max(1, os.cpu_count() or 1)) as pool:
+            for name, result in pool.map(finish, names):
+                results[name] = result
+    return results
+
+
+def build_fmu(name: str, out: Path, *, shim: bool = True) -> tuple[Path, str]:
+    """Build ``out/<name>.fmu`` from ``fmus/<name>.py``.
+
+    Parameters
+    ----------
+    name : str
+        FMU model name (``"Ship"``).
+    out : Path
+        Destination directory.
+    shim : bool
+        Install the C shim (``fmus/shim``) if possible.
+
+    Returns
+    -------
+    (Path, str)
+        The FMU and a note on its binary.
+    """
+    path, note, _ = build_fmus([name], out, shim=shim)[name]
+    return path, note
