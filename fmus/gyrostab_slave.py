@@ -39,26 +39,27 @@ Semantics (docs/ARCHITECTURE.md, "FMU semantics")
 Errors never raise from an FMI callback: they are logged with ``Fmi2Status.error`` and the
 call returns ``Fmi2Status.error`` / ``False``; the C shim (``fmus/shim``) maps them to
 ``fmi2Error``. Why, and the other pythonfmu 0.7.0 workarounds: docs/pythonfmu-workarounds.md.
+
+This module holds the FMI step and the Real hot path; the variable registry is
+:mod:`gyrostab_variables`, the FMU state snapshots :mod:`gyrostab_fmu_state`.
 """
 
 from __future__ import annotations
 
 import importlib
 import math
-import pathlib
-import pickle
 from collections.abc import Callable
 from typing import Any, ClassVar
-from xml.etree import ElementTree
 
 import numpy as np
-from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Integer, Real, String
-from pythonfmu.enums import Fmi2Initial, Fmi2Status, Fmi2Variability
+from gyrostab_fmu_state import FmuStateSnapshots
+from gyrostab_variables import VariableInfo, VariableRegistry, feedthrough_matrix, is_tunable
+from pythonfmu import DefaultExperiment
+from pythonfmu.enums import Fmi2Status
 
-from gyrostab import signals
 from gyrostab.block import ContinuousBlock, DiscreteBlock, NormalStream, SourceBlock
 from gyrostab.errors import GyrostabError, InputError, ParameterError
-from gyrostab.schema import BlockParams, ParamInfo
+from gyrostab.schema import BlockParams
 
 __all__ = ["GyrostabSlave", "VariableInfo", "feedthrough_matrix", "fresh_base", "is_tunable"]
 
@@ -66,17 +67,6 @@ __all__ = ["GyrostabSlave", "VariableInfo", "feedthrough_matrix", "fresh_base", 
 #: k*T lies before t + h. Communication points come from float products / sums, whose
 #: rounding error is ~1e-16 * t; 1e-6 * T is far above that and far below any step size.
 _SAMPLE_TOLERANCE = 1e-6
-
-#: Relative size of the input perturbation used to detect direct feedthrough.
-_PROBE_SIZE = 1e-3
-
-#: modelDescription.xml start attribute -> Python value, by FMI type element.
-_START_PARSERS: dict[str, Callable[[str], object]] = {
-    "Real": float,
-    "Integer": int,
-    "Boolean": lambda text: text.strip().lower() in ("true", "1"),
-    "String": str,
-}
 
 
 def fresh_base(script_namespace: dict[str, Any] | None = None) -> type[GyrostabSlave]:
@@ -96,7 +86,8 @@ def fresh_base(script_namespace: dict[str, Any] | None = None) -> type[GyrostabS
         parked.append(script_namespace)
 
     def ours(name: str) -> bool:
-        return name in ("gyrostab", "gyrostab_slave") or name.startswith("gyrostab.")
+        # the package and the adapter's modules (fmus/gyrostab_*.py, bundled in every FMU)
+        return name == "gyrostab" or name.startswith(("gyrostab.", "gyrostab_"))
 
     stale = False
     for name, module in list(sys.modules.items()):
@@ -111,135 +102,7 @@ def fresh_base(script_namespace: dict[str, Any] | None = None) -> type[GyrostabS
     return importlib.import_module("gyrostab_slave").GyrostabSlave
 
 
-def is_tunable(info: ParamInfo) -> bool:
-    """Whether a parameter may change between communication steps.
-
-    Real parameters are tunable, except initial conditions (``initial_*``) and the sample
-    period, which only act at initialisation (a changed sample period would break the
-    integer sample counter). Integer, Boolean and String parameters are structural: fixed.
-    """
-    if info.kind != "real":
-        return False
-    return not (info.name.startswith("initial_") or info.name == "sample_period")
-
-
-def feedthrough_matrix(
-    block: ContinuousBlock | DiscreteBlock | SourceBlock,
-    params: BlockParams,
-    state: np.ndarray | None = None,
-    *,
-    trials: int = 4,
-    seed: int = 20240601,
-) -> np.ndarray:
-    """Which outputs depend directly on which inputs, found by probing ``outputs``.
-
-    Only a continuous block's ``outputs(t, x, u, p)`` can depend on ``u``; a discrete block's
-    output is computed from its state and a source has no inputs. A dependency can vanish at
-    special points (``-n L alpha' cos alpha`` does not change with ``alpha`` when
-    ``alpha' = 0``, nor with anything while the flywheel is at rest), so the probe uses
-    ``trials`` random states and inputs (seeded) around ``state`` and perturbs each input.
-
-    Parameters
-    ----------
-    block : ContinuousBlock, DiscreteBlock or SourceBlock
-    params : BlockParams
-        The parameter record to evaluate ``outputs`` with.
-    state : ndarray, optional
-        Centre of the random states (default ``block.initial_state(params)``).
-    trials : int
-        Number of random probe points.
-    seed : int
-        Seed of the probe points (the result is deterministic).
-
-    Returns
-    -------
-    ndarray of bool, shape (n_outputs, n_inputs)
-        ``True`` where output i changes when input j changes.
-    """
-    n_out = len(block.output_names)
-    n_in = len(getattr(block, "input_names", ()))
-    depends = np.zeros((n_out, n_in), dtype=bool)
-    if type(block).__name__ != "ContinuousBlock" or n_in == 0:
-        return depends
-    rng = np.random.default_rng(seed)
-    centre = np.asarray(block.initial_state(params) if state is None else state, dtype=float)
-    for _ in range(trials):
-        x = centre + rng.normal(size=centre.shape) * (np.abs(centre) + 1.0)
-        u = rng.normal(size=n_in) * 0.5
-        base = np.asarray(block.outputs(0.0, x, u, params), dtype=float)
-        for j in range(n_in):
-            probe = u.copy()
-            probe[j] += _PROBE_SIZE * max(1.0, abs(probe[j]))
-            y = np.asarray(block.outputs(0.0, x, probe, params), dtype=float)
-            depends[:, j] |= y != base
-    return depends
-
-
-class VariableInfo:
-    """Description of one FMI variable of a slave (what ``build_fmus.py`` writes to XML).
-
-    Attributes
-    ----------
-    name : str
-        FMI variable name.
-    value_reference : int
-        FMI value reference.
-    kind : {"real", "integer", "boolean", "string"}
-    causality : {"parameter", "input", "output", "local"}
-    variability : {"fixed", "tunable", "continuous", "discrete"}
-    unit : str
-        SI unit in FMI notation, ``""`` if dimensionless or not a Real.
-    description : str
-    start : object or None
-        Start value (parameters and inputs), ``None`` for calculated variables.
-    minimum, maximum : float or None
-        Range of a parameter.
-    """
-
-    __slots__ = (
-        "name",
-        "value_reference",
-        "kind",
-        "causality",
-        "variability",
-        "unit",
-        "description",
-        "start",
-        "minimum",
-        "maximum",
-    )
-
-    def __init__(self, **fields: Any) -> None:
-        for key in self.__slots__:
-            setattr(self, key, fields.get(key))
-
-    def __repr__(self) -> str:
-        return f"VariableInfo({self.name!r}, vr={self.value_reference}, {self.causality})"
-
-
-# Attributes copied by fmi2GetFMUstate / restored by fmi2SetFMUstate.
-_STATE_ATTRIBUTES = (
-    "_param_values",
-    "_params",
-    "_init_values",
-    "_params_dirty",
-    "_state",
-    "_inputs",
-    "_outputs",
-    "_outputs_stale",
-    "_rng",
-    "_sample_index",
-    "_time",
-    "_start_time",
-    "_initialized",
-    "_failure",
-    "_bad_input",
-    "_pending",
-    "_feedthrough",
-)
-
-
-class GyrostabSlave(Fmi2Slave):
+class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
     """FMI 2.0 co-simulation slave wrapping one gyrostab block.
 
     Subclasses set :attr:`block_name` (``"ship"``); the class name is the FMU model name.
@@ -273,35 +136,6 @@ class GyrostabSlave(Fmi2Slave):
 
         return parameters.load(cls.block_name)
 
-    def start_params(self) -> BlockParams:
-        """The parameters' start values, from the FMU's own ``modelDescription.xml``.
-
-        Read from ``resources/modelDescription.xml`` (the builder's copy: hosts need not
-        unpack the top-level file); without it, :meth:`default_params`.
-
-        Raises
-        ------
-        gyrostab.errors.ParameterError
-            A start value that is missing or invalid for the block (naming it).
-        """
-        model_description = (
-            pathlib.Path(self.resources) / "modelDescription.xml" if self.resources else None
-        )
-        if model_description is None or not model_description.is_file():
-            return self.default_params()
-        names = set(self.params_class.names())
-        values: dict[str, object] = {}
-        root = ElementTree.parse(model_description).getroot()
-        for variable in root.iter("ScalarVariable"):
-            name = variable.get("name")
-            if variable.get("causality") != "parameter" or name not in names:
-                continue
-            for kind in variable:
-                start = kind.get("start")
-                if start is not None:
-                    values[name] = _START_PARSERS[kind.tag](start)
-        return self.params_class.from_dict(values)
-
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         block = self.load_block()
@@ -326,7 +160,7 @@ class GyrostabSlave(Fmi2Slave):
         self.output_names: tuple[str, ...] = tuple(block.output_names)
         self.state_names: tuple[str, ...] = tuple(getattr(block, "state_names", ()))
 
-        # ---- run-time state (everything in _STATE_ATTRIBUTES)
+        # ---- run-time state (everything in gyrostab_fmu_state.STATE_ATTRIBUTES)
         self._param_values: dict[str, object] = defaults.to_dict()
         self._params: BlockParams = defaults
         self._init_values: dict[str, object] = dict(self._param_values)
@@ -356,182 +190,9 @@ class GyrostabSlave(Fmi2Slave):
         self._grid_key: tuple[object, float] | None = None
         self._state = self._initial_state(defaults)
 
-        # ---- variable registry
-        self.variable_info: list[VariableInfo] = []
-        self._real_get: dict[int, Callable[[], float]] = {}
-        self._real_set: dict[int, Callable[[float], None]] = {}
-        self._int_get: dict[int, Callable[[], int]] = {}
-        self._int_set: dict[int, Callable[[int], None]] = {}
-        self._bool_get: dict[int, Callable[[], bool]] = {}
-        self._bool_set: dict[int, Callable[[bool], None]] = {}
-        self._str_get: dict[int, Callable[[], str]] = {}
-        self._str_set: dict[int, Callable[[str], None]] = {}
-        signals = set(self.input_names) | set(self.output_names)
-        clash = sorted(signals & set(self.params_class.names()))
-        if clash:  # FMI variable names must be unique
-            raise ValueError(
-                f"{self.block.name}: parameter(s) {', '.join(clash)} named like a signal"
-            )
-        for info in self.params_class.info():
-            self._register_parameter(info, defaults)
-        for index, name in enumerate(self.input_names):
-            self._register_input(index, name)
-        for index, name in enumerate(self.output_names):
-            self._register_output(index, name)
-        for index, name in enumerate(self.state_names):
-            self._register_state(index, name)
-        # hot path of get_real / set_real: value reference -> index, no per-variable closure
-        vr_of = {v.name: v.value_reference for v in self.variable_info}
-        self._input_index = {vr_of[name]: i for i, name in enumerate(self.input_names)}
-        self._output_index = {vr_of[name]: i for i, name in enumerate(self.output_names)}
+        self._register_variables(defaults)
         self._refresh_outputs(self._start_time)
         self._feedthrough = self._probe_feedthrough()
-
-    # ------------------------------------------------------------------ registration
-    _TYPES: ClassVar[dict[str, type]] = {
-        "real": Real,
-        "integer": Integer,
-        "boolean": Boolean,
-        "string": String,
-    }
-
-    def _add(
-        self,
-        kind: str,
-        getter: Callable[[], Any],
-        setter: Callable[[Any], None] | None,
-        **fields: Any,
-    ) -> None:
-        causality = getattr(Fmi2Causality, fields["causality"])
-        variability = getattr(Fmi2Variability, fields["variability"])
-        initial = None
-        if fields["causality"] in ("output", "local"):
-            initial = Fmi2Initial.calculated
-        var = self._TYPES[kind](
-            fields["name"],
-            causality=causality,
-            variability=variability,
-            initial=initial,
-            description=fields.get("description") or None,
-            getter=getter,
-            setter=setter,
-        )
-        self.register_variable(var, nested=False)
-        vr = var.value_reference
-        table_get, table_set = {
-            "real": (self._real_get, self._real_set),
-            "integer": (self._int_get, self._int_set),
-            "boolean": (self._bool_get, self._bool_set),
-            "string": (self._str_get, self._str_set),
-        }[kind]
-        table_get[vr] = getter
-        if setter is not None:
-            table_set[vr] = setter
-        self.variable_info.append(VariableInfo(value_reference=vr, kind=kind, **fields))
-
-    def _register_parameter(self, info: ParamInfo, defaults: BlockParams) -> None:
-        name = info.name
-        convert: Callable[[Any], Any] = {
-            "real": float,
-            "integer": int,
-            "boolean": bool,
-            "string": str,
-        }[info.kind]
-
-        def getter() -> Any:
-            return convert(self._param_values[name])
-
-        def setter(value: Any) -> None:
-            self._param_values[name] = value
-            self._params_dirty = True
-            self._pending = True
-            if not self._initialized:
-                self._outputs_stale = True
-
-        description = info.description
-        if info.choices:
-            description = f"{description} (one of: {', '.join(info.choices)})"
-        self._add(
-            info.kind,
-            getter,
-            setter,
-            name=name,
-            causality="parameter",
-            variability="tunable" if is_tunable(info) else "fixed",
-            unit=info.unit if info.kind == "real" else "",
-            description=description,
-            start=getattr(defaults, name),
-            minimum=None if info.exclusive_minimum else info.minimum,
-            maximum=info.maximum,
-        )
-
-    def _register_input(self, index: int, name: str) -> None:
-        # self._inputs is looked up at call time: set_fmu_state replaces the array.
-        def getter() -> float:
-            return float(self._inputs[index])
-
-        def setter(value: float) -> None:
-            self._inputs[index] = value
-            if value - value != 0.0:  # NaN or +-inf
-                self._bad_input = (name, value)
-                self._pending = True
-            if self._feedthrough:
-                self._outputs_stale = True
-
-        self._add(
-            "real",
-            getter,
-            setter,
-            name=name,
-            causality="input",
-            variability="continuous",
-            unit=self.signal_unit(name),
-            description=self.signal_description(name, "input"),
-            start=0.0,
-        )
-
-    def _register_output(self, index: int, name: str) -> None:
-        def getter() -> float:
-            if self._outputs_stale:
-                self._refresh_outputs(self._time)
-            return self._outputs[index]
-
-        self._add(
-            "real",
-            getter,
-            None,
-            name=name,
-            causality="output",
-            variability="discrete" if self._kind == "discrete" else "continuous",
-            unit=self.signal_unit(name),
-            description=self.signal_description(name, "output"),
-            start=None,
-        )
-
-    def _register_state(self, index: int, name: str) -> None:
-        def getter() -> float:
-            return float(self._state[index])
-
-        self._add(
-            "real",
-            getter,
-            None,
-            name=f"state.{name}",
-            causality="local",
-            variability="discrete" if self._kind == "discrete" else "continuous",
-            unit=self.signal_unit(name),
-            description=f"internal state {name} of block {self.block.name}",
-            start=None,
-        )
-
-    # ------------------------------------------------------------------ metadata
-    def signal_unit(self, name: str) -> str:
-        """SI unit of an input/output/state name (:mod:`gyrostab.signals`)."""
-        return signals.unit(name)
-
-    def signal_description(self, name: str, causality: str) -> str:
-        """One-line description of an input or output (:mod:`gyrostab.signals`)."""
-        return signals.description(name) or f"{causality} {name} of block {self.block.name}"
 
     # ------------------------------------------------------------------ block calls
     def _initial_state(self, p: BlockParams) -> np.ndarray:
@@ -760,10 +421,6 @@ class GyrostabSlave(Fmi2Slave):
             self._grid_key = (p, h)
         self._outputs = self._grid(end_time)
 
-    # ------------------------------------------------------------------ fast get/set
-    def _bad_type(self, vr: int, kind: str) -> TypeError:
-        return TypeError(f"Variable with valueReference={vr} is not of type {kind}!")
-
     def get_real(self, vrs: list[int]) -> list[float]:  # noqa: D102 - FMI callback
         if self._outputs_stale:
             self._refresh_outputs(self._time)
@@ -800,97 +457,3 @@ class GyrostabSlave(Fmi2Slave):
                     self._pending = True
         if self._feedthrough:
             self._outputs_stale = True
-
-    def get_integer(self, vrs: list[int]) -> list[int]:  # noqa: D102
-        try:
-            return [self._int_get[vr]() for vr in vrs]
-        except KeyError as error:
-            raise self._bad_type(error.args[0], "Integer") from None
-
-    def set_integer(self, vrs: list[int], values: list[int]) -> None:  # noqa: D102
-        for vr, value in zip(vrs, values, strict=True):
-            try:
-                self._int_set[vr](int(value))
-            except KeyError:
-                raise self._bad_type(vr, "Integer") from None
-
-    def get_boolean(self, vrs: list[int]) -> list[bool]:  # noqa: D102
-        try:
-            return [self._bool_get[vr]() for vr in vrs]
-        except KeyError as error:
-            raise self._bad_type(error.args[0], "Boolean") from None
-
-    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:  # noqa: D102
-        for vr, value in zip(vrs, values, strict=True):
-            try:
-                self._bool_set[vr](bool(value))
-            except KeyError:
-                raise self._bad_type(vr, "Boolean") from None
-
-    def get_string(self, vrs: list[int]) -> list[str]:  # noqa: D102
-        try:
-            return [self._str_get[vr]() for vr in vrs]
-        except KeyError as error:
-            raise self._bad_type(error.args[0], "String") from None
-
-    def set_string(self, vrs: list[int], values: list[str]) -> None:  # noqa: D102
-        for vr, value in zip(vrs, values, strict=True):
-            try:
-                self._str_set[vr](str(value))
-            except KeyError:
-                raise self._bad_type(vr, "String") from None
-
-    # ------------------------------------------------------------------ FMU state
-    #: Mutable containers among _STATE_ATTRIBUTES: copied on get AND on set, so a snapshot
-    #: is never aliased by the running instance and can be restored any number of times.
-    _COPIED: ClassVar[dict[str, Callable[[Any], Any]]] = {
-        "_param_values": dict,
-        "_init_values": dict,
-        "_state": np.copy,
-        "_inputs": list,
-        "_outputs": list,
-    }
-
-    def _get_fmu_state(self) -> dict[str, Any]:
-        """Snapshot of ALL hidden state (FMI ``fmi2GetFMUstate``).
-
-        Containers are copied, immutable values (the frozen Params record, floats, tuples)
-        shared; the RNG is kept as its :meth:`NormalStream.get_state` (block, position, bit
-        generator state: exact).
-        This costs a few microseconds, against ~40 us for pickling (mostly the
-        ``Generator``); pickling happens only when the state is serialised.
-        """
-        copied = self._COPIED
-        snapshot = {
-            name: copied[name](getattr(self, name)) if name in copied else getattr(self, name)
-            for name in _STATE_ATTRIBUTES
-            if name != "_rng"
-        }
-        snapshot["_rng"] = None if self._rng is None else self._rng.get_state()
-        if self._kind == "discrete" and self._initialized:
-            snapshot["_period"] = self._period
-        return snapshot
-
-    def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        """Restore a snapshot taken by :meth:`_get_fmu_state` (``fmi2SetFMUstate``)."""
-        copied = self._COPIED
-        for name, value in state.items():
-            if name == "_rng":
-                if value is None:
-                    self._rng = None
-                else:
-                    if self._rng is None:
-                        self._rng = NormalStream(np.random.default_rng(0))
-                    self._rng.set_state(value)
-            else:
-                setattr(self, name, copied[name](value) if name in copied else value)
-
-    @staticmethod
-    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
-        """Serialise a snapshot (``fmi2SerializeFMUstate``): one pickle."""
-        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
-
-    @staticmethod
-    def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
-        """Inverse of :meth:`_fmu_state_to_bytes` (``fmi2DeSerializeFMUstate``)."""
-        return pickle.loads(bytes(state))

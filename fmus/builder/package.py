@@ -29,7 +29,8 @@ __all__ = ["PACKAGE_DIR", "ADAPTER", "RUNTIME_REQUIREMENTS", "install_shim", "zi
            "build_fmus", "build_fmu"]
 
 PACKAGE_DIR = ROOT / "src" / "gyrostab"
-ADAPTER = FMU_DIR / "gyrostab_slave.py"
+#: The generic adapter bundled in every FMU: gyrostab_slave and the modules it imports.
+ADAPTER = tuple(sorted(FMU_DIR.glob("gyrostab_*.py")))
 
 
 def _runtime_requirements() -> str:
@@ -78,7 +79,7 @@ def _prepare_fmu(name: str, work: Path) -> tuple[Path, str]:
     raw = FmuBuilder.build_FMU(
         FMU_DIR / f"{name}.py",
         dest=work,
-        project_files={PACKAGE_DIR, ADAPTER},
+        project_files={PACKAGE_DIR, *ADAPTER},
         needsExecutionTool="false",
         canGetAndSetFMUstate="true",
         canSerializeFMUstate="true",
