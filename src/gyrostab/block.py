@@ -22,20 +22,40 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from .schema import BlockParams
 
-__all__ = ["Advance", "ContinuousBlock", "DiscreteBlock", "NormalStream", "Sample", "SourceBlock"]
+__all__ = [
+    "Advance", "ContinuousBlock", "DiscreteBlock", "NormalStream", "Sample", "SourceBlock",
+    "last_made",
+]
 
 Array = np.ndarray
+T = TypeVar("T")
 
 #: Scalar step of a continuous block: ``(t, x, u) -> (x(t + h), y(t + h))``, lists of floats.
 Advance = Callable[[float, Sequence[float], Sequence[float]], tuple[list[float], list[float]]]
 #: Scalar update of a discrete block: ``(t, x, u, rng) -> (x_next, y)``, lists of floats.
 Sample = Callable[[float, Sequence[float], Sequence[float], Any], tuple[list[float], list[float]]]
+
+
+def last_made(factory: Callable[..., T]) -> Callable[..., T]:
+    """``factory(p, *args)``, remembered for the last ``p`` (by identity) and ``args`` (by ==).
+
+    For the array API's wrappers of a block's fast path: a run uses one parameter record, so
+    one remembered closure serves every step without hashing the record.
+    """
+    last: list[Any] = [None, None, None]
+
+    def made(p: Any, *args: Any) -> T:
+        if last[0] is not p or last[1] != args:
+            last[0], last[1], last[2] = p, args, factory(p, *args)
+        return last[2]
+
+    return made
 
 
 @dataclasses.dataclass(frozen=True)

@@ -52,12 +52,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
 
-from .block import DiscreteBlock
+from .block import DiscreteBlock, Sample, last_made
 from .errors import InputError, ParameterError
 from .schema import BlockParams, param
 
@@ -67,6 +67,7 @@ __all__ = [
     "MODES",
     "initial_state",
     "update",
+    "sampler",
     "command_law",
     "outputs",
     "sample_period",
@@ -390,7 +391,7 @@ def initial_state(p: ControllerParams) -> np.ndarray:
 
 def update(t: float, x: np.ndarray, u: np.ndarray, p: ControllerParams,
            rng: np.random.Generator | None = None) -> np.ndarray:
-    """One controller sample.
+    """One controller sample: the array form of :func:`sampler` (same arithmetic, errors).
 
     Parameters
     ----------
@@ -415,13 +416,38 @@ def update(t: float, x: np.ndarray, u: np.ndarray, p: ControllerParams,
     InputError
         If an input is NaN or infinite.
     """
-    roll, roll_rate, precession = float(u[0]), float(u[1]), float(u[2])
-    if not math.isfinite(roll + roll_rate + precession):  # one test per sample
-        for name, value in zip(INPUT_NAMES, (roll, roll_rate, precession), strict=True):
-            if not math.isfinite(value):
-                raise InputError(_NAME, name, value, t)
-    law = _LAW_LAST[1] if _LAW_LAST[0] is p else command_law(p)
-    return np.array(law(t, roll, roll_rate, precession, float(x[1]), float(x[2]), float(x[3])))
+    x_next, _ = _sampler(p)(t, [float(x[0]), float(x[1]), float(x[2]), float(x[3])],
+                            [float(u[0]), float(u[1]), float(u[2])], rng)
+    return np.array(x_next)
+
+
+def sampler(p: ControllerParams) -> Sample:
+    """The scalar sample of ``p`` (the :class:`~gyrostab.block.DiscreteBlock` ``sampler``).
+
+    ``sample(t, x, [roll_meas, roll_rate_meas, precession_meas], rng)`` returns
+    ``(x_next, [rate_cmd])``: :func:`command_law` of ``p`` on the inputs checked to be
+    finite; ``rng`` is unused. The one implementation of :func:`update`.
+
+    Raises
+    ------
+    InputError
+        If an input is NaN or infinite.
+    """
+    law = command_law(p)
+
+    def sample(t: float, x: Sequence[float], u: Sequence[float],
+               rng: object = None) -> tuple[list[float], list[float]]:
+        roll, roll_rate, precession = u
+        total = roll + roll_rate + precession
+        if total - total != 0.0:  # NaN or inf: one test per sample
+            for name, value in zip(INPUT_NAMES, u, strict=True):
+                if not math.isfinite(value):
+                    raise InputError(_NAME, name, value, t)
+        command, error_integral, precession_integral, virtual_rate = law(
+            t, roll, roll_rate, precession, x[1], x[2], x[3])
+        return [command, error_integral, precession_integral, virtual_rate], [command]
+
+    return sample
 
 
 #: Signature of the function :func:`command_law` returns.
@@ -517,6 +543,8 @@ def outputs(t: float, x: np.ndarray, p: ControllerParams) -> np.ndarray:
     return np.array([float(x[0])])
 
 
+_sampler = last_made(sampler)
+
 BLOCK = DiscreteBlock(
     name=_NAME,
     params=ControllerParams,
@@ -527,4 +555,5 @@ BLOCK = DiscreteBlock(
     update=update,
     outputs=outputs,
     sample_period=sample_period,
+    sampler=sampler,
 )

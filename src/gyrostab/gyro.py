@@ -30,10 +30,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .block import ContinuousBlock
+from .block import Advance, ContinuousBlock, last_made
 from .errors import InputError, ParameterError
 from .schema import BlockParams, param
 
@@ -44,6 +45,8 @@ __all__ = [
     "derivatives",
     "outputs",
     "step",
+    "stepper",
+    "torque_law",
     "spin_after",
     "end_stop_torque",
     "SPIN_SETTLE_TIME",
@@ -231,6 +234,35 @@ def derivatives(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams) -> np.nda
     return np.array([_spin_rate(float(x[0]), p)])
 
 
+def torque_law(p: GyroParams) -> Callable[[float, float, float, float],
+                                           tuple[float, float, float]]:
+    """``(spin_speed, roll_rate, precession, precession_rate) -> (tau_roll, tau_precession,
+    angular_momentum)`` on floats: the one implementation of the torques of :func:`outputs`.
+
+    ``L = J_spin Omega``, ``tau_roll = -n L alpha' cos(alpha)`` (eq 2.37) and
+    ``tau_precession = L phi' cos(alpha) - C_g sin(alpha) - B_g alpha' + tau_stop`` (eq 2.38,
+    :func:`end_stop_torque`, 0 inside the free range), in SI units.
+    """
+    spin_inertia, minus_n = p.spin_inertia, -p.n_gyros
+    pendulum, damping, limit = p.pendulum_stiffness, p.precession_damping, p.precession_limit
+    sin, cos = math.sin, math.cos
+
+    def torques(spin_speed: float, roll_rate: float, precession: float,
+                precession_rate: float) -> tuple[float, float, float]:
+        momentum = spin_inertia * spin_speed
+        cos_alpha = cos(precession)
+        stop = 0.0 if -limit <= precession <= limit else end_stop_torque(
+            precession, precession_rate, p)
+        return (
+            minus_n * momentum * precession_rate * cos_alpha,
+            momentum * roll_rate * cos_alpha - pendulum * sin(precession)
+            - damping * precession_rate + stop,
+            momentum,
+        )
+
+    return torques
+
+
 def outputs(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams) -> np.ndarray:
     """Gyroscopic torques and flywheel state.
 
@@ -253,21 +285,56 @@ def outputs(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams) -> np.ndarray
         * ``tau_precession = L phi' cos(alpha) - C_g sin(alpha) - B_g alpha' + tau_stop``
           [N.m], on one gimbal, everything but the motor torque (eq 2.38);
         * ``spin_speed`` Omega [rad/s], ``angular_momentum`` L = J_spin Omega [N.m.s].
+
+        :func:`torque_law` computes them.
     """
     spin_speed = float(x[0])
-    roll_rate = float(u[0])
-    precession = float(u[1])
-    precession_rate = float(u[2])
-    momentum = p.spin_inertia * spin_speed
-    cos_alpha = math.cos(precession)
-    tau_roll = -p.n_gyros * momentum * precession_rate * cos_alpha
-    tau_precession = (
-        momentum * roll_rate * cos_alpha
-        - p.pendulum_stiffness * math.sin(precession)
-        - p.precession_damping * precession_rate
-        + end_stop_torque(precession, precession_rate, p)
-    )
+    tau_roll, tau_precession, momentum = _torques(p)(
+        spin_speed, float(u[0]), float(u[1]), float(u[2]))
     return np.array([tau_roll, tau_precession, spin_speed, momentum])
+
+
+def _check_inputs(t: float, values: Sequence[float]) -> None:
+    """Raise :class:`InputError` for the first non-finite input."""
+    for name, value in zip(INPUT_NAMES, values, strict=True):
+        if not math.isfinite(value):
+            raise InputError(_NAME, name, value, t)
+
+
+def stepper(p: GyroParams, h: float) -> Advance:
+    """The scalar step of ``p`` over ``h`` [s] (the :class:`ContinuousBlock` ``stepper``).
+
+    ``advance(t, [spin_speed], [roll_rate, precession, precession_rate])`` returns
+    ``([spin_speed], [tau_roll, tau_precession, spin_speed, angular_momentum])`` at
+    ``t + h``: the spin ramp of :func:`spin_after` (at the target it stays there), the
+    torques of :func:`torque_law`. The one implementation of :func:`step`.
+
+    Raises
+    ------
+    InputError
+        If an input is NaN or infinite.
+    """
+    h = float(h)
+    torques = torque_law(p)
+    target = p.target_spin_speed
+    ramp = p.spin_acceleration != 0.0
+
+    def advance(t: float, x: Sequence[float],
+                u: Sequence[float]) -> tuple[list[float], list[float]]:
+        roll_rate, precession, precession_rate = u
+        total = roll_rate + precession + precession_rate
+        if total - total != 0.0:  # NaN or inf: one test per step
+            _check_inputs(t, u)
+        speed = x[0]
+        if ramp and speed != target:
+            speed = spin_after(speed, h, p)
+        else:  # spin_after gives the target exactly (a = 0, or zero error)
+            speed = target
+        tau_roll, tau_precession, momentum = torques(speed, roll_rate, precession,
+                                                     precession_rate)
+        return [speed], [tau_roll, tau_precession, speed, momentum]
+
+    return advance
 
 
 def step(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams, h: float) -> np.ndarray:
@@ -277,6 +344,7 @@ def step(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams, h: float) -> np.
     constant acceleration until within ``a * SPIN_SETTLE_TIME`` of the target, then an
     exponential approach. A target change (``p.target_spin_speed``) starts a new ramp from the
     current speed. The inputs do not affect the state; they are only checked to be finite.
+    The array form of :func:`stepper` (same arithmetic, same errors).
 
     Parameters
     ----------
@@ -300,13 +368,8 @@ def step(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams, h: float) -> np.
     InputError
         If an input is NaN or infinite.
     """
-    roll_rate, precession, precession_rate = float(u[0]), float(u[1]), float(u[2])
-    if not math.isfinite(roll_rate + precession + precession_rate):  # one test per step
-        for name, value in zip(INPUT_NAMES, (roll_rate, precession, precession_rate),
-                               strict=True):
-            if not math.isfinite(value):
-                raise InputError(_NAME, name, value, t)
-    return np.array([spin_after(float(x[0]), h, p)])
+    x_next, _ = _stepper(p, h)(t, [float(x[0])], [float(u[0]), float(u[1]), float(u[2])])
+    return np.array(x_next)
 
 
 def spin_after(speed: float, h: float, p: GyroParams) -> float:
@@ -332,6 +395,9 @@ def spin_after(speed: float, h: float, p: GyroParams) -> float:
     return p.target_spin_speed - error
 
 
+_torques = last_made(torque_law)
+_stepper = last_made(stepper)
+
 BLOCK = ContinuousBlock(
     name=_NAME,
     params=GyroParams,
@@ -342,4 +408,5 @@ BLOCK = ContinuousBlock(
     derivatives=derivatives,
     outputs=outputs,
     step=step,
+    stepper=stepper,
 )

@@ -48,11 +48,12 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from scipy.linalg import expm
 
-from .block import ContinuousBlock
+from .block import Advance, ContinuousBlock, last_made
 from .errors import InputError, ModelError
 from .integrate import substeps
 from .schema import BlockParams, RigGeometry, param
@@ -64,9 +65,12 @@ __all__ = [
     "derivatives",
     "outputs",
     "step",
+    "stepper",
     "initial_state",
     "roll_acceleration",
     "restoring_moment",
+    "acceleration_law",
+    "restoring_law",
     "gz_coefficients",
     "rig_inertia",
     "rig_stiffness",
@@ -198,42 +202,93 @@ def _normalised_gz(p: ShipParams) -> tuple[float, float]:
     return c3 / p.gm, c5 / p.gm
 
 
-def restoring_moment(roll: float, p: ShipParams) -> float:
-    """Hydrostatic (or pendulum) restoring moment of the selected model [N·m].
+def restoring_law(p: ShipParams) -> Callable[[float], float]:
+    """``M(roll)``: the restoring moment of ``p.model`` [N·m] on floats (one implementation).
 
     ``linear``: C44 φ (eq 2.16). ``nonlinear``: C44 GZ(φ)/GM (eqs 2.10, 2.12).
     ``rig``: C44 sin φ (eq 4.9 with the Table 3.2 geometry). It acts against the roll, so it
-    appears with a minus sign in :func:`roll_acceleration`.
+    appears with a minus sign in :func:`acceleration_law`.
     """
+    stiffness = p.stiffness
     if p.model == "linear":
-        return p.stiffness * roll
+        return lambda roll: stiffness * roll
     if p.model == "rig":
-        return p.stiffness * math.sin(roll)
+        sin = math.sin
+        return lambda roll: stiffness * sin(roll)
     c3n, c5n = _normalised_gz(p)
-    r2 = roll * roll
-    return p.stiffness * roll * (1.0 + r2 * (c3n + c5n * r2))
+
+    def quintic(roll: float) -> float:
+        r2 = roll * roll
+        return stiffness * roll * (1.0 + r2 * (c3n + c5n * r2))
+
+    return quintic
+
+
+def acceleration_law(p: ShipParams) -> Callable[[float, float, float], float]:
+    """``φ''(roll, roll_rate, torque)`` [rad/s²] of ``p.model`` on floats (one implementation).
+
+    ``φ'' = (τ − B_L φ' − B_N φ'³ − M_restoring(φ)) / I44`` (eqs 2.10/2.16/4.9) for the total
+    external moment τ [N·m]; ``B_N`` is used by the nonlinear model only. The linear model's
+    restoring moment C44 φ (:func:`restoring_law`) is written inline, to spare a call per step.
+    """
+    inertia, damping = p.inertia, p.damping
+    if p.model == "linear":
+        stiffness = p.stiffness
+
+        def linear(roll: float, roll_rate: float, torque: float) -> float:
+            return (torque - damping * roll_rate - stiffness * roll) / inertia
+
+        return linear
+    restoring = restoring_law(p)
+    if p.model == "rig":
+
+        def rig(roll: float, roll_rate: float, torque: float) -> float:
+            return (torque - damping * roll_rate - restoring(roll)) / inertia
+
+        return rig
+    cubic = p.damping_cubic
+
+    def nonlinear(roll: float, roll_rate: float, torque: float) -> float:
+        return (torque - (damping * roll_rate + cubic * roll_rate * roll_rate * roll_rate)
+                - restoring(roll)) / inertia
+
+    return nonlinear
+
+
+_law = last_made(acceleration_law)
+
+
+def restoring_moment(roll: float, p: ShipParams) -> float:
+    """Hydrostatic (or pendulum) restoring moment of the selected model [N·m].
+
+    :func:`restoring_law` of ``p`` at ``roll`` [rad].
+    """
+    return restoring_law(p)(roll)
 
 
 def roll_acceleration(roll: float, roll_rate: float, torque: float, p: ShipParams) -> float:
     """Roll acceleration φ'' [rad/s²] for the total external moment ``torque`` [N·m].
 
-    Implements ``φ'' = (τ − B_L φ' − B_N φ'³ − M_restoring(φ)) / I44`` (eqs 2.10/2.16/4.9);
-    ``B_N`` is used by the nonlinear model only.
+    :func:`acceleration_law` of ``p``.
     """
-    damping = p.damping * roll_rate
-    if p.model == "nonlinear":
-        damping += p.damping_cubic * roll_rate * roll_rate * roll_rate
-    return (torque - damping - restoring_moment(roll, p)) / p.inertia
+    return _law(p)(roll, roll_rate, torque)
+
+
+def _check_torques(t: float, tau_wave: float, tau_gyro: float) -> None:
+    """Raise :class:`InputError` for the first non-finite input."""
+    if not math.isfinite(tau_wave):
+        raise InputError("ship", "tau_wave", tau_wave, t)
+    if not math.isfinite(tau_gyro):
+        raise InputError("ship", "tau_gyro", tau_gyro, t)
 
 
 def _total_torque(t: float, u: np.ndarray) -> float:
     tau_wave = float(u[0])
     tau_gyro = float(u[1])
-    if not math.isfinite(tau_wave):
-        raise InputError("ship", "tau_wave", tau_wave, t)
-    if not math.isfinite(tau_gyro):
-        raise InputError("ship", "tau_gyro", tau_gyro, t)
-    return tau_wave + tau_gyro
+    torque = tau_wave + tau_gyro
+    if torque - torque != 0.0:  # NaN or inf: one test per call
+        _check_torques(t, tau_wave, tau_gyro)
+    return torque
 
 
 def initial_state(p: ShipParams) -> np.ndarray:
@@ -252,7 +307,7 @@ def derivatives(t: float, x: np.ndarray, u: np.ndarray, p: ShipParams) -> np.nda
     torque = _total_torque(t, u)
     roll = float(x[0])
     roll_rate = float(x[1])
-    return np.array([roll_rate, roll_acceleration(roll, roll_rate, torque, p)])
+    return np.array([roll_rate, _law(p)(roll, roll_rate, torque)])
 
 
 def outputs(t: float, x: np.ndarray, u: np.ndarray, p: ShipParams) -> np.ndarray:
@@ -260,7 +315,7 @@ def outputs(t: float, x: np.ndarray, u: np.ndarray, p: ShipParams) -> np.ndarray
     torque = _total_torque(t, u)
     roll = float(x[0])
     roll_rate = float(x[1])
-    return np.array([roll, roll_rate, roll_acceleration(roll, roll_rate, torque, p)])
+    return np.array([roll, roll_rate, _law(p)(roll, roll_rate, torque)])
 
 
 @functools.lru_cache(maxsize=64)
@@ -282,14 +337,14 @@ def _zoh_coefficients(p: ShipParams, h: float) -> tuple[float, ...]:
     )
 
 
-_ZOH_LAST: tuple = (None, None, None)
+def stepper(p: ShipParams, h: float) -> Advance:
+    """The scalar step of ``p`` over ``h`` [s] (the :class:`ContinuousBlock` ``stepper``).
 
-
-def step(t: float, x: np.ndarray, u: np.ndarray, p: ShipParams, h: float) -> np.ndarray:
-    """Advance the roll state from ``t`` to ``t + h`` with ``u`` held constant.
-
-    Exact (to rounding) for ``model = "linear"``; RK4 with
-    ``ceil(h / max_substep)`` equal sub-steps otherwise (global error O(max_substep⁴)).
+    ``advance(t, [roll, roll_rate], [tau_wave, tau_gyro])`` returns
+    ``([roll, roll_rate], [roll, roll_rate, roll_acc])`` at ``t + h``, inputs held: exact
+    (ZOH, to rounding) for ``model = "linear"``; RK4 with ``ceil(h / max_substep)`` equal
+    sub-steps otherwise (global error O(max_substep⁴)). The one implementation of
+    :func:`step`.
 
     Raises
     ------
@@ -299,39 +354,71 @@ def step(t: float, x: np.ndarray, u: np.ndarray, p: ShipParams, h: float) -> np.
         If the state becomes non-finite (e.g. the nonlinear ship capsized past θv and
         diverged).
     """
-    torque = _total_torque(t, u)
-    roll = float(x[0])
-    roll_rate = float(x[1])
+    h = float(h)
+    acc = acceleration_law(p)
     if p.model == "linear":
-        global _ZOH_LAST
-        last = _ZOH_LAST
-        if last[0] is p and last[1] == h:  # identity fast path: no hashing of p per step
-            coefficients = last[2]
-        else:
-            coefficients = _zoh_coefficients(p, float(h))
-            _ZOH_LAST = (p, h, coefficients)
-        a11, a12, a21, a22, b1, b2 = coefficients
-        new_roll = a11 * roll + a12 * roll_rate + b1 * torque
-        new_rate = a21 * roll + a22 * roll_rate + b2 * torque
-    else:
-        n = substeps(h, p.max_substep)
-        dt = h / n
-        half = 0.5 * dt
-        acc = roll_acceleration
+        a11, a12, a21, a22, b1, b2 = _zoh_coefficients(p, h)
+
+        def advance_linear(t: float, x: Sequence[float],
+                           u: Sequence[float]) -> tuple[list[float], list[float]]:
+            roll, roll_rate = x
+            tau_wave, tau_gyro = u
+            torque = tau_wave + tau_gyro
+            if torque - torque != 0.0:  # NaN or inf: one test per step
+                _check_torques(t, tau_wave, tau_gyro)
+            new_roll = a11 * roll + a12 * roll_rate + b1 * torque
+            new_rate = a21 * roll + a22 * roll_rate + b2 * torque
+            if new_roll - new_roll != 0.0 or new_rate - new_rate != 0.0:
+                raise ModelError(f"ship: state became non-finite at t = {t + h:.6g} s")
+            return [new_roll, new_rate], [new_roll, new_rate, acc(new_roll, new_rate, torque)]
+
+        return advance_linear
+    n = substeps(h, p.max_substep)
+    dt = h / n
+    half = 0.5 * dt
+    sixth = dt / 6.0
+
+    def advance_rk4(t: float, x: Sequence[float],
+                    u: Sequence[float]) -> tuple[list[float], list[float]]:
+        roll, roll_rate = x
+        tau_wave, tau_gyro = u
+        torque = tau_wave + tau_gyro
+        if torque - torque != 0.0:
+            _check_torques(t, tau_wave, tau_gyro)
         for _ in range(n):
-            k1r, k1v = roll_rate, acc(roll, roll_rate, torque, p)
+            k1r, k1v = roll_rate, acc(roll, roll_rate, torque)
             k2r = roll_rate + half * k1v
-            k2v = acc(roll + half * k1r, k2r, torque, p)
+            k2v = acc(roll + half * k1r, k2r, torque)
             k3r = roll_rate + half * k2v
-            k3v = acc(roll + half * k2r, k3r, torque, p)
+            k3v = acc(roll + half * k2r, k3r, torque)
             k4r = roll_rate + dt * k3v
-            k4v = acc(roll + dt * k3r, k4r, torque, p)
-            roll += dt / 6.0 * (k1r + 2.0 * k2r + 2.0 * k3r + k4r)
-            roll_rate += dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-        new_roll, new_rate = roll, roll_rate
-    if not (math.isfinite(new_roll) and math.isfinite(new_rate)):
-        raise ModelError(f"ship: state became non-finite at t = {t + h:.6g} s")
-    return np.array([new_roll, new_rate])
+            k4v = acc(roll + dt * k3r, k4r, torque)
+            roll += sixth * (k1r + 2.0 * k2r + 2.0 * k3r + k4r)
+            roll_rate += sixth * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+        if roll - roll != 0.0 or roll_rate - roll_rate != 0.0:
+            raise ModelError(f"ship: state became non-finite at t = {t + h:.6g} s")
+        return [roll, roll_rate], [roll, roll_rate, acc(roll, roll_rate, torque)]
+
+    return advance_rk4
+
+
+def step(t: float, x: np.ndarray, u: np.ndarray, p: ShipParams, h: float) -> np.ndarray:
+    """Advance the roll state from ``t`` to ``t + h`` with ``u`` held constant.
+
+    The array form of :func:`stepper` (same arithmetic, same errors).
+
+    Raises
+    ------
+    InputError
+        If an input is NaN or infinite.
+    ModelError
+        If the state becomes non-finite.
+    """
+    x_next, _ = _stepper(p, h)(t, [float(x[0]), float(x[1])], [float(u[0]), float(u[1])])
+    return np.array(x_next)
+
+
+_stepper = last_made(stepper)
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -450,4 +537,5 @@ BLOCK = ContinuousBlock(
     derivatives=derivatives,
     outputs=outputs,
     step=step,
+    stepper=stepper,
 )

@@ -1,0 +1,217 @@
+"""Per-step cost of the pure blocks' calls: array API against the scalar fast paths (prints only).
+
+    python bench/bench_kernels.py [--steps 180000] [--repeat 5] [--before /work/before/src]
+
+Each block is replayed alone on the inputs it receives in a coupled run of the default set
+(``bench_fmus.record_inputs``), at the 1 ms step, in one process:
+
+* ``array``: the array API the adapter called before the fast paths, ``step`` + ``outputs``
+  (continuous), ``update`` + ``outputs`` (discrete), ``grid_outputs(p, h)(t)`` (wave);
+* ``fast``: ``stepper(p, h)`` / ``sampler(p)`` / ``grid_outputs(p, h)`` of this checkout;
+* ``before`` (with ``--before``): the array API of another checkout's ``gyrostab`` (e.g. the
+  session's start), imported side by side under its own module objects. Its trajectory is
+  compared with ``fast`` bit for bit (states and outputs).
+
+Whole loops are timed with the process CPU clock, the variants interleaved, best of
+``--repeat``; the empty loop's cost is subtracted. Figures are CPU µs per step, with the load
+average printed beside them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+
+STEP = 1e-3  # [s]
+BLOCKS = ("wave", "ship", "gyro", "controller")
+
+
+def load_average() -> str:
+    return "load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def import_other(src: str) -> dict[str, ModuleType]:
+    """The block modules and ``parameters`` of the ``gyrostab`` package under ``src``.
+
+    The current ``gyrostab`` modules are set aside while the other copy imports and put back
+    afterwards, so both live in one process with their own module objects.
+    """
+    def ours() -> list[str]:
+        return [k for k in sys.modules if k == "gyrostab" or k.startswith("gyrostab.")]
+
+    saved = {k: sys.modules.pop(k) for k in ours()}
+    sys.path.insert(0, src)
+    try:
+        modules = {name: importlib.import_module(f"gyrostab.{name}")
+                   for name in (*BLOCKS, "parameters")}
+    finally:
+        sys.path.remove(src)
+        for k in ours():
+            del sys.modules[k]
+        sys.modules.update(saved)
+    return modules
+
+
+def array_loop(module: ModuleType, p: Any, rows: list[list[float]]) -> tuple[list, list]:
+    """Replay ``rows`` through the block's array API; returns (states, outputs) per step."""
+    block = module.BLOCK
+    states, outs = [], []
+    if module.__name__.endswith("wave"):
+        grid = block.grid_outputs(p, STEP)
+        for k in range(len(rows)):
+            outs.append(grid(k * STEP + STEP))
+        return states, outs
+    x = block.initial_state(p)
+    if hasattr(block, "update"):
+        update, outputs = block.update, block.outputs
+        for k, u in enumerate(rows):
+            x = update(k * STEP, x, u, p, None)
+            states.append(x.tolist())
+            outs.append(outputs(k * STEP, x, p).tolist())
+        return states, outs
+    step, outputs = block.step, block.outputs
+    for k, u in enumerate(rows):
+        t = k * STEP
+        x = step(t, x, u, p, STEP)
+        states.append(x.tolist())
+        outs.append(outputs(t + STEP, x, u, p).tolist())
+    return states, outs
+
+
+def fast_loop(module: ModuleType, p: Any, rows: list[list[float]]) -> tuple[list, list]:
+    """Replay ``rows`` through the block's scalar fast path."""
+    block = module.BLOCK
+    states, outs = [], []
+    if module.__name__.endswith("wave"):
+        return array_loop(module, p, rows)
+    x = block.initial_state(p).tolist()
+    if hasattr(block, "update"):
+        sample = block.sampler(p)
+        for k, u in enumerate(rows):
+            x, y = sample(k * STEP, x, u, None)
+            states.append(x)
+            outs.append(y)
+        return states, outs
+    advance = block.stepper(p, STEP)
+    for k, u in enumerate(rows):
+        x, y = advance(k * STEP, x, u)
+        states.append(x)
+        outs.append(y)
+    return states, outs
+
+
+def timed_array(module: ModuleType, p: Any, rows: list[list[float]]) -> float:
+    """CPU seconds of the array-API loop (no recording)."""
+    block = module.BLOCK
+    c0 = time.process_time()
+    if module.__name__.endswith("wave"):
+        grid = block.grid_outputs(p, STEP)
+        for k in range(len(rows)):
+            grid(k * STEP + STEP)
+    elif hasattr(block, "update"):
+        update, outputs = block.update, block.outputs
+        x = block.initial_state(p)
+        for k, u in enumerate(rows):
+            x = update(k * STEP, x, u, p, None)
+            outputs(k * STEP, x, p)
+    else:
+        step, outputs = block.step, block.outputs
+        x = block.initial_state(p)
+        for k, u in enumerate(rows):
+            t = k * STEP
+            x = step(t, x, u, p, STEP)
+            outputs(t + STEP, x, u, p)
+    return time.process_time() - c0
+
+
+def timed_fast(module: ModuleType, p: Any, rows: list[list[float]]) -> float:
+    """CPU seconds of the fast-path loop."""
+    block = module.BLOCK
+    if module.__name__.endswith("wave"):
+        return timed_array(module, p, rows)
+    x = block.initial_state(p).tolist()
+    c0 = time.process_time()
+    if hasattr(block, "update"):
+        sample = block.sampler(p)
+        for k, u in enumerate(rows):
+            x, _ = sample(k * STEP, x, u, None)
+    else:
+        advance = block.stepper(p, STEP)
+        for k, u in enumerate(rows):
+            x, _ = advance(k * STEP, x, u)
+    return time.process_time() - c0
+
+
+def timed_empty(rows: list[list[float]]) -> float:
+    c0 = time.process_time()
+    for k, _u in enumerate(rows):
+        _ = k * STEP
+    return time.process_time() - c0
+
+
+def bits(table: list) -> np.ndarray:
+    return np.asarray(table, dtype=float).view(np.uint64)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=180_000)
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--before", default=None, help="another checkout's src/ directory")
+    args = parser.parse_args(argv)
+    other = import_other(args.before) if args.before else None
+    import bench_fmus  # noqa: E402 - after the other copy: it imports this checkout's fmus
+
+    from gyrostab import parameters
+
+    print(f"bench_kernels: {time.strftime('%H:%M:%S')} {load_average()}, {args.steps} steps")
+    recorded = bench_fmus.record_inputs(args.steps)
+    print(f"  inputs recorded; {load_average()}")
+    ours = {name: importlib.import_module(f"gyrostab.{name}") for name in BLOCKS}
+    variants: dict[str, tuple] = {}
+    for name in BLOCKS:
+        rows = recorded[name].tolist() if name in recorded else [[]] * args.steps
+        p = parameters.load(name)
+        entry = {"array": (timed_array, ours[name], p), "fast": (timed_fast, ours[name], p)}
+        if other is not None:
+            entry["before"] = (timed_array, other[name], other["parameters"].load(name))
+            old = array_loop(other[name], entry["before"][2], rows)
+            new = fast_loop(ours[name], p, rows)
+            same = all(np.array_equal(bits(a), bits(b)) for a, b in zip(old, new, strict=True))
+            print(f"  {name}: before array API vs fast path over {len(rows)} steps: "
+                  f"{'bit-identical' if same else 'DIFFERENT'}")
+        variants[name] = (rows, entry)
+    best: dict[tuple[str, str], float] = {}
+    for _ in range(args.repeat):  # interleaved: a load change hits every variant alike
+        for name, (rows, entry) in variants.items():
+            empty = timed_empty(rows)
+            for label, (function, module, p) in entry.items():
+                us = (function(module, p, rows) - empty) / len(rows) * 1e6
+                best[(name, label)] = min(best.get((name, label), math.inf), us)
+    labels = [label for label in ("before", "array", "fast")
+              if any((name, label) in best for name in BLOCKS)]
+    print(f"\nCPU µs per 1 ms step, best of {args.repeat} ({load_average()})")
+    print("| block | " + " | ".join(labels) + " | " +
+          " | ".join(f"{a} ÷ fast" for a in labels if a != "fast") + " |")
+    print("|---" * (1 + len(labels) + len(labels) - 1) + "|")
+    for name in BLOCKS:
+        cells = [f"{best[(name, a)]:.2f}" for a in labels]
+        ratios = [f"{best[(name, a)] / best[(name, 'fast')]:.2f}" for a in labels if a != "fast"]
+        print(f"| {name} | " + " | ".join(cells + ratios) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
