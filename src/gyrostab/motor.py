@@ -47,10 +47,11 @@ second order (tests/unit/test_motor.py).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
-from .block import ContinuousBlock
+from .block import Advance, ContinuousBlock
 from .errors import InputError, ModelError
 from .integrate import substeps
 from .motor_params import (
@@ -84,6 +85,7 @@ __all__ = [
     "derivatives",
     "outputs",
     "step",
+    "stepper",
     "effective_inertia",
     "max_output_torque",
     "speed_pi_gains",
@@ -177,20 +179,25 @@ def outputs(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams) -> np.ndarra
         first-order motion: ``i = (J_eff omega' + b omega - load/(N eta)) / K_t``,
         ``v = R i + K_b omega``.
     """
-    speed = float(x[1])
-    rate_cmd = float(u[0])
+    return np.array(_output_values(float(x[0]), float(x[1]), float(x[2]), float(x[3]),
+                                   float(u[0]), float(u[1]), p))
+
+
+def _output_values(x0: float, x1: float, x2: float, x3: float, rate_cmd: float, load: float,
+                   p: MotorParams) -> list[float]:
+    """:func:`outputs` on floats (the one implementation of the output equations)."""
     if p.model == "first_order":
-        accel = (p.gear_ratio * p.dc_gain * rate_cmd - speed) / p.time_constant
+        accel = (p.gear_ratio * p.dc_gain * rate_cmd - x1) / p.time_constant
         current = (
             effective_inertia(p) * accel
-            + p.viscous_friction * speed
-            - float(u[1]) / (p.gear_ratio * p.gear_efficiency)
+            + p.viscous_friction * x1
+            - load / (p.gear_ratio * p.gear_efficiency)
         ) / p.torque_constant
-        voltage = p.resistance * current + p.back_emf_constant * speed
+        voltage = p.resistance * current + p.back_emf_constant * x1
     else:
-        current = float(x[2])
-        voltage = _voltage(speed, float(x[3]), rate_cmd, p)[1]
-    return np.array([float(x[0]), speed / p.gear_ratio, current, voltage])
+        current = x2
+        voltage = _voltage(x1, x3, rate_cmd, p)[1]
+    return [x0, x1 / p.gear_ratio, current, voltage]
 
 
 def _unsaturated(x: np.ndarray, rate_cmd: float, p: MotorParams) -> bool:
@@ -199,6 +206,13 @@ def _unsaturated(x: np.ndarray, rate_cmd: float, p: MotorParams) -> bool:
 
 
 def _rk4_dc(x: np.ndarray, rate_cmd: float, load: float, p: MotorParams, h: float) -> np.ndarray:
+    """:func:`_rk4_dc_values` on an array state, as an array."""
+    return np.array(_rk4_dc_values(float(x[0]), float(x[1]), float(x[2]), float(x[3]),
+                                   rate_cmd, load, p, h))
+
+
+def _rk4_dc_values(x0: float, x1: float, x2: float, x3: float, rate_cmd: float, load: float,
+                   p: MotorParams, h: float) -> list[float]:
     """Scalar classical RK4 of the ``"dc"`` model with ``ceil(h / max_substep)`` sub-steps.
 
     Same equations as :func:`_dc_rates`, with the parameter combinations hoisted out of the
@@ -237,7 +251,6 @@ def _rk4_dc(x: np.ndarray, rate_cmd: float, load: float, p: MotorParams, h: floa
             d3 = error + (v - v_star) * g
         return x1 * inv_n, kt_j * x2 - b_j * x1 + load_j, (v - res * x2 - emf) * inv_l, d3
 
-    x0, x1, x2, x3 = (float(v) for v in x)
     sixth = dt / 6.0
     for _ in range(n_sub):
         a0, a1, a2, a3 = rates(x1, x2, x3)
@@ -248,59 +261,139 @@ def _rk4_dc(x: np.ndarray, rate_cmd: float, load: float, p: MotorParams, h: floa
         x1 += sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
         x2 += sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
         x3 += sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-    return np.array([x0, x1, x2, x3])
+    return [x0, x1, x2, x3]
 
 
-#: ``(p, h, constants)`` of the last :func:`_unsaturated_step` (identity-keyed, see above).
-_UNSATURATED_LAST: tuple = (None, None, None)
+def _regime_step(x0: float, x1: float, x2: float, x3: float, rate_cmd: float, load: float,
+                 p: MotorParams, h: float) -> list[float]:
+    """One ``"dc"`` step by regimes: exact if start, middle and end share one, else RK4."""
+    regime = _regime(x1, x3, rate_cmd, p)
+    if regime is not None:
+        full, half = _discretised(p, h, regime)
+        row = _affine_row
+        speed = row(full[1], x0, x1, x2, x3, rate_cmd, load)
+        integral = row(full[3], x0, x1, x2, x3, rate_cmd, load)
+        if (_regime(speed, integral, rate_cmd, p) == regime
+                and _regime(row(half[1], x0, x1, x2, x3, rate_cmd, load),
+                            row(half[3], x0, x1, x2, x3, rate_cmd, load),
+                            rate_cmd, p) == regime):
+            return [row(full[0], x0, x1, x2, x3, rate_cmd, load), speed,
+                    row(full[2], x0, x1, x2, x3, rate_cmd, load), integral]
+    return _rk4_dc_values(x0, x1, x2, x3, rate_cmd, load, p, h)
 
 
-def _unsaturated_step(x0: float, x1: float, x2: float, x3: float, rate_cmd: float,
-                      load: float, p: MotorParams, h: float) -> np.ndarray | None:
-    """The exact step of :func:`step` when start, middle and end are unsaturated, else None.
+def _bad_input(rate_cmd: float, load: float, t: float) -> None:
+    """Raise the InputError of the first non-finite input (none if both are finite)."""
+    if not math.isfinite(rate_cmd):
+        raise InputError(_NAME, "rate_cmd", rate_cmd, t)
+    if not math.isfinite(load):
+        raise InputError(_NAME, "load_torque", load, t)
 
-    The same arithmetic as :func:`_regime` / :func:`_voltage` / :func:`_affine_row` on the
-    unsaturated regime (so the same bits), with the rows and gains unpacked once per (p, h).
-    The voltage window test ``lo <= v* <= hi`` is false when the window is empty.
+
+def _bad_state(new: list[float], t: float) -> ModelError:
+    """The ModelError of a non-finite state at ``t``."""
+    return ModelError(f"motor: non-finite state {np.array(new)!r} at t = {t:.6g} s")
+
+
+def stepper(p: MotorParams, h: float) -> Advance:
+    """The scalar step of the motor over ``h`` [s]: ``advance(t, x, u) -> (x(t+h), y(t+h))``.
+
+    ``x`` and ``u`` are sequences of floats (as for :func:`step`); the result is two new lists,
+    the state and the outputs of :func:`outputs` at ``t + h``. The one implementation of
+    :func:`step` (a wrapper of it), with ``p``'s coefficients and the unsaturated regime's
+    ``[Phi | Gamma]`` rows unpacked once. The unsaturated step is the arithmetic of
+    :func:`_regime_step` on that regime with its exactly-zero terms left out (column 0 of Phi
+    is ``e_0``, the constant column 0): the same bits, because the constant ``+0.0`` still
+    ends each state row. A state whose start, middle or end leaves the voltage window takes
+    :func:`_regime_step`.
+
+    Raises
+    ------
+    InputError
+        If an input is NaN or infinite.
+    ModelError
+        If the new state is not finite.
     """
-    global _UNSATURATED_LAST
-    last = _UNSATURATED_LAST
-    if last[0] is p and last[1] == h:
-        constants = last[2]
-    else:
-        full, half = _discretised(p, h, UNSATURATED)
-        constants = (full[0], full[1], full[2], full[3], half[1], half[3], p.speed_kp,
-                     p.speed_ki, p.gear_ratio, p.back_emf_constant,
-                     p.resistance * p.current_limit, p.voltage_limit)
-        _UNSATURATED_LAST = (p, h, constants)
-    r0, r1, r2, r3, m1, m3, kp, ki, ratio, kb, reserve, v_max = constants
-    reference = ratio * rate_cmd
-    speed = (r1[0] * x0 + r1[1] * x1 + r1[2] * x2 + r1[3] * x3
-             + r1[4] * rate_cmd + r1[5] * load + r1[6])
-    integral = (r3[0] * x0 + r3[1] * x1 + r3[2] * x2 + r3[3] * x3
-                + r3[4] * rate_cmd + r3[5] * load + r3[6])
-    for s, z in ((x1, x3), (speed, integral),  # the window holds at start, end and midpoint
-                 (m1[0] * x0 + m1[1] * x1 + m1[2] * x2 + m1[3] * x3
-                  + m1[4] * rate_cmd + m1[5] * load + m1[6],
-                  m3[0] * x0 + m3[1] * x1 + m3[2] * x2 + m3[3] * x3
-                  + m3[4] * rate_cmd + m3[5] * load + m3[6])):
-        v_star = kp * (reference - s) + ki * z
-        emf = kb * s
-        lo = emf - reserve
-        if lo < -v_max:
-            lo = -v_max
-        hi = emf + reserve
-        if hi > v_max:
-            hi = v_max
-        if not lo <= v_star <= hi:
-            return None
-    angle = (r0[0] * x0 + r0[1] * x1 + r0[2] * x2 + r0[3] * x3
-             + r0[4] * rate_cmd + r0[5] * load + r0[6])
-    current = (r2[0] * x0 + r2[1] * x1 + r2[2] * x2 + r2[3] * x3
-               + r2[4] * rate_cmd + r2[5] * load + r2[6])
-    if not math.isfinite(angle + speed + current + integral):
-        return None  # the general path raises the ModelError
-    return np.array((angle, speed, current, integral))
+    h = float(h)
+    if p.model == "first_order":
+        return _first_order_stepper(p, h)
+    isfinite = math.isfinite
+    full, half = _discretised(p, h, UNSATURATED)
+    (c00, c01, c02, c03, c04, c05, c06), (c10, c11, c12, c13, c14, c15, c16), \
+        (c20, c21, c22, c23, c24, c25, c26), (c30, c31, c32, c33, c34, c35, c36) = full
+    _, (m10, m11, m12, m13, m14, m15, m16), _, (m30, m31, m32, m33, m34, m35, m36) = half
+    structured = (c00 == 1.0 and c10 == c20 == c30 == m10 == m30 == 0.0
+                  and all(v == 0.0 and math.copysign(1.0, v) > 0.0
+                          for v in (c06, c16, c26, c36, m16, m36)))
+    kp, ki, ratio = p.speed_kp, p.speed_ki, p.gear_ratio
+    kb, reserve, v_max = p.back_emf_constant, p.resistance * p.current_limit, p.voltage_limit
+    neg_v_max = -v_max
+
+    def advance(t: float, x: Sequence[float], u: Sequence[float]
+                ) -> tuple[list[float], list[float]]:
+        rate_cmd, load = u[0], u[1]
+        if not isfinite(rate_cmd + load):
+            _bad_input(rate_cmd, load, t)
+        x0, x1, x2, x3 = x
+        if structured:
+            # the voltage window lo <= v* <= hi (motor_regimes._voltage) at start, end, middle
+            reference = ratio * rate_cmd
+            v_star = kp * (reference - x1) + ki * x3
+            emf = kb * x1
+            if emf - reserve <= v_star <= emf + reserve and neg_v_max <= v_star <= v_max:
+                speed = (c11 * x1 + c12 * x2 + c13 * x3 + c14 * rate_cmd + c15 * load + c16)
+                integral = (c31 * x1 + c32 * x2 + c33 * x3 + c34 * rate_cmd + c35 * load + c36)
+                voltage = kp * (reference - speed) + ki * integral
+                emf = kb * speed
+                if emf - reserve <= voltage <= emf + reserve and neg_v_max <= voltage <= v_max:
+                    s = m11 * x1 + m12 * x2 + m13 * x3 + m14 * rate_cmd + m15 * load
+                    v_star = kp * (reference - s) + ki * (m31 * x1 + m32 * x2 + m33 * x3
+                                                          + m34 * rate_cmd + m35 * load)
+                    emf = kb * s
+                    if emf - reserve <= v_star <= emf + reserve \
+                            and neg_v_max <= v_star <= v_max:
+                        angle = (x0 + c01 * x1 + c02 * x2 + c03 * x3 + c04 * rate_cmd
+                                 + c05 * load + c06)
+                        current = (c21 * x1 + c22 * x2 + c23 * x3 + c24 * rate_cmd
+                                   + c25 * load + c26)
+                        if isfinite(angle + speed + current + integral):
+                            return ([angle, speed, current, integral],
+                                    [angle, speed / ratio, current, voltage])
+        new = _regime_step(x0, x1, x2, x3, rate_cmd, load, p, h)
+        if not isfinite(new[0] + new[1] + new[2] + new[3]):
+            raise _bad_state(new, t + h)
+        return new, _output_values(new[0], new[1], new[2], new[3], rate_cmd, load, p)
+
+    return advance
+
+
+def _first_order_stepper(p: MotorParams, h: float) -> Advance:
+    """:func:`stepper` of the ``"first_order"`` model: the exact exponential solution."""
+    isfinite = math.isfinite
+    gain = p.gear_ratio * p.dc_gain
+    tau, ratio = p.time_constant, p.gear_ratio
+    decay = math.exp(-h / tau)
+
+    def advance(t: float, x: Sequence[float], u: Sequence[float]
+                ) -> tuple[list[float], list[float]]:
+        rate_cmd, load = u[0], u[1]
+        if not isfinite(rate_cmd + load):
+            _bad_input(rate_cmd, load, t)
+        target = gain * rate_cmd
+        speed0 = x[1]
+        speed1 = target + (speed0 - target) * decay
+        # integral of the speed over the step, divided by N, is the angle increment
+        angle = x[0] + (target * h + (speed0 - target) * tau * (1.0 - decay)) / ratio
+        new = [angle, speed1, 0.0, 0.0]
+        if not isfinite(angle + speed1):
+            raise _bad_state(new, t + h)
+        return new, _output_values(angle, speed1, 0.0, 0.0, rate_cmd, load, p)
+
+    return advance
+
+
+#: ``(p, h, stepper(p, h))`` of the last :func:`step` (identity-keyed, as ``_DISCRETISED``).
+_STEPPER_LAST: tuple = (None, None, None)
 
 
 def step(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams, h: float) -> np.ndarray:
@@ -311,7 +404,7 @@ def step(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams, h: float) -> np
     the end of the step are in the same regime, the
     step is the exact discretisation ``x(t+h) = Phi x + Gamma [u, 1]`` of that regime (matrix
     exponential cached per (p, h, regime)); when the regime changes within the step, classical
-    RK4 with sub-steps of at most ``max_substep``.
+    RK4 with sub-steps of at most ``max_substep``. The array form of :func:`stepper`.
 
     Parameters
     ----------
@@ -337,46 +430,15 @@ def step(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams, h: float) -> np
     ModelError
         If the new state is not finite.
     """
-    rate_cmd = float(u[0])
-    load = float(u[1])
-    if not math.isfinite(rate_cmd):
-        raise InputError(_NAME, "rate_cmd", rate_cmd, t)
-    if not math.isfinite(load):
-        raise InputError(_NAME, "load_torque", load, t)
-    x = np.asarray(x, dtype=float)
-    new: np.ndarray | None
-    if p.model == "first_order":
-        target = p.gear_ratio * p.dc_gain * rate_cmd
-        decay = math.exp(-h / p.time_constant)
-        speed0 = float(x[1])
-        speed1 = target + (speed0 - target) * decay
-        # integral of the speed over the step, divided by N, is the angle increment
-        angle = float(x[0]) + (target * h + (speed0 - target) * p.time_constant
-                               * (1.0 - decay)) / p.gear_ratio
-        new = np.array([angle, speed1, 0.0, 0.0])
+    global _STEPPER_LAST
+    last = _STEPPER_LAST
+    if last[0] is p and last[1] == h:
+        advance = last[2]
     else:
-        x0, x1, x2, x3 = float(x[0]), float(x[1]), float(x[2]), float(x[3])
-        new = _unsaturated_step(x0, x1, x2, x3, rate_cmd, load, p, float(h))
-        if new is not None:
-            return new
-        regime = _regime(x1, x3, rate_cmd, p)
-        new = None
-        if regime is not None:
-            full, half = _discretised(p, float(h), regime)
-            row = _affine_row
-            speed = row(full[1], x0, x1, x2, x3, rate_cmd, load)
-            integral = row(full[3], x0, x1, x2, x3, rate_cmd, load)
-            if (_regime(speed, integral, rate_cmd, p) == regime
-                    and _regime(row(half[1], x0, x1, x2, x3, rate_cmd, load),
-                                row(half[3], x0, x1, x2, x3, rate_cmd, load),
-                                rate_cmd, p) == regime):
-                new = np.array((row(full[0], x0, x1, x2, x3, rate_cmd, load), speed,
-                                row(full[2], x0, x1, x2, x3, rate_cmd, load), integral))
-        if new is None:
-            new = _rk4_dc(x, rate_cmd, load, p, h)
-    if not math.isfinite(float(new[0]) + float(new[1]) + float(new[2]) + float(new[3])):
-        raise ModelError(f"motor: non-finite state {new!r} at t = {t + h:.6g} s")
-    return new
+        advance = stepper(p, h)
+        _STEPPER_LAST = (p, h, advance)
+    new, _ = advance(t, np.asarray(x, dtype=float).tolist(), [float(u[0]), float(u[1])])
+    return np.array(new)
 
 
 BLOCK = ContinuousBlock(
@@ -389,4 +451,5 @@ BLOCK = ContinuousBlock(
     derivatives=derivatives,
     outputs=outputs,
     step=step,
+    stepper=stepper,
 )

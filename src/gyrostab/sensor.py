@@ -45,10 +45,11 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
-from .block import DiscreteBlock
+from .block import DiscreteBlock, Sample
 from .errors import InputError
 from .schema import BlockParams, param
 from .units import G
@@ -58,6 +59,7 @@ __all__ = [
     "BLOCK",
     "initial_state",
     "update",
+    "sampler",
     "measurement",
     "outputs",
     "sample_period",
@@ -190,7 +192,7 @@ def initial_state(p: SensorParams) -> np.ndarray:
 
 def update(t: float, x: np.ndarray, u: np.ndarray, p: SensorParams,
            rng: np.random.Generator | None) -> np.ndarray:
-    """One sample of the sensor chain (eq 4.2 and the encoder).
+    """One sample of the sensor chain (eq 4.2 and the encoder); the array form of :func:`sampler`.
 
     Parameters
     ----------
@@ -216,18 +218,51 @@ def update(t: float, x: np.ndarray, u: np.ndarray, p: SensorParams,
     InputError
         If an input is NaN or infinite.
     """
-    roll, roll_rate, roll_acc, precession = float(u[0]), float(u[1]), float(u[2]), float(u[3])
-    if not math.isfinite(roll + roll_rate + roll_acc + precession):  # one test per sample
-        for name, value in zip(INPUT_NAMES, (roll, roll_rate, roll_acc, precession),
-                               strict=True):
-            if not math.isfinite(value):
-                raise InputError(_NAME, name, value, t)
-    draws = rng.standard_normal(3) if p.noise else None  # type: ignore[union-attr]
-    measure = _MEASUREMENT_LAST[1] if _MEASUREMENT_LAST[0] is p else measurement(p)
-    roll_meas, gyro, precession_meas = measure(
-        float(x[0]), x[3] > 0.5, roll, roll_rate, roll_acc, precession, draws
-    )
-    return np.array([roll_meas, gyro, precession_meas, 1.0])
+    global _SAMPLER_LAST
+    if _SAMPLER_LAST[0] is p:
+        sample = _SAMPLER_LAST[1]
+    else:
+        sample = sampler(p)
+        _SAMPLER_LAST = (p, sample)
+    new, _ = sample(t, (float(x[0]), float(x[1]), float(x[2]), float(x[3])),
+                    (float(u[0]), float(u[1]), float(u[2]), float(u[3])), rng)
+    return np.array(new)
+
+
+#: ``(p, sampler(p))`` of the last :func:`update` (identity-keyed, as :data:`_CONSTANTS_LAST`).
+_SAMPLER_LAST: tuple = (None, None)
+
+
+def sampler(p: SensorParams) -> Sample:
+    """The scalar sample of ``p``: ``sample(t, x, u, rng) -> (x_next, y)``, lists of floats.
+
+    ``x``, ``u`` and ``rng`` as for :func:`update`; ``x_next`` is the new state and ``y`` the
+    outputs of :func:`outputs` from it. :func:`update` is a wrapper of it and both call
+    :func:`measurement`'s function, so the results and the variates drawn are the same.
+
+    Raises
+    ------
+    InputError
+        If an input is NaN or infinite.
+    """
+    measure = measurement(p)
+    noise = bool(p.noise)
+    isfinite = math.isfinite
+
+    def sample(t: float, x: Sequence[float], u: Sequence[float], rng: Any
+               ) -> tuple[list[float], list[float]]:
+        roll, roll_rate, roll_acc, precession = u
+        if not isfinite(roll + roll_rate + roll_acc + precession):  # one test per sample
+            for name, value in zip(INPUT_NAMES, u, strict=True):
+                if not isfinite(value):
+                    raise InputError(_NAME, name, value, t)
+        roll_meas, gyro, precession_meas = measure(
+            x[0], x[3] > 0.5, roll, roll_rate, roll_acc, precession,
+            rng.standard_normal(3) if noise else None)
+        return ([roll_meas, gyro, precession_meas, 1.0],
+                [roll_meas, gyro, precession_meas])
+
+    return sample
 
 
 #: Signature of the function :func:`measurement` returns.
@@ -319,4 +354,5 @@ BLOCK = DiscreteBlock(
     update=update,
     outputs=outputs,
     sample_period=sample_period,
+    sampler=sampler,
 )

@@ -251,3 +251,87 @@ def test_saturated_regime_matrices_match_the_right_hand_side(params):
         np.testing.assert_allclose(affine, motor.derivatives(0.0, x, u, p), rtol=1e-9,
                                    atol=1e-9 * np.abs(affine).max())
     assert {(0, ""), (1, "current"), (-1, "current")} <= seen
+
+
+# ------------------------------------------------------------------------- scalar fast path
+def _regime_step_reference(x, u, p, h):
+    """The step's specification, composed from the regime functions: the exact step of the
+    start regime when the middle and the end are in it too, else RK4 (module docstring)."""
+    x0, x1, x2, x3 = x
+    rate_cmd, load = u
+    regime = motor._regime(x1, x3, rate_cmd, p)
+    if regime is not None:
+        full, half = motor._discretised(p, h, regime)
+
+        def row(r):
+            return motor._affine_row(r, x0, x1, x2, x3, rate_cmd, load)
+
+        end = [row(r) for r in full]
+        if (motor._regime(end[1], end[3], rate_cmd, p) == regime
+                and motor._regime(row(half[1]), row(half[3]), rate_cmd, p) == regime):
+            return end
+    return list(motor._rk4_dc(np.array(x), rate_cmd, load, p, h))
+
+
+def _bits(values):
+    return np.asarray(values, dtype=float).view(np.int64).tolist()
+
+
+@pytest.mark.parametrize("limits", [{}, {"voltage_limit": 6.0}, {"current_limit": 1.0},
+                                    {"speed_kp": 0.0}, {"viscous_friction": 1e-5}])
+def test_stepper_is_bit_identical_to_the_regime_composition_and_to_step(params, limits):
+    """Random replays through every regime (window, current bound, supply bound, switches).
+
+    Large commands saturate the voltage or the current; loads near the stall torque hold the
+    drive at its current limit as against an end stop. Compared bit for bit (int64 views:
+    even the sign of a zero counts).
+    """
+    p = params.replace(model="dc", **limits)
+    advance = motor.BLOCK.stepper(p, H)
+    rng = np.random.default_rng(4)
+    seen = set()
+    x = [float(v) for v in motor.initial_state(p)]
+    for k in range(3000):
+        if k % 300 == 0:
+            x = list(rng.normal(0.0, 1.0, 4) * [0.5, 300.0, 3.0, 30.0])
+        u = [float(rng.normal(0.0, 3.0 if k % 2 else 0.3)), float(rng.normal(0.0, 5.0))]
+        seen.add(motor._regime(x[1], x[3], u[0], p))
+        new, y = advance(k * H, x, u)
+        assert _bits(new) == _bits(_regime_step_reference(x, u, p, H)), k
+        assert _bits(y) == _bits(motor.outputs((k + 1) * H, np.array(new), np.array(u), p)), k
+        assert _bits(motor.step(k * H, np.array(x), np.array(u), p, H)) == _bits(new), k
+        x = new
+    assert {(0, ""), (1, "current"), (-1, "current")} <= seen
+
+
+def test_first_order_stepper_is_the_closed_form(params):
+    p = params.replace(model="first_order")
+    advance = motor.BLOCK.stepper(p, H)
+    x, u = [0.1, 2.0, 0.0, 0.0], [0.3, -1.0]
+    new, y = advance(0.0, x, u)
+    target = p.gear_ratio * p.dc_gain * u[0]
+    decay = math.exp(-H / p.time_constant)
+    assert new[1] == pytest.approx(target + (x[1] - target) * decay, rel=1e-15)
+    angle = x[0] + (target * H + (x[1] - target) * p.time_constant * (1 - decay)) / p.gear_ratio
+    assert new[0] == pytest.approx(angle, rel=1e-15)
+    assert _bits(y) == _bits(motor.outputs(H, np.array(new), np.array(u), p))
+    assert _bits(motor.step(0.0, np.array(x), np.array(u), p, H)) == _bits(new)
+
+
+@pytest.mark.parametrize("model", ["dc", "first_order"])
+@pytest.mark.parametrize(("u", "name"), [([math.nan, 0.0], "rate_cmd"),
+                                         ([0.0, -math.inf], "load_torque"),
+                                         ([math.inf, math.nan], "rate_cmd")])
+def test_stepper_bad_input_raises_input_error_naming_block_variable_and_time(params, model,
+                                                                             u, name):
+    advance = motor.BLOCK.stepper(params.replace(model=model), H)
+    with pytest.raises(InputError, match=rf"motor\.{name} = .* at t = 1\.5 s"):
+        advance(1.5, [0.0, 0.0, 0.0, 0.0], u)
+
+
+def test_stepper_non_finite_state_raises_model_error(params):
+    from gyrostab.errors import ModelError
+
+    advance = motor.BLOCK.stepper(params.replace(model="dc"), H)
+    with pytest.raises(ModelError, match=r"motor: non-finite state"):
+        advance(0.0, [0.0, 1e308, 1e308, 0.0], [0.0, 0.0])

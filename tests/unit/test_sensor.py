@@ -193,3 +193,46 @@ def test_block_drawn_noise_state_restores_exactly(params):
     reference = np.random.default_rng(3)
     reference.standard_normal(4)
     assert list(reference.standard_normal(60)) == [v for draws in first for v in draws]
+
+
+# ----------------------------------------------------------------------- scalar fast path
+def _bits(values):
+    return np.asarray(values, dtype=float).view(np.int64).tolist()
+
+
+@pytest.mark.parametrize("options", [{}, {"noise": False},
+                                     {"gyro_quantization": 0.0, "accel_quantization": 0.0,
+                                      "encoder_counts": 0},
+                                     {"lever_arm": 0.3, "gyro_bias": 0.01, "accel_bias": 0.05}])
+def test_sampler_equals_update_and_the_measurement_with_generator_draws(params, options):
+    """The sampler on a NormalStream, update on a bare Generator and eq 4.2's measurement
+    with three draws per sample give the same bits (noise on/off, quantisation on/off)."""
+    from gyrostab.block import NormalStream
+
+    p = params.replace(**options)
+    sample = sensor.BLOCK.sampler(p)
+    measure = sensor.measurement(p)
+    stream = NormalStream(np.random.default_rng(p.seed), block=7)
+    generator, draws = np.random.default_rng(p.seed), np.random.default_rng(p.seed)
+    rng = np.random.default_rng(8)
+    x, x_array, roll_meas = [0.0, 0.0, 0.0, 0.0], sensor.initial_state(p), 0.0
+    for n in range(2000):
+        u = [float(v) for v in rng.normal(0.0, 1.0, 4) * [0.3, 0.5, 2.0, 0.4]]
+        t = n * p.sample_period
+        x, y = sample(t, x, u, stream)
+        x_array = sensor.update(t, x_array, np.array(u), p, generator)
+        expected = measure(roll_meas, n > 0, *u,
+                           draws.standard_normal(3).tolist() if p.noise else None)
+        roll_meas = expected[0]
+        assert _bits(x) == _bits(x_array) == _bits([*expected, 1.0]), n
+        assert _bits(y) == _bits(sensor.outputs(t, x_array, p)), n
+    assert generator.standard_normal() == draws.standard_normal()  # same number of draws
+
+
+@pytest.mark.parametrize("index", range(4))
+def test_sampler_bad_input_raises_input_error_naming_block_variable_and_time(params, index):
+    u = [0.1, 0.2, 0.3, 0.4]
+    u[index] = math.nan if index % 2 else -math.inf
+    with pytest.raises(InputError,
+                       match=rf"sensor\.{sensor.INPUT_NAMES[index]} = .* at t = 0\.25 s"):
+        sensor.BLOCK.sampler(params)(0.25, [0.0] * 4, u, np.random.default_rng(0))
