@@ -31,13 +31,13 @@ from .algorithms import (
     GaussSeidelAlgorithm,
     IterativeJacobiAlgorithm,
     JacobiAlgorithm,
-    gauss_seidel_order,
 )
 from .execution import Execution, in_memory_system
 from .manipulators import Event, Manipulator, Scenario, ScenarioError, load_scenario, parse_event
 from .observers import Observer, Recorder
 from .result import SimulationResult
 from .run import simulate
+from .schedule import gauss_seidel_order
 from .slave import FMUError, FMUSlave, FMUTerminated, InMemorySlave, Slave
 from .ssp import load_system
 from .system import Component, Connection, System, SystemValidationError, Variable

@@ -1,29 +1,16 @@
-"""Fixed-step co-simulation algorithms and the value exchange they share.
+"""Fixed-step co-simulation algorithms (libcosim's ``algorithm`` role).
 
-Time is an integer step count: the communication points are ``t_n = t0 + n·h`` computed from
-``n`` (never accumulated), with ``h`` the base step.
+Every algorithm advances one base step ``n`` from ``t_n = t0 + n·h`` on an
+:class:`~cosim.exchange.Exchange` with a :class:`~cosim.schedule.Schedule` (multi-rate
+decimation and output visibility are described in :mod:`cosim.schedule`).
 
-Exchange
---------
-:class:`Exchange` owns two vectors per base type: ``Y`` (every value read from the slaves
-after a step: connection sources and observed variables) and ``U`` (every value written to the
-slaves before a step: connection targets and manipulated inputs). Each slave's buffers are
-views of slices of these vectors, so one ``fmi2GetReal`` fills its part of ``Y`` in place.
-A connection is a precomputed pair of indices; the copy ``U[dst] = factor·Y[src] + offset``
-is one numpy fancy-indexing operation per base type. Measured on the 14 links of
-GyroStabilizer.ssp (2-core VM): one fancy-indexed copy 1.4 µs, a Python loop over the
-pairs 5.1 µs (numpy arrays) / 5.3 µs (ctypes arrays), so numpy is used. For Gauss-Seidel the
-per-slave groups hold 1-4 links, where both cost about 1 µs.
-
-Algorithms
-----------
 * :class:`JacobiAlgorithm` — every due slave steps from ``t_n`` with the inputs of ``t_n``,
   then all outputs are exchanged. Each connection adds one step of delay (the value a slave
   sees over ``[t_n, t_n+1]`` is its source's output at ``t_n``).
 * :class:`GaussSeidelAlgorithm` — slaves step one after the other in a fixed order and each
   slave's outputs are passed on immediately, so a slave downstream in the order sees the
   upstream output at ``t_n+1`` (no delay on forward links, one step on backward links).
-  The order is :func:`gauss_seidel_order`, or given explicitly.
+  The order is :func:`~cosim.schedule.gauss_seidel_order`, or given explicitly.
 * :class:`IterativeJacobiAlgorithm` — strong coupling: each macro step is a Jacobi step
   repeated from saved FMU states (``fmi2GetFMUstate`` / ``fmi2SetFMUstate``) with the inputs
   replaced by the outputs of the previous attempt, until the coupled inputs change by less
@@ -31,14 +18,7 @@ Algorithms
   converged result is the implicit coupling: the inputs held over ``[t_n, t_n+1]`` equal the
   connected outputs at ``t_n+1``.
 
-Multi-rate (decimation)
------------------------
-A slave with step-size hint ``k·h`` steps only at base steps ``n`` with ``n % k == 0``, with
-step size ``k·h``, from ``t_n``. Output visibility of such a slave follows libcosim by
-default (``visibility="end"``): its new outputs are read at the end of the base step in which
-its macro step ends, i.e. consumers see them from ``t_n+k`` on. ``visibility="start"`` gives
-ecos' behaviour: the outputs (values at ``t_n+k``) are read right after the slave stepped and
-are visible from ``t_n+1`` on, i.e. ahead of time.
+:func:`initialize_coupled` is the fixed point of the exchange in initialisation mode.
 """
 
 from __future__ import annotations
@@ -46,19 +26,15 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Any
 
 import numpy as np
 
-from .slave import KIND_DTYPES, Slave
-from .system import Component, Connection
+from .exchange import Exchange
+from .schedule import Schedule, gauss_seidel_order
+from .system import Component
 
 __all__ = [
     "ConvergenceWarning",
-    "Exchange",
-    "Schedule",
-    "decimation_factors",
-    "gauss_seidel_order",
     "initialize_coupled",
     "Algorithm",
     "JacobiAlgorithm",
@@ -68,351 +44,9 @@ __all__ = [
     "ALGORITHMS",
 ]
 
-EXCHANGE_KINDS = ("Real", "Integer", "Boolean")
-
 
 class ConvergenceWarning(RuntimeWarning):
     """A fixed-point iteration (initialisation or strong coupling) hit its iteration cap."""
-
-
-# =========================================================================== exchange
-class Exchange:
-    """Exchange vectors, connection index arrays and overrides.
-
-    Parameters
-    ----------
-    slaves : sequence of Slave
-        In system order; indices below refer to this order.
-    connections : sequence of Connection
-        Validated connections (source output → target input).
-    observed : mapping instance -> iterable of variable names, optional
-        Extra variables to read after every step (for observers).
-    settable : mapping instance -> iterable of variable names, optional
-        Extra inputs to write before every step (manipulated, unconnected inputs).
-    """
-
-    def __init__(
-        self,
-        slaves: Sequence[Slave],
-        connections: Sequence[Connection],
-        observed: Mapping[str, Sequence[str]] | None = None,
-        settable: Mapping[str, Sequence[str]] | None = None,
-    ) -> None:
-        self.slaves = list(slaves)
-        self.index = {s.name: i for i, s in enumerate(self.slaves)}
-        self.connections = list(connections)
-        observed = observed or {}
-        settable = settable or {}
-        gets: list[dict[str, list[str]]] = [{k: [] for k in EXCHANGE_KINDS} for _ in slaves]
-        sets: list[dict[str, list[str]]] = [{k: [] for k in EXCHANGE_KINDS} for _ in slaves]
-
-        def add(table: list[dict[str, list[str]]], inst: str, var: str) -> None:
-            i = self.index[inst]
-            v = self.slaves[i].variable(var)
-            if v.kind not in EXCHANGE_KINDS:
-                return
-            lst = table[i][v.kind]
-            if var not in lst:
-                lst.append(var)
-
-        for c in self.connections:
-            add(gets, c.start_element, c.start_connector)
-            add(sets, c.end_element, c.end_connector)
-        for inst, names in observed.items():
-            for n in names:
-                add(gets, inst, n)
-        for inst, names in settable.items():
-            for n in names:
-                add(sets, inst, n)
-
-        #: ``(kind, index)`` in ``Y`` / ``U`` of ``"instance.variable"``
-        self.y_index: dict[str, tuple[str, int]] = {}
-        self.u_index: dict[str, tuple[str, int]] = {}
-        self.Y: dict[str, np.ndarray] = {}
-        self.U: dict[str, np.ndarray] = {}
-        for table, store, index in ((gets, self.Y, self.y_index), (sets, self.U, self.u_index)):
-            for kind in EXCHANGE_KINDS:
-                total = sum(len(t[kind]) for t in table)
-                store[kind] = np.zeros(total, dtype=KIND_DTYPES[kind])
-                off = 0
-                for i, t in enumerate(table):
-                    for j, var in enumerate(t[kind]):
-                        index[f"{self.slaves[i].name}.{var}"] = (kind, off + j)
-                    off += len(t[kind])
-        # bind views
-        for i, s in enumerate(self.slaves):
-            bget: dict[str, Any] = {}
-            bset: dict[str, Any] = {}
-            for table, store, index, out in ((gets, self.Y, self.y_index, bget),
-                                             (sets, self.U, self.u_index, bset)):
-                for kind in EXCHANGE_KINDS:
-                    names = table[i][kind]
-                    if not names:
-                        continue
-                    first = index[f"{s.name}.{names[0]}"][1]
-                    refs = np.array([s.variables[n].value_reference for n in names],
-                                    dtype=np.uint32)
-                    out[kind] = (refs, store[kind][first:first + len(names)])
-            s.bind(bget, bset)
-        # initial U = start values of the inputs (what the FMU holds before any set)
-        for name, (kind, j) in self.u_index.items():
-            inst, _, var = name.partition(".")
-            start = self.slaves[self.index[inst]].variables[var].start
-            if start is not None:
-                self.U[kind][j] = start
-        self._copies = self._build_copies(self.connections)
-        self.copies_from = [
-            self._build_copies([c for c in self.connections if c.start_element == s.name])
-            for s in self.slaves
-        ]
-        self._u_forces: dict[tuple[str, int], float] = {}
-        self._u_force_arrays: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        #: per slave: list of (kind array, index, value) applied after each get
-        self.output_forces: list[list[tuple[np.ndarray, int, float]]] = [[] for _ in slaves]
-        self._y_forces: dict[str, float] = {}
-
-    def _build_copies(self, conns: Sequence[Connection]) -> list[tuple]:
-        out: list[tuple] = []
-        for kind in EXCHANGE_KINDS:
-            sel = [c for c in conns
-                   if self.y_index.get(c.source, ("", 0))[0] == kind]
-            if not sel:
-                continue
-            src = np.array([self.y_index[c.source][1] for c in sel], dtype=np.intp)
-            dst = np.array([self.u_index[c.target][1] for c in sel], dtype=np.intp)
-            fac = np.array([c.factor for c in sel], dtype=np.float64)
-            off = np.array([c.offset for c in sel], dtype=np.float64)
-            identity = all(c.is_identity for c in sel)
-            if identity and len(sel) == 1:  # a scalar assignment is ~5x cheaper than fancy
-                out.append((self.Y[kind], self.U[kind], int(src[0]), int(dst[0]), fac, off,
-                            True))
-            else:
-                out.append((self.Y[kind], self.U[kind], src, dst, fac, off, identity))
-        return out
-
-    # ------------------------------------------------------------------ copying
-    def copy_all(self) -> None:
-        """Deliver every connection: ``U[dst] = factor·Y[src] + offset``; then input overrides."""
-        for Y, U, src, dst, fac, off, identity in self._copies:
-            if identity:
-                U[dst] = Y[src]
-            else:
-                U[dst] = Y[src] * fac + off
-        if self._u_force_arrays:
-            self._apply_input_forces()
-
-    def copy_from(self, i: int) -> None:
-        """Deliver the connections leaving slave ``i`` (Gauss-Seidel)."""
-        for Y, U, src, dst, fac, off, identity in self.copies_from[i]:
-            if identity:
-                U[dst] = Y[src]
-            else:
-                U[dst] = Y[src] * fac + off
-        if self._u_force_arrays:
-            self._apply_input_forces()
-
-    def get(self, i: int) -> None:
-        """Read slave ``i``'s outputs into ``Y`` and apply its output overrides."""
-        self.slaves[i].get_outputs()
-        forces = self.output_forces[i]
-        if forces:
-            for arr, j, value in forces:
-                arr[j] = value
-
-    def _apply_input_forces(self) -> None:
-        for U, idx, vals in self._u_force_arrays:
-            U[idx] = vals
-
-    apply_input_forces = _apply_input_forces
-
-    @property
-    def has_input_forces(self) -> bool:
-        """Whether any input is currently overridden."""
-        return bool(self._u_force_arrays)
-
-    # ------------------------------------------------------------------ overrides
-    def force_input(self, name: str, value: float | None) -> None:
-        """Hold input ``"inst.var"`` at ``value`` regardless of its connection (None = release)."""
-        kind, j = self.u_index[name]
-        if value is None:
-            self._u_forces.pop((kind, j), None)
-        else:
-            self._u_forces[(kind, j)] = value
-            self.U[kind][j] = value
-        arrays = []
-        for k in EXCHANGE_KINDS:
-            items = [(j2, v) for (k2, j2), v in self._u_forces.items() if k2 == k]
-            if items:
-                idx = np.array([a for a, _ in items], dtype=np.intp)
-                vals: np.ndarray = np.array([b for _, b in items], dtype=KIND_DTYPES[k])
-                arrays.append((self.U[k], idx, vals))
-        self._u_force_arrays = arrays
-
-    def force_output(self, name: str, value: float | None) -> None:
-        """Replace output ``"inst.var"`` by ``value`` after every read (None = release).
-
-        The override is delivered to the consumers at once, so an override made before base
-        step ``n`` is the link value over ``[t_n, t_n+1]`` (as if the source had output it at
-        ``t_n``). Releasing leaves the value until the source is next read.
-        """
-        kind, j = self.y_index[name]
-        if value is None:
-            self._y_forces.pop(name, None)
-        else:
-            self._y_forces[name] = value
-            self.Y[kind][j] = value
-        inst = name.partition(".")[0]
-        i = self.index[inst]
-        self.output_forces[i] = [
-            (self.Y[self.y_index[n][0]], self.y_index[n][1], v)
-            for n, v in self._y_forces.items() if n.partition(".")[0] == inst
-        ]
-        if value is not None:
-            self.copy_from(i)  # consumers see the override from the current step on
-
-    @property
-    def forced(self) -> dict[str, float]:
-        """Currently overridden ``"inst.var"`` names and values."""
-        out = dict(self._y_forces)
-        for name, (kind, j) in self.u_index.items():
-            if (kind, j) in self._u_forces:
-                out[name] = self._u_forces[(kind, j)]
-        return out
-
-    def snapshot_u(self) -> dict[str, np.ndarray]:
-        """Copies of the ``U`` vectors."""
-        return {k: v.copy() for k, v in self.U.items()}
-
-
-# =========================================================================== schedule
-def decimation_factors(
-    base_step: float, hints: Mapping[str, float | None], rtol: float = 1e-9
-) -> dict[str, int]:
-    """Integer decimation factor of each slave from its step-size hint.
-
-    Parameters
-    ----------
-    base_step : float
-        Base communication step ``h`` [s].
-    hints : mapping instance -> hint [s] or None
-        ``None`` means "every base step" (factor 1).
-    rtol : float
-        Relative tolerance of the multiple check (hints are decimal literals such as
-        ``0.01`` over ``h = 0.001``, which are not exact binary multiples).
-
-    Raises
-    ------
-    ValueError
-        Naming every instance whose hint is not a positive integer multiple of ``h``.
-    """
-    out: dict[str, int] = {}
-    bad = []
-    for name, hint in hints.items():
-        if hint is None:
-            out[name] = 1
-            continue
-        ratio = hint / base_step
-        k = round(ratio)
-        if k < 1 or abs(ratio - k) > rtol * max(1.0, ratio):
-            bad.append(f"{name}: step size hint {hint:g} s is not an integer multiple of the "
-                       f"base step {base_step:g} s")
-        else:
-            out[name] = int(k)
-    if bad:
-        raise ValueError("invalid step size hints:\n  " + "\n  ".join(bad))
-    return out
-
-
-class Schedule:
-    """Which slaves step and which are read at each base step (period = lcm of factors).
-
-    Parameters
-    ----------
-    factors : sequence of int
-        Decimation factor of each slave (system order).
-    visibility : {"end", "start"}
-        When a decimated slave's outputs are read (see module docstring).
-    """
-
-    _MAX_TABLE = 4096
-
-    def __init__(self, factors: Sequence[int], visibility: str = "end") -> None:
-        if visibility not in ("end", "start"):
-            raise ValueError(f"visibility must be 'end' (libcosim) or 'start' (ecos), "
-                             f"not {visibility!r}")
-        self.factors = [int(k) for k in factors]
-        self.visibility = visibility
-        self.period = math.lcm(*self.factors) if self.factors else 1
-        self.uniform = all(k == 1 for k in self.factors)
-        self._table = None
-        if self.period <= self._MAX_TABLE:
-            self._table = [self._compute(p) for p in range(self.period)]
-
-    def _compute(self, n: int) -> tuple[list[int], list[int]]:
-        stepping = [i for i, k in enumerate(self.factors) if n % k == 0]
-        if self.visibility == "start":
-            reading = stepping
-        else:
-            reading = [i for i, k in enumerate(self.factors) if (n + 1) % k == 0]
-        return stepping, reading
-
-    def at(self, n: int) -> tuple[list[int], list[int]]:
-        """``(stepping, reading)`` slave indices at base step ``n``."""
-        if self._table is not None:
-            return self._table[n % self.period]
-        return self._compute(n)
-
-
-def gauss_seidel_order(
-    components: Sequence[Component], connections: Sequence[Connection]
-) -> list[str]:
-    """Deterministic Gauss-Seidel stepping order from the connection graph.
-
-    The graph has an edge ``a → b`` for every connection from ``a`` to ``b``. An edge is
-    *strong* when some *connected* output of ``b`` depends directly on the connected input
-    (from ``ModelStructure``; unknown dependencies count as strong), *weak* otherwise.
-
-    Kahn's topological sort; ties are broken by the order of declaration in the system. When
-    every remaining component has an incoming edge (a cycle), the one with the fewest strong
-    incoming edges from the remaining components is taken next (then fewest edges, then
-    declaration order): cycles are cut preferably where the consumer has no direct
-    feed-through, so the cut costs one step of delay on a state-like input only.
-
-    Returns
-    -------
-    list of str
-        Instance names in stepping order.
-    """
-    names = [c.name for c in components]
-    comp_by = {c.name: c for c in components}
-    incoming: dict[str, list[tuple[str, bool]]] = {n: [] for n in names}
-    used: dict[str, set[str]] = {}  # outputs of each component that feed a connection
-    for c in connections:
-        used.setdefault(c.start_element, set()).add(c.start_connector)
-    for c in connections:
-        if c.start_element == c.end_element:
-            continue
-        consumer = comp_by[c.end_element]
-        outputs = sorted(used.get(c.end_element, ()))
-        strong = any(consumer.depends(o, c.end_connector) for o in outputs)
-        incoming[c.end_element].append((c.start_element, strong))
-    remaining = list(names)
-    order: list[str] = []
-    while remaining:
-        live = set(remaining)
-
-        def counts(n: str, live: set[str] = live) -> tuple[int, int]:
-            edges = [(s, st) for s, st in incoming[n] if s in live]
-            return sum(1 for _, st in edges if st), len(edges)
-
-        ready = [n for n in remaining if counts(n)[1] == 0]
-        if ready:
-            pick = ready[0]
-        else:
-            pick = min(remaining, key=lambda n: (*counts(n), names.index(n)))
-        order.append(pick)
-        remaining.remove(pick)
-    return order
 
 
 # =========================================================================== init

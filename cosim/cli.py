@@ -643,8 +643,8 @@ def _check_run_edges(system: Any, step: float | None, start: float, stop: float 
     """Usage errors found before anything runs: step vs. run length, step count vs. memory,
     step vs. the FMUs' step-size hints, events outside the run, unmatched ``--record``
     patterns, an ``--out`` that is not a directory."""
-    from .algorithms import decimation_factors
     from .observers import select_variables
+    from .schedule import decimation_factors
 
     if out_dir.exists() and not out_dir.is_dir():
         raise UsageError(f"--out {out_dir}: exists and is not a directory")

@@ -42,8 +42,10 @@ from typing import Any
 
 import numpy as np
 
-from .algorithms import Exchange, GaussSeidelAlgorithm, JacobiAlgorithm, Schedule
+from .algorithms import GaussSeidelAlgorithm, JacobiAlgorithm
+from .exchange import Exchange
 from .observers import Recorder
+from .schedule import Schedule
 from .slave import FMUError, FMUSlave, Slave
 
 __all__ = ["CorePlan", "load_library", "unsupported_reason", "DEFAULT_MAX_STEPS"]

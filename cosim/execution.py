@@ -33,10 +33,8 @@ from . import interrupt
 from .algorithms import (
     Algorithm,
     ConvergenceWarning,
-    Exchange,
     GaussSeidelAlgorithm,
     IterativeJacobiAlgorithm,
-    decimation_factors,
     initialize_coupled,
     make_algorithm,
 )
@@ -47,10 +45,12 @@ from .core import (
     load_library,
     unsupported_reason,
 )
+from .exchange import Exchange
 from .interfaces import InstanceVariables, ValueView
 from .manipulators import Manipulator, Scenario
 from .observers import Observer, Recorder
 from .result import SimulationResult
+from .schedule import decimation_factors
 from .slave import FMUError, FMUSlave, FMUTerminated, Slave
 from .ssp import load_system
 from .system import (
@@ -179,7 +179,7 @@ class Execution:
         Output visibility of decimated slaves: libcosim (end of the slow step, default) or
         ecos (start).
     order : sequence of str, optional
-        Gauss-Seidel order (default :func:`cosim.algorithms.gauss_seidel_order`).
+        Gauss-Seidel order (default :func:`cosim.schedule.gauss_seidel_order`).
     slaves : mapping instance -> Slave, optional
         Use these slaves instead of instantiating the components' FMUs (tests).
     out_dir : path, optional

@@ -12,7 +12,7 @@ from fakes import FeedthroughGain, adder, clock, gain, lag
 
 import cosim
 from cosim import ConvergenceWarning, Execution, in_memory_system, simulate
-from cosim.algorithms import Schedule, decimation_factors, gauss_seidel_order
+from cosim.schedule import Schedule, decimation_factors, gauss_seidel_order
 
 
 def chain(n: int):
