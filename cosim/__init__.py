@@ -14,9 +14,10 @@ Public API (see :mod:`cosim.execution` and :mod:`cosim.run`)::
         ex.step(1000); res = ex.result()
 
 Roles (libcosim's): :mod:`cosim.ssp` (reading SSP files), :mod:`cosim.system` (the system
-model + validation), :mod:`cosim.slave` (FMU instances), :mod:`cosim.algorithms` (Jacobi,
-Gauss-Seidel, iterative; decimation), :mod:`cosim.observers` (recording),
-:mod:`cosim.manipulators` (scenarios).
+model + validation), :mod:`cosim.slave` (the slave interface), :mod:`cosim.fmu_slave` and
+:mod:`cosim.in_memory` (FMU and Python slaves), :mod:`cosim.algorithms` (Jacobi, Gauss-Seidel,
+iterative) on :mod:`cosim.exchange` and :mod:`cosim.schedule` (decimation, order),
+:mod:`cosim.observers` (recording), :mod:`cosim.manipulators` (scenarios).
 """
 
 from . import interrupt as _interrupt
@@ -32,13 +33,15 @@ from .algorithms import (
     IterativeJacobiAlgorithm,
     JacobiAlgorithm,
 )
-from .execution import Execution, in_memory_system
+from .execution import Execution
+from .fmu_slave import FMUSlave
+from .in_memory import InMemorySlave, in_memory_system
 from .manipulators import Event, Manipulator, Scenario, ScenarioError, load_scenario, parse_event
 from .observers import Observer, Recorder
 from .result import SimulationResult
 from .run import simulate
 from .schedule import gauss_seidel_order
-from .slave import FMUError, FMUSlave, FMUTerminated, InMemorySlave, Slave
+from .slave import FMUError, FMUTerminated, Slave
 from .ssp import load_system
 from .system import Component, Connection, System, SystemValidationError, Variable
 

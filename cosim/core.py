@@ -44,9 +44,10 @@ import numpy as np
 
 from .algorithms import GaussSeidelAlgorithm, JacobiAlgorithm
 from .exchange import Exchange
+from .fmu_slave import FMUSlave
 from .observers import Recorder
 from .schedule import Schedule
-from .slave import FMUError, FMUSlave, Slave
+from .slave import FMUError, Slave
 
 __all__ = ["CorePlan", "load_library", "unsupported_reason", "DEFAULT_MAX_STEPS"]
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import pathlib
 import time as _time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -46,82 +46,24 @@ from .core import (
     unsupported_reason,
 )
 from .exchange import Exchange
+from .fmu_slave import FMUSlave
 from .interfaces import InstanceVariables, ValueView
 from .manipulators import Manipulator, Scenario
 from .observers import Observer, Recorder
 from .result import SimulationResult
 from .schedule import decimation_factors
-from .slave import FMUError, FMUSlave, FMUTerminated, Slave
+from .slave import FMUError, FMUTerminated, Slave
 from .ssp import load_system
 from .system import (
-    Component,
-    Connection,
-    DefaultExperiment,
     System,
-    SystemValidationError,
-    validate,
 )
 
-__all__ = ["Execution", "in_memory_system"]
+__all__ = ["Execution"]
 
 ParamValue = float | int | str | bool
 
 
 # =========================================================================== helpers
-def in_memory_system(
-    slaves: Sequence[Slave],
-    connections: Iterable[Connection | tuple[str, str]],
-    *,
-    step_size_hints: Mapping[str, float] | None = None,
-    feedthrough: Mapping[str, Mapping[str, Sequence[str]]] | None = None,
-    name: str = "in-memory",
-    start_time: float = 0.0,
-    stop_time: float | None = None,
-    base_step_size: float | None = None,
-) -> System:
-    """Describe a system of already-built slaves (tests, Python-only blocks).
-
-    Parameters
-    ----------
-    slaves : sequence of Slave
-    connections : iterable of Connection or ``("a.y", "b.u")`` pairs
-    step_size_hints : mapping instance -> hint [s], optional
-    feedthrough : mapping instance -> {output: inputs it depends on}, optional
-        Direct feed-through per instance (unknown → every output depends on every input).
-
-    Raises
-    ------
-    SystemValidationError
-        With every problem of the connections (names, causality, types, fed twice).
-    """
-    hints = dict(step_size_hints or {})
-    ft = dict(feedthrough or {})
-    comps = {}
-    for s in slaves:
-        f = ft.get(s.name)
-        comps[s.name] = Component(
-            name=s.name, source="<in-memory>", fmu_path=None,
-            step_size_hint=hints.get(s.name), variables=dict(s.variables),
-            feedthrough=None if f is None else {k: tuple(v) for k, v in f.items()},
-            can_get_and_set_state=s.can_get_and_set_state,
-        )
-    conns = []
-    for c in connections:
-        if isinstance(c, Connection):
-            conns.append(c)
-        else:
-            a, b = c
-            ae, _, ac = a.partition(".")
-            be, _, bc = b.partition(".")
-            conns.append(Connection(ae, ac, be, bc))
-    system = System(name, None, comps, tuple(conns),
-                    DefaultExperiment(start_time, stop_time), base_step_size)
-    problems = validate(system)
-    if problems:
-        raise SystemValidationError(problems, name)
-    return system
-
-
 def _convert(inst: str, var: str, kind: str, value: Any) -> Any:
     try:
         if kind == "Real":

@@ -13,7 +13,7 @@ signals without repeating constant parameters every row.
 What a row holds: the row of time ``t_n+1`` is read from the slaves right after the step
 ``[t_n, t_n+1]``, so outputs are their values at ``t_n+1`` and *inputs* are the values that were
 held over that step (libcosim's observers read them the same way). Variables of a decimated
-slave are refreshed only when that slave is read (see :mod:`cosim.algorithms`).
+slave are refreshed only when that slave is read (see :mod:`cosim.schedule`).
 """
 
 from __future__ import annotations

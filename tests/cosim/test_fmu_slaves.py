@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cosim import Execution, FMUError, load_system, simulate
-from cosim.slave import FMUSlave
+from cosim.fmu_slave import FMUSlave
 from gyrostab.errors import ParameterError
 
 

@@ -206,7 +206,7 @@ def test_legal_sequence_is_untouched(ship):
 
 
 def test_fmpy_default_logger_still_prints_after_the_master_ran(tmp_path, capfd):
-    # fmpy's logger proxy is process-wide and cosim.slave installs its dispatcher in it: a
+    # fmpy's logger proxy is process-wide and cosim.fmu_slave installs its dispatcher in it: a
     # plain fmpy user's FMU (default callbacks) in the same process must still see its log.
     import cosim
 
