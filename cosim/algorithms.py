@@ -77,8 +77,7 @@ def initialize_coupled(
         before = exchange.snapshot_u()
         for s in exchange.slaves:
             s.set_inputs()
-        for i in range(len(exchange.slaves)):
-            exchange.get(i)
+        exchange.read(range(len(exchange.slaves)))
         exchange.copy_all()
         residual = _scaled_change(exchange.U, before)
         if residual <= tolerance:
@@ -134,7 +133,7 @@ class Algorithm:
         """Advance base step ``n`` from ``t = t0 + n·h``."""
         raise NotImplementedError
 
-    # the set / step / get of every algorithm (one implementation)
+    # the set + step of every algorithm (one implementation; the get is Exchange.read)
     def _advance(self, stepping: Iterable[int], t: float) -> None:
         """Set the inputs of each slave of ``stepping`` and step it from ``t`` by its size."""
         slaves, hs = self.slaves, self.step_sizes
@@ -143,14 +142,6 @@ class Algorithm:
             s.set_inputs()
             s.do_step(t, hs[i])
 
-    def _read(self, reading: Iterable[int]) -> None:
-        """Read the outputs of each slave of ``reading``; overridden outputs keep their value."""
-        slaves, forces = self.slaves, self.exchange.output_forces
-        for i in reading:
-            slaves[i].get_outputs()
-            if forces[i]:
-                for arr, j, value in forces[i]:
-                    arr[j] = value
 
 
 class JacobiAlgorithm(Algorithm):
@@ -171,7 +162,7 @@ class JacobiAlgorithm(Algorithm):
         else:
             stepping, reading = self.schedule.at(n)
         self._advance(stepping, t)
-        self._read(reading)
+        self.exchange.read(reading)
         self.exchange.copy_all()
 
 
@@ -219,19 +210,12 @@ class GaussSeidelAlgorithm(Algorithm):
 
     def step(self, n: int, t: float) -> None:
         ex = self.exchange
-        copies = ex.copies_from
         for _s, i, steps, reads, _h in self._plan(n):
             if steps:
                 self._advance((i,), t)
             if reads:
-                self._read((i,))
-                for Y, U, src, dst, fac, off, identity in copies[i]:
-                    if identity:
-                        U[dst] = Y[src]
-                    else:
-                        U[dst] = Y[src] * fac + off
-                if ex._u_force_arrays:
-                    ex.apply_input_forces()
+                ex.read((i,))
+                ex.copy_from(i)
 
 
 class IterativeJacobiAlgorithm(Algorithm):
@@ -293,7 +277,7 @@ class IterativeJacobiAlgorithm(Algorithm):
                 for i in stepping:
                     slaves[i].set_state(states[i])
             self._advance(stepping, t)
-            self._read(reading)
+            ex.read(reading)
             for k, arr in ex.U.items():
                 np.copyto(self._before[k], arr)
             ex.copy_all()

@@ -13,7 +13,7 @@ Names are ``"instance.variable"``; ``KeyError`` for a name the exchange does not
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -143,37 +143,31 @@ class Exchange:
     # ------------------------------------------------------------------ copying
     def copy_all(self) -> None:
         """Deliver every connection: ``U[dst] = factor·Y[src] + offset``; then input overrides."""
-        for Y, U, src, dst, fac, off, identity in self._copies:
-            if identity:
-                U[dst] = Y[src]
-            else:
-                U[dst] = Y[src] * fac + off
-        if self._u_force_arrays:
-            self._apply_input_forces()
+        self._deliver(self._copies)
 
     def copy_from(self, i: int) -> None:
-        """Deliver the connections leaving slave ``i`` (Gauss-Seidel)."""
-        for Y, U, src, dst, fac, off, identity in self.copies_from[i]:
+        """Deliver the connections leaving slave ``i`` (Gauss-Seidel); then input overrides."""
+        self._deliver(self.copies_from[i])
+
+    def _deliver(self, copies: list[tuple]) -> None:
+        for Y, U, src, dst, fac, off, identity in copies:
             if identity:
                 U[dst] = Y[src]
             else:
                 U[dst] = Y[src] * fac + off
         if self._u_force_arrays:
-            self._apply_input_forces()
+            for U, idx, vals in self._u_force_arrays:
+                U[idx] = vals
 
-    def get(self, i: int) -> None:
-        """Read slave ``i``'s outputs into ``Y`` and apply its output overrides."""
-        self.slaves[i].get_outputs()
-        forces = self.output_forces[i]
-        if forces:
-            for arr, j, value in forces:
-                arr[j] = value
-
-    def _apply_input_forces(self) -> None:
-        for U, idx, vals in self._u_force_arrays:
-            U[idx] = vals
-
-    apply_input_forces = _apply_input_forces
+    def read(self, slaves: Iterable[int]) -> None:
+        """Read the outputs of each slave of ``slaves`` (indices) into ``Y``; overridden
+        outputs keep their override."""
+        every, forces = self.slaves, self.output_forces
+        for i in slaves:
+            every[i].get_outputs()
+            if forces[i]:
+                for arr, j, value in forces[i]:
+                    arr[j] = value
 
     @property
     def has_input_forces(self) -> bool:

@@ -432,8 +432,7 @@ class Execution:
             for s in self.slaves:
                 s.exit_initialization_mode()
             self._phase = "initialized"
-            for i in range(len(self.slaves)):
-                self.exchange.get(i)
+            self.exchange.read(range(len(self.slaves)))
             self.exchange.copy_all()
             for o in self._observers:
                 o.start(self)
@@ -699,7 +698,7 @@ class Execution:
             self.exchange.copy_all()
         elif v.causality == "output" and name in self.exchange.y_index:
             self.exchange.force_output(name, None)
-            self.exchange.get(self._index[s.name])
+            self.exchange.read((self._index[s.name],))
             self.exchange.copy_all()
 
     def check_target(self, name: str, time: float, value: Any = None) -> None:
