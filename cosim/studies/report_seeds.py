@@ -111,11 +111,11 @@ def _paired_ratio(a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, Any]]
 
 
 def section_seeds(rep: Any, perf_rows: Sequence[tuple[str, str, str]]) -> None:
-    """Add section 9 to the report ``rep`` (a ``cosim.studies.report._Report``).
+    """Add section 9 to the report ``rep`` (a ``cosim.studies.report_document.Report``).
 
     Parameters
     ----------
-    rep : cosim.studies.report._Report
+    rep : cosim.studies.report_document.Report
         Collects the markdown, the summary rows and the figures; ``rep.quick`` selects the
         short variant.
     perf_rows : sequence of (case, baseline case, thesis label)
@@ -124,7 +124,7 @@ def section_seeds(rep: Any, perf_rows: Sequence[tuple[str, str, str]]) -> None:
     from cosim import seeds as sd
     from gyrostab import metrics, parameters
 
-    from .report import _f, _table
+    from .report_document import cell, md_table
 
     quick = bool(rep.quick)
     n_seeds = _QUICK_SEEDS if quick else sd.DEFAULT_SEED_COUNT
@@ -174,7 +174,7 @@ def section_seeds(rep: Any, perf_rows: Sequence[tuple[str, str, str]]) -> None:
                     f"{ref:.4g} vs ours {sd.format_mean_sd(st[key], '.4g')} → {dist:+.1f} sd, "
                     + ("**reproduced**" if abs(dist) <= CONSISTENT_SD else "**not reproduced**"))
         share = st["passed"]["mean"]
-        table1.append([case, labels[case], *cells, _f(st["power_ratio"]["mean"], ".4f"),
+        table1.append([case, labels[case], *cells, cell(st["power_ratio"]["mean"], ".4f"),
                        "–" if share is None else f"{100 * share:.0f} %"])
     head = (f"## 9. Seed statistics, wave band, PV-PI readings (fast reference, "
             f"{n_seeds} seeds)\n\n"
@@ -189,7 +189,7 @@ def section_seeds(rep: Any, perf_rows: Sequence[tuple[str, str, str]]) -> None:
     if quick:
         head += ("**--quick:** 3 seeds of 20 s runs (controller on at 2 s): the machinery "
                  "only, not comparable with the thesis.\n\n")
-    text = head + "### 9.1 Every performance row\n\n" + _table(
+    text = head + "### 9.1 Every performance row\n\n" + md_table(
         ["case", "thesis", "roll RMS [deg]", "roll MAX [deg]", "precession RMS [deg]",
          "precession MAX [deg]", f"FFT-area ratio (f ≤ {band_hz:g} Hz)",
          "PSD-area ratio (mean)", f"seeds with ratio < {goal:g}"], table1)
@@ -214,7 +214,7 @@ def section_seeds(rep: Any, perf_rows: Sequence[tuple[str, str, str]]) -> None:
              "resonances (ideal actuator, identified rig: LQR 1.30–1.42 Hz, PV-PI 1.41–1.69 Hz "
              "damped, at 1000–2000 rpm; open loop 0.82 Hz). A 1 Hz cut leaves them unexcited "
              "and flatters both controllers. Component count scaled to keep the 3.0 mHz bin; "
-             "Hs and m0 are the formula's in every row.\n\n" + _table(
+             "Hs and m0 are the formula's in every row.\n\n" + md_table(
                  ["case", "band [Hz]", "components", "undamped roll RMS [deg]",
                   "roll RMS [deg]", f"FFT-area ratio (f ≤ {band_hz:g} Hz)", "PSD-area ratio",
                   f"seeds < {goal:g}"], table2))
@@ -236,7 +236,7 @@ def section_seeds(rep: Any, perf_rows: Sequence[tuple[str, str, str]]) -> None:
         text += ("\n\n### 9.3 PV-PI readings tried (1000 rpm, T_M 1, default band)\n\n"
                  "The thesis's simulated PV-PI roll RMS is 0.2385° against LQR 0.3497° "
                  "(Tables 6.2 / 6.5): PV-PI/LQR = 0.68. 'PV-PI/LQR' below is the roll-RMS ratio "
-                 "paired by seed. Poles: closed loop with an ideal actuator.\n\n" + _table(
+                 "paired by seed. Poles: closed loop with an ideal actuator.\n\n" + md_table(
                      ["reading", "roll RMS [deg]", "precession MAX [deg]", "FFT-area ratio",
                       "PV-PI/LQR roll RMS", "closed-loop poles"], table3)
                  + "\n\nNot simulated: eq 4.16 read literally (its left side θ̇₂/θ₁, i.e. the "
@@ -256,5 +256,5 @@ def section_seeds(rep: Any, perf_rows: Sequence[tuple[str, str, str]]) -> None:
                                   st["roll_rms_deg"]["sd"])
             rep.row(f"{case}: roll RMS, {n_seeds} seeds (fast reference)",
                     sd.format_mean_sd(st["roll_rms_deg"], ".4f"),
-                    _f(th.get("roll_rms_deg"), ".4f"),
+                    cell(th.get("roll_rms_deg"), ".4f"),
                     "–" if dist is None else f"{dist:+.1f} sd")

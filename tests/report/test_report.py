@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from cosim.studies import report
+from cosim.studies import report, report_runs
 
 SECTIONS = (
     "## Summary",
@@ -38,8 +38,8 @@ def test_settling_time_is_the_first_sample_after_the_last_excursion():
     t = np.linspace(0.0, 10.0, 1001)
     y = np.exp(-t)  # |y| <= 0.1 from t = ln 10 = 2.303 s on
     # the grid step is 0.01 s, so the answer is within one step of ln 10
-    assert abs(report._settling_time(t, y, 0.1) - math.log(10.0)) <= 0.01
-    assert report._settling_time(t, np.ones_like(t), 0.5) is None
+    assert abs(report_runs.settling_time(t, y, 0.1) - math.log(10.0)) <= 0.01
+    assert report_runs.settling_time(t, np.ones_like(t), 0.5) is None
 
 
 @pytest.fixture(scope="module")
