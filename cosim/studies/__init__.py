@@ -1,13 +1,20 @@
 """The thesis studies: commands that run many simulations and write their findings.
 
 * :mod:`~cosim.studies.report` — ``python -m cosim report``: every thesis scenario, the
-  thesis's tables beside ours (docs/report.md); its seed section is
-  :mod:`~cosim.studies.report_seeds`.
-* :mod:`~cosim.studies.sweep` — ``python -m cosim sweep``: parameter grids (dask workers).
+  thesis's tables beside ours (docs/report.md). Its cases and runs are
+  :mod:`~cosim.studies.report_cases`, the document :mod:`~cosim.studies.report_document`,
+  the sections :mod:`~cosim.studies.report_linear` (linear design),
+  :mod:`~cosim.studies.report_runs` (co-simulations) and :mod:`~cosim.studies.report_seeds`
+  (seed statistics).
+* :mod:`~cosim.studies.sweep` — ``python -m cosim sweep``: parameter grids (dask workers);
+  :mod:`~cosim.studies.sweep_grid` (grid file, product, overrides),
+  :mod:`~cosim.studies.sweep_runner` (dask tasks, one CSV row per run),
+  :mod:`~cosim.studies.sweep_table` (CSV cells, statistics over seeds).
 * :mod:`~cosim.studies.tune` (+ :mod:`~cosim.studies.tune_report`) — ``python -m cosim tune``:
   controller gains over sea states.
 * :mod:`~cosim.studies.size` — ``python -m cosim size``: gyro sizing for a boat.
 
 They use the master (:func:`cosim.run.simulate`), the run figures (:mod:`cosim.summary`) and
 the pure models (:mod:`gyrostab`); nothing in the master imports them.
+:mod:`~cosim.studies.run_errors` gives the one-line text of a failed run.
 """
