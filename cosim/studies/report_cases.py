@@ -211,7 +211,7 @@ def save_run(run: Run, directory: Path) -> Path:
     """Store a successful run as ``directory/<name>.npz`` (signals, time, case key, wall)."""
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / f"{run.case.name}.npz"
-    arrays = {f"signal:{k}": v for k, v in run.signals.items()}
+    arrays: dict[str, Any] = {f"signal:{k}": v for k, v in run.signals.items()}
     np.savez_compressed(path, time=run.time, case_key=np.array(_case_key(run.case)),
                         wall_time=np.array(run.wall_time), steps=np.array(run.steps), **arrays)
     return path

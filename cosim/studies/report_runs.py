@@ -43,7 +43,7 @@ def section_free_decay(rep: Report, runs: Mapping[str, Run]) -> None:
     for name, label in (("free_decay_lqr", "LQR"), ("free_decay_pvpi", "PV-PI")):
         run = runs.get(name)
         if run is None or run.error:
-            rows.append([label, "run failed: " + (run.error if run else "not run")] + [""] * 4)
+            rows.append([label, f"run failed: {run.error if run else 'not run'}"] + [""] * 4)
             continue
         t, roll, prec = run.time, np.degrees(run["ship.roll"]), np.degrees(
             run["motor.precession"])

@@ -66,10 +66,11 @@ def _simulate_one(point: Mapping[str, Any], overrides: Mapping[str, Any], ssp: s
         return _Series(result.time, signals, _time.perf_counter() - started, set_name)
     from cosim.run import simulate
 
-    result = simulate(ssp, parameter_set=set_name, params=dict(overrides),
-                      stop_time=float(stop), step_size=point.get("step_size"),
-                      record=_SIGNALS)
-    return _Series(result.time, {n: result[n] for n in _SIGNALS}, result.wall_time, set_name)
+    if ssp is None:
+        raise GridError("sweep: an SSP is required for co-simulation (or use --fast)")
+    run = simulate(ssp, parameter_set=set_name, params=dict(overrides), stop_time=float(stop),
+                   step_size=point.get("step_size"), record=_SIGNALS)
+    return _Series(run.time, {n: run[n] for n in _SIGNALS}, run.wall_time, set_name)
 
 
 
