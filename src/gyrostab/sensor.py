@@ -61,6 +61,7 @@ __all__ = [
     "update",
     "sampler",
     "measurement",
+    "measurement_over_runs",
     "outputs",
     "sample_period",
     "quantize",
@@ -288,38 +289,99 @@ def measurement(p: SensorParams) -> Measurement:
     global _MEASUREMENT_LAST
     if _MEASUREMENT_LAST[0] is p:
         return _MEASUREMENT_LAST[1]
-    lever = p.lever_arm
-    gyro_bias, accel_bias = p.gyro_bias, p.accel_bias
     gyro_sigma, accel_sigma, encoder = _constants(p)
-    q_gyro, q_accel = p.gyro_quantization, p.accel_quantization
-    k, dt = p.comp_gain, p.sample_period
-    sin, cos, atan2, floor = math.sin, math.cos, math.atan2, math.floor
+    measure = _law(p.lever_arm, p.gyro_bias, p.accel_bias, gyro_sigma, accel_sigma,
+                   p.gyro_quantization, p.accel_quantization, encoder, p.comp_gain,
+                   p.sample_period, _FLOAT_OPS)
+    _MEASUREMENT_LAST = (p, measure)
+    return measure
 
-    def measure(roll_meas: float, initialised: bool, roll: float, roll_rate: float,
-                roll_acc: float, precession: float,
-                draws: Sequence[float] | np.ndarray | None) -> tuple[float, float, float]:
+
+def measurement_over_runs(runs: Sequence[SensorParams]) -> Measurement:
+    """:func:`measurement` vectorised over parameter sets: every argument an array (runs,).
+
+    ``measure(roll_meas, initialised, roll, roll_rate, roll_acc, precession, draws)`` with
+    arrays of shape ``(len(runs),)``, ``initialised`` one bool for all runs and ``draws`` of
+    shape ``(3, len(runs))`` (None if no run has noise; the draws of a run without noise are
+    ignored). Equal to :func:`measurement` of each run up to the sign of a zero (a run
+    without noise adds ``0.0``).
+    """
+    def column(values: Sequence[float]) -> np.ndarray:
+        return np.array([float(v) for v in values])
+
+    noise = column([bool(p.noise) for p in runs])
+    constants = [_constants(p) for p in runs]
+    return _law(column([p.lever_arm for p in runs]),
+                noise * column([p.gyro_bias for p in runs]),
+                noise * column([p.accel_bias for p in runs]),
+                noise * column([c[0] for c in constants]),
+                noise * column([c[1] for c in constants]),
+                column([p.gyro_quantization for p in runs]),
+                column([p.accel_quantization for p in runs]),
+                column([c[2] for c in constants]),
+                column([p.comp_gain for p in runs]),
+                column([p.sample_period for p in runs]), _ARRAY_OPS)
+
+
+#: ``(sin, cos, atan2, floor, where)`` of :func:`_law` on floats and on arrays.
+_FLOAT_OPS = (math.sin, math.cos, math.atan2, math.floor, None)
+_ARRAY_OPS = (np.sin, np.cos, np.arctan2, np.floor, np.where)
+
+
+def _law(lever: Any, gyro_bias: Any, accel_bias: Any, gyro_sigma: Any, accel_sigma: Any,
+         q_gyro: Any, q_accel: Any, encoder: Any, k: Any, dt: Any,
+         ops: tuple[Any, ...]) -> Measurement:
+    """Eq 4.2 and the encoder with constants that are floats (``_FLOAT_OPS``) or arrays.
+
+    A quantisation step of 0 means none; with arrays some steps may be 0 and others not.
+    """
+    sin, cos, atan2, floor, where = ops
+
+    def rounding(step: Any) -> tuple[int, Any]:
+        """(0: exact, 1: every step > 0, 2: some steps 0, the step with 1 in their place)."""
+        positive = np.asarray(step) > 0.0
+        if not positive.any():
+            return 0, step
+        if positive.all():
+            return 1, step
+        return 2, np.where(positive, step, 1.0)
+
+    (gyro_mode, gyro_safe), (accel_mode, accel_safe), (encoder_mode, encoder_safe) = (
+        rounding(q_gyro), rounding(q_accel), rounding(encoder))
+
+    def quantize_some(value: Any, step: Any, safe: Any) -> Any:
+        return where(step > 0.0, step * floor(value / safe + 0.5), value)
+
+    def measure(roll_meas: Any, initialised: bool, roll: Any, roll_rate: Any, roll_acc: Any,
+                precession: Any, draws: Any) -> tuple[Any, Any, Any]:
         f_y = G * sin(roll) - lever * roll_acc  # specific_force
         f_z = G * cos(roll) - lever * roll_rate * roll_rate
         gyro = roll_rate
         if draws is not None:
-            gyro += gyro_bias + gyro_sigma * draws[0]
-            f_y += accel_bias + accel_sigma * draws[1]
-            f_z += accel_sigma * draws[2]
-        if q_gyro > 0.0:  # quantize
+            gyro = gyro + (gyro_bias + gyro_sigma * draws[0])
+            f_y = f_y + (accel_bias + accel_sigma * draws[1])
+            f_z = f_z + accel_sigma * draws[2]
+        if gyro_mode == 1:  # quantize
             gyro = q_gyro * floor(gyro / q_gyro + 0.5)
-        if q_accel > 0.0:
+        elif gyro_mode:
+            gyro = quantize_some(gyro, q_gyro, gyro_safe)
+        if accel_mode == 1:
             f_y = q_accel * floor(f_y / q_accel + 0.5)
             f_z = q_accel * floor(f_z / q_accel + 0.5)
+        elif accel_mode:
+            f_y = quantize_some(f_y, q_accel, accel_safe)
+            f_z = quantize_some(f_z, q_accel, accel_safe)
         accel_roll = atan2(f_y, f_z)
         if initialised:
             roll_meas = k * (roll_meas + gyro * dt) + (1.0 - k) * accel_roll
         else:
             roll_meas = accel_roll
-        if encoder > 0.0:
+        if encoder_mode == 1:
             precession = encoder * floor(precession / encoder + 0.5)
+        elif encoder_mode:
+            precession = quantize_some(precession, encoder, encoder_safe)
         return roll_meas, gyro, precession
 
-    _MEASUREMENT_LAST = (p, measure)
     return measure
 
 

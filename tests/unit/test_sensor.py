@@ -236,3 +236,26 @@ def test_sampler_bad_input_raises_input_error_naming_block_variable_and_time(par
     with pytest.raises(InputError,
                        match=rf"sensor\.{sensor.INPUT_NAMES[index]} = .* at t = 0\.25 s"):
         sensor.BLOCK.sampler(params)(0.25, [0.0] * 4, u, np.random.default_rng(0))
+
+
+def test_measurement_over_runs_equals_each_runs_measurement(params):
+    """The vectorised law (the batch reference's) against the float law of each run, with
+    noise on and off and quantisation on, off and mixed across the runs."""
+    runs = [params, params.replace(noise=False), params.replace(gyro_quantization=0.0),
+            params.replace(accel_quantization=0.0, encoder_counts=0, lever_arm=0.2)]
+    measure = sensor.measurement_over_runs(runs)
+    singles = [sensor.measurement(p) for p in runs]  # the cache holds one p: call each below
+    rng = np.random.default_rng(6)
+    roll_meas = np.zeros(len(runs))
+    for n in range(500):
+        u = rng.normal(0.0, 1.0, (4, len(runs))) * [[0.3], [0.5], [2.0], [0.4]]
+        draws = rng.standard_normal((3, len(runs)))
+        got = measure(roll_meas, n > 0, *u, draws)
+        for r, p in enumerate(runs):
+            want = singles[r](float(roll_meas[r]), n > 0, *(float(v) for v in u[:, r]),
+                              draws[:, r].tolist() if p.noise else None)
+            # same operations in the same order; numpy's sin/cos/arctan2 may differ from the
+            # C library's by an ulp (~1e-16 here), which the contracting filter keeps at that
+            # size: 1e-14 is far below any real difference (one gyro LSB is 1.3e-4)
+            np.testing.assert_allclose([float(g[r]) for g in got], want, rtol=0.0, atol=1e-14)
+        roll_meas = got[0]

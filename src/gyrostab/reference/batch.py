@@ -6,7 +6,6 @@ See :func:`gyrostab.reference.simulate_batch` (``engine="vectorised"``).
 from __future__ import annotations
 
 import importlib
-import math
 import time as _time
 from collections.abc import Sequence
 from typing import Any
@@ -127,32 +126,10 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     tau_w_all = np.ascontiguousarray(np.stack(
         [wave_cache[repr(p.wave)] for p in params_list], axis=1))  # (n_steps + 1, R)
 
-    # --- sensor constants
+    # --- sensor: the block's own law vectorised over the runs (sensor.measurement_over_runs)
     s_noise = np.array([bool(p.sensor.noise) for p in params_list])
     rngs = [np.random.default_rng(p.sensor.seed) for p in params_list]
-    gyro_sigma = col(lambda p: p.sensor.gyro_noise_density * math.sqrt(p.sensor.gyro_bandwidth))
-    acc_sigma = col(lambda p: p.sensor.accel_noise_density * math.sqrt(p.sensor.accel_bandwidth))
-    gyro_bias = col(lambda p: p.sensor.gyro_bias)
-    acc_bias = col(lambda p: p.sensor.accel_bias)
-    q_gyro = col(lambda p: p.sensor.gyro_quantization)
-    q_acc = col(lambda p: p.sensor.accel_quantization)
-    q_enc = col(lambda p: sens_mod.encoder_step(p.sensor))
-    lever = col(lambda p: p.sensor.lever_arm)
-    k_comp = col(lambda p: p.sensor.comp_gain)
-    s_dt = col(lambda p: p.sensor.sample_period)
-    grav = float(sens_mod.G)
-
-    def quant(v: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """sensor.quantize on arrays; the all/none cases skip the np.where."""
-        mode = quant_mode[id(q)]
-        if mode == 0:
-            return v
-        if mode == 1:
-            return q * np.floor(v / q + 0.5)
-        return np.where(q > 0.0, q * np.floor(v / np.where(q > 0, q, 1.0) + 0.5), v)
-
-    quant_mode = {id(q): (0 if not np.any(q > 0.0) else 1 if np.all(q > 0.0) else 2)
-                  for q in (q_gyro, q_acc, q_enc)}
+    measure = sens_mod.measurement_over_runs([p.sensor for p in params_list])
 
     # --- controller constants
     mode = [p.controller.mode for p in params_list]
@@ -199,7 +176,6 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
         spin_final = spin_target
     spin = spin_rows[0] if n_ramp > 0 else spin_final
     sens_state = np.zeros((R, 3))
-    sens_init = np.zeros(R, dtype=bool)
     c_rate = np.zeros(R)
     c_eint = np.zeros(R)
     c_pint = np.zeros(R)
@@ -294,7 +270,6 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     # every run is gathered with one flat index and applied with one batched matmul.
     chunk = _DRAW_CHUNK
     any_noise = bool(np.any(s_noise))
-    all_noise = bool(np.all(s_noise))
     draws = np.zeros((0, 3, R))
     same_instant = discrete_chain == "same_instant"
     any_pvpi, any_lqr = bool(np.any(is_pvpi)), bool(np.any(is_lqr))
@@ -333,15 +308,13 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
             n_mom = n_gyro * mom
             mom_mid = 0.5 * j_spin * (spin + spin_next)
             kappa_scale = mom_mid * inv_dkappa
-        # ---- sensor sample at t (continuous outputs at t; sensor.update, eq 4.2)
+        # ---- sensor sample at t (continuous outputs at t; the block's eq 4.2 and encoder)
         alpha, rate = z[:, 2], z[:, 1]
         arate = z[:, 3] / gear
         cosa = np.cos(alpha)
         roll_acc = (tw - n_mom * arate * cosa - damping * rate
                     - stiffness * z[:, 0]) / inertia
-        f_y = grav * np.sin(z[:, 0]) - lever * roll_acc
-        f_z = grav * np.cos(z[:, 0]) - lever * rate * rate
-        gyro_m = rate
+        sample = None
         if any_noise:
             j = step_k % chunk
             if j == 0:
@@ -350,33 +323,11 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
                 for r in range(R):  # once per chunk: each run's own generator stream
                     if s_noise[r]:
                         draws[:, :, r] = rngs[r].standard_normal((m, 3))
-                # the noise terms sensor.update adds: bias + sigma * draw (same rounding)
-                draws[:, 0] = gyro_bias + gyro_sigma * draws[:, 0]
-                draws[:, 1] = acc_bias + acc_sigma * draws[:, 1]
-                draws[:, 2] = acc_sigma * draws[:, 2]
-            dr = draws[j]
-            if all_noise:
-                gyro_m = gyro_m + dr[0]
-                f_y = f_y + dr[1]
-                f_z = f_z + dr[2]
-            else:
-                gyro_m = np.where(s_noise, gyro_m + dr[0], gyro_m)
-                f_y = np.where(s_noise, f_y + dr[1], f_y)
-                f_z = np.where(s_noise, f_z + dr[2], f_z)
-        gyro_m = quant(gyro_m, q_gyro)
-        acc_roll = np.arctan2(quant(f_y, q_acc), quant(f_z, q_acc))
+            sample = draws[j]
         if not same_instant:
             prev_sens = sens_state.copy()
-        if step_k == 0:
-            roll_m = np.where(sens_init, k_comp * (sens_state[:, 0] + gyro_m * s_dt)
-                              + (1.0 - k_comp) * acc_roll, acc_roll)
-        else:
-            roll_m = k_comp * (sens_state[:, 0] + gyro_m * s_dt) + (1.0 - k_comp) * acc_roll
-        sens_state[:, 0] = roll_m
-        sens_state[:, 1] = gyro_m
-        sens_state[:, 2] = quant(alpha, q_enc)
-        if step_k == 0:
-            sens_init[:] = True
+        sens_state[:, 0], sens_state[:, 1], sens_state[:, 2] = measure(
+            sens_state[:, 0], step_k > 0, z[:, 0], rate, roll_acc, alpha, sample)
         seen = sens_state if same_instant else prev_sens
         m_roll, m_rate, m_prec = seen[:, 0], seen[:, 1], seen[:, 2]
         # ---- controller sample at t (controller.update)
