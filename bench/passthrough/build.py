@@ -101,8 +101,6 @@ def block_extras(model: str) -> tuple[list[tuple[str, str, object]], list[str]]:
 
 
 def _build_one(model: str, block_name: str, work: Path, with_parameters: bool = False) -> Path:
-    from pythonfmu import FmuBuilder
-
     inputs, outputs = block_signals(block_name)
     parameters, local_names = block_extras(model) if with_parameters else ([], [])
     script = work / f"{PREFIX}{model}.py"
@@ -110,19 +108,7 @@ def _build_one(model: str, block_name: str, work: Path, with_parameters: bool = 
         _SCRIPT.format(model=PREFIX + model, block=block_name, inputs=inputs, outputs=outputs,
                        parameters=parameters, locals=local_names)
     )
-    raw = FmuBuilder.build_FMU(
-        script,
-        dest=work,
-        needsExecutionTool="false",
-        canGetAndSetFMUstate="true",
-        canSerializeFMUstate="true",
-    )
-    import zipfile
-
-    unpacked = work / "fmu"
-    with zipfile.ZipFile(raw) as zf:
-        zf.extractall(unpacked)
-    return unpacked
+    return builder.pythonfmu_build(script, work)
 
 
 def ssd_document(fmu_files: dict[str, Path]) -> bytes:
@@ -171,21 +157,7 @@ def ssd_document(fmu_files: dict[str, Path]) -> bytes:
             component, builder.sample_period(block_name, getattr(default, block_name))
         )
     builder.add_connections(system)
-    experiment = ET.SubElement(
-        root,
-        "ssd:DefaultExperiment",
-        {"startTime": "0", "stopTime": f"{builder.STOP_TIME:g}"},
-    )
-    annotations = ET.SubElement(experiment, "ssd:Annotations")
-    annotation = ET.SubElement(
-        annotations, "ssc:Annotation", {"type": "com.opensimulationplatform"}
-    )
-    algorithm = ET.SubElement(annotation, "osp:Algorithm")
-    ET.SubElement(
-        algorithm,
-        "osp:FixedStepAlgorithm",
-        {"baseStepSize": f"{builder.BASE_STEP:g}", "numWorkerThreads": "0"},
-    )
+    builder.add_default_experiment(root)
     ET.indent(root)
     return ET.tostring(root, encoding="utf-8", xml_declaration=True)
 

@@ -52,7 +52,6 @@ from typing import Any
 
 from .sweep_grid import (
     GRID_AXES,
-    SEA_STATES,
     GridError,
     expand_grid,
     load_grid,
@@ -70,7 +69,6 @@ from .sweep_table import (
 )
 
 __all__ = [
-    "SEA_STATES",
     "GRID_AXES",
     "normalise_grid",
     "GridError",

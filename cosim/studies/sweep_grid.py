@@ -14,17 +14,14 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SEA_STATES", "GRID_AXES", "GridError", "load_grid", "normalise_grid", "with_seeds",
+from gyrostab.tuning import MEAN_PERIOD_SPECTRA, SEA_STATES
+
+__all__ = ["GRID_AXES", "GridError", "load_grid", "normalise_grid", "with_seeds",
            "expand_grid", "point_overrides"]
 
-#: Thesis Table 2.1 (Liu et al. 2018): sea state -> (T [s], Hs [m]); T is the mean period T1.
-SEA_STATES: dict[int, tuple[float, float]] = {
-    1: (2.0, 0.09), 2: (4.8, 0.67), 3: (6.5, 1.40), 4: (8.1, 2.44), 5: (9.7, 3.66),
-    6: (11.3, 5.49), 7: (13.6, 9.14), 8: (17.0, 15.24),
-}
 #: Named grid axes (anything else goes under ``[params]`` as "instance.variable").
 GRID_AXES = ("sea_state", "spectrum", "rpm", "controller", "tm", "seed")
-_SPECTRA_T1 = ("ittc", "issc")
+#: Spectra whose period is the peak period Tp (the mean-period ones: MEAN_PERIOD_SPECTRA).
 _SPECTRA_TP = ("pm", "bretschneider", "jonswap")
 _TOP_KEYS = {"base_set", "stop_time", "step_size", "window", "baseline", "grid", "params",
              "seeds"}
@@ -86,9 +83,9 @@ def normalise_grid(raw: Mapping[str, Any], source: str = "grid") -> dict[str, An
             raise GridError(f"{source}: grid.sea_state = {state!r}: must be one of "
                             f"{sorted(SEA_STATES)} (Table 2.1)")
     for spectrum in grid.get("spectrum", []):
-        if spectrum not in _SPECTRA_T1 + _SPECTRA_TP:
+        if spectrum not in MEAN_PERIOD_SPECTRA + _SPECTRA_TP:
             raise GridError(f"{source}: grid.spectrum = {spectrum!r}: must be one of "
-                            f"{list(_SPECTRA_T1 + _SPECTRA_TP)}")
+                            f"{list(MEAN_PERIOD_SPECTRA + _SPECTRA_TP)}")
     params = dict(raw.get("params", {}))
     for name in params:
         inst, dot, var = name.partition(".")
@@ -181,7 +178,7 @@ def point_overrides(point: Mapping[str, Any]) -> dict[str, Any]:
     if "sea_state" in point:
         period, hs = SEA_STATES[int(point["sea_state"])]
         out["wave.hs"] = hs
-        out["wave.t1" if spectrum in _SPECTRA_T1 else "wave.tp"] = period
+        out["wave.t1" if spectrum in MEAN_PERIOD_SPECTRA else "wave.tp"] = period
     if "rpm" in point:
         out["gyro.target_spin_speed"] = float(rpm_to_rad_s(float(point["rpm"])))
     if "tm" in point:

@@ -17,6 +17,7 @@ from .package import (
     build_fmu,
     build_fmus,
     install_shim,
+    pythonfmu_build,
     zip_dir,
 )
 from .settings import BASE_STEP, FMU_DIR, FMUS, ROOT, START_TIME, STOP_TIME, slave_class
@@ -26,6 +27,7 @@ from .ssp import (
     SSD_NS,
     SSV_NS,
     add_connections,
+    add_default_experiment,
     add_step_size_hint,
     sample_period,
     ssd_document,
@@ -36,7 +38,8 @@ from .units import unit_element, unit_exponents
 __all__ = [
     "ADAPTER", "BASE_STEP", "FMU_DIR", "FMUS", "OSP_NS", "PACKAGE_DIR", "ROOT",
     "RUNTIME_REQUIREMENTS", "SSC_NS", "SSD_NS", "SSV_NS", "START_TIME", "STOP_TIME",
-    "add_connections", "add_step_size_hint", "build_fmu", "build_fmus", "format_value",
-    "install_shim", "model_description", "output_dependencies", "sample_period",
-    "slave_class", "ssd_document", "unit_element", "unit_exponents", "write_ssp", "zip_dir",
+    "add_connections", "add_default_experiment", "add_step_size_hint", "build_fmu",
+    "build_fmus", "format_value", "install_shim", "model_description", "output_dependencies",
+    "pythonfmu_build", "sample_period", "slave_class", "ssd_document", "unit_element",
+    "unit_exponents", "write_ssp", "zip_dir",
 ]

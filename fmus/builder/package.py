@@ -26,7 +26,7 @@ from .model_description import model_description
 from .settings import FMU_DIR, ROOT, slave_class
 
 __all__ = ["PACKAGE_DIR", "ADAPTER", "RUNTIME_REQUIREMENTS", "install_shim", "zip_dir",
-           "build_fmus", "build_fmu"]
+           "pythonfmu_build", "build_fmus", "build_fmu"]
 
 PACKAGE_DIR = ROOT / "src" / "gyrostab"
 #: The generic adapter bundled in every FMU: gyrostab_slave and the modules it imports.
@@ -69,17 +69,17 @@ def zip_dir(directory: Path, archive: Path) -> None:
     tmp.replace(archive)
 
 
-def _prepare_fmu(name: str, work: Path) -> tuple[Path, str]:
-    """pythonfmu build + rewritten model description + requirements, unzipped in ``work``.
+def pythonfmu_build(script: Path, work: Path, project_files: Iterable[Path] = ()) -> Path:
+    """``pythonfmu``'s FMU of ``script`` (with ``project_files``), unzipped as ``work/fmu``.
 
-    Returns the unzipped FMU directory and its model identifier.
+    Declares ``needsExecutionTool=false`` and FMU state get/set and serialisation.
     """
     from pythonfmu import FmuBuilder
 
     raw = FmuBuilder.build_FMU(
-        FMU_DIR / f"{name}.py",
+        script,
         dest=work,
-        project_files={PACKAGE_DIR, *ADAPTER},
+        project_files=set(project_files),
         needsExecutionTool="false",
         canGetAndSetFMUstate="true",
         canSerializeFMUstate="true",
@@ -87,6 +87,15 @@ def _prepare_fmu(name: str, work: Path) -> tuple[Path, str]:
     unpacked = work / "fmu"
     with zipfile.ZipFile(raw) as zf:
         zf.extractall(unpacked)
+    return unpacked
+
+
+def _prepare_fmu(name: str, work: Path) -> tuple[Path, str]:
+    """pythonfmu build + rewritten model description + requirements, unzipped in ``work``.
+
+    Returns the unzipped FMU directory and its model identifier.
+    """
+    unpacked = pythonfmu_build(FMU_DIR / f"{name}.py", work, {PACKAGE_DIR, *ADAPTER})
     original = ET.parse(unpacked / "modelDescription.xml").getroot()
     cosim_element = original.find("CoSimulation")
     guid = original.get("guid")
@@ -158,21 +167,6 @@ def build_fmus(
 
 
 def build_fmu(name: str, out: Path, *, shim: bool = True) -> tuple[Path, str]:
-    """Build ``out/<name>.fmu`` from ``fmus/<name>.py``.
-
-    Parameters
-    ----------
-    name : str
-        FMU model name (``"Ship"``).
-    out : Path
-        Destination directory.
-    shim : bool
-        Install the C shim (``fmus/shim``) if possible.
-
-    Returns
-    -------
-    (Path, str)
-        The FMU and a note on its binary.
-    """
+    """:func:`build_fmus` for one FMU model name; returns ``(fmu path, note on its binary)``."""
     path, note, _ = build_fmus([name], out, shim=shim)[name]
     return path, note

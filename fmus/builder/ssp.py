@@ -19,7 +19,7 @@ from .settings import BASE_STEP, FMUS, STOP_TIME, slave_class
 from .units import unit_element, unit_exponents
 
 __all__ = ["SSD_NS", "SSC_NS", "SSV_NS", "OSP_NS", "sample_period", "add_step_size_hint",
-           "add_connections", "ssd_document", "write_ssp"]
+           "add_connections", "add_default_experiment", "ssd_document", "write_ssp"]
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -61,6 +61,24 @@ def add_connections(system: ET.Element) -> None:
                 "endConnector": end_connector,
             },
         )
+
+
+def add_default_experiment(root: ET.Element, base_step: float = BASE_STEP) -> None:
+    """``ssd:DefaultExperiment`` 0 to :data:`STOP_TIME` [s] with the OSP fixed-step algorithm
+    annotation of step ``base_step`` [s], under the SSD's ``root``."""
+    experiment = ET.SubElement(
+        root, "ssd:DefaultExperiment", {"startTime": "0", "stopTime": f"{STOP_TIME:g}"}
+    )
+    annotations = ET.SubElement(experiment, "ssd:Annotations")
+    annotation = ET.SubElement(
+        annotations, "ssc:Annotation", {"type": "com.opensimulationplatform"}
+    )
+    algorithm = ET.SubElement(annotation, "osp:Algorithm")
+    ET.SubElement(
+        algorithm,
+        "osp:FixedStepAlgorithm",
+        {"baseStepSize": f"{base_step:g}", "numWorkerThreads": "0"},
+    )
 
 
 def ssd_document(fmu_files: dict[str, Path], *, base_step: float = BASE_STEP) -> bytes:
@@ -146,19 +164,7 @@ def ssd_document(fmu_files: dict[str, Path], *, base_step: float = BASE_STEP) ->
     unit_list = ET.SubElement(root, "ssd:Units")
     for unit in sorted(units):
         unit_list.append(unit_element("ssc:Unit", unit, ssc=True))
-    experiment = ET.SubElement(
-        root, "ssd:DefaultExperiment", {"startTime": "0", "stopTime": f"{STOP_TIME:g}"}
-    )
-    annotations = ET.SubElement(experiment, "ssd:Annotations")
-    annotation = ET.SubElement(
-        annotations, "ssc:Annotation", {"type": "com.opensimulationplatform"}
-    )
-    algorithm = ET.SubElement(annotation, "osp:Algorithm")
-    ET.SubElement(
-        algorithm,
-        "osp:FixedStepAlgorithm",
-        {"baseStepSize": f"{base_step:g}", "numWorkerThreads": "0"},
-    )
+    add_default_experiment(root, base_step)
     ET.indent(root)
     return ET.tostring(root, encoding="utf-8", xml_declaration=True)
 

@@ -180,18 +180,8 @@ def fit_second_order(t: np.ndarray, torque: np.ndarray, roll: np.ndarray) -> Fit
 def fit_first_order(t: np.ndarray, command: np.ndarray, response: np.ndarray) -> FitResult:
     """Fit response/command = 1/(τ s + k) (Table 5.2 layout, e.g. 1/(0.013 s + 1.005)).
 
-    Parameters
-    ----------
-    t : ndarray
-        Uniform sample times [s].
-    command : ndarray
-        Commanded precession rate [rad/s].
-    response : ndarray
-        Measured precession rate [rad/s], starting from rest.
-
-    Returns
-    -------
-    FitResult
-        ``den = [tau, k]``; the time constant is τ/k [s] and the DC gain 1/k.
+    As :func:`fit_second_order`, with the commanded precession rate [rad/s] for the torque and
+    the measured precession rate [rad/s], from rest, for the roll. Returns ``den = [tau, k]``:
+    the time constant is τ/k [s] and the DC gain 1/k.
     """
     return _fit_all_pole(t, np.asarray(command, float), np.asarray(response, float), 1)

@@ -37,6 +37,7 @@ from .errors import ParameterError
 
 __all__ = [
     "SEA_STATES",
+    "MEAN_PERIOD_SPECTRA",
     "SeaState",
     "sea_state",
     "Limits",
@@ -65,7 +66,8 @@ SEA_STATES: dict[int, tuple[float, float]] = {
     1: (2.0, 0.09), 2: (4.8, 0.67), 3: (6.5, 1.40), 4: (8.1, 2.44), 5: (9.7, 3.66),
     6: (11.3, 5.49), 7: (13.6, 9.14), 8: (17.0, 15.24),
 }
-_MEAN_PERIOD_SPECTRA = ("ittc", "issc")
+#: Spectra whose period parameter is the mean period T1 (the others take the peak period Tp).
+MEAN_PERIOD_SPECTRA = ("ittc", "issc")
 CONSTRAINTS = ("precession", "precession_rate", "current")
 _UNITS = {"precession": "rad", "precession_rate": "rad/s", "current": "A"}
 
@@ -99,7 +101,7 @@ def sea_state(base_wave: Any, *, code: int | None = None, spectrum: str | None =
                                  f"Table 2.1 codes are {min(SEA_STATES)}-{max(SEA_STATES)}")
         period, hs = SEA_STATES[code]
     hs = float(base_wave.hs if hs is None else hs) * length_scale
-    key = "t1" if spectrum in _MEAN_PERIOD_SPECTRA else "tp"
+    key = "t1" if spectrum in MEAN_PERIOD_SPECTRA else "tp"
     period = float(getattr(base_wave, key) if period is None else period) * math.sqrt(
         length_scale)
     wave = base_wave.replace(signal="spectrum", spectrum=spectrum, hs=hs, **{key: period})
