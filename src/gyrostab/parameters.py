@@ -16,7 +16,7 @@ Data files
     ``__all__``.
 * ``rig.toml``: the rig's design data (thesis Tables 3.1 / 3.2), see
   :class:`gyrostab.schema.RigGeometry`.
-* ``scenarios.toml``: the thesis's test cases (:class:`ThesisCase`), each a set name per block
+* ``thesis_cases.toml``: the thesis's test cases (:class:`ThesisCase`), each a set name per block
   plus overrides (``"controller.enable_time" = 40.0``), stop time, RMS/MAX window and the
   thesis's own figures.
 
@@ -400,7 +400,7 @@ class ThesisCase:
     Attributes
     ----------
     name : str
-        Case name (a table of ``scenarios.toml``; also the SSP parameter-set name).
+        Case name (a table of ``thesis_cases.toml``; also the SSP parameter-set name).
     description : str
         One paragraph: what is simulated and where the thesis reports it.
     params : SystemParams
@@ -436,7 +436,7 @@ class ThesisCase:
 
 
 def _scenario_table(data_dir: str | pathlib.Path | None) -> dict[str, Any]:
-    table = _read_toml("scenarios.toml", "scenario", data_dir)
+    table = _read_toml("thesis_cases.toml", "scenario", data_dir)
     for name, entry in table.items():
         if not isinstance(entry, dict):
             raise ParameterError("scenario", name, entry, "entries must be [scenario] tables")
@@ -493,7 +493,7 @@ def _real(name: str, key: str, value: Any) -> float:
 def thesis_case(
     name: str = "default", *, data_dir: str | pathlib.Path | None = None
 ) -> ThesisCase:
-    """Build a thesis test case of ``scenarios.toml`` (see :func:`thesis_case_names`).
+    """Build a thesis test case of ``thesis_cases.toml`` (see :func:`thesis_case_names`).
 
     Raises
     ------

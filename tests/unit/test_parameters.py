@@ -294,12 +294,12 @@ def test_rig_errors_name_the_parameter(data_dir):
 def test_scenario_errors(data_dir):
     with pytest.raises(ParameterError, match="unknown scenario"):
         gp.thesis_case("lqr_3000")
-    _append(data_dir / "scenarios.toml", '[w]\nbase = "lqr_1000"\nwindow = [150.0, 200.0]')
+    _append(data_dir / "thesis_cases.toml", '[w]\nbase = "lqr_1000"\nwindow = [150.0, 200.0]')
     with pytest.raises(ParameterError, match=r"scenario\.w\.window"):
         gp.thesis_case("w", data_dir=data_dir)
-    _append(data_dir / "scenarios.toml", '[s]\nbase = "lqr_1000"\nsets = { gyro = "rpm9000" }')
+    _append(data_dir / "thesis_cases.toml", '[s]\nbase = "lqr_1000"\nsets = { gyro = "rpm9000" }')
     with pytest.raises(ParameterError, match=r"gyro\.set = 'rpm9000'"):
         gp.thesis_case("s", data_dir=data_dir)
-    _append(data_dir / "scenarios.toml", '[k]\nbase = "lqr_1000"\nstoptime = 10.0')
+    _append(data_dir / "thesis_cases.toml", '[k]\nbase = "lqr_1000"\nstoptime = 10.0')
     with pytest.raises(ParameterError, match=r"scenario\.k\.stoptime.*unknown scenario key"):
         gp.thesis_case("k", data_dir=data_dir)
