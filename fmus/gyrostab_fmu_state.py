@@ -43,12 +43,18 @@ STATE_ATTRIBUTES = (
 class FmuStateSnapshots:
     """Mixin of :class:`gyrostab_slave.GyrostabSlave`: the FMU state callbacks of pythonfmu."""
 
+    # set by the slave (gyrostab_slave.GyrostabSlave)
+    _kind: str
+    _initialized: bool
+    _period: float
+    _rng: NormalStream | None
+
     #: Mutable containers among STATE_ATTRIBUTES: copied on get AND on set, so a snapshot
     #: is never aliased by the running instance and can be restored any number of times.
     _COPIED: ClassVar[dict[str, Callable[[Any], Any]]] = {
         "_param_values": dict,
         "_init_values": dict,
-        "_state": np.copy,
+        "_state": list,
         "_inputs": list,
         "_outputs": list,
     }

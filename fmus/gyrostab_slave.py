@@ -48,8 +48,8 @@ from __future__ import annotations
 
 import importlib
 import math
-from collections.abc import Callable
-from typing import Any, ClassVar
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
 from gyrostab_fmu_state import FmuStateSnapshots
@@ -60,6 +60,9 @@ from pythonfmu.enums import Fmi2Status
 from gyrostab.block import ContinuousBlock, DiscreteBlock, NormalStream, SourceBlock
 from gyrostab.errors import GyrostabError, InputError, ParameterError
 from gyrostab.schema import BlockParams
+
+if TYPE_CHECKING:
+    from gyrostab.block import Advance, Sample
 
 __all__ = ["GyrostabSlave", "VariableInfo", "feedthrough_matrix", "fresh_base", "is_tunable"]
 
@@ -140,7 +143,7 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
         super().__init__(**kwargs)
         block = self.load_block()
         self.block = block
-        self.params_class: type[BlockParams] = block.params
+        self.params_class = block.params
         if not self.block_name:
             type(self).block_name = block.name
         self.description = (
@@ -156,59 +159,120 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
             "DiscreteBlock": "discrete",
             "SourceBlock": "source",
         }[type(block).__name__]
-        self.input_names: tuple[str, ...] = tuple(getattr(block, "input_names", ()))
-        self.output_names: tuple[str, ...] = tuple(block.output_names)
-        self.state_names: tuple[str, ...] = tuple(getattr(block, "state_names", ()))
+        self._continuous = cast(ContinuousBlock, block) if self._kind == "continuous" else None
+        self._discrete = cast(DiscreteBlock, block) if self._kind == "discrete" else None
+        self._source = cast(SourceBlock, block) if self._kind == "source" else None
+        self.input_names = tuple(getattr(block, "input_names", ()))
+        self.output_names = tuple(block.output_names)
+        self.state_names = tuple(getattr(block, "state_names", ()))
 
         # ---- run-time state (everything in gyrostab_fmu_state.STATE_ATTRIBUTES)
-        self._param_values: dict[str, object] = defaults.to_dict()
+        self._param_values = defaults.to_dict()
         self._params: BlockParams = defaults
         self._init_values: dict[str, object] = dict(self._param_values)
         self._params_dirty = False
-        self._inputs: list[float] = [0.0] * len(self.input_names)
-        self._outputs: list[float] = [0.0] * len(self.output_names)
+        self._inputs = [0.0] * len(self.input_names)
+        self._outputs = [0.0] * len(self.output_names)
         self._outputs_stale = False
-        self._rng: NormalStream | None = None
+        self._rng = None
         self._sample_index = 0
         self._time = 0.0
         self._start_time = 0.0
         self._initialized = False
         self._failure: str | None = None
-        self._bad_input: tuple[str, float] | None = None
+        self._bad_input = None
         self._pending = False  # any of: dirty params, bad input, failure
         self._feedthrough = False
+        self._period = math.nan  # sample period of a discrete block, set at initialisation
+
+        # ---- caches of the hot path (derived: not part of the FMU state)
         self._step_in = math.nan  # last step size received ...
         self._step_used = math.nan  # ... and the value used for it (see do_step)
         # the unbound function: a bound method stored on the instance would be a reference
         # cycle, keeping a freed instance alive until the garbage collector runs
-        self._advance = {
+        self._advance: Callable[[GyrostabSlave, float, float], None] = {
             "continuous": type(self)._advance_continuous,
             "discrete": type(self)._advance_discrete,
             "source": type(self)._advance_source,
         }[self._kind]
-        self._grid: Callable[[float], list[float]] | None = None  # source on the step grid
-        self._grid_key: tuple[object, float] | None = None
+        # the block's fast path for (_fast_params, _fast_step): one of the three
+        self._fast_params: BlockParams | None = None
+        self._fast_step = math.nan
+        self._stepper: Advance | None = None
+        self._sampler: Sample | None = None
+        self._grid: Callable[[float], list[float]] | None = None
         self._state = self._initial_state(defaults)
 
         self._register_variables(defaults)
+        vr_of = {v.name: v.value_reference for v in self.variable_info}
+        self._input_vrs = [vr_of[name] for name in self.input_names]
+        self._output_vrs = [vr_of[name] for name in self.output_names]
         self._refresh_outputs(self._start_time)
         self._feedthrough = self._probe_feedthrough()
 
     # ------------------------------------------------------------------ block calls
-    def _initial_state(self, p: BlockParams) -> np.ndarray:
-        if self._kind == "source":
-            return np.zeros(0)
-        return np.asarray(self.block.initial_state(p), dtype=float)
+    def _initial_state(self, p: BlockParams) -> list[float]:
+        if self._source is not None:
+            return []
+        block = self._continuous or self._discrete
+        assert block is not None
+        return np.asarray(block.initial_state(p), dtype=float).tolist()
 
     def _compute_outputs(self, t: float) -> list[float]:
         p = self._params
-        if self._kind == "continuous":
-            y = self.block.outputs(t, self._state, self._inputs, p)
-        elif self._kind == "discrete":
-            y = self.block.outputs(t, self._state, p)
+        if self._continuous is not None:
+            x, u = np.array(self._state), np.array(self._inputs)
+            y = self._continuous.outputs(t, x, u, p)
+        elif self._discrete is not None:
+            y = self._discrete.outputs(t, np.array(self._state), p)
         else:
-            y = self.block.outputs(t, p)
+            assert self._source is not None
+            y = self._source.outputs(t, p)
         return np.asarray(y, dtype=float).tolist()
+
+    def _make_stepper(self, p: BlockParams, h: float) -> Advance:
+        """``advance(t, x, u) -> (x(t + h), y(t + h))`` of the continuous block for (p, h)."""
+        block = self._continuous
+        assert block is not None
+        if block.stepper is not None:
+            return block.stepper(p, h)
+        step, outputs = block.step, block.outputs
+
+        def advance(
+            t: float, x: Sequence[float], u: Sequence[float]
+        ) -> tuple[list[float], list[float]]:
+            inputs = np.array(u)
+            x_next = step(t, np.array(x), inputs, p, h)
+            y = outputs(t + h, x_next, inputs, p)
+            return np.asarray(x_next, dtype=float).tolist(), np.asarray(y, dtype=float).tolist()
+
+        return advance
+
+    def _make_sampler(self, p: BlockParams) -> Sample:
+        """``sample(t, x, u, rng) -> (x_next, y)`` of the discrete block for p."""
+        block = self._discrete
+        assert block is not None
+        if block.sampler is not None:
+            return block.sampler(p)
+        update, outputs = block.update, block.outputs
+
+        def sample(
+            t: float, x: Sequence[float], u: Sequence[float], rng: Any
+        ) -> tuple[list[float], list[float]]:
+            x_next = update(t, np.array(x), np.array(u), p, rng)
+            y = outputs(t, x_next, p)
+            return np.asarray(x_next, dtype=float).tolist(), np.asarray(y, dtype=float).tolist()
+
+        return sample
+
+    def _make_grid(self, p: BlockParams, h: float) -> Callable[[float], list[float]]:
+        """``t -> y(t)`` of the source for (p, h): its grid fast path if it has one."""
+        block = self._source
+        assert block is not None
+        if block.grid_outputs is not None:
+            return block.grid_outputs(p, h)
+        outputs = block.outputs
+        return lambda time: np.asarray(outputs(time, p), dtype=float).tolist()
 
     def _refresh_outputs(self, t: float) -> None:
         """Recompute the outputs; before initialisation ends, from the current parameters.
@@ -325,8 +389,8 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
             self._state = self._initial_state(record)
             seed = getattr(record, "seed", 0)
             self._rng = NormalStream(np.random.default_rng(int(seed)))
-            if self._kind == "discrete":
-                period = float(self.block.sample_period(record))
+            if self._discrete is not None:
+                period = float(self._discrete.sample_period(record))
                 self._period = period
                 self._sample_index = math.ceil(self._start_time / period - _SAMPLE_TOLERANCE)
             self._time = self._start_time
@@ -361,69 +425,79 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
         if step_size != self._step_in:
             self._step_in = step_size
             self._step_used = float(f"{step_size:.12g}")
-        step_size = self._step_used
-        end_time = current_time + step_size
         try:
-            self._advance(self, current_time, step_size, end_time)
-        except GyrostabError as error:
-            self._fail(str(error))
-            return False
+            self._advance(self, current_time, self._step_used)
         except Exception as error:  # noqa: BLE001 - an exception here would be fmi2Fatal
-            self._fail(
-                f"{self.block.name}: internal error in do_step at t = {current_time:.6g} s: "
-                f"{error!r}"
-            )
+            self._fail_step(error, current_time)
             return False
         self._outputs_stale = False
-        self._time = end_time
         total = sum(self._outputs)
-        if total - total != 0.0:
-            index = next(i for i, v in enumerate(self._outputs) if not math.isfinite(v))
-            self._fail(
-                f"{self.block.name}.{self.output_names[index]} = {self._outputs[index]!r}"
-                f" at t = {end_time:.6g} s: non-finite output (the model diverged)"
-            )
-            return False
+        if total - total != 0.0:  # NaN or +-inf among the outputs (or an overflowing sum)
+            return self._check_outputs()
         return True
 
-    def _advance_continuous(self, t: float, h: float, end_time: float) -> None:
-        block, p, u = self.block, self._params, self._inputs
-        state = self._state = block.step(t, self._state, u, p, h)
-        y = block.outputs(end_time, state, u, p)
-        self._outputs = y.tolist() if type(y) is np.ndarray else list(y)
+    def _advance_continuous(self, t: float, h: float) -> None:
+        p = self._params
+        advance = self._stepper
+        if advance is None or p is not self._fast_params or h != self._fast_step:
+            advance = self._stepper = self._make_stepper(p, h)
+            self._fast_params, self._fast_step = p, h
+        self._state, self._outputs = advance(t, self._state, self._inputs)
+        self._time = t + h
 
-    def _advance_discrete(self, t: float, h: float, end_time: float) -> None:
+    def _advance_discrete(self, t: float, h: float) -> None:
+        end_time = t + h
         period = self._period
         limit = end_time - _SAMPLE_TOLERANCE * period
         k = self._sample_index
         if k * period >= limit:
+            self._time = end_time
             return
-        update, u, p, rng = self.block.update, self._inputs, self._params, self._rng
-        state = self._state
-        while k * period < limit:
-            state = update(k * period, state, u, p, rng)
-            k += 1
-        self._state = state
-        self._sample_index = k
-        y = self.block.outputs((k - 1) * period, state, p)
-        self._outputs = y.tolist() if type(y) is np.ndarray else list(y)
-
-    def _advance_source(self, t: float, h: float, end_time: float) -> None:
         p = self._params
-        key = self._grid_key
-        if key is None or key[0] is not p or key[1] != h:
-            make = getattr(self.block, "grid_outputs", None)
-            if make is not None:
-                self._grid = make(p, h)
-            else:
-                outputs = self.block.outputs
-                self._grid = lambda time: list(outputs(time, p))
-            self._grid_key = (p, h)
-        self._outputs = self._grid(end_time)
+        sample = self._sampler
+        if sample is None or p is not self._fast_params:
+            sample = self._sampler = self._make_sampler(p)
+            self._fast_params = p
+        u, rng, state = self._inputs, self._rng, self._state
+        while k * period < limit:
+            state, y = sample(k * period, state, u, rng)
+            k += 1
+        self._state, self._outputs, self._sample_index = state, y, k
+        self._time = end_time
+
+    def _advance_source(self, t: float, h: float) -> None:
+        p = self._params
+        grid = self._grid
+        if grid is None or p is not self._fast_params or h != self._fast_step:
+            grid = self._grid = self._make_grid(p, h)
+            self._fast_params, self._fast_step = p, h
+        end_time = t + h
+        self._outputs = grid(end_time)
+        self._time = end_time
+
+    def _fail_step(self, error: Exception, t: float) -> None:
+        """Log the error a block raised in ``do_step`` at ``t`` (a model error names its cause)."""
+        if isinstance(error, GyrostabError):
+            self._fail(str(error))
+        else:
+            self._fail(f"{self.block.name}: internal error in do_step at t = {t:.6g} s: {error!r}")
+
+    def _check_outputs(self) -> bool:
+        """After a step: log and refuse a non-finite output (True if all are finite)."""
+        for name, value in zip(self.output_names, self._outputs, strict=True):
+            if not math.isfinite(value):
+                self._fail(
+                    f"{self.block.name}.{name} = {value!r} at t = {self._time:.6g} s: "
+                    "non-finite output (the model diverged)"
+                )
+                return False
+        return True
 
     def get_real(self, vrs: list[int]) -> list[float]:  # noqa: D102 - FMI callback
         if self._outputs_stale:
             self._refresh_outputs(self._time)
+        if vrs == self._output_vrs:  # what a master reads after a step: all outputs, in order
+            return self._outputs[:]
         outputs, index = self._outputs, self._output_index
         try:
             return [outputs[index[vr]] for vr in vrs]
@@ -436,21 +510,24 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
             raise self._bad_type(error.args[0], "Real") from None
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:  # noqa: D102
-        inputs, index = self._inputs, self._input_index
-        try:
-            for vr, value in zip(vrs, values, strict=True):
-                inputs[index[vr]] = value
-        except KeyError:  # not only inputs: one setter per variable
-            table = self._real_set
-            for vr, value in zip(vrs, values, strict=True):
-                try:
-                    table[vr](value)
-                except KeyError:
-                    raise self._bad_type(vr, "Real (settable)") from None
-            return
+        if vrs == self._input_vrs and len(values) == len(vrs):  # all inputs, in order
+            self._inputs = list(values)
+        else:
+            inputs, index = self._inputs, self._input_index
+            try:
+                for vr, value in zip(vrs, values, strict=True):
+                    inputs[index[vr]] = value
+            except KeyError:  # not only inputs: one setter per variable
+                table = self._real_set
+                for vr, value in zip(vrs, values, strict=True):
+                    try:
+                        table[vr](value)
+                    except KeyError:
+                        raise self._bad_type(vr, "Real (settable)") from None
+                return
         total = sum(values)
         if total - total != 0.0:  # NaN or +-inf among the values (or an overflowing sum)
-            names = self.input_names
+            names, index = self.input_names, self._input_index
             for vr, value in zip(vrs, values, strict=True):
                 if value - value != 0.0:
                     self._bad_input = (names[index[vr]], value)

@@ -12,8 +12,8 @@ own ``modelDescription.xml``. :func:`feedthrough_matrix` finds the direct feedth
 from __future__ import annotations
 
 import pathlib
-from collections.abc import Callable
-from typing import Any, ClassVar
+from collections.abc import Callable, Sequence
+from typing import Any, ClassVar, cast
 from xml.etree import ElementTree
 
 import numpy as np
@@ -54,7 +54,7 @@ def is_tunable(info: ParamInfo) -> bool:
 def feedthrough_matrix(
     block: ContinuousBlock | DiscreteBlock | SourceBlock,
     params: BlockParams,
-    state: np.ndarray | None = None,
+    state: Sequence[float] | np.ndarray | None = None,
     *,
     trials: int = 4,
     seed: int = 20240601,
@@ -72,7 +72,7 @@ def feedthrough_matrix(
     block : ContinuousBlock, DiscreteBlock or SourceBlock
     params : BlockParams
         The parameter record to evaluate ``outputs`` with.
-    state : ndarray, optional
+    state : sequence of float, optional
         Centre of the random states (default ``block.initial_state(params)``).
     trials : int
         Number of random probe points.
@@ -89,16 +89,18 @@ def feedthrough_matrix(
     depends = np.zeros((n_out, n_in), dtype=bool)
     if type(block).__name__ != "ContinuousBlock" or n_in == 0:
         return depends
+    continuous = cast(ContinuousBlock, block)  # by class name: see GyrostabSlave.__init__
     rng = np.random.default_rng(seed)
-    centre = np.asarray(block.initial_state(params) if state is None else state, dtype=float)
+    start = continuous.initial_state(params) if state is None else state
+    centre = np.asarray(start, dtype=float)
     for _ in range(trials):
         x = centre + rng.normal(size=centre.shape) * (np.abs(centre) + 1.0)
         u = rng.normal(size=n_in) * 0.5
-        base = np.asarray(block.outputs(0.0, x, u, params), dtype=float)
+        base = np.asarray(continuous.outputs(0.0, x, u, params), dtype=float)
         for j in range(n_in):
             probe = u.copy()
             probe[j] += _PROBE_SIZE * max(1.0, abs(probe[j]))
-            y = np.asarray(block.outputs(0.0, x, probe, params), dtype=float)
+            y = np.asarray(continuous.outputs(0.0, x, probe, params), dtype=float)
             depends[:, j] |= y != base
     return depends
 
@@ -123,6 +125,17 @@ class VariableInfo:
     minimum, maximum : float or None
         Range of a parameter.
     """
+
+    name: str
+    value_reference: int
+    kind: str
+    causality: str
+    variability: str
+    unit: str
+    description: str
+    start: object
+    minimum: float | None
+    maximum: float | None
 
     __slots__ = (
         "name",
@@ -152,6 +165,25 @@ class VariableRegistry(Fmi2Slave):
     variable with pythonfmu and fills :attr:`variable_info` and the value-reference tables.
     """
 
+    # set by the slave's constructor (gyrostab_slave.GyrostabSlave) before registration
+    block: ContinuousBlock | DiscreteBlock | SourceBlock
+    params_class: type[BlockParams]
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    state_names: tuple[str, ...]
+    _kind: str
+    _param_values: dict[str, object]
+    _params_dirty: bool
+    _pending: bool
+    _initialized: bool
+    _outputs_stale: bool
+    _feedthrough: bool
+    _inputs: list[float]
+    _outputs: list[float]
+    _state: list[float]
+    _bad_input: tuple[str, float] | None
+    _time: float
+
     def start_params(self) -> BlockParams:
         """The parameters' start values, from the FMU's own ``modelDescription.xml``.
 
@@ -173,7 +205,7 @@ class VariableRegistry(Fmi2Slave):
         root = ElementTree.parse(model_description).getroot()
         for variable in root.iter("ScalarVariable"):
             name = variable.get("name")
-            if variable.get("causality") != "parameter" or name not in names:
+            if name is None or variable.get("causality") != "parameter" or name not in names:
                 continue
             for kind in variable:
                 start = kind.get("start")
@@ -242,12 +274,13 @@ class VariableRegistry(Fmi2Slave):
         )
         self.register_variable(var, nested=False)
         vr = var.value_reference
-        table_get, table_set = {
+        tables: dict[str, tuple[dict[int, Any], dict[int, Any]]] = {
             "real": (self._real_get, self._real_set),
             "integer": (self._int_get, self._int_set),
             "boolean": (self._bool_get, self._bool_set),
             "string": (self._str_get, self._str_set),
-        }[kind]
+        }
+        table_get, table_set = tables[kind]
         table_get[vr] = getter
         if setter is not None:
             table_set[vr] = setter

@@ -440,3 +440,82 @@ class Clash(GyrostabSlave):
 def test_parameter_named_like_a_signal_is_refused():
     with pytest.raises(ValueError, match=r"sine: parameter\(s\) tau_wave named like a signal"):
         Clash(instance_name="clash")
+
+
+# ---------------------------------------------------------------------------- fast paths
+def _lag_stepper(p, h):
+    calls.append((p, h))
+    decay = math.exp(-h / p.time_constant)
+
+    def advance(t, x, u):
+        x_next = u[0] + (x[0] - u[0]) * decay  # the arithmetic of _lag_step
+        return [x_next], [x_next, x_next + p.feedthrough * u[0]]
+
+    return advance
+
+
+calls: list = []
+
+
+class FastLag(Lag):
+    """The stand-in lag with a scalar stepper."""
+
+    @classmethod
+    def load_block(cls):
+        return dataclasses.replace(LAG, stepper=_lag_stepper)
+
+
+def test_stepper_is_made_once_per_parameter_record_and_step_size():
+    calls.clear()
+    fast, array = start(FastLag, u=1.0), start(Lag, u=1.0)
+    outputs = [vr(fast, "x"), vr(fast, "y")]
+    for k in range(5):
+        assert fast.do_step(k * 1e-3, 1e-3) and array.do_step(k * 1e-3, 1e-3)
+    assert len(calls) == 1
+    fast.set_real([vr(fast, "feedthrough")], [3.0])  # a new record: a new stepper
+    array.set_real([vr(array, "feedthrough")], [3.0])
+    for k in range(5, 8):
+        assert fast.do_step(k * 1e-3, 1e-3) and array.do_step(k * 1e-3, 1e-3)
+    assert fast.do_step(8e-3, 2e-3) and array.do_step(8e-3, 2e-3)  # a new step size too
+    assert [h for _, h in calls] == [1e-3, 1e-3, 2e-3]
+    assert calls[1][0] is calls[2][0]
+    assert fast.get_real(outputs) == array.get_real(outputs)  # the same arithmetic, same bits
+    saved = fast._get_fmu_state()  # the state is the block's list of floats
+    assert type(saved["_state"]) is list and saved["_state"] is not fast._state
+
+
+@pytest.mark.parametrize("model", [m for m in CONTRACT if m != "Wave"])
+def test_real_slaves_fast_path_equals_array_path_bit_for_bit(model):
+    # the block's stepper / sampler against the array API through the same adapter: the same
+    # outputs and states at every step, across a state round trip, with random inputs of
+    # about twice a coupled run's range (the motor's rate command 10 rad/s: saturating).
+    # (The wave's grid synthesis equals its sum of cosines to 1e-12, not bit for bit:
+    # tests/unit/test_wave.py.)
+    import importlib
+
+    cls = getattr(importlib.import_module(model), model)
+    fast = start(cls)
+    slow = start(cls)
+    slow.block = dataclasses.replace(slow.block, stepper=None) if slow._continuous else (
+        dataclasses.replace(slow.block, sampler=None))
+    slow._continuous = slow.block if slow._continuous else None
+    slow._discrete = slow.block if slow._discrete else None
+    rng = np.random.default_rng(11)
+    in_vrs = [vr(fast, n) for n in fast.input_names]
+    out_vrs = [v.value_reference for v in fast.variable_info
+               if v.causality in ("output", "local")]
+    scale = np.array([10.0 if n == "rate_cmd" else 2.0 for n in fast.input_names])
+    for k in range(400):
+        u = (rng.normal(size=len(in_vrs)) * scale).tolist()
+        for slave in (fast, slow):
+            slave.set_real(in_vrs, u)
+            assert slave.do_step(k * 1e-3, 1e-3), errors(slave)
+        assert fast.get_real(out_vrs) == slow.get_real(out_vrs)
+        if k == 200:
+            for slave in (fast, slow):
+                slave._set_fmu_state(
+                    slave._fmu_state_from_bytes(slave._fmu_state_to_bytes(
+                        slave._get_fmu_state())))
+    assert fast._stepper or fast._sampler
+    assert (slow._stepper or slow._sampler).__qualname__.startswith("GyrostabSlave.")
+    assert (fast._stepper or fast._sampler).__qualname__.split(".")[0] != "GyrostabSlave"
