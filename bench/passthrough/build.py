@@ -116,30 +116,11 @@ def ssd_document(fmu_files: dict[str, Path]) -> bytes:
     from gyrostab import parameters
 
     default = parameters.thesis_case(parameters.thesis_case_names()[0]).params
-    root = ET.Element(
-        "ssd:SystemStructureDescription",
-        {
-            "xmlns:ssc": builder.SSC_NS,
-            "xmlns:ssd": builder.SSD_NS,
-            "xmlns:ssv": builder.SSV_NS,
-            "xmlns:osp": builder.OSP_NS,
-            "version": "1.0",
-            "name": "PassThrough",
-            "generationTool": "gyrostab bench/passthrough/build.py",
-        },
-    )
+    root = builder.ssd_root("PassThrough", "gyrostab bench/passthrough/build.py")
     system = ET.SubElement(root, "ssd:System", {"name": "PassThrough"})
     elements = ET.SubElement(system, "ssd:Elements")
     for model, block_name in builder.FMUS:
-        component = ET.SubElement(
-            elements,
-            "ssd:Component",
-            {
-                "name": block_name,
-                "type": "application/x-fmu-sharedlibrary",
-                "source": f"resources/{fmu_files[model].name}",
-            },
-        )
+        component = builder.add_component(elements, block_name, fmu_files[model])
         connectors = ET.SubElement(component, "ssd:Connectors")
         inputs, outputs = block_signals(block_name)
         for kind, names in (("input", inputs), ("output", outputs)):

@@ -26,11 +26,13 @@ from .ssp import (
     SSC_NS,
     SSD_NS,
     SSV_NS,
+    add_component,
     add_connections,
     add_default_experiment,
     add_step_size_hint,
     sample_period,
     ssd_document,
+    ssd_root,
     write_ssp,
 )
 from .units import unit_element, unit_exponents
@@ -38,8 +40,8 @@ from .units import unit_element, unit_exponents
 __all__ = [
     "ADAPTER", "BASE_STEP", "FMU_DIR", "FMUS", "OSP_NS", "PACKAGE_DIR", "ROOT",
     "RUNTIME_REQUIREMENTS", "SSC_NS", "SSD_NS", "SSV_NS", "START_TIME", "STOP_TIME",
-    "add_connections", "add_default_experiment", "add_step_size_hint", "build_fmu",
-    "build_fmus", "format_value", "install_shim", "model_description", "output_dependencies",
-    "pythonfmu_build", "sample_period", "slave_class", "ssd_document", "unit_element",
-    "unit_exponents", "write_ssp", "zip_dir",
+    "add_component", "add_connections", "add_default_experiment", "add_step_size_hint",
+    "build_fmu", "build_fmus", "format_value", "install_shim", "model_description",
+    "output_dependencies", "pythonfmu_build", "sample_period", "slave_class", "ssd_document",
+    "ssd_root", "unit_element", "unit_exponents", "write_ssp", "zip_dir",
 ]

@@ -18,8 +18,9 @@ from .model_description import format_value
 from .settings import BASE_STEP, FMUS, STOP_TIME, slave_class
 from .units import unit_element, unit_exponents
 
-__all__ = ["SSD_NS", "SSC_NS", "SSV_NS", "OSP_NS", "sample_period", "add_step_size_hint",
-           "add_connections", "add_default_experiment", "ssd_document", "write_ssp"]
+__all__ = ["SSD_NS", "SSC_NS", "SSV_NS", "OSP_NS", "ssd_root", "add_component", "sample_period",
+           "add_step_size_hint", "add_connections", "add_default_experiment", "ssd_document",
+           "write_ssp"]
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -32,6 +33,35 @@ def sample_period(block_name: str, record) -> float | None:
     block = importlib.import_module(f"gyrostab.{block_name}").BLOCK
     period = getattr(block, "sample_period", None)
     return float(period(record)) if period is not None else None
+
+
+def ssd_root(name: str, generation_tool: str) -> ET.Element:
+    """The ``ssd:SystemStructureDescription`` element (SSP 1.0) declaring our four prefixes."""
+    return ET.Element(
+        "ssd:SystemStructureDescription",
+        {
+            "xmlns:ssc": SSC_NS,
+            "xmlns:ssd": SSD_NS,
+            "xmlns:ssv": SSV_NS,
+            "xmlns:osp": OSP_NS,
+            "version": "1.0",
+            "name": name,
+            "generationTool": generation_tool,
+        },
+    )
+
+
+def add_component(elements: ET.Element, name: str, fmu_file: Path) -> ET.Element:
+    """An FMU ``ssd:Component`` named ``name`` whose source is ``resources/<fmu file name>``."""
+    return ET.SubElement(
+        elements,
+        "ssd:Component",
+        {
+            "name": name,
+            "type": "application/x-fmu-sharedlibrary",
+            "source": f"resources/{fmu_file.name}",
+        },
+    )
 
 
 def add_step_size_hint(component: ET.Element, period: float | None,
@@ -96,18 +126,7 @@ def ssd_document(fmu_files: dict[str, Path], *, base_step: float = BASE_STEP) ->
 
     scenario_names = list(parameters.thesis_case_names())
     scenarios = {n: parameters.thesis_case(n) for n in scenario_names}
-    root = ET.Element(
-        "ssd:SystemStructureDescription",
-        {
-            "xmlns:ssc": SSC_NS,
-            "xmlns:ssd": SSD_NS,
-            "xmlns:ssv": SSV_NS,
-            "xmlns:osp": OSP_NS,
-            "version": "1.0",
-            "name": "GyroStabilizer",
-            "generationTool": "gyrostab build_fmus.py",
-        },
-    )
+    root = ssd_root("GyroStabilizer", "gyrostab build_fmus.py")
     system = ET.SubElement(
         root,
         "ssd:System",
@@ -121,15 +140,7 @@ def ssd_document(fmu_files: dict[str, Path], *, base_step: float = BASE_STEP) ->
     units: set[str] = set()
     for model, block_name in FMUS:
         slave = slave_class(model)(instance_name=block_name)
-        component = ET.SubElement(
-            elements,
-            "ssd:Component",
-            {
-                "name": block_name,
-                "type": "application/x-fmu-sharedlibrary",
-                "source": f"resources/{fmu_files[model].name}",
-            },
-        )
+        component = add_component(elements, block_name, fmu_files[model])
         connectors = ET.SubElement(component, "ssd:Connectors")
         for v in slave.variable_info:
             if v.causality not in ("parameter", "input", "output"):
