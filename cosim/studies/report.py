@@ -31,9 +31,9 @@ Sections (thesis numbering in brackets)
 Independent co-simulations run in parallel processes (``--jobs``, default the number of
 cores, at most 2 on the project machine); each process loads the FMUs itself.
 
-``--quick`` shortens every run (controller on at 2 s with a 3 s ramp, 20 s runs, one chirp)
-so that the whole report takes about a minute; its figures are then *not* comparable with
-the thesis's and the report says so.
+``--quick`` shortens every run (controller on at 2 s with a 3 s ramp, 20 s runs, one chirp);
+its figures are then *not* comparable with the thesis's and the report says so. Run times:
+docs/report.md.
 """
 
 from __future__ import annotations

@@ -2,8 +2,7 @@
 
 Every figure here comes from the fast monolithic reference
 (:func:`cosim.seeds.reference_seed_rows`: :func:`gyrostab.reference.simulate_batch`,
-vectorised engine), because 10+ seeds per row through the FMUs would take hours; the
-co-simulation agrees with it to ~0.1 % in roll RMS (tests/cosim/test_vs_reference.py).
+vectorised engine), not the FMUs (tests/cosim/test_vs_reference.py bounds the difference).
 Tables:
 
 * 9.1 mean ± sd over :data:`cosim.seeds.DEFAULT_SEED_COUNT` seeds for every performance row

@@ -1,5 +1,7 @@
 """Controller tuning across sea states: objective, constraints, search, verification metrics.
 
+One topic (tuning the controller's gains over a set of sea states), hence the length.
+
 Objective (thesis §1.2 / §6.3): the power ratio = area under the FFT amplitude spectrum of the
 damped roll over that of the undamped roll (:func:`gyrostab.metrics.fft_area_ratio`, band
 ``0..FFT_AREA_BAND_HZ``), averaged (``"mean"``) or worst (``"worst"``) over the sea states.

@@ -78,26 +78,13 @@ def controllability(A: Any, B: Any = None) -> Controllability:
 
     Notes
     -----
-    **The thesis (§4.4) states that eq 4.25 is uncontrollable with B44 = 0 and controllable
-    with the identified B44 = 1.41. That does not reproduce.** For our derived structure
-    (:func:`lqr_plant`), with β = B/I, γ = C/I and b = −nL/I::
+    For :func:`lqr_plant`, with β = B/I, γ = C/I and b = −nL/I::
 
         W = [B, AB, A²B] = [[0, b, −βb], [b, −βb, (β² − γ)b], [1, 0, 0]],
         det W = −γ·b² = −(C44/I44)·(nL/I44)²,
 
-    which does not contain B44 at all: the plant is controllable whenever C44 ≠ 0 and L ≠ 0
-    (rank 3 for the theoretical plant 0.8615/0/30.94 and the identified 1.82/1.41/48.85 alike).
-    The matrices *as printed* in eq 4.25 (:func:`thesis_printed_plant`) give
-    det W = −C44·(nL)², again independent of B44, rank 3 in both cases. We also checked
-    every variant of the garbled third row / input column we could read into eq 4.25
-    (third row 0, [0, I, 0], [0, 1, 0]; input [0, L, 1], [0, L, 0], [0, 0, L], ...):
-    none changes rank between B44 = 0 and 1.41. Possible explanations for the thesis's
-    finding: (i) a tool that needs a Hurwitz A (controllability Gramian ``gram``,
-    ``balreal``), which fails with B44 = 0 because the roll poles ±j√(C/I) lie on the
-    imaginary axis — but it fails for B44 = 1.41 too, because of the α integrator at s = 0;
-    (ii) a different matrix was entered than the one printed. What B44 = 0 really changes is
-    *stability* of the open loop (marginal), not controllability. The LQR problem is
-    solvable for both plants (:func:`lqr_design`).
+    independent of B44: controllable whenever C44 ≠ 0 and L ≠ 0. The thesis's "uncontrollable
+    with B44 = 0" (§4.4) does not reproduce; the variants checked: docs/report.md.
     """
     if isinstance(A, ct.StateSpace):
         sys = A
@@ -186,14 +173,8 @@ def lqr_design(
 
     Notes
     -----
-    For both structures the third column of A is zero (α does not feed back into the
-    dynamics), so the (3, 3) entry of the ARE reduces to Q33 − (BᵀP)₃²/R = 0 and
-    **K3 = √(Q33/R) exactly**, for any plant. Table 6.4 obeys this for rows 1–3 (31.62, 31.62,
-    10) but not rows 4–5: K3 = 1 needs Q33 = 1e-3 (printed 1e-4) and K3 = 0.4082 = √(1/6)
-    needs Q33 = 1.667e-4 (printed 0.0017) — the printed Q33 of those rows are typos (or the
-    K came from a different Q). The K1/K2 entries depend on the plant (I44, B44, C44, L) used;
-    the thesis does not say which (theoretical, identified, a mixture, or its Simulink
-    linearisation), so they agree only to within ~10–30 % (see :func:`table_6_4`).
+    The third column of A is zero for both structures, so **K3 = √(Q33/R) exactly**, for
+    any plant (what this says about Table 6.4: docs/report.md).
     """
     if structure == "derived":
         A, B, _ = lqr_plant(plant)
@@ -264,31 +245,17 @@ def table_6_4(plant: ShipPlant, *, structure: str = "derived") -> list[dict[str,
 
 
 
-def lqr_closed_loop(
-    plant: ShipPlant,
-    K: Sequence[float],
-    *,
-    actuator: str | None = None,
-    actuator_time_constant: float | None = None,
-    actuator_gain: float = 1.0,
-    motor_tf: ct.TransferFunction | None = None,
-    sensor_time_constant: float | None = None,
-) -> ct.StateSpace:
+def lqr_closed_loop(plant: ShipPlant, K: Sequence[float], **plant_options: Any) -> ct.StateSpace:
     """Closed loop of :func:`linear_plant` under u = −K·[φ, φ', α] (measured states).
+
+    ``plant_options`` are :func:`linear_plant`'s keywords (actuator, sensor lag).
 
     Returns
     -------
     control.StateSpace
         Input ``tau_wave``; outputs ``roll``, ``roll_rate``, ``precession`` (measured).
     """
-    sys = linear_plant(
-        plant,
-        actuator=actuator,
-        actuator_time_constant=actuator_time_constant,
-        actuator_gain=actuator_gain,
-        motor_tf=motor_tf,
-        sensor_time_constant=sensor_time_constant,
-    )
+    sys = linear_plant(plant, **plant_options)
     gain = np.asarray(K, dtype=float).reshape(1, 3)
     ctrl = ct.ss([], [], [], -gain, inputs=sys.output_labels, outputs="rate_cmd", name="lqr")
     return ct.interconnect(
