@@ -169,3 +169,23 @@ def test_batch_loop_and_vectorised_engines_agree_with_single_runs():
         np.testing.assert_allclose(vec["ship.roll"][i], single["ship.roll"], atol=1e-12)
         np.testing.assert_allclose(vec["sensor.roll_meas"][i], single["sensor.roll_meas"],
                                    atol=1e-12)
+
+
+def test_fast_method_steps_a_current_limited_motor_exactly_and_agrees_with_the_oracle():
+    """The theoretical rig from 5 deg: the LQR drives the motor into its current limit at once."""
+    p = parameters.thesis_case("free_decay_lqr").params
+    p = p.replace(ship=parameters.load("ship", "rig_theoretical")).with_overrides(
+        {"ship.initial_roll": math.radians(5.0)})
+    oracle = reference.simulate(p, 0.3)
+    fast = reference.simulate(p, 0.3, method="fast")
+    # measured: 130 of the 300 steps in one clipped regime from start to end, 2 switching
+    assert fast.stats["n_clipped_exact_steps"] >= 100
+    assert fast.stats["n_fallback_steps"] <= 5
+    assert np.max(np.abs(oracle["motor.current"])) == pytest.approx(p.motor.current_limit,
+                                                                    rel=1e-3)
+    # Measured: roll 7e-9 rad of 0.087, precession 3e-8 rad of 0.17 (RK4 on those steps:
+    # 3e-9, 8e-9). The exact clipped step keeps the fast method's frozen-kappa error, larger
+    # here as the drive swings the gimbal fast; 1e-7 rad is ~1e-6 of the signals.
+    np.testing.assert_allclose(fast["ship.roll"], oracle["ship.roll"], rtol=0, atol=1e-7)
+    np.testing.assert_allclose(fast["motor.precession"], oracle["motor.precession"],
+                               rtol=0, atol=1e-7)

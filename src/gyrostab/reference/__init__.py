@@ -31,13 +31,15 @@ Two methods
     gyroscopic coupling κ = L·cos α (it multiplies both τ_roll = −n κ α' and the gimbal torque
     κ φ'), is frozen over the step at its predicted mid-step value and the matrix exponential
     is interpolated from a table over κ. The wave torque is treated as linear over the step
-    (first-order hold, exact for a ramp). Steps on which a nonlinearity is active (motor
-    voltage/current limit, precession end stop) are integrated with RK4 sub-steps
-    (20 for the rig's motor) of the full nonlinear right-hand side with the same
-    first-order-hold wave torque instead. Sensor, controller and spin ramp are the blocks'
-    own float kernels (single run) or an array replica of sensor and controller
-    (:func:`simulate_batch`). Supported: linear ship model, both motor models, every
-    controller mode and sensor option.
+    (first-order hold, exact for a ramp). A single run steps a motor held at its voltage or
+    current limit over the whole step exactly too, in that clipped regime (κ at the mean of
+    the start and the predicted end angle). Other steps on which a nonlinearity is active
+    (motor voltage/current limit entered or left, precession end stop; in a batch any
+    limit) are integrated with RK4 sub-steps (20 for the rig's motor) of the full nonlinear
+    right-hand side with the same first-order-hold wave torque instead. Sensor, controller
+    and spin ramp are the blocks' own float kernels (single run) or, in a batch, the
+    sensor's law over arrays and an array replica of the controller (:func:`simulate_batch`).
+    Supported: linear ship model, both motor models, every controller mode and sensor option.
 
 Recorded signals
 ----------------

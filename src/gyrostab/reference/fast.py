@@ -29,7 +29,10 @@ class _FastRun:
     u = [rate_cmd (ZOH), τ_wave(t_n), (τ_wave(t_n+1) − τ_wave(t_n))/h (FOH slope),
     τ_held (ZOH: −C_g sin α)], ``z(t_n + h) = F(κ) @ [z, u]`` exactly, F from the matrix
     exponential of the augmented system; F is tabulated on a uniform κ grid and interpolated
-    linearly.
+    linearly. The ``"dc"`` motor's rows are its own regime matrices
+    (:func:`gyrostab.motor.regime_matrices`) with the gimbal load ``κ φ' − b_g α' + τ_held``;
+    :meth:`clipped_table` gives F of a clipped regime, with a last column for the constant
+    input 1 (the clipped voltage's offset).
     """
 
     def __init__(self, p: Any, h: float) -> None:
@@ -43,18 +46,21 @@ class _FastRun:
         self.n = gyro.n_gyros
         self.inertia, self.damping, self.stiffness = ship.inertia, ship.damping, ship.stiffness
         self.dc = motor.model == "dc"
-        mot = importlib.import_module("gyrostab.motor")
-        self.j_eff = mot.effective_inertia(motor)
+        self._motor = importlib.import_module("gyrostab.motor")
+        self.j_eff = self._motor.effective_inertia(motor)
         self.kappa_max = max(gyro.spin_inertia * gyro.target_spin_speed, 1e-12) * 1.0000001
-        grid = np.linspace(0.0, self.kappa_max, _KAPPA_POINTS)
-        self.dkappa = grid[1] - grid[0]
-        self.table = np.array([self._f_matrix(k) for k in grid])  # (K, 6, 10)
+        self._grid = np.linspace(0.0, self.kappa_max, _KAPPA_POINTS)
+        self.dkappa = self._grid[1] - self._grid[0]
+        self.table = np.array([self._f_matrix(k)[:, :10] for k in self._grid])  # (K, 6, 10)
+        self._clipped: dict[Any, np.ndarray] = {}
 
-    def a_matrix(self, kappa: float) -> tuple[np.ndarray, np.ndarray]:
+    def a_matrix(self, kappa: float, regime: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(A (6, 6), B (6, 5))`` of ``z' = A z + B [u, 1]`` in a motor regime (default the
+        unsaturated one)."""
         m, g = self.p.motor, self.p.gyro
         nr = m.gear_ratio
         a = np.zeros((6, 6))
-        b = np.zeros((6, 4))
+        b = np.zeros((6, 5))
         i44 = self.inertia
         a[0, 1] = 1.0
         a[1, 0] = -self.stiffness / i44
@@ -62,32 +68,42 @@ class _FastRun:
         a[1, 3] = -self.n * kappa / (nr * i44)  # τ_roll = −n κ α', α' = ω/N
         b[1, 1] = 1.0 / i44
         b[1, 2] = 0.0
-        a[2, 3] = 1.0 / nr
         if self.dc:
-            load = 1.0 / (nr * m.gear_efficiency * self.j_eff)
-            a[3, 1] = kappa * load  # gimbal torque κ φ'
-            a[3, 3] = -m.viscous_friction / self.j_eff - g.precession_damping / nr * load
-            a[3, 4] = m.torque_constant / self.j_eff
-            b[3, 3] = load
-            a[4, 3] = -(m.speed_kp + m.back_emf_constant) / m.inductance
-            a[4, 4] = -m.resistance / m.inductance
-            a[4, 5] = m.speed_ki / m.inductance
-            b[4, 0] = m.speed_kp * nr / m.inductance
-            a[5, 3] = -1.0
-            b[5, 0] = nr
+            # motor x_m = [α, ω, i, z_int], u_m = [rate_cmd, load, 1]; load = κ φ' − b_g ω/N
+            # + τ_held
+            a_m, b_m = self._motor.regime_matrices(
+                m, self._motor.UNSATURATED if regime is None else regime)
+            a[2:, 2:] = a_m
+            a[2:, 3] += b_m[:, 1] * (-g.precession_damping / nr)
+            a[2:, 1] = b_m[:, 1] * kappa  # gimbal torque κ φ'
+            b[2:, 0] = b_m[:, 0]
+            b[2:, 3] = b_m[:, 1]
+            b[2:, 4] = b_m[:, 2]
         else:
+            a[2, 3] = 1.0 / nr
             a[3, 3] = -1.0 / m.time_constant
             b[3, 0] = nr * m.dc_gain / m.time_constant
         return a, b
 
-    def _f_matrix(self, kappa: float) -> np.ndarray:
-        a, b = self.a_matrix(kappa)
-        m = np.zeros((10, 10))
+    def _f_matrix(self, kappa: float, regime: Any = None) -> np.ndarray:
+        a, b = self.a_matrix(kappa, regime)
+        m = np.zeros((11, 11))
         m[:6, :6] = a
         m[:6, 6:] = b
         m[7, 8] = 1.0  # τ_wave' = slope (first-order hold)
         e = _expm_small(m * self.h)
         return np.ascontiguousarray(e[:6, :])
+
+    def clipped_table(self, regime: Any) -> np.ndarray:
+        """``[F(κ_i) | F(κ_{i+1}) − F(κ_i)]`` rows (K − 1, 12, 11) of a clipped ``"dc"``
+        regime (built on first use), for ``[z, u, 1]``."""
+        pair = self._clipped.get(regime)
+        if pair is None:
+            table = np.array([self._f_matrix(k, regime) for k in self._grid])
+            pair = np.ascontiguousarray(np.concatenate([table[:-1], np.diff(table, axis=0)],
+                                                       axis=1))
+            self._clipped[regime] = pair
+        return pair
 
 
 def _expm_small(m: np.ndarray) -> np.ndarray:
@@ -165,10 +181,15 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     """Fast method for one run: a loop over plain Python floats.
 
     Continuous part as in :class:`_FastRun` (exact step with κ = L cos α frozen at mid-step,
-    FOH wave torque); a step on which the motor's voltage window is left or the gimbal is in
-    an end stop is redone with RK4 sub-steps (:func:`_fallback_substeps`) of the composed
-    block right-hand side (:class:`_Plant`), i.e. the exact block equations, with the wave
-    torque held to first order over the step as in the exact steps.
+    FOH wave torque). A step that starts and ends in the same clipped regime of the
+    ``"dc"`` motor (:func:`gyrostab.motor._regime`: held at its current or voltage limit) and
+    out of the end stops is the exact step of that regime (:meth:`_FastRun.clipped_table`),
+    with κ and the held pendulum torque at the mean of the start and the predicted end angle
+    (the drive accelerates the gimbal hard there); stats ``n_clipped_exact_steps`` counts
+    them. Any other step on which the motor's voltage window is left or the gimbal is in an
+    end stop is redone with RK4 sub-steps (:func:`_fallback_substeps`) of the composed block
+    right-hand side (:class:`_Plant`), i.e. the exact block equations, with the wave torque
+    held to first order over the step as in the exact steps.
 
     The discrete blocks and the spin ramp are the blocks' own float kernels
     (:func:`gyrostab.sensor.measurement`, :func:`gyrostab.controller.command_law`,
@@ -244,7 +265,11 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     same_instant = discrete_chain == "same_instant"
     prev = (s_roll, s_rate, s_prec)
     n_fallback = 0
+    n_clipped = 0
     u = np.empty(10)
+    u_clipped = np.ones(11)
+    motor_regime = importlib.import_module("gyrostab.motor")._regime
+    unsaturated = importlib.import_module("gyrostab.motor").UNSATURATED
     for k in range(n_steps + 1):
         t = k * h
         tw = tau_all[k]
@@ -292,7 +317,8 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
         spin_next = spin if spin == spin_target else spin_after(spin, h, pg)
         # ---- exact linear step with κ frozen at mid-step
         alpha_mid = alpha + 0.5 * h * arate
-        q = 0.5 * j_spin * (spin + spin_next) * cos(alpha_mid) * inv_dkappa
+        mom_mid = 0.5 * j_spin * (spin + spin_next)
+        q = mom_mid * cos(alpha_mid) * inv_dkappa
         i0 = int(q)
         i0 = 0 if i0 < 0 else (i_max if i0 > i_max else i0)
         w = q - i0
@@ -327,6 +353,32 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
                 emf = kb * n_omega
                 bad = v_star < emf - reserve or v_star > emf + reserve or v_star < -vmax \
                     or v_star > vmax
+        if bad and dc and abs(alpha) <= limit:
+            # the motor clipped at the start: that regime's exact step if the end is in it too
+            regime = motor_regime(omega, speed_int, rate_cmd, pm)
+            if regime is not None and regime != unsaturated:
+                pair = run.clipped_table(regime)
+                u_clipped[:10] = u
+                r = pair[i0].dot(u_clipped).tolist()
+                # the drive accelerates the gimbal hard here: κ and the held pendulum torque
+                # at the mean of the start and predicted end angle (second order in h)
+                alpha_mid = 0.5 * (alpha + r[2] + w * r[8])
+                q = mom_mid * cos(alpha_mid) * inv_dkappa
+                i0 = int(q)
+                i0 = 0 if i0 < 0 else (i_max if i0 > i_max else i0)
+                w = q - i0
+                u_clipped[9] = -c_g * sin(alpha_mid)
+                r = pair[i0].dot(u_clipped).tolist()
+                c_alpha = r[2] + w * r[8]
+                c_omega = r[3] + w * r[9]
+                c_int = r[5] + w * r[11]
+                if abs(c_alpha) <= limit and \
+                        motor_regime(c_omega, c_int, rate_cmd, pm) == regime:
+                    bad = False
+                    n_clipped += 1
+                    n_phi, n_rate, n_alpha, n_omega = r[0] + w * r[6], r[1] + w * r[7], \
+                        c_alpha, c_omega
+                    n_current, n_int = r[4] + w * r[10], c_int
         if bad:
             n_fallback += 1
             x = np.array([phi, rate, spin, alpha, omega, current, speed_int])
@@ -342,6 +394,7 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
         "wall_time": _time.perf_counter() - wall0,
         "n_intervals": float(n_steps),
         "n_fallback_steps": float(n_fallback),
+        "n_clipped_exact_steps": float(n_clipped),
     }
     data = np.array(rows, dtype=float).reshape(n_rec, len(names))
     time_axis = np.arange(n_rec) * every * h
