@@ -5,8 +5,9 @@ rolls undamped before the controller starts, so the gimbal torque drives the mot
 current limit. A single fast run steps the motor exactly in that clipped regime too; only
 the steps on which the regime changes (or the gimbal is in an end stop) fall back to RK4
 sub-steps of the full nonlinear right-hand side (``reference.fast._fallback_substeps``), and
-the vectorised batch falls back on every clipped step. The goal bounds that cost as a RATIO against the identified rig (same case otherwise), measured side
-by side in one process with interleaved repetitions, best of N, as process CPU time:
+the vectorised batch falls back on every clipped step. The goal bounds that cost as a
+RATIO against the identified rig (same case otherwise), measured side by side in one process
+with interleaved repetitions, best of N, as process CPU time:
 
 * single fast run (:func:`gyrostab.reference.simulate`, ``method="fast"``): theoretical /
   identified <= ``SINGLE_RATIO_GOAL``;
