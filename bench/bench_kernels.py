@@ -10,7 +10,8 @@ Each block is replayed alone on the inputs it receives in a coupled run of the d
 * ``fast``: ``stepper(p, h)`` / ``sampler(p)`` / ``grid_outputs(p, h)`` of this checkout;
 * ``before`` (with ``--before``): the array API of another checkout's ``gyrostab`` (e.g. the
   session's start), imported side by side under its own module objects. Its trajectory is
-  compared with ``fast`` bit for bit (states and outputs).
+  compared with ``fast`` bit for bit (states and outputs); the wave's, whose contract is
+  accuracy, by its largest difference relative to the realisation's RMS.
 
 Whole loops are timed with the process CPU clock, the variants interleaved, best of
 ``--repeat``; the empty loop's cost is subtracted. Figures are CPU µs per step, with the load
@@ -190,8 +191,12 @@ def main(argv: list[str] | None = None) -> int:
             old = array_loop(other[name], entry["before"][2], rows)
             new = fast_loop(ours[name], p, rows)
             same = all(np.array_equal(bits(a), bits(b)) for a, b in zip(old, new, strict=True))
-            print(f"  {name}: before array API vs fast path over {len(rows)} steps: "
-                  f"{'bit-identical' if same else 'DIFFERENT'}")
+            verdict = "bit-identical" if same else "DIFFERENT"
+            if name == "wave" and not same:  # its contract is accuracy, not bit-identity
+                rms = math.sqrt(ours[name].realisation(p).variance)
+                worst = float(np.max(np.abs(np.subtract(old[1], new[1])))) / rms
+                verdict = f"max |fast - before| = {worst:.1e} of the RMS"
+            print(f"  {name}: before array API vs fast path over {len(rows)} steps: {verdict}")
         variants[name] = (rows, entry)
     best: dict[tuple[str, str], float] = {}
     for _ in range(args.repeat):  # interleaved: a load change hits every variant alike

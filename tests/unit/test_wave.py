@@ -252,3 +252,37 @@ def test_grid_outputs_of_other_signals_are_the_block_outputs(signal):
     f = wave.BLOCK.grid_outputs(p, 1e-3)
     for t in np.arange(0.0, 3.0, 0.0137):
         assert f(float(t)) == [float(wave.outputs(float(t), p)[0])]
+
+
+def _sum_of_cosines_extended(t: float, p) -> float:
+    """Eq 2.36 in extended precision (x86 long double, 64-bit mantissa): the reference whose
+    own argument rounding (~1e-15 of the RMS at 600 s) is far below the 1e-12 contract."""
+    rel = wave.realisation(p)
+    ext = np.longdouble
+    tau = ext(t) - ext(p.start_time)
+    phase = rel.frequencies.astype(ext) * tau + rel.phases.astype(ext)
+    return float(np.sum(rel.amplitudes.astype(ext) * np.cos(phase)))
+
+
+@pytest.mark.skipif(np.finfo(np.longdouble).eps > 1e-18, reason="no extended precision")
+@pytest.mark.parametrize("h", [2.5e-4, 1e-3, 0.01])
+def test_grid_synthesis_near_grid_points_across_phasor_anchors(h):
+    """Value + difference slope within the tolerance, in the chunks on both sides of anchors.
+
+    Phasors are computed directly every ``_ANCHOR_SPAN`` chunks and rotated in between, and
+    the slope is a five-point difference: both must keep the 1e-12 RMS contract at any
+    offset up to the tolerance (which must exceed the few-ulp offsets masters produce).
+    Against the extended-precision sum, since near 600 s the float64 definition itself errs
+    by up to ~7e-13 of the RMS.
+    """
+    p = gp.load("wave")
+    grid = wave.GridSynthesis(p, h)
+    rms = math.sqrt(wave.realisation(p).variance)
+    span, n = wave._ANCHOR_SPAN, wave.GRID_CHUNK
+    rng = np.random.default_rng(5)
+    assert grid.tolerance > 8 * np.spacing(200.0)
+    late = round(600.0 / (span * n * h)) * span  # an anchor near 600 s
+    for chunk in (span - 1, span, late - 1, late):
+        for k in range(chunk * n, chunk * n + n):
+            t = k * h + rng.uniform(-1.0, 1.0) * grid.tolerance
+            assert abs(grid(t) - _sum_of_cosines_extended(t, p)) <= 1e-12 * rms, (chunk, k)
