@@ -16,5 +16,6 @@
 
 They use the master (:func:`cosim.run.simulate`), the run figures (:mod:`cosim.summary`) and
 the pure models (:mod:`gyrostab`); nothing in the master imports them.
-:mod:`~cosim.studies.run_errors` gives the one-line text of a failed run.
+:mod:`~cosim.studies.run_errors` gives the one-line text of a failed run and
+:mod:`~cosim.studies.dask_client` the dask client of ``sweep`` and ``tune``.
 """

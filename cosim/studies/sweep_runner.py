@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from .dask_client import dask_client
 from .run_errors import one_line
 from .sweep_grid import GridError, point_overrides
 from .sweep_table import csv_cell, csv_header
@@ -169,7 +170,7 @@ def run_sweep(
     list of dict
         The rows, in completion order.
     """
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import as_completed
 
     stream = stream if stream is not None else sys.stderr
     if not fast and ssp is None:
@@ -177,16 +178,9 @@ def run_sweep(
     out_csv = Path(out_csv)
     out_csv.parent.mkdir(parents=True, exist_ok=True)
     header = csv_header(points)
-    cluster = None
-    if scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)
-        client = Client(cluster)
-    else:
-        client = Client(scheduler)
     rows: list[dict[str, Any]] = []
     started = _time.perf_counter()
-    try:
+    with dask_client(workers, scheduler) as client:
         ssp_text = None if ssp is None else str(Path(ssp).resolve())
         futures = [client.submit(run_point, dict(p), ssp_text, fast, pure=False,
                                  key=f"sweep-run-{p['run']}-{os.getpid()}-{id(points)}")
@@ -210,8 +204,4 @@ def run_sweep(
                 fh.flush()
                 rows.append(row)
                 _progress(len(rows), len(points), failed, started, stream)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
     return rows

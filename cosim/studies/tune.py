@@ -246,9 +246,11 @@ def run_tune(args: argparse.Namespace, stream: Any = None) -> dict[str, Any]:
         Bad input; :class:`gyrostab.tuning.InfeasibleError` when no candidate meets the
         limits (in the screen or in the time domain).
     """
-    from distributed import Client, LocalCluster, Queue
+    from distributed import Queue
 
     from gyrostab import parameters, tuning
+
+    from .dask_client import dask_client
 
     stream = stream if stream is not None else sys.stderr
     set_name = args.set_name or _FAMILY_SETS[args.family]
@@ -273,12 +275,7 @@ def run_tune(args: argparse.Namespace, stream: Any = None) -> dict[str, Any]:
         raise UsageError("--workers and --maxiter must be >= 1")
     times: dict[str, float] = {}
     load = {"start": os.getloadavg()}
-    cluster = None
-    if args.scheduler is None:
-        cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
-                               dashboard_address=":0", silence_logs=40)
-    client = Client(cluster if cluster is not None else args.scheduler)
-    try:
+    with dask_client(args.workers, args.scheduler, dashboard_address=":0") as client:
         # ------------------------------------------------------------ 1. screen
         started = _time.perf_counter()
         queue_name = f"tune-progress-{os.getpid()}"
@@ -340,10 +337,6 @@ def run_tune(args: argparse.Namespace, stream: Any = None) -> dict[str, Any]:
                 "precession_max_deg": math.degrees(metrics.peak(t, prec, window)),
                 "wall_time": wall, "baseline_wall_time": wall_u}
             times["fmu"] = _time.perf_counter() - started
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
     load["end"] = os.getloadavg()
     from cosim.studies import tune_report
 
