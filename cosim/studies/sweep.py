@@ -61,7 +61,7 @@ from .sweep_grid import (
 )
 from .sweep_runner import run_point, run_sweep
 from .sweep_table import (
-    CSV_COLUMNS,
+    METRIC_COLUMNS,
     STAT_METRICS,
     format_statistics,
     seed_statistics,
@@ -77,7 +77,7 @@ __all__ = [
     "point_overrides",
     "run_point",
     "run_sweep",
-    "CSV_COLUMNS",
+    "METRIC_COLUMNS",
     "with_seeds",
     "seed_statistics",
     "write_statistics",

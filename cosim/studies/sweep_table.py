@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["METRIC_COLUMNS", "CSV_COLUMNS", "STAT_METRICS", "csv_header", "csv_cell",
+__all__ = ["METRIC_COLUMNS", "STAT_METRICS", "csv_header", "csv_cell",
            "seed_statistics", "write_statistics", "format_statistics"]
 
 #: Metric columns of the CSV (after ``run``, the axes and the ``params`` columns).
@@ -24,7 +24,6 @@ METRIC_COLUMNS = (
     "baseline_roll_rms_deg", "roll_reduction_percent", "window", "wall_time",
     "baseline_wall_time", "worker",
 )
-CSV_COLUMNS = METRIC_COLUMNS  # the fixed part; see :func:`csv_header`
 
 
 def csv_header(points: Sequence[Mapping[str, Any]]) -> list[str]:
