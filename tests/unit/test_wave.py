@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gyrostab import parameters as gp
-from gyrostab import wave
+from gyrostab import wave, wave_grid
 from gyrostab.errors import ParameterError
 from gyrostab.units import G
 
@@ -278,7 +278,7 @@ def test_grid_synthesis_near_grid_points_across_phasor_anchors(h):
     p = gp.load("wave")
     grid = wave.GridSynthesis(p, h)
     rms = math.sqrt(wave.realisation(p).variance)
-    span, n = wave._ANCHOR_SPAN, wave.GRID_CHUNK
+    span, n = wave_grid._ANCHOR_SPAN, wave.GRID_CHUNK
     rng = np.random.default_rng(5)
     assert grid.tolerance > 8 * np.spacing(200.0)
     late = round(600.0 / (span * n * h)) * span  # an anchor near 600 s
