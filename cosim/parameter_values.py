@@ -1,0 +1,83 @@
+"""Values given by the user for a run, converted once to the variables' FMI types.
+
+``convert_value`` turns a Python value into the variable's base type (Real: finite float;
+Integer: a whole number; Boolean: bool or ``"true"``/``"false"``/``"1"``/``"0"``; String);
+``run_parameter_values`` merges a named SSP parameter set with ``"instance.variable"``
+overrides. Errors are :class:`gyrostab.errors.ParameterError` naming the instance and the
+variable.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from gyrostab.errors import ParameterError
+
+from .system import System
+
+__all__ = ["ParamValue", "convert_value", "run_parameter_values"]
+
+ParamValue = float | int | str | bool
+
+
+def convert_value(inst: str, var: str, kind: str, value: Any) -> Any:
+    try:
+        if kind == "Real":
+            if isinstance(value, bool):
+                raise TypeError
+            v = float(value)
+            if not math.isfinite(v):
+                raise ParameterError(inst, var, value, "must be finite")
+            return v
+        if kind == "Integer":
+            if isinstance(value, bool) or float(value) != int(float(value)):
+                raise TypeError
+            return int(float(value))
+        if kind == "Boolean":
+            if isinstance(value, str):
+                low = value.strip().lower()
+                if low not in ("true", "false", "1", "0"):
+                    raise TypeError
+                return low in ("true", "1")
+            if value not in (0, 1, True, False):
+                raise TypeError
+            return bool(value)
+        return str(value)
+    except ParameterError:
+        raise
+    except (TypeError, ValueError):
+        raise ParameterError(inst, var, value, f"must be a {kind} value") from None
+
+
+def run_parameter_values(
+    system: System, parameter_set: str | None, params: Mapping[str, ParamValue] | None
+) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    """The typed values a run writes: ``({instance: {variable: value}}, components without
+    the named set)``. ``params`` (``"instance.variable"`` -> value) override the set's values.
+
+    Raises
+    ------
+    ParameterError
+        Unknown instance or variable, a variable that is not a parameter or an input, a
+        constant, or a value of the wrong type.
+    """
+    sysm = system
+    values = sysm.parameter_values(parameter_set)
+    without_set = [c for c in sysm.components if parameter_set and c not in values]
+    for qualified, value in (params or {}).items():
+        inst, _, var = str(qualified).partition(".")
+        comp = sysm.components.get(inst)
+        if comp is None:
+            raise ParameterError(inst, var, value, f"no instance {inst!r} in the system")
+        v = comp.variables.get(var)
+        if v is None:
+            raise ParameterError(inst, var, value, f"instance {inst!r} has no such variable")
+        if v.causality not in ("parameter", "input"):
+            raise ParameterError(inst, var, value,
+                                 f"causality {v.causality!r} cannot be set")
+        if v.variability == "constant":
+            raise ParameterError(inst, var, value, "is a constant")
+        values.setdefault(inst, {})[var] = convert_value(inst, var, v.kind, value)
+    return values, without_set
