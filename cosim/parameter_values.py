@@ -23,6 +23,13 @@ ParamValue = float | int | str | bool
 
 
 def convert_value(inst: str, var: str, kind: str, value: Any) -> Any:
+    """``value`` as the FMI base type ``kind`` of ``inst.var`` (see the module docstring).
+
+    Raises
+    ------
+    ParameterError
+        A value of the wrong type, or a non-finite Real.
+    """
     try:
         if kind == "Real":
             if isinstance(value, bool):

@@ -273,14 +273,15 @@ def run_cosim_seeds(args: Any, out: Any) -> int:
     import dataclasses
     import json
 
-    from . import cli
+    from . import cli_run
+    from .cli_errors import EXIT_OK, UsageError
     from .interrupt import StopRequested, catch_signals, exit_status, requested
 
     with catch_signals():
-        plan = cli.plan_run(args)
+        plan = cli_run.plan_run(args)
         for name in ("wave.seed", "sensor.seed"):
-            if not cli._has_variable(plan.system, name):
-                raise cli.UsageError(f"--seeds: system {plan.system.name!r} has no {name}")
+            if not cli_run.has_variable(plan.system, name):
+                raise UsageError(f"--seeds: system {plan.system.name!r} has no {name}")
         first = plan.params.get("wave.seed")
         if first is None:
             first = plan.thesis_case.params.wave.seed if plan.thesis_case is not None else 2024
@@ -289,16 +290,16 @@ def run_cosim_seeds(args: Any, out: Any) -> int:
             one = dataclasses.replace(plan, params={**plan.params, **seeded_overrides(seed)},
                                       out_dir=plan.out_dir / f"seed_{seed}")
             try:
-                cli._prepare_out_dir(one.out_dir)
-                result, baseline = cli._simulate_both(one, with_baseline=not args.no_baseline)
+                cli_run.prepare_out_dir(one.out_dir)
+                result, baseline = cli_run.simulate_both(one, with_baseline=not args.no_baseline)
             except StopRequested as stop:
-                return cli._interrupted(one, stop)
+                return cli_run.keep_interrupted_run(one, stop)
             if baseline is not None:
                 baseline.to_csv(one.out_dir / "baseline.csv")
-            s = cli._summary_of(one, result, baseline)
+            s = cli_run.summary_of(one, result, baseline)
             s["seed"] = seed
             s["engine"] = "co-simulation (FMUs)"
-            cli._write_summary(s, one.out_dir / "summary.json")
+            cli_run.write_summary(s, one.out_dir / "summary.json")
             summaries.append(s)
             print(f"seed {seed}: roll RMS {s.get('roll_rms_deg') or float('nan'):.4f} deg, "
                   f"FFT-area ratio {s.get('fft_area_ratio') or float('nan'):.4f}", file=out,
@@ -315,4 +316,4 @@ def run_cosim_seeds(args: Any, out: Any) -> int:
         signum = requested()
         if signum is not None:
             return exit_status(signum)
-    return cli.EXIT_OK
+    return EXIT_OK

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import cli
+from cosim import cli, default_system
 from cosim.plots import amplitude_spectrum, plot_run
 from cosim.progress import ProgressBar, format_duration
 from cosim.result import SimulationResult
@@ -101,20 +101,21 @@ def test_delegated_commands_forward_their_arguments(monkeypatch, capsys):
 
 
 def test_errors_are_reported_on_one_line_naming_instance_and_variable():
+    from cosim.cli_errors import is_usage_error, one_line
     from cosim.manipulators import ScenarioError
     from cosim.slave import FMUError
     from cosim.system import SystemValidationError
 
     fmu_error = FMUError("ship", "fmi2ExitInitializationMode", 0.0, 3,
                          ["[Error] logStatusError: ship.inertia = -1.0: must be > 0"])
-    line = cli._one_line(fmu_error)
+    line = one_line(fmu_error)
     assert "\n" not in line and line.startswith("ship: fmi2ExitInitializationMode")
     assert line.endswith("ship.inertia = -1.0: must be > 0")
-    scenario = cli._one_line(ScenarioError("scenario 'x':\n  event a: bad\n  event b: worse"))
+    scenario = one_line(ScenarioError("scenario 'x':\n  event a: bad\n  event b: worse"))
     assert scenario == "scenario 'x': event a: bad; event b: worse"
-    invalid = cli._one_line(SystemValidationError(["p one", "p two"], "sys.ssp"))
+    invalid = one_line(SystemValidationError(["p one", "p two"], "sys.ssp"))
     assert "\n" not in invalid and "p one" in invalid and "p two" in invalid
-    assert cli._is_usage_error(ScenarioError("x")) and not cli._is_usage_error(fmu_error)
+    assert is_usage_error(ScenarioError("x")) and not is_usage_error(fmu_error)
 
 
 # ----------------------------------------------------------------------------- default build
@@ -126,20 +127,22 @@ def test_default_system_is_built_only_when_missing_or_stale(tmp_path, monkeypatc
         def build_all(out: Path) -> list[Path]:
             calls.append(out)
             out.mkdir(parents=True, exist_ok=True)
-            (out / cli.SSP_NAME).write_bytes(b"PK")
-            return [out / cli.SSP_NAME]
+            (out / default_system.SSP_NAME).write_bytes(b"PK")
+            return [out / default_system.SSP_NAME]
 
-    monkeypatch.setattr(cli, "_load_builder", lambda root=cli.REPO_ROOT: FakeBuilder)
+    repo = default_system.REPO_ROOT
+    monkeypatch.setattr(default_system, "_load_builder", lambda root=repo: FakeBuilder)
     sources_time = 1_000_000.0
-    monkeypatch.setattr(cli, "_sources_mtime", lambda root=cli.REPO_ROOT: sources_time)
+    monkeypatch.setattr(default_system, "_sources_mtime", lambda root=repo: sources_time)
     log = io.StringIO()
-    ssp = cli.ensure_default_system(tmp_path, stream=log)  # missing -> build
-    assert calls == [tmp_path] and ssp == tmp_path / cli.SSP_NAME and "missing" in log.getvalue()
+    ssp = default_system.ensure_default_system(tmp_path, stream=log)  # missing -> build
+    assert calls == [tmp_path] and ssp == tmp_path / default_system.SSP_NAME
+    assert "missing" in log.getvalue()
     os.utime(ssp, (sources_time + 10, sources_time + 10))
-    cli.ensure_default_system(tmp_path, stream=log)  # newer than the sources -> no build
+    default_system.ensure_default_system(tmp_path, stream=log)  # newer than the sources -> no build
     assert len(calls) == 1
     os.utime(ssp, (sources_time - 10, sources_time - 10))
-    cli.ensure_default_system(tmp_path, stream=log)  # older -> rebuild
+    default_system.ensure_default_system(tmp_path, stream=log)  # older -> rebuild
     assert len(calls) == 2 and "older than its sources" in log.getvalue()
 
 
