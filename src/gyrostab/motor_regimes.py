@@ -34,6 +34,9 @@ UNSATURATED: Regime = (0, "")
 #: Rows of ``[Phi | Gamma]`` as plain floats.
 _Rows = tuple[tuple[float, ...], ...]
 _DISCRETISED: dict[tuple[int, float, Regime], tuple[MotorParams, tuple[_Rows, ...]]] = {}
+#: (p, h, regime) -> matrices, by value: looked up only when the identity cache misses, so
+#: an equal record made anew (a new FMU instance) reuses the matrix exponentials.
+_DISCRETISED_BY_VALUE: dict[tuple[MotorParams, float, Regime], tuple[_Rows, ...]] = {}
 
 
 def _regime(speed: float, integral: float, rate_cmd: float, p: MotorParams) -> Regime | None:
@@ -127,7 +130,12 @@ def _discretised(p: MotorParams, h: float, regime: Regime) -> tuple[_Rows, ...]:
         return entry[1]
     if len(_DISCRETISED) > 256:
         _DISCRETISED.clear()
-    matrices = _discretise(p, h, regime)
+    by_value = (p, h, regime)
+    matrices = _DISCRETISED_BY_VALUE.get(by_value)
+    if matrices is None:
+        if len(_DISCRETISED_BY_VALUE) > 256:
+            _DISCRETISED_BY_VALUE.clear()
+        matrices = _DISCRETISED_BY_VALUE[by_value] = _discretise(p, h, regime)
     _DISCRETISED[key] = (p, matrices)
     return matrices
 
