@@ -332,7 +332,8 @@ def stepper(p: MotorParams, h: float) -> Advance:
     def advance(t: float, x: Sequence[float], u: Sequence[float]
                 ) -> tuple[list[float], list[float]]:
         rate_cmd, load = u[0], u[1]
-        if not isfinite(rate_cmd + load):
+        total = rate_cmd + load
+        if total - total != 0.0:  # NaN or inf (or an overflow): name the input if one is
             _bad_input(rate_cmd, load, t)
         x0, x1, x2, x3 = x
         if structured:
@@ -356,7 +357,8 @@ def stepper(p: MotorParams, h: float) -> Advance:
                                  + c05 * load + c06)
                         current = (c21 * x1 + c22 * x2 + c23 * x3 + c24 * rate_cmd
                                    + c25 * load + c26)
-                        if isfinite(angle + speed + current + integral):
+                        total = angle + speed + current + integral
+                        if total - total == 0.0:  # finite
                             return ([angle, speed, current, integral],
                                     [angle, speed / ratio, current, voltage])
         new = _regime_step(x0, x1, x2, x3, rate_cmd, load, p, h)
@@ -377,7 +379,8 @@ def _first_order_stepper(p: MotorParams, h: float) -> Advance:
     def advance(t: float, x: Sequence[float], u: Sequence[float]
                 ) -> tuple[list[float], list[float]]:
         rate_cmd, load = u[0], u[1]
-        if not isfinite(rate_cmd + load):
+        total = rate_cmd + load
+        if total - total != 0.0:  # NaN or inf (or an overflow): name the input if one is
             _bad_input(rate_cmd, load, t)
         target = gain * rate_cmd
         speed0 = x[1]

@@ -253,7 +253,8 @@ def sampler(p: SensorParams) -> Sample:
     def sample(t: float, x: Sequence[float], u: Sequence[float], rng: Any
                ) -> tuple[list[float], list[float]]:
         roll, roll_rate, roll_acc, precession = u
-        if not isfinite(roll + roll_rate + roll_acc + precession):  # one test per sample
+        total = roll + roll_rate + roll_acc + precession
+        if total - total != 0.0:  # NaN or inf: one test per sample
             for name, value in zip(INPUT_NAMES, u, strict=True):
                 if not isfinite(value):
                     raise InputError(_NAME, name, value, t)
