@@ -443,16 +443,14 @@ def sampler(p: ControllerParams) -> Sample:
             for name, value in zip(INPUT_NAMES, u, strict=True):
                 if not math.isfinite(value):
                     raise InputError(_NAME, name, value, t)
-        command, error_integral, precession_integral, virtual_rate = law(
-            t, roll, roll_rate, precession, x[1], x[2], x[3])
-        return [command, error_integral, precession_integral, virtual_rate], [command]
+        x_next = law(t, roll, roll_rate, precession, x[1], x[2], x[3])
+        return x_next, [x_next[0]]
 
     return sample
 
 
 #: Signature of the function :func:`command_law` returns.
-CommandLaw = Callable[[float, float, float, float, float, float, float],
-                      tuple[float, float, float, float]]
+CommandLaw = Callable[[float, float, float, float, float, float, float], list[float]]
 
 #: ``(p, command_law(p))`` of the last call (identity-keyed: one record per run).
 _LAW_LAST: tuple = (None, None)
@@ -463,9 +461,9 @@ def command_law(p: ControllerParams) -> CommandLaw:
 
     ``law(t, roll, roll_rate, precession, error_integral, precession_integral,
     virtual_rate)`` takes the sample time [s], the measured roll [rad], roll rate [rad/s]
-    and precession [rad] and the states after the previous sample, and returns
-    ``(rate_cmd [rad/s], error_integral, precession_integral [rad.s],
-    virtual_precession_rate [rad/s])``. The one implementation, used by :func:`update` and
+    and precession [rad] and the states after the previous sample, and returns the new
+    state as a new list ``[rate_cmd [rad/s], error_integral, precession_integral [rad.s],
+    virtual_precession_rate [rad/s]]``. The one implementation, used by :func:`update` and
     the fast reference; inputs are not checked here.
     """
     global _LAW_LAST
@@ -492,9 +490,9 @@ def command_law(p: ControllerParams) -> CommandLaw:
 
     def law(t: float, roll: float, roll_rate: float, precession: float,
             error_integral: float, precession_integral: float,
-            virtual_rate: float) -> tuple[float, float, float, float]:
+            virtual_rate: float) -> list[float]:
         if mode == "off" or t < enable:
-            return 0.0, error_integral, precession_integral, virtual_rate
+            return [0.0, error_integral, precession_integral, virtual_rate]
         if ramp <= 0.0:  # starter_gain
             gain = 1.0
         else:
@@ -532,7 +530,7 @@ def command_law(p: ControllerParams) -> CommandLaw:
             command = rate_limit
         elif command < -rate_limit:
             command = -rate_limit
-        return command, error_integral, precession_integral, virtual_rate
+        return [command, error_integral, precession_integral, virtual_rate]
 
     _LAW_LAST = (p, law)
     return law

@@ -46,8 +46,9 @@ __all__ = [
     "outputs",
     "step",
     "stepper",
-    "torque_law",
+    "output_law",
     "spin_after",
+    "spin_law",
     "end_stop_torque",
     "SPIN_SETTLE_TIME",
     "STOP_DAMPING_RAMP",
@@ -234,33 +235,33 @@ def derivatives(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams) -> np.nda
     return np.array([_spin_rate(float(x[0]), p)])
 
 
-def torque_law(p: GyroParams) -> Callable[[float, float, float, float],
-                                           tuple[float, float, float]]:
-    """``(spin_speed, roll_rate, precession, precession_rate) -> (tau_roll, tau_precession,
-    angular_momentum)`` on floats: the one implementation of the torques of :func:`outputs`.
+def output_law(p: GyroParams) -> Callable[[float, float, float, float], list[float]]:
+    """``(spin_speed, roll_rate, precession, precession_rate) -> [tau_roll, tau_precession,
+    spin_speed, angular_momentum]`` on floats: the one implementation of :func:`outputs`.
 
     ``L = J_spin Omega``, ``tau_roll = -n L alpha' cos(alpha)`` (eq 2.37) and
     ``tau_precession = L phi' cos(alpha) - C_g sin(alpha) - B_g alpha' + tau_stop`` (eq 2.38,
-    :func:`end_stop_torque`, 0 inside the free range), in SI units.
+    :func:`end_stop_torque`, 0 inside the free range), in SI units; a new list per call.
     """
     spin_inertia, minus_n = p.spin_inertia, -p.n_gyros
     pendulum, damping, limit = p.pendulum_stiffness, p.precession_damping, p.precession_limit
     sin, cos = math.sin, math.cos
 
-    def torques(spin_speed: float, roll_rate: float, precession: float,
-                precession_rate: float) -> tuple[float, float, float]:
+    def gyro_outputs(spin_speed: float, roll_rate: float, precession: float,
+                     precession_rate: float) -> list[float]:
         momentum = spin_inertia * spin_speed
         cos_alpha = cos(precession)
         stop = 0.0 if -limit <= precession <= limit else end_stop_torque(
             precession, precession_rate, p)
-        return (
+        return [
             minus_n * momentum * precession_rate * cos_alpha,
             momentum * roll_rate * cos_alpha - pendulum * sin(precession)
             - damping * precession_rate + stop,
+            spin_speed,
             momentum,
-        )
+        ]
 
-    return torques
+    return gyro_outputs
 
 
 def outputs(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams) -> np.ndarray:
@@ -286,12 +287,9 @@ def outputs(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams) -> np.ndarray
           [N.m], on one gimbal, everything but the motor torque (eq 2.38);
         * ``spin_speed`` Omega [rad/s], ``angular_momentum`` L = J_spin Omega [N.m.s].
 
-        :func:`torque_law` computes them.
+        :func:`output_law` computes them.
     """
-    spin_speed = float(x[0])
-    tau_roll, tau_precession, momentum = _torques(p)(
-        spin_speed, float(u[0]), float(u[1]), float(u[2]))
-    return np.array([tau_roll, tau_precession, spin_speed, momentum])
+    return np.array(_outputs(p)(float(x[0]), float(u[0]), float(u[1]), float(u[2])))
 
 
 def _check_inputs(t: float, values: Sequence[float]) -> None:
@@ -306,8 +304,8 @@ def stepper(p: GyroParams, h: float) -> Advance:
 
     ``advance(t, [spin_speed], [roll_rate, precession, precession_rate])`` returns
     ``([spin_speed], [tau_roll, tau_precession, spin_speed, angular_momentum])`` at
-    ``t + h``: the spin ramp of :func:`spin_after` (at the target it stays there), the
-    torques of :func:`torque_law`. The one implementation of :func:`step`.
+    ``t + h``: the spin ramp of :func:`spin_law` (at the target it stays there), the
+    outputs of :func:`output_law`. The one implementation of :func:`step`.
 
     Raises
     ------
@@ -315,7 +313,8 @@ def stepper(p: GyroParams, h: float) -> Advance:
         If an input is NaN or infinite.
     """
     h = float(h)
-    torques = torque_law(p)
+    outputs_of = output_law(p)
+    spin = spin_law(p, h)
     target = p.target_spin_speed
     ramp = p.spin_acceleration != 0.0
 
@@ -327,12 +326,10 @@ def stepper(p: GyroParams, h: float) -> Advance:
             _check_inputs(t, u)
         speed = x[0]
         if ramp and speed != target:
-            speed = spin_after(speed, h, p)
-        else:  # spin_after gives the target exactly (a = 0, or zero error)
+            speed = spin(speed)
+        else:  # spin_law gives the target exactly (a = 0, or zero error)
             speed = target
-        tau_roll, tau_precession, momentum = torques(speed, roll_rate, precession,
-                                                     precession_rate)
-        return [speed], [tau_roll, tau_precession, speed, momentum]
+        return [speed], outputs_of(speed, roll_rate, precession, precession_rate)
 
     return advance
 
@@ -372,30 +369,43 @@ def step(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams, h: float) -> np.
     return np.array(x_next)
 
 
-def spin_after(speed: float, h: float, p: GyroParams) -> float:
-    """Flywheel speed [rad/s] ``h`` [s] after ``speed`` [rad/s]: the ramp of :func:`step`.
+def spin_law(p: GyroParams, h: float) -> Callable[[float], float]:
+    """``speed -> speed h [s] later`` [rad/s] on floats: the ramp of :func:`step`.
 
     Constant acceleration ``p.spin_acceleration`` until within ``a * SPIN_SETTLE_TIME`` of
     ``p.target_spin_speed``, then the exponential approach (closed form; ``a = 0``: the
-    target at once). Shared by :func:`step` and the fast reference.
+    target at once). The one implementation, used by :func:`stepper` and :func:`spin_after`.
     """
-    a = p.spin_acceleration
+    a, target = p.spin_acceleration, p.target_spin_speed
     if a == 0.0:
-        return p.target_spin_speed
-    error = p.target_spin_speed - speed
+        return lambda speed: target
     band = a * SPIN_SETTLE_TIME
-    remaining = h
-    if abs(error) > band:
-        ramp_time = (abs(error) - band) / a
-        if ramp_time >= remaining:
-            return speed + math.copysign(a * remaining, error)
-        remaining -= ramp_time
-        error = math.copysign(band, error)
-    error *= math.exp(-remaining / SPIN_SETTLE_TIME)
-    return p.target_spin_speed - error
+    ramp_step = a * h
+    settle = math.exp(-h / SPIN_SETTLE_TIME)
+    exp, copysign = math.exp, math.copysign
+
+    def after(speed: float) -> float:
+        error = target - speed
+        if abs(error) > band:
+            ramp_time = (abs(error) - band) / a
+            if ramp_time >= h:
+                return speed + copysign(ramp_step, error)
+            return target - copysign(band, error) * exp(-(h - ramp_time) / SPIN_SETTLE_TIME)
+        return target - error * settle
+
+    return after
 
 
-_torques = last_made(torque_law)
+def spin_after(speed: float, h: float, p: GyroParams) -> float:
+    """Flywheel speed [rad/s] ``h`` [s] after ``speed`` [rad/s]: :func:`spin_law` of ``p``.
+
+    Shared by :func:`step` and the fast reference.
+    """
+    return _spin(p, h)(speed)
+
+
+_spin = last_made(spin_law)
+_outputs = last_made(output_law)
 _stepper = last_made(stepper)
 
 BLOCK = ContinuousBlock(
