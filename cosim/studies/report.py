@@ -49,16 +49,11 @@ from .report_cases import PERF_ROWS, Case, Run, build_cases, load_run, run_cases
 from .report_document import Report, md_table
 from .report_linear import section_lqr, section_motor, section_root_locus, section_ship
 from .report_runs import section_free_decay, section_performance, section_sysid, section_wave
+from .report_seeds import section_seeds
 from .run_errors import one_line
 
 __all__ = ["Case", "Run", "build_cases", "run_cases", "save_run", "load_run", "write_report",
            "main"]
-
-
-def _section_seeds(rep: Report) -> None:
-    from cosim.studies.report_seeds import section_seeds
-
-    section_seeds(rep, PERF_ROWS)
 
 
 def write_report(out: Path, runs: Mapping[str, Run], quick: bool, wall: float,
@@ -75,7 +70,7 @@ def write_report(out: Path, runs: Mapping[str, Run], quick: bool, wall: float,
         ("6. System identification", lambda: section_sysid(rep, runs)),
         ("7. Wave disturbance", lambda: section_wave(rep, runs)),
         ("8. Performance", lambda: section_performance(rep, runs)),
-        ("9. Seed statistics", lambda: _section_seeds(rep)),
+        ("9. Seed statistics", lambda: section_seeds(rep, PERF_ROWS)),
     )
     for title, make in sections:
         try:

@@ -63,12 +63,15 @@ class Report:
         self.figures: list[Path] = []
 
     def add(self, text: str) -> None:
+        """Append one markdown section."""
         self.sections.append(text.strip() + "\n")
 
     def row(self, item: str, ours: str, thesis: str, note: str = "") -> None:
+        """Add a row to the summary table at the top of the report."""
         self.summary.append((item, ours, thesis, note))
 
     def save(self, fig: Any, name: str) -> str:
+        """Save the matplotlib figure as ``out/name`` (PNG), close it; its markdown link."""
         path = self.out / name
         fig.tight_layout()
         fig.savefig(path, dpi=90)

@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from .report_document import Report, cell, md_table
+
 __all__ = ["BANDS_HZ", "PVPI_READINGS", "CONSISTENT_SD", "section_seeds"]
 
 #: Synthesis-band upper edges of the sensitivity table [Hz].
@@ -109,12 +111,12 @@ def _paired_ratio(a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, Any]]
             "sd": float(arr.std(ddof=1)) if arr.size > 1 else None, "n": float(arr.size)}
 
 
-def section_seeds(rep: Any, perf_rows: Sequence[tuple[str, str, str]]) -> None:
+def section_seeds(rep: Report, perf_rows: Sequence[tuple[str, str, str]]) -> None:
     """Add section 9 to the report ``rep`` (a ``cosim.studies.report_document.Report``).
 
     Parameters
     ----------
-    rep : cosim.studies.report_document.Report
+    rep : Report
         Collects the markdown, the summary rows and the figures; ``rep.quick`` selects the
         short variant.
     perf_rows : sequence of (case, baseline case, thesis label)
@@ -122,8 +124,6 @@ def section_seeds(rep: Any, perf_rows: Sequence[tuple[str, str, str]]) -> None:
     """
     from cosim import seeds as sd
     from gyrostab import metrics, parameters
-
-    from .report_document import cell, md_table
 
     quick = bool(rep.quick)
     n_seeds = _QUICK_SEEDS if quick else sd.DEFAULT_SEED_COUNT
