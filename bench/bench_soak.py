@@ -86,7 +86,7 @@ def child(args: argparse.Namespace) -> None:
 
 def _simulate_with(cosim, args, stop, *observers):
     """``cosim.simulate`` with extra observers, through :class:`cosim.Execution`."""
-    from cosim.results_file import RecorderStream
+    from cosim.observers import RecorderStream
 
     with cosim.Execution(SSP, parameter_set="default", stop_time=stop) as ex:
         rec = ex.add_observer(cosim.Recorder(("ship.roll", "motor.precession"),

@@ -41,7 +41,7 @@ from .exchange import Exchange
 from .execution_core import CoreStepping
 from .fmu_slave import FMUSlave
 from .manipulators import Manipulator, Scenario
-from .observers import Observer, Recorder
+from .observers import Observer, Recorder, RecorderStream
 from .parameter_values import ParamValue, run_parameter_values
 from .result import SimulationResult
 from .schedule import decimation_factors
@@ -392,7 +392,6 @@ class Execution(CoreStepping):
 
     def _fail(self, exc: BaseException) -> None:
         from .interrupt import StopRequested
-        from .results_file import RecorderStream
 
         if not isinstance(exc, StopRequested):  # a stop request is recorded as "interrupted"
             self.meta["error"] = f"{type(exc).__name__}: {exc}"

@@ -5,6 +5,9 @@
 preallocated numpy arrays (grown by doubling when the run length is unknown, so recording is
 amortised O(1) per sample). It writes fmpy's result layout as CSV (``time`` then one
 ``instance.variable`` column per variable) and gives min/max/mean/RMS per variable.
+:class:`RecorderStream` streams a recorder's rows to ``results.csv`` while the run goes on
+(:mod:`cosim.results_file`); it is where the Python stepping loop notices a stop request, at
+a step boundary (:class:`cosim.interrupt.StopRequested`).
 
 Pattern semantics: wildcards match outputs, inputs and locals of type Real, Integer or Boolean;
 parameters are recorded only when named exactly (``"wave.gain"``), so ``"*"`` gives the
@@ -19,15 +22,18 @@ slave are refreshed only when that slave is read (see :mod:`cosim.schedule`).
 from __future__ import annotations
 
 import fnmatch
+import os
 import pathlib
 from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
 
+from . import interrupt
 from .interfaces import Observable
+from .results_file import DEFAULT_FLUSH_INTERVAL, ResultsStream, write_csv
 
-__all__ = ["Observer", "Recorder", "select_variables", "summary_stats"]
+__all__ = ["Observer", "Recorder", "RecorderStream", "select_variables", "summary_stats"]
 
 _RECORDABLE = ("Real", "Integer", "Boolean", "Enumeration")
 _SIGNAL_CAUSALITIES = ("output", "input", "local")
@@ -114,20 +120,6 @@ def summary_stats(names: Sequence[str], data: np.ndarray) -> dict[str, dict[str,
         out[n] = {"min": float(col.min()), "max": float(col.max()),
                   "mean": float(col.mean()), "rms": float(np.sqrt(np.mean(col * col)))}
     return out
-
-
-def write_csv(path: str | pathlib.Path, time: np.ndarray, names: Sequence[str],
-              data: np.ndarray) -> pathlib.Path:
-    """Write ``time`` and the columns of ``data`` as CSV (fmpy's ``write_csv`` layout),
-    atomically (temporary file + rename)."""
-    from .results_file import atomic_target, csv_header
-
-    path = pathlib.Path(path)
-    table = np.column_stack([time, data]) if len(names) else time.reshape(-1, 1)
-    with atomic_target(path) as tmp:  # never a truncated file, whatever interrupts
-        np.savetxt(tmp, table, delimiter=",", header=csv_header(names), comments="",
-                   fmt="%.17g")
-    return path
 
 
 class Recorder(Observer):
@@ -243,3 +235,80 @@ class Recorder(Observer):
     def summary(self) -> dict[str, dict[str, float]]:
         """``{name: {"min", "max", "mean", "rms"}}`` over the recorded samples."""
         return summary_stats(self.names, self.data)
+
+
+class RecorderStream(Observer):
+    """Stream a :class:`Recorder`'s rows to a :class:`ResultsStream`; stop on request.
+
+    Add it *after* the recorder. Every ``flush_interval`` simulated seconds (in base steps)
+    it hands the recorder's new rows to the stream; when :mod:`cosim.interrupt` reports a
+    signal, the next step boundary hands over the rows, records
+    ``execution.meta["interrupted"] = {"signal", "time"}`` and raises
+    :class:`cosim.interrupt.StopRequested`.
+
+    Parameters
+    ----------
+    recorder : Recorder
+    path : path
+        The final CSV file.
+    flush_interval : float
+        [simulated s].
+    """
+
+    def __init__(self, recorder: Recorder, path: str | os.PathLike[str], *,
+                 flush_interval: float = DEFAULT_FLUSH_INTERVAL) -> None:
+        self.recorder = recorder
+        self.path = pathlib.Path(path)
+        self.flush_interval = float(flush_interval)
+        self.stream: ResultsStream | None = None
+        self._handed = 0
+        self._next = 0
+        self._every = 1
+
+    def start(self, execution: Observable) -> None:
+        self._execution = execution
+        self._every = max(1, round(self.flush_interval / execution.step_size))
+        self.stream = ResultsStream(self.path, self.recorder.names,
+                                    flush_interval=self.flush_interval)
+        self._hand_over(execution.current_time)
+        self._next = execution.step_count + self._every
+        interrupt.add_listener(self._poke)
+
+    def _poke(self) -> None:  # from the signal handler: look at the very next step
+        self._next = 0
+
+    def next_call_step(self, step: int) -> int:
+        """The next flush step (the stepping core hands back there, so a stop request waits
+        at most one flush interval there)."""
+        return max(step, self._next)
+
+    def step_complete(self, step: int, time: float) -> None:
+        if step >= self._next:
+            self._hand_over(time)
+            signum = interrupt.requested()
+            if signum is not None:
+                self._execution.meta["interrupted"] = {
+                    "signal": interrupt.signal_name(signum), "time": time}
+                raise interrupt.StopRequested(signum, time)
+            self._next = step + self._every
+
+    def _hand_over(self, time: float) -> None:
+        rec = self.recorder
+        rows = rec.time.shape[0]
+        if self.stream is not None:
+            self.stream.rows(time, rec.time[self._handed:rows], rec.data[self._handed:rows])
+        self._handed = rows
+
+    def finish(self) -> None:
+        """Hand over the last rows and close the stream (idempotent)."""
+        interrupt.remove_listener(self._poke)
+        if self.stream is None:
+            return
+        ex = getattr(self, "_execution", None)
+        self._hand_over(ex.current_time if ex is not None else 0.0)
+        self.stream.close()
+
+    @property
+    def rows_written(self) -> int:
+        """Rows in the results file so far."""
+        return 0 if self.stream is None else self.stream.rows_written

@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from .observers import summary_stats, write_csv
+from .observers import summary_stats
+from .results_file import atomic_write_text, write_csv
 
 __all__ = ["SimulationResult"]
 
@@ -100,8 +101,6 @@ class SimulationResult:
     def write(self, out_dir: str | pathlib.Path, *, csv: bool = True) -> pathlib.Path:
         """Write ``results.csv`` (unless ``csv=False``: a stream wrote it) and ``meta.json``
         (metadata + logs) into ``out_dir``, each atomically."""
-        from .results_file import atomic_write_text
-
         out = pathlib.Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         if csv:

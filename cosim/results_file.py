@@ -13,12 +13,12 @@ Its interface is deliberately narrow so that any stepping loop can feed it::
     stream.rows(t_now, time, data)   # the rows recorded since the last call, in order
     stream.close()                   # flush, fsync, rename .part -> path (atomic)
 
-:class:`RecorderStream` is the observer that feeds it from a :class:`cosim.Recorder` in the
-Python stepping loop; it is also where that loop notices a stop request, at a step boundary.
+:class:`cosim.observers.RecorderStream` is the observer that feeds it from a
+:class:`cosim.Recorder` in the Python stepping loop.
 
-:func:`atomic_write_text` and :func:`atomic_target` write other result files through a
-temporary file in the same directory and :func:`os.replace`, so a file is either the old
-complete one or the new complete one, never truncated.
+:func:`write_csv` (a whole result table), :func:`atomic_write_text` and :func:`atomic_target`
+write result files through a temporary file in the same directory and :func:`os.replace`, so
+a file is either the old complete one or the new complete one, never truncated.
 """
 
 from __future__ import annotations
@@ -32,12 +32,8 @@ from typing import IO
 
 import numpy as np
 
-from . import interrupt
-from .interfaces import Observable
-from .observers import Observer, Recorder
-
-__all__ = ["ResultsStream", "RecorderStream", "atomic_write_text", "atomic_target",
-           "csv_header", "result_rows", "PARTIAL_SUFFIX", "DEFAULT_FLUSH_INTERVAL"]
+__all__ = ["ResultsStream", "atomic_write_text", "atomic_target", "csv_header", "write_csv",
+           "result_rows", "PARTIAL_SUFFIX", "DEFAULT_FLUSH_INTERVAL"]
 
 #: Suffix of the file being streamed (``results.csv.part``).
 PARTIAL_SUFFIX = ".part"
@@ -81,6 +77,18 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> pathlib.Path:
     with atomic_target(path) as tmp:
         tmp.write_text(text)
     return pathlib.Path(path)
+
+
+def write_csv(path: str | pathlib.Path, time: np.ndarray, names: Sequence[str],
+              data: np.ndarray) -> pathlib.Path:
+    """Write ``time`` and the columns of ``data`` as CSV (fmpy's ``write_csv`` layout),
+    atomically (temporary file + rename)."""
+    path = pathlib.Path(path)
+    table = np.column_stack([time, data]) if len(names) else time.reshape(-1, 1)
+    with atomic_target(path) as tmp:  # never a truncated file, whatever interrupts
+        np.savetxt(tmp, table, delimiter=",", header=csv_header(names), comments="",
+                   fmt="%.17g")
+    return path
 
 
 class ResultsStream:
@@ -174,83 +182,6 @@ def _signals_deferred() -> Iterator[None]:
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-
-
-class RecorderStream(Observer):
-    """Stream a :class:`Recorder`'s rows to a :class:`ResultsStream`; stop on request.
-
-    Add it *after* the recorder. Every ``flush_interval`` simulated seconds (in base steps)
-    it hands the recorder's new rows to the stream; when :mod:`cosim.interrupt` reports a
-    signal, the next step boundary hands over the rows, records
-    ``execution.meta["interrupted"] = {"signal", "time"}`` and raises
-    :class:`cosim.interrupt.StopRequested`.
-
-    Parameters
-    ----------
-    recorder : Recorder
-    path : path
-        The final CSV file.
-    flush_interval : float
-        [simulated s].
-    """
-
-    def __init__(self, recorder: Recorder, path: str | os.PathLike[str], *,
-                 flush_interval: float = DEFAULT_FLUSH_INTERVAL) -> None:
-        self.recorder = recorder
-        self.path = pathlib.Path(path)
-        self.flush_interval = float(flush_interval)
-        self.stream: ResultsStream | None = None
-        self._handed = 0
-        self._next = 0
-        self._every = 1
-
-    def start(self, execution: Observable) -> None:
-        self._execution = execution
-        self._every = max(1, round(self.flush_interval / execution.step_size))
-        self.stream = ResultsStream(self.path, self.recorder.names,
-                                    flush_interval=self.flush_interval)
-        self._hand_over(execution.current_time)
-        self._next = execution.step_count + self._every
-        interrupt.add_listener(self._poke)
-
-    def _poke(self) -> None:  # from the signal handler: look at the very next step
-        self._next = 0
-
-    def next_call_step(self, step: int) -> int:
-        """The next flush step (the stepping core hands back there, so a stop request waits
-        at most one flush interval there)."""
-        return max(step, self._next)
-
-    def step_complete(self, step: int, time: float) -> None:
-        if step >= self._next:
-            self._hand_over(time)
-            signum = interrupt.requested()
-            if signum is not None:
-                self._execution.meta["interrupted"] = {
-                    "signal": interrupt.signal_name(signum), "time": time}
-                raise interrupt.StopRequested(signum, time)
-            self._next = step + self._every
-
-    def _hand_over(self, time: float) -> None:
-        rec = self.recorder
-        rows = rec.time.shape[0]
-        if self.stream is not None:
-            self.stream.rows(time, rec.time[self._handed:rows], rec.data[self._handed:rows])
-        self._handed = rows
-
-    def finish(self) -> None:
-        """Hand over the last rows and close the stream (idempotent)."""
-        interrupt.remove_listener(self._poke)
-        if self.stream is None:
-            return
-        ex = getattr(self, "_execution", None)
-        self._hand_over(ex.current_time if ex is not None else 0.0)
-        self.stream.close()
-
-    @property
-    def rows_written(self) -> int:
-        """Rows in the results file so far."""
-        return 0 if self.stream is None else self.stream.rows_written
 
 
 def result_rows(path: str | os.PathLike[str]) -> int:

@@ -1,7 +1,7 @@
 """One call runs a system: :func:`simulate` (load, set up, initialise, run, record, return).
 
 It drives a :class:`~cosim.execution.Execution` with a :class:`~cosim.observers.Recorder` (and,
-with ``out_dir``, a :class:`~cosim.results_file.RecorderStream`) and an optional scenario, and
+with ``out_dir``, a :class:`~cosim.observers.RecorderStream`) and an optional scenario, and
 returns its :class:`~cosim.result.SimulationResult`; the error contract is the execution's.
 """
 
@@ -76,7 +76,7 @@ def simulate(
     try:
         execution.add_observer(recorder)
         if out_dir is not None:  # after the recorder: it streams the recorder's rows
-            from .results_file import RecorderStream
+            from .observers import RecorderStream
 
             execution.add_observer(RecorderStream(recorder, pathlib.Path(out_dir) /
                                                   "results.csv", flush_interval=flush_interval))
