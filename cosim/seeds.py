@@ -13,8 +13,8 @@ Two paths produce the per-seed figures, and every table says which:
   all seeds in one batch). Used by the report and the sweep, where FMU runs of 10+ seeds per
   row would be too slow; it agrees with the co-simulation to ~0.1 % in roll RMS
   (tests/cosim/test_vs_reference.py).
-* per-seed co-simulations through the FMUs (``python -m cosim run --seeds N``; summaries from
-  :func:`cosim.summary.summarize`).
+* per-seed co-simulations through the FMUs (``python -m cosim run --seeds N``,
+  :func:`cosim.cli_run.run_seeds`; summaries from :func:`cosim.summary.summarize`).
 
 :func:`aggregate` turns a list of summaries into mean, sample sd (ddof = 1) and n per figure;
 :func:`sd_distance` is ``(thesis − mean) / sd``.
@@ -41,7 +41,6 @@ __all__ = [
     "sd_distance",
     "format_mean_sd",
     "format_seed_table",
-    "run_cosim_seeds",
 ]
 
 #: Seeds per performance row in the report and the sweep (the issue asks for >= 10).
@@ -260,60 +259,3 @@ def format_seed_table(stats: Mapping[str, Mapping[str, float | None]],
     if source:
         lines.insert(0, source)
     return "\n".join(lines)
-
-
-def run_cosim_seeds(args: Any, out: Any) -> int:
-    """``python -m cosim run --seeds N``: the co-simulation (and its baseline) per seed.
-
-    Seed ``s`` adds ``wave.seed = sensor.seed = s`` to the ``--param`` overrides; the first
-    seed is the ``--param wave.seed`` value, else the thesis case's, else 2024. Each seed
-    writes ``DIR/seed_<s>/`` (results.csv, baseline.csv, summary.json); ``DIR/seeds.json``
-    holds every summary and the mean ± sd, which are printed. Exit status as for ``run``.
-    """
-    import dataclasses
-    import json
-
-    from . import cli_run
-    from .cli_errors import EXIT_OK, UsageError
-    from .interrupt import StopRequested, catch_signals, exit_status, requested
-
-    with catch_signals():
-        plan = cli_run.plan_run(args)
-        for name in ("wave.seed", "sensor.seed"):
-            if not cli_run.has_variable(plan.system, name):
-                raise UsageError(f"--seeds: system {plan.system.name!r} has no {name}")
-        first = plan.params.get("wave.seed")
-        if first is None:
-            first = plan.thesis_case.params.wave.seed if plan.thesis_case is not None else 2024
-        summaries = []
-        for seed in seed_list(int(args.seeds), int(first)):
-            one = dataclasses.replace(plan, params={**plan.params, **seeded_overrides(seed)},
-                                      out_dir=plan.out_dir / f"seed_{seed}")
-            try:
-                cli_run.prepare_out_dir(one.out_dir)
-                result, baseline = cli_run.simulate_both(one, with_baseline=not args.no_baseline)
-            except StopRequested as stop:
-                return cli_run.keep_interrupted_run(one, stop)
-            if baseline is not None:
-                baseline.to_csv(one.out_dir / "baseline.csv")
-            s = cli_run.summary_of(one, result, baseline)
-            s["seed"] = seed
-            s["engine"] = "co-simulation (FMUs)"
-            cli_run.write_summary(s, one.out_dir / "summary.json")
-            summaries.append(s)
-            print(f"seed {seed}: roll RMS {s.get('roll_rms_deg') or float('nan'):.4f} deg, "
-                  f"FFT-area ratio {s.get('fft_area_ratio') or float('nan'):.4f}", file=out,
-                  flush=True)
-        stats = aggregate(summaries)
-        thesis = summaries[0].get("thesis") if summaries[0].get("thesis_comparable") else {}
-        path = plan.out_dir / "seeds.json"
-        text = json.dumps({"engine": "co-simulation (FMUs)", "stats": stats,
-                           "summaries": summaries}, indent=2, allow_nan=False)
-        path.write_text(text + "\n")
-        print(format_seed_table(stats, thesis, source=f"{len(summaries)} seeds, co-simulation "
-                                "through the FMUs:"), file=out)
-        print(f"wrote {path} and {len(summaries)} seed_<s>/ directories", file=out)
-        signum = requested()
-        if signum is not None:
-            return exit_status(signum)
-    return EXIT_OK
