@@ -7,6 +7,7 @@ to within 1e-12 of the realisation's RMS at any time; :func:`grid_outputs` is th
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
@@ -17,10 +18,9 @@ from .wave_realisation import Realisation, WaveParams, outputs, realisation
 __all__ = ["GRID_CHUNK", "GridSynthesis", "grid_synthesis", "grid_outputs"]
 
 
-#: Samples per chunk of :class:`GridSynthesis` (its basis holds chunk x 2 n_components floats).
-#: Small enough that the chunk's matrix product stays below OpenBLAS's threading threshold:
-#: a threaded product of a few hundred kB stalls on a loaded 2-core machine (measured 2-17 ms
-#: per 512-sample chunk of the 633-component sea, against ~0.1 ms per 128-sample chunk).
+#: Samples per chunk of :class:`GridSynthesis` (its basis holds (chunk + 4) x 2 n_components
+#: floats). Larger chunks make the product threaded in OpenBLAS, which stalls on a loaded
+#: machine; smaller ones pay numpy's per-call cost more often (docs/performance.md).
 GRID_CHUNK = 128
 #: Bound on the first-order correction error of :class:`GridSynthesis`, relative to the
 #: realisation's RMS: a query this close to a grid point uses value + slope there.
@@ -104,16 +104,17 @@ class GridSynthesis:
             self._shift = np.exp(1j * np.multiply.outer(span, self._omega))
             self.tolerance = _grid_tolerance(rel, self.h)
         self._anchor: tuple[int, np.ndarray | None] = (-1, None)
-        self.sample = self._sampler()
+        self.sample = self.sampler()
 
     def _fill(self, chunk: int) -> tuple[list[float], list[float]]:
         """Values and slopes of the grid points ``k = chunk B + j``, ``j < B``."""
         anchor, m = divmod(chunk, _ANCHOR_SPAN)
         t_anchor = anchor * _ANCHOR_SPAN * GRID_CHUNK * self.h
-        if self._anchor[0] != anchor:
-            self._anchor = (anchor, self._amplitudes * np.exp(
+        known = self._anchor  # read once: samplers of several instances share this object
+        if known[0] != anchor:
+            known = self._anchor = (anchor, self._amplitudes * np.exp(
                 1j * (self._omega * t_anchor + self._phases)))
-        z = self._anchor[1] * self._shift[m]
+        z = known[1] * self._shift[m]
         # the chunk starts at t0 = c B h; t0 - t_anchor is exact (Sterbenz) and differs from the
         # shift's m B h by a few ulp: rotate by that too, to first order (error (ω ε)² ~ 1e-24)
         excess = (chunk * GRID_CHUNK * self.h - t_anchor) - self._span[m]
@@ -123,8 +124,12 @@ class GridSynthesis:
         slopes = (v[:-4] - v[4:] + 8.0 * (v[3:-1] - v[1:-3])) * (1.0 / (12.0 * self.h))
         return v[_PAD:-_PAD].tolist(), slopes.tolist()
 
-    def _sampler(self) -> Callable[[float], list[float]]:
-        """The closure ``t -> [τ_wave(t)]`` over the chunk in use (see the class docstring)."""
+    def sampler(self) -> Callable[[float], list[float]]:
+        """A new closure ``t -> [τ_wave(t)]`` with its own chunk in use (class docstring).
+
+        Each caller (an FMU instance) gets its own, so instances sharing this object never
+        see each other's chunk; the chunk's values and their grid index change together.
+        """
         p, h, tol, start = self.p, self.h, self.tolerance, self.p.start_time
         direct = outputs
         if tol <= 0.0:
@@ -162,21 +167,15 @@ class GridSynthesis:
         return self.sample(t)[0]
 
 
-#: (id(p), h) -> GridSynthesis; the stored p keeps the id valid. Shared by all instances.
-_GRIDS: dict[tuple[int, float], GridSynthesis] = {}
-
-
+@functools.lru_cache(maxsize=8)
 def grid_synthesis(p: WaveParams, h: float) -> GridSynthesis:
-    """The (cached) :class:`GridSynthesis` of ``p`` for grid step ``h`` [s]."""
-    key = (id(p), float(h))
-    grid = _GRIDS.get(key)
-    if grid is None or grid.p is not p:
-        if len(_GRIDS) > 16:
-            _GRIDS.clear()
-        grid = _GRIDS[key] = GridSynthesis(p, h)
-    return grid
+    """The (cached, by value) :class:`GridSynthesis` of ``p`` for grid step ``h`` [s]."""
+    return GridSynthesis(p, h)
 
 
-def grid_outputs(p: WaveParams, h: float):
-    """``t -> [tau_wave(t)]`` for the grid of step ``h`` (the SourceBlock ``grid_outputs``)."""
-    return grid_synthesis(p, h).sample
+def grid_outputs(p: WaveParams, h: float) -> Callable[[float], list[float]]:
+    """``t -> [tau_wave(t)]`` for the grid of step ``h`` (the SourceBlock ``grid_outputs``).
+
+    A new :meth:`GridSynthesis.sampler` of the shared :func:`grid_synthesis` per call.
+    """
+    return grid_synthesis(p, float(h)).sampler()
