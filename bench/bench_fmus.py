@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import json
 import math
 import os
 import statistics
@@ -186,6 +187,32 @@ class _Timed:
         return self.ns / max(1, self.n) / 1e3
 
 
+def _timed_block(block):
+    """A copy of ``block`` whose functions accumulate CPU time, and its timers by name.
+
+    ``step`` / ``update`` / ``outputs`` (the array API) are wrapped as they are; a fast-path
+    factory (``stepper``, ``sampler``, ``grid_outputs``) returns the timer ``"fast"`` around
+    the function it made.
+    """
+    import dataclasses
+
+    timers, patched = {}, {}
+    for attr in ("step", "update", "outputs"):
+        if hasattr(block, attr):
+            patched[attr] = timers[attr] = _Timed(getattr(block, attr))
+    for attr in ("stepper", "sampler", "grid_outputs"):
+        make = getattr(block, attr, None)
+        if make is not None:
+            timer = timers["fast"] = _Timed(None)
+
+            def timed(*args, make=make, timer=timer):
+                timer.call = make(*args)
+                return timer
+
+            patched[attr] = timed
+    return dataclasses.replace(block, **patched), timers
+
+
 def coupled_slaves() -> tuple[dict, list]:
     """The six slaves (default set, initialised) and, per block, its Jacobi feed plan.
 
@@ -320,11 +347,10 @@ def in_process(steps: int, repeat: int = 3) -> dict[str, dict[str, float]]:
     loops with the process CPU clock (no clock reading per call; on a shared machine the wall
     clock mostly measures the scheduler): ``do_step + get_real`` = loop(set + step + get) -
     loop(set), ``set_real`` = loop(set) - empty loop, best of ``repeat``. The block calls
-    (``step``/``update``/``outputs``, the issue's table) come from a coupled pass with the
-    block's functions wrapped in this thread's CPU clock, its reading cost subtracted.
+    (``step``/``update``/``outputs``, the issue's table, and ``fast``, the block's fast path
+    where the adapter calls it instead) come from a coupled pass with the block's functions
+    wrapped in this thread's CPU clock, its reading cost subtracted (:func:`_timed_block`).
     """
-    import dataclasses
-
     recorded = record_inputs(steps)
     report: dict[str, dict[str, float]] = {}
     for name in recorded:
@@ -342,19 +368,11 @@ def in_process(steps: int, repeat: int = 3) -> dict[str, dict[str, float]]:
     slaves, plan = coupled_slaves()
     timers = {}
     for name, slave in slaves.items():
-        patched = {a: _Timed(getattr(slave.block, a)) for a in ("step", "update", "outputs")
-                   if hasattr(slave.block, a)}
-        make_grid = getattr(slave.block, "grid_outputs", None)
-        if make_grid is not None:  # the source on the step grid: timed as its "outputs"
-            grid_timer = patched["outputs"] = _Timed(None)
-
-            def timed_grid(p, h, make_grid=make_grid, timer=grid_timer):
-                timer.call = make_grid(p, h)
-                return timer
-
-            patched["grid_outputs"] = timed_grid
-        slave.block = dataclasses.replace(slave.block, **patched)
-        timers[name] = {k: t for k, t in patched.items() if isinstance(t, _Timed)}
+        block, timers[name] = _timed_block(slave.block)
+        if hasattr(slave, "use_block"):
+            slave.use_block(block)
+        else:  # an adapter from before use_block: it reads slave.block at every call
+            slave.block = block
     jacobi(slaves, plan, steps)
     for name, table in timers.items():
         for key, timer in table.items():
@@ -362,6 +380,63 @@ def in_process(steps: int, repeat: int = 3) -> dict[str, dict[str, float]]:
     report["_clock_cost_us"] = cost / 1e3
     report["_coupled_us"] = min(coupled_cpu_us(steps) for _ in range(repeat))
     return report
+
+
+def _checkout_root(pythonpath: str | None) -> Path:
+    """The checkout whose ``fmus/`` adapter goes with a ``--src`` PYTHONPATH (default ours)."""
+    for entry in (pythonpath or "").split(os.pathsep):
+        if entry and (Path(entry) / "fmus" / "gyrostab_slave.py").is_file():
+            return Path(entry)
+    return ROOT
+
+
+def in_process_side_by_side(labels: list[str], sources: dict[str, str], steps: int,
+                            repeat: int) -> dict[str, dict]:
+    """:func:`in_process` of each label's checkout, a fresh process per run, the labels
+    alternating ``repeat`` times; per figure the best (smallest) of the runs."""
+    best: dict[str, dict] = {}
+    for _ in range(repeat):
+        for label in labels:
+            with _PythonPath(sources.get(label)):
+                run = subprocess.run(
+                    [sys.executable, __file__, "--in-process-of",
+                     str(_checkout_root(sources.get(label))), "--block-steps", str(steps),
+                     "--repeat", "1"], capture_output=True, text=True, check=False)
+            line = next((ln for ln in run.stdout.splitlines() if ln.startswith("IN_PROCESS ")),
+                        None)
+            if line is None:
+                raise RuntimeError(f"in-process run of {label} failed: {run.stderr[-600:]}")
+            report = json.loads(line.split(" ", 1)[1])
+            old = best.setdefault(label, report)
+            for name, row in report.items():
+                if isinstance(row, dict):
+                    for key, value in row.items():
+                        old[name][key] = min(old[name].get(key, math.inf), value)
+                else:
+                    old[name] = min(old[name], row)
+    return best
+
+
+def _print_blocks(label: str, root: Path, blocks: dict, steps: int, per_block: float) -> float:
+    """The in-process table of one checkout; returns the sum of do_step + get_real."""
+    print(f"\n2. [{label}] in-process model work of {root / 'fmus'} ({steps} steps of the "
+          f"default set, each block replayed alone on its recorded inputs; CPU µs per step; "
+          f"block calls: clock cost {blocks['_clock_cost_us']:.2f} µs subtracted)")
+    print(f"{'block':12s} {'do_step+get':>12s} {'set_real':>9s} {'fast path':>10s} "
+          f"{'step/update':>12s} {'outputs':>8s}  <= DoStep+GetReal?")
+    total = 0.0
+    for name, row in blocks.items():
+        if name.startswith("_"):
+            continue
+        total += row["adapter"]
+        kernel = row.get("step", row.get("update", math.nan))
+        print(f"{name:12s} {row['adapter']:12.2f} {row['set']:9.2f} "
+              f"{row.get('fast', math.nan):10.2f} {kernel:12.2f} {row['outputs']:8.2f}  "
+              f"{'yes' if row['adapter'] <= per_block else 'NO'}")
+    print(f"{'sum':12s} {total:12.2f}")
+    print(f"   the six coupled in one loop (shared caches, loop overhead included): "
+          f"{blocks['_coupled_us']:.2f} µs CPU per step")
+    return total
 
 
 # ---------------------------------------------------------------------------- main
@@ -385,7 +460,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--src", type=_system, action="append", default=[],
                         metavar="LABEL=DIR", help="the gyrostab sources those FMUs import "
                         "(PYTHONPATH of their runs; default the installed package)")
+    parser.add_argument("--in-process-of", metavar="CHECKOUT", default=None,
+                        help=argparse.SUPPRESS)  # child of in_process_side_by_side
     args = parser.parse_args(argv)
+    if args.in_process_of:  # this checkout's in-process figures as one JSON line
+        global ROOT
+        ROOT = Path(args.in_process_of)
+        sys.path[:0] = [str(ROOT / "fmus"), str(ROOT)]
+        print("IN_PROCESS " + json.dumps(in_process(args.block_steps, args.repeat)))
+        return 0
     systems = args.ours or [("ours", ROOT / "build")]
     print(f"bench_fmus: {time.strftime('%H:%M:%S')} {load_average()}")
     with tempfile.TemporaryDirectory(prefix="bench_fmus_") as tmp:
@@ -422,8 +505,9 @@ def main(argv: list[str] | None = None) -> int:
                         key = (model, label + " cpu")
                         host_cpu[key] = min(host_cpu.get(key, math.inf), c)
         print(f"after engines/host: {load_average()}")
-        blocks = None if args.skip_blocks else in_process(args.block_steps)
-        print(f"after in-process: {load_average()}")
+    blocks = None if args.skip_blocks else in_process_side_by_side(
+        [label for label, _ in systems], sources, args.block_steps, args.repeat)
+    print(f"after in-process: {load_average()}")
 
     labels = [c[0] for c in cases]
     print(f"\n1. µs per step, best of {args.repeat} ({args.stop:g} s runs; C host "
@@ -458,28 +542,27 @@ def main(argv: list[str] | None = None) -> int:
     per_block = statistics.median(host_cpu[(m, "pass cpu")] for m in FMUS)
     if blocks is None:
         return 0
-    print(f"\n2. in-process model work of {ROOT / 'fmus'} ({args.block_steps} steps of the "
-          f"default set, each block replayed alone on its recorded inputs; CPU µs per step; "
-          f"block calls: clock cost {blocks.pop('_clock_cost_us'):.2f} µs subtracted)")
-    print(f"   pythonfmu per-call cost, C host on the pass-through FMUs (median of six): "
+    print(f"\n   pythonfmu per-call cost, C host on the pass-through FMUs (median of six): "
           f"fmi2DoStep {per_call:.2f} µs wall; DoStep + GetReal(outputs) {per_block:.2f} µs CPU")
-    print(f"{'block':12s} {'do_step+get':>12s} {'set_real':>9s} {'step/update':>12s} "
-          f"{'outputs':>8s}  <= DoStep+GetReal?")
-    total = 0.0
-    for name, row in blocks.items():
-        if name.startswith("_"):
-            continue
-        total += row["adapter"]
-        kernel = row.get("step", row.get("update", float("nan")))
-        print(f"{name:12s} {row['adapter']:12.2f} {row['set']:9.2f} {kernel:12.2f} "
-              f"{row['outputs']:8.2f}  {'yes' if row['adapter'] <= per_block else 'NO'}")
-    print(f"{'sum':12s} {total:12.2f}")
-    print(f"   the six coupled in one loop (shared caches, loop overhead included): "
-          f"{blocks['_coupled_us']:.2f} µs CPU per step")
+    totals = {label: _print_blocks(label, _checkout_root(sources.get(label)), report,
+                                   args.block_steps, per_block)
+              for label, report in blocks.items()}
+    names = [n for n in next(iter(blocks.values())) if not n.startswith("_")]
+    if len(blocks) > 1:
+        first = labels[0]
+        print(f"\n   do_step + get_real side by side, CPU µs per step (best of {args.repeat})")
+        print(f"{'block':12s} " + " ".join(f"{x:>9s}" for x in blocks)
+              + " " + " ".join(f"{x + '÷' + first:>14s}" for x in list(blocks)[1:]))
+        for name in [*names, "sum", "coupled"]:
+            row = {x: (totals[x] if name == "sum" else b["_coupled_us"] if name == "coupled"
+                       else b[name]["adapter"]) for x, b in blocks.items()}
+            print(f"{name:12s} " + " ".join(f"{v:9.2f}" for v in row.values()) + " "
+                  + " ".join(f"{row[x] / row[first]:14.2f}" for x in list(blocks)[1:]))
     if not args.skip_engines:
         floor = best[("libcosim cpu", "pass")]
-        print(f"goal 2b (sum {total:.1f} µs <= pass-through libcosim step {floor:.1f} µs "
-              f"CPU): {'met' if total <= floor else 'MISSED'}")
+        for label, total in totals.items():
+            print(f"goal 2b [{label}] (sum {total:.1f} µs <= pass-through libcosim step "
+                  f"{floor:.1f} µs CPU): {'met' if total <= floor else 'MISSED'}")
     return 0
 
 

@@ -3,9 +3,11 @@
 The six FMU scripts (``Wave.py`` ... ``Controller.py``) are one-line subclasses of
 :class:`GyrostabSlave` naming their block. Everything else is read from the block's
 descriptor (``gyrostab.<block>.BLOCK``) and its parameter dataclass, so this module holds
-**no model equations**: ``do_step`` delegates to ``BLOCK.step`` (continuous blocks), to
-``BLOCK.update`` at the sample instants (discrete blocks), or to ``BLOCK.outputs(t, p)``
-(the source).
+**no model equations**: ``do_step`` delegates to the block's scalar fast path made once per
+parameter record and step size (``BLOCK.stepper`` of a continuous block, ``BLOCK.sampler``
+at the sample instants of a discrete block, ``BLOCK.grid_outputs`` of the source), or to the
+same contract made from its array API (``step`` + ``outputs``, ``update`` + ``outputs``,
+``outputs(t, p)``) where it has none.
 
 FMI variables (value references in this order)
 ----------------------------------------------
@@ -40,29 +42,38 @@ Errors never raise from an FMI callback: they are logged with ``Fmi2Status.error
 call returns ``Fmi2Status.error`` / ``False``; the C shim (``fmus/shim``) maps them to
 ``fmi2Error``. Why, and the other pythonfmu 0.7.0 workarounds: docs/pythonfmu-workarounds.md.
 
-This module holds the FMI step and the Real hot path; the variable registry is
-:mod:`gyrostab_variables`, the FMU state snapshots :mod:`gyrostab_fmu_state`.
+This module holds the FMI step and the Real hot path; the variable registry and parameter
+validation are :mod:`gyrostab_variables`, the FMU state snapshots :mod:`gyrostab_fmu_state`,
+the blocks' fast paths as called here :mod:`gyrostab_fast_paths`.
 """
 
 from __future__ import annotations
 
 import importlib
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
+from operator import itemgetter
 from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
+from gyrostab_fast_paths import grid_for, sampler_for, stepper_for
 from gyrostab_fmu_state import FmuStateSnapshots
 from gyrostab_variables import VariableInfo, VariableRegistry, feedthrough_matrix, is_tunable
 from pythonfmu import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
 from gyrostab.block import ContinuousBlock, DiscreteBlock, NormalStream, SourceBlock
-from gyrostab.errors import GyrostabError, InputError, ParameterError
+from gyrostab.errors import GyrostabError
 from gyrostab.schema import BlockParams
 
 if TYPE_CHECKING:
     from gyrostab.block import Advance, Sample
+
+
+def _not_made(*args: Any) -> Any:
+    """Placeholder of a fast path not made yet (do_step makes it before the first call)."""
+    raise RuntimeError("fast path called before it was made")
+
 
 __all__ = ["GyrostabSlave", "VariableInfo", "feedthrough_matrix", "fresh_base", "is_tunable"]
 
@@ -142,7 +153,7 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         block = self.load_block()
-        self.block = block
+        self.use_block(block)
         self.params_class = block.params
         if not self.block_name:
             type(self).block_name = block.name
@@ -152,16 +163,6 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
             else f"gyrostab block {block.name}"
         )
         defaults = self.start_params()
-        # by class name, not isinstance: after a re-import (fresh_base) the block may come
-        # from a newer copy of gyrostab.block than the one this module imported
-        self._kind = {
-            "ContinuousBlock": "continuous",
-            "DiscreteBlock": "discrete",
-            "SourceBlock": "source",
-        }[type(block).__name__]
-        self._continuous = cast(ContinuousBlock, block) if self._kind == "continuous" else None
-        self._discrete = cast(DiscreteBlock, block) if self._kind == "discrete" else None
-        self._source = cast(SourceBlock, block) if self._kind == "source" else None
         self.input_names = tuple(getattr(block, "input_names", ()))
         self.output_names = tuple(block.output_names)
         self.state_names = tuple(getattr(block, "state_names", ()))
@@ -186,29 +187,42 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
         self._period = math.nan  # sample period of a discrete block, set at initialisation
 
         # ---- caches of the hot path (derived: not part of the FMU state)
-        self._step_in = math.nan  # last step size received ...
-        self._step_used = math.nan  # ... and the value used for it (see do_step)
-        # the unbound function: a bound method stored on the instance would be a reference
-        # cycle, keeping a freed instance alive until the garbage collector runs
-        self._advance: Callable[[GyrostabSlave, float, float], None] = {
-            "continuous": type(self)._advance_continuous,
-            "discrete": type(self)._advance_discrete,
-            "source": type(self)._advance_source,
-        }[self._kind]
-        # the block's fast path for (_fast_params, _fast_step): one of the three
-        self._fast_params: BlockParams | None = None
-        self._fast_step = math.nan
-        self._stepper: Advance | None = None
-        self._sampler: Sample | None = None
-        self._grid: Callable[[float], list[float]] | None = None
+        self._steps: dict[float, float] = {}  # step size received -> used (see do_step)
         self._state = self._initial_state(defaults)
 
         self._register_variables(defaults)
         vr_of = {v.name: v.value_reference for v in self.variable_info}
+        # the request of the last get_real / set_real of outputs / inputs and how to serve it
+        # (a master repeats the same request every step)
+        self._get_vrs = [vr_of[name] for name in self.output_names]
+        self._get_pick: Callable[[list[float]], list[float]] = list
         self._input_vrs = [vr_of[name] for name in self.input_names]
-        self._output_vrs = [vr_of[name] for name in self.output_names]
+        self._set_vrs = self._input_vrs
+        self._set_pick: Callable[[list[float]], list[float]] = list
         self._refresh_outputs(self._start_time)
         self._feedthrough = self._probe_feedthrough()
+
+    def use_block(self, block: ContinuousBlock | DiscreteBlock | SourceBlock) -> None:
+        """Call ``block`` from now on: the constructor's, or another descriptor of the same
+        block (same names and Params; tests and benchmarks wrap its functions). Its fast path
+        is made at the next step."""
+        self.block = block
+        # by class name, not isinstance: after a re-import (fresh_base) the block may come
+        # from a newer copy of gyrostab.block than the one this module imported
+        self._kind = {
+            "ContinuousBlock": "continuous",
+            "DiscreteBlock": "discrete",
+            "SourceBlock": "source",
+        }[type(block).__name__]
+        self._continuous = cast(ContinuousBlock, block) if self._kind == "continuous" else None
+        self._discrete = cast(DiscreteBlock, block) if self._kind == "discrete" else None
+        self._source = cast(SourceBlock, block) if self._kind == "source" else None
+        # the block's fast path made for (_fast_params, _fast_step): the one of its kind
+        self._fast_params: BlockParams | None = None
+        self._fast_step = math.nan
+        self._stepper: Advance = _not_made
+        self._sampler: Sample = _not_made
+        self._grid: Callable[[float], list[float]] = _not_made
 
     # ------------------------------------------------------------------ block calls
     def _initial_state(self, p: BlockParams) -> list[float]:
@@ -229,50 +243,6 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
             assert self._source is not None
             y = self._source.outputs(t, p)
         return np.asarray(y, dtype=float).tolist()
-
-    def _make_stepper(self, p: BlockParams, h: float) -> Advance:
-        """``advance(t, x, u) -> (x(t + h), y(t + h))`` of the continuous block for (p, h)."""
-        block = self._continuous
-        assert block is not None
-        if block.stepper is not None:
-            return block.stepper(p, h)
-        step, outputs = block.step, block.outputs
-
-        def advance(
-            t: float, x: Sequence[float], u: Sequence[float]
-        ) -> tuple[list[float], list[float]]:
-            inputs = np.array(u)
-            x_next = step(t, np.array(x), inputs, p, h)
-            y = outputs(t + h, x_next, inputs, p)
-            return np.asarray(x_next, dtype=float).tolist(), np.asarray(y, dtype=float).tolist()
-
-        return advance
-
-    def _make_sampler(self, p: BlockParams) -> Sample:
-        """``sample(t, x, u, rng) -> (x_next, y)`` of the discrete block for p."""
-        block = self._discrete
-        assert block is not None
-        if block.sampler is not None:
-            return block.sampler(p)
-        update, outputs = block.update, block.outputs
-
-        def sample(
-            t: float, x: Sequence[float], u: Sequence[float], rng: Any
-        ) -> tuple[list[float], list[float]]:
-            x_next = update(t, np.array(x), np.array(u), p, rng)
-            y = outputs(t, x_next, p)
-            return np.asarray(x_next, dtype=float).tolist(), np.asarray(y, dtype=float).tolist()
-
-        return sample
-
-    def _make_grid(self, p: BlockParams, h: float) -> Callable[[float], list[float]]:
-        """``t -> y(t)`` of the source for (p, h): its grid fast path if it has one."""
-        block = self._source
-        assert block is not None
-        if block.grid_outputs is not None:
-            return block.grid_outputs(p, h)
-        outputs = block.outputs
-        return lambda time: np.asarray(outputs(time, p), dtype=float).tolist()
 
     def _refresh_outputs(self, t: float) -> None:
         """Recompute the outputs; before initialisation ends, from the current parameters.
@@ -301,66 +271,6 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
         if self._kind != "continuous" or not self.input_names:
             return False
         return bool(feedthrough_matrix(self.block, self._params, self._state).any())
-
-    # ------------------------------------------------------------------ errors
-    def _fail(self, message: str) -> None:
-        """Log ``message`` as an FMI error and refuse every later step."""
-        self._failure = message
-        self._pending = True
-        self.log(message, status=Fmi2Status.error)
-
-    @property
-    def failure(self) -> str | None:
-        """The message of the error that stopped this instance, or ``None``."""
-        return self._failure
-
-    def _validate(self) -> BlockParams | None:
-        """Build the Params record from the current values; log and return None if invalid."""
-        try:
-            record = self.params_class.from_dict(self._param_values)
-        except ParameterError as error:
-            self._fail(str(error))
-            return None
-        except (TypeError, ValueError) as error:  # should not happen: Params raises the above
-            self._fail(f"{self.block.name}: invalid parameters: {error}")
-            return None
-        return record
-
-    def _apply_pending(self, t: float) -> bool:
-        """Handle parameter changes, bad inputs and failures before a step."""
-        if self._failure is not None:
-            self.log(
-                f"{self.block.name}: instance is in error state ({self._failure}); "
-                f"do_step at t = {t:.6g} s refused",
-                status=Fmi2Status.error,
-            )
-            return False
-        if self._bad_input is not None:
-            name, value = self._bad_input
-            self._fail(str(InputError(self.block.name, name, value, t)))
-            return False
-        if self._params_dirty:
-            for info in self.params_class.info():
-                name = info.name
-                if not is_tunable(info) and self._param_values[name] != self._init_values[name]:
-                    self._fail(
-                        str(
-                            ParameterError(
-                                self.block.name,
-                                name,
-                                self._param_values[name],
-                                "is not tunable: it cannot change after initialisation",
-                            )
-                        )
-                    )
-                    return False
-            record = self._validate()
-            if record is None:
-                return False
-            self._params = record
-            self._params_dirty = False
-        self._pending = False
-        return True
 
     # ------------------------------------------------------------------ FMI callbacks
     def setup_experiment(
@@ -422,58 +332,60 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
         """
         if self._pending and not self._apply_pending(current_time):
             return False
-        if step_size != self._step_in:
-            self._step_in = step_size
-            self._step_used = float(f"{step_size:.12g}")
+        h = self._steps.get(step_size)
+        if h is None:
+            h = self._round_step(step_size)
+        end_time = current_time + h
+        p = self._params
+        # one function, the kinds inline: a Python call per step costs more than the branch
         try:
-            self._advance(self, current_time, self._step_used)
+            if p is not self._fast_params or h != self._fast_step:
+                self._make_fast_path(p, h)
+            kind = self._kind
+            if kind == "continuous":
+                self._state, self._outputs = self._stepper(current_time, self._state, self._inputs)
+            elif kind == "discrete":
+                # every sample instant k T in [t, t + h), the inputs held
+                period = self._period
+                limit = end_time - _SAMPLE_TOLERANCE * period
+                k = self._sample_index
+                if k * period < limit:
+                    sample, u, rng, state = self._sampler, self._inputs, self._rng, self._state
+                    while k * period < limit:
+                        state, y = sample(k * period, state, u, rng)
+                        k += 1
+                    self._state, self._outputs, self._sample_index = state, y, k
+            else:
+                self._outputs = self._grid(end_time)
         except Exception as error:  # noqa: BLE001 - an exception here would be fmi2Fatal
             self._fail_step(error, current_time)
             return False
+        self._time = end_time
         self._outputs_stale = False
         total = sum(self._outputs)
         if total - total != 0.0:  # NaN or +-inf among the outputs (or an overflowing sum)
             return self._check_outputs()
         return True
 
-    def _advance_continuous(self, t: float, h: float) -> None:
-        p = self._params
-        advance = self._stepper
-        if advance is None or p is not self._fast_params or h != self._fast_step:
-            advance = self._stepper = self._make_stepper(p, h)
-            self._fast_params, self._fast_step = p, h
-        self._state, self._outputs = advance(t, self._state, self._inputs)
-        self._time = t + h
+    def _round_step(self, step_size: float) -> float:
+        """The step size rounded to 12 significant digits, remembered (masters computing it
+        from float time points pass a few values alternately)."""
+        if len(self._steps) > 64:
+            self._steps.clear()
+        h = self._steps[step_size] = float(f"{step_size:.12g}")
+        return h
 
-    def _advance_discrete(self, t: float, h: float) -> None:
-        end_time = t + h
-        period = self._period
-        limit = end_time - _SAMPLE_TOLERANCE * period
-        k = self._sample_index
-        if k * period >= limit:
-            self._time = end_time
-            return
-        p = self._params
-        sample = self._sampler
-        if sample is None or p is not self._fast_params:
-            sample = self._sampler = self._make_sampler(p)
-            self._fast_params = p
-        u, rng, state = self._inputs, self._rng, self._state
-        while k * period < limit:
-            state, y = sample(k * period, state, u, rng)
-            k += 1
-        self._state, self._outputs, self._sample_index = state, y, k
-        self._time = end_time
-
-    def _advance_source(self, t: float, h: float) -> None:
-        p = self._params
-        grid = self._grid
-        if grid is None or p is not self._fast_params or h != self._fast_step:
-            grid = self._grid = self._make_grid(p, h)
-            self._fast_params, self._fast_step = p, h
-        end_time = t + h
-        self._outputs = grid(end_time)
-        self._time = end_time
+    def _make_fast_path(self, p: BlockParams, h: float) -> None:
+        """Make the block's fast path for the record ``p`` and the step ``h`` (kept until either
+        changes: compared by identity, a record being immutable)."""
+        if self._continuous is not None:
+            self._stepper = stepper_for(self._continuous, p, h)
+        elif self._discrete is not None:
+            self._sampler = sampler_for(self._discrete, p)
+        else:
+            assert self._source is not None
+            self._grid = grid_for(self._source, p, h)
+        self._fast_params, self._fast_step = p, h
 
     def _fail_step(self, error: Exception, t: float) -> None:
         """Log the error a block raised in ``do_step`` at ``t`` (a model error names its cause)."""
@@ -496,35 +408,24 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
     def get_real(self, vrs: list[int]) -> list[float]:  # noqa: D102 - FMI callback
         if self._outputs_stale:
             self._refresh_outputs(self._time)
-        if vrs == self._output_vrs:  # what a master reads after a step: all outputs, in order
-            return self._outputs[:]
-        outputs, index = self._outputs, self._output_index
-        try:
-            return [outputs[index[vr]] for vr in vrs]
-        except KeyError:  # not only outputs: one getter per variable
-            pass
-        table = self._real_get
+        if vrs == self._get_vrs:
+            return self._get_pick(self._outputs)
+        index = self._output_index
+        if all(vr in index for vr in vrs):  # outputs only: the request to serve from now on
+            self._get_vrs = list(vrs)
+            self._get_pick = _picker([index[vr] for vr in vrs], len(self.output_names))
+            return self._get_pick(self._outputs)
+        table = self._real_get  # not only outputs: one getter per variable
         try:
             return [table[vr]() for vr in vrs]
         except KeyError as error:
             raise self._bad_type(error.args[0], "Real") from None
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:  # noqa: D102
-        if vrs == self._input_vrs and len(values) == len(vrs):  # all inputs, in order
-            self._inputs = list(values)
-        else:
-            inputs, index = self._inputs, self._input_index
-            try:
-                for vr, value in zip(vrs, values, strict=True):
-                    inputs[index[vr]] = value
-            except KeyError:  # not only inputs: one setter per variable
-                table = self._real_set
-                for vr, value in zip(vrs, values, strict=True):
-                    try:
-                        table[vr](value)
-                    except KeyError:
-                        raise self._bad_type(vr, "Real (settable)") from None
-                return
+        if vrs == self._set_vrs and len(values) == len(vrs):
+            self._inputs = self._set_pick(values)
+        elif not self._set_real_other(vrs, values):
+            return
         total = sum(values)
         if total - total != 0.0:  # NaN or +-inf among the values (or an overflowing sum)
             names, index = self.input_names, self._input_index
@@ -534,3 +435,38 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
                     self._pending = True
         if self._feedthrough:
             self._outputs_stale = True
+
+    def _set_real_other(self, vrs: list[int], values: list[float]) -> bool:
+        """``set_real`` of a request unlike the last one; False if it set parameters."""
+        index = self._input_index
+        if len(vrs) != len(values):
+            raise ValueError(f"{len(vrs)} value references but {len(values)} values")
+        if sorted(vrs) == sorted(self._input_vrs):  # all inputs: the request from now on
+            position = {vr: j for j, vr in enumerate(vrs)}
+            self._set_vrs = list(vrs)
+            self._set_pick = _picker([position[vr] for vr in self._input_vrs], len(vrs))
+            self._inputs = self._set_pick(values)
+            return True
+        inputs = self._inputs
+        if all(vr in index for vr in vrs):
+            for vr, value in zip(vrs, values, strict=True):
+                inputs[index[vr]] = value
+            return True
+        table = self._real_set  # not only inputs: one setter per variable
+        for vr, value in zip(vrs, values, strict=True):
+            try:
+                table[vr](value)
+            except KeyError:
+                raise self._bad_type(vr, "Real (settable)") from None
+        return False
+
+
+def _picker(index: list[int], n: int) -> Callable[[list[float]], list[float]]:
+    """``values -> [values[i] for i in index]`` as a new list, the fastest way for ``index``."""
+    if index == list(range(n)):
+        return list
+    if len(index) == 1:
+        (i,) = index
+        return lambda values: [values[i]]
+    pick = itemgetter(*index)
+    return lambda values: list(pick(values))

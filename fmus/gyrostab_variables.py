@@ -3,8 +3,9 @@
 :class:`VariableRegistry` registers the FMI variables of one block (value references in this
 order: every Params field under its own name, causality ``parameter``; the inputs and outputs;
 one ``local`` per block state, ``state.<name>``), keeps the getter/setter tables of the
-Integer, Boolean and String callbacks, and reads the parameters' start values from the FMU's
-own ``modelDescription.xml``. :func:`feedthrough_matrix` finds the direct feedthrough that
+Integer, Boolean and String callbacks, reads the parameters' start values from the FMU's
+own ``modelDescription.xml`` and validates parameter changes before a step (errors logged
+naming the variable). :func:`feedthrough_matrix` finds the direct feedthrough that
 ``build_fmus.py`` writes to ``<ModelStructure>``. The FMI step and the Real hot path live in
 :mod:`gyrostab_slave`, FMU state snapshots in :mod:`gyrostab_fmu_state`.
 """
@@ -18,10 +19,11 @@ from xml.etree import ElementTree
 
 import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Integer, Real, String
-from pythonfmu.enums import Fmi2Initial, Fmi2Variability
+from pythonfmu.enums import Fmi2Initial, Fmi2Status, Fmi2Variability
 
 from gyrostab import signals
 from gyrostab.block import ContinuousBlock, DiscreteBlock, SourceBlock
+from gyrostab.errors import InputError, ParameterError
 from gyrostab.schema import BlockParams, ParamInfo
 
 __all__ = ["VariableInfo", "VariableRegistry", "feedthrough_matrix", "is_tunable"]
@@ -173,6 +175,9 @@ class VariableRegistry(Fmi2Slave):
     state_names: tuple[str, ...]
     _kind: str
     _param_values: dict[str, object]
+    _init_values: dict[str, object]
+    _params: BlockParams
+    _failure: str | None
     _params_dirty: bool
     _pending: bool
     _initialized: bool
@@ -389,6 +394,66 @@ class VariableRegistry(Fmi2Slave):
     def signal_description(self, name: str, causality: str) -> str:
         """One-line description of an input or output (:mod:`gyrostab.signals`)."""
         return signals.description(name) or f"{causality} {name} of block {self.block.name}"
+
+    # ------------------------------------------------------------------ errors, parameter changes
+    def _fail(self, message: str) -> None:
+        """Log ``message`` as an FMI error and refuse every later step."""
+        self._failure = message
+        self._pending = True
+        self.log(message, status=Fmi2Status.error)
+
+    @property
+    def failure(self) -> str | None:
+        """The message of the error that stopped this instance, or ``None``."""
+        return self._failure
+
+    def _validate(self) -> BlockParams | None:
+        """Build the Params record from the current values; log and return None if invalid."""
+        try:
+            record = self.params_class.from_dict(self._param_values)
+        except ParameterError as error:
+            self._fail(str(error))
+            return None
+        except (TypeError, ValueError) as error:  # should not happen: Params raises the above
+            self._fail(f"{self.block.name}: invalid parameters: {error}")
+            return None
+        return record
+
+    def _apply_pending(self, t: float) -> bool:
+        """Handle parameter changes, bad inputs and failures before a step."""
+        if self._failure is not None:
+            self.log(
+                f"{self.block.name}: instance is in error state ({self._failure}); "
+                f"do_step at t = {t:.6g} s refused",
+                status=Fmi2Status.error,
+            )
+            return False
+        if self._bad_input is not None:
+            name, value = self._bad_input
+            self._fail(str(InputError(self.block.name, name, value, t)))
+            return False
+        if self._params_dirty:
+            for info in self.params_class.info():
+                name = info.name
+                if not is_tunable(info) and self._param_values[name] != self._init_values[name]:
+                    self._fail(
+                        str(
+                            ParameterError(
+                                self.block.name,
+                                name,
+                                self._param_values[name],
+                                "is not tunable: it cannot change after initialisation",
+                            )
+                        )
+                    )
+                    return False
+            record = self._validate()
+            if record is None:
+                return False
+            self._params = record
+            self._params_dirty = False
+        self._pending = False
+        return True
 
     # ------------------------------------------------------------------ non-Real callbacks
     def _bad_type(self, vr: int, kind: str) -> TypeError:

@@ -496,10 +496,8 @@ def test_real_slaves_fast_path_equals_array_path_bit_for_bit(model):
     cls = getattr(importlib.import_module(model), model)
     fast = start(cls)
     slow = start(cls)
-    slow.block = dataclasses.replace(slow.block, stepper=None) if slow._continuous else (
-        dataclasses.replace(slow.block, sampler=None))
-    slow._continuous = slow.block if slow._continuous else None
-    slow._discrete = slow.block if slow._discrete else None
+    fast_path = "stepper" if slow._continuous else "sampler"
+    slow.use_block(dataclasses.replace(slow.block, **{fast_path: None}))
     rng = np.random.default_rng(11)
     in_vrs = [vr(fast, n) for n in fast.input_names]
     out_vrs = [v.value_reference for v in fast.variable_info
@@ -516,6 +514,33 @@ def test_real_slaves_fast_path_equals_array_path_bit_for_bit(model):
                 slave._set_fmu_state(
                     slave._fmu_state_from_bytes(slave._fmu_state_to_bytes(
                         slave._get_fmu_state())))
-    assert fast._stepper or fast._sampler
-    assert (slow._stepper or slow._sampler).__qualname__.startswith("GyrostabSlave.")
-    assert (fast._stepper or fast._sampler).__qualname__.split(".")[0] != "GyrostabSlave"
+    made = {s: s._stepper if s._continuous else s._sampler for s in (fast, slow)}
+    assert made[slow].__qualname__.startswith(("stepper_for.", "sampler_for."))  # array API
+    assert made[fast].__module__.startswith("gyrostab.")  # the block's own fast path
+
+
+def test_requests_in_any_order_and_subsets_give_the_same_values():
+    # a master repeats its own request every step (libcosim: the connected outputs only, in
+    # its own order); the adapter serves each request like the block-ordered one
+    import importlib
+
+    cls = importlib.import_module("Gyro").Gyro
+    ordered, shuffled = start(cls), start(cls)
+    ins = [vr(ordered, n) for n in ordered.input_names]
+    outs = [vr(ordered, n) for n in ordered.output_names]
+    rng = np.random.default_rng(5)
+    for k in range(6):
+        u = rng.normal(size=len(ins)).tolist()
+        ordered.set_real(ins, u)
+        if k == 3:  # one input alone, then all in the other order again
+            shuffled.set_real(ins[1:2], u[1:2])
+        shuffled.set_real(ins[::-1], u[::-1])
+        assert ordered.do_step(k * 1e-3, 1e-3) and shuffled.do_step(k * 1e-3, 1e-3)
+        full = ordered.get_real(outs)
+        assert shuffled.get_real(outs[2:0:-1]) == full[2:0:-1]
+        assert shuffled.get_real(outs[3:]) == full[3:]
+        assert shuffled.get_real(outs + [vr(shuffled, "state.spin_speed")]) == [
+            *full, ordered.get_real([vr(ordered, "state.spin_speed")])[0]]
+        assert shuffled.get_real(outs) == full
+    with pytest.raises(ValueError):
+        shuffled.set_real(ins, [0.0])
