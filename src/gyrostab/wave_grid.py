@@ -140,16 +140,24 @@ class GridSynthesis:
         base, t0 = -2 * size, 0.0  # first grid index and start time of the chunk in use
         values: list[float] = []
         slopes: list[float] = []
+        after = size  # index in the chunk after the last one served (>= 1; size: none)
 
         def sample(t: float) -> list[float]:
-            nonlocal base, t0, values, slopes
+            nonlocal base, t0, values, slopes, after
             tau = t - start
+            j = after
+            if j < size:  # stepping on the grid: try the next point first (no division)
+                delta = (tau - t0) - offsets[j]
+                if -tol <= delta <= tol:  # then k = base + j, as below (tau > 0 since j >= 1)
+                    after = j + 1
+                    return [values[j] + delta * slopes[j]]
             if tau >= 0.0:
                 k = int(tau / h + 0.5)
                 j = k - base
                 if 0 <= j < size:
                     delta = (tau - t0) - offsets[j]
                     if -tol <= delta <= tol:
+                        after = j + 1
                         return [values[j] + delta * slopes[j]]
                 else:
                     chunk, j = divmod(k, size)
@@ -157,6 +165,7 @@ class GridSynthesis:
                     if -tol <= delta <= tol:
                         values, slopes = fill(chunk)
                         base, t0 = chunk * size, chunk * size * h
+                        after = j + 1
                         return [values[j] + delta * slopes[j]]
             return [float(direct(t, p)[0])]
 
