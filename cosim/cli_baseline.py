@@ -58,6 +58,14 @@ def _baseline_worker(ssp: str, events: list[Any], kwargs: dict[str, Any]) -> tup
     return ("ok", result.time, list(result.names), result.data, result.meta, result.logs)
 
 
+def _baseline_main(reply_to: Any, tmp: str, parent: int, ssp: str, events: list[Any],
+                   kwargs: dict[str, Any]) -> None:
+    """Child-process entry of :class:`BaselineJob`: set up, simulate, send the reply, exit."""
+    _baseline_worker_init(tmp, parent)
+    reply_to.send(_baseline_worker(ssp, events, kwargs))
+    reply_to.close()
+
+
 class BaselineJob:
     """The undamped baseline run (``controller.mode = "off"``), in a separate process.
 
@@ -65,6 +73,11 @@ class BaselineJob:
     run, so ``run`` costs about one simulation's wall time instead of two. A separate
     interpreter also keeps the two runs' FMU instances (and pythonfmu's embedded-module
     state) apart. On a single core the child runs after the damped run.
+
+    The child is one ``spawn`` process that sends its reply through a one-way pipe and
+    exits; parent and child share no lock, so killing the child at any moment (a signal to
+    the process group) can neither hang :meth:`close` nor lose the reply silently: a child
+    that ends without a reply is a :class:`BaselineError`.
 
     Parameters
     ----------
@@ -76,6 +89,9 @@ class BaselineJob:
         Passed to :func:`cosim.simulate` (``parameter_set``, ``params``, ``stop_time``, ...).
     """
 
+    #: Seconds :meth:`close` waits for the child after SIGTERM before it sends SIGKILL.
+    TERMINATE_GRACE = 5.0
+
     def __init__(self, ssp: Path, *, events: Sequence[Any] = (), **kwargs: Any) -> None:
         import multiprocessing
 
@@ -83,18 +99,25 @@ class BaselineJob:
 
         self._context = multiprocessing.get_context("spawn")
         self._tmp = temp_dir("baseline")
+        self._args = (str(self._tmp), os.getpid(), str(ssp), list(events), dict(kwargs))
+        self._process: Any = None
+        self._reply: Any = None
+        if (os.cpu_count() or 1) >= 2:
+            self._start()
+
+    def _start(self) -> None:
+        receiver, sender = self._context.Pipe(duplex=False)
         # SIG_IGN survives exec: the child ignores a Ctrl-C sent to the whole process group
         # from its first instruction on (its Python then installs no KeyboardInterrupt).
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
-            self._pool = self._context.Pool(1, initializer=_baseline_worker_init,
-                                            initargs=(str(self._tmp), os.getpid()))
+            process = self._context.Process(target=_baseline_main, args=(sender, *self._args),
+                                            name="cosim-baseline", daemon=True)
+            process.start()
         finally:
             signal.signal(signal.SIGINT, previous)
-        self._parallel = (os.cpu_count() or 1) >= 2
-        self._args = (str(ssp), list(events), dict(kwargs))
-        self._job = self._pool.apply_async(_baseline_worker, self._args) if (
-            self._parallel) else None
+            sender.close()  # the child holds the only write end: end of file when it ends
+        self._process, self._reply = process, receiver
 
     def result(self) -> Any:
         """Wait for the run and return its :class:`cosim.SimulationResult`.
@@ -102,22 +125,26 @@ class BaselineJob:
         Raises
         ------
         BaselineError
-            If the baseline simulation failed.
+            If the baseline simulation failed or its process ended without a result.
         """
+        from .interrupt import check
         from .result import SimulationResult
 
-        job = self._job
-        if job is None:  # one core: run it now, still in the child process
-            job = self._pool.apply_async(_baseline_worker, self._args)
-        from .interrupt import check
-
-        if not job.ready():
+        if self._process is None:  # one core: run it now, still in a child process
+            self._start()
+        reply_pipe = self._reply
+        if not reply_pipe.poll(0):
             print("waiting for the baseline run (controller off) ...", file=sys.stderr,
                   flush=True)
-        while not job.ready():  # a short wait at a time: a stop request ends the wait
-            job.wait(0.1)
+        while not reply_pipe.poll(0.1):  # a short wait at a time: a stop request ends it
             check()
-        reply = job.get()
+        try:
+            reply = reply_pipe.recv()
+        except EOFError:
+            self._process.join(self.TERMINATE_GRACE)
+            raise BaselineError("baseline run (controller.mode = off): its process ended "
+                                f"without a result (exit status {self._process.exitcode})"
+                                ) from None
         if reply[0] == "error":
             raise BaselineError(f"baseline run (controller.mode = off): {reply[1]}")
         _, time, names, data, meta, logs = reply
@@ -128,7 +155,15 @@ class BaselineJob:
         from .archive import remove_temp_dir
 
         try:
-            self._pool.terminate()
-            self._pool.join()
+            process = self._process
+            if process is not None:
+                if process.is_alive():
+                    process.terminate()
+                    process.join(self.TERMINATE_GRACE)
+                if process.is_alive():
+                    process.kill()
+                process.join()
+            if self._reply is not None:
+                self._reply.close()
         finally:
             remove_temp_dir(self._tmp)

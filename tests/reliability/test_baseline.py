@@ -1,0 +1,64 @@
+"""The baseline child of ``cosim run``: killed at any moment, it is an error, never a hang.
+
+A signal to the whole process group (SIGTERM) also reaches the baseline's child process. A
+multiprocessing pool hangs when its worker dies: the task is lost (the result never comes)
+and a worker killed while holding the pool's queue lock deadlocks ``Pool.terminate``. The
+baseline is one child with a one-way pipe, so its death is an end of file.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import threading
+import time
+
+import pytest
+from reliability_helpers import SSP, needs_build
+
+from cosim.cli_baseline import BaselineError, BaselineJob
+
+pytestmark = [needs_build, pytest.mark.skipif(os.name != "posix", reason="POSIX signals"),
+              pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="one core: the baseline runs "
+                                 "after the damped run")]
+
+WAIT = 60.0  # [s] far above the ~0.2 s the parent needs once the child is gone
+
+
+def _within(seconds: float, call) -> tuple[bool, BaseException | None]:
+    """Run ``call()`` in a thread: (returned in time, the exception it raised)."""
+    raised: list[BaseException] = []
+
+    def body() -> None:
+        try:
+            call()
+        except BaseException as exc:  # noqa: BLE001 - handed to the test
+            raised.append(exc)
+
+    thread = threading.Thread(target=body, daemon=True)
+    thread.start()
+    thread.join(seconds)
+    return not thread.is_alive(), (raised[0] if raised else None)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
+def test_a_killed_baseline_child_is_an_error_not_a_hang(signum):
+    before = set(multiprocessing.active_children())
+    job = BaselineJob(SSP, parameter_set="default", stop_time=600.0,
+                      params={"controller.mode": "off"}, record=("ship.roll",))
+    tmp = job._tmp
+    try:
+        time.sleep(1.0)  # starting up or stepping: either moment must end the same way
+        children = [p for p in multiprocessing.active_children() if p not in before]
+        assert children, "the baseline runs in a child process"
+        for child in children:
+            os.kill(child.pid, signum)
+        done, exc = _within(WAIT, job.result)
+        assert done, f"result() still waits {WAIT:g} s after its process was killed"
+        assert isinstance(exc, BaselineError), repr(exc)
+        assert "without a result" in str(exc)
+    finally:
+        done, exc = _within(WAIT, job.close)
+    assert done and exc is None, f"close() did not return within {WAIT:g} s: {exc!r}"
+    assert not tmp.exists(), "the baseline's temporary directory is removed"
