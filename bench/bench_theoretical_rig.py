@@ -2,10 +2,10 @@
 
 The theoretical rig (ship set ``rig_theoretical``: I44 0.86 kg m², B44 = 0, C44 30.9 N m/rad)
 rolls undamped before the controller starts, so the gimbal torque drives the motor into its
-current limit. A single fast run steps the motor exactly in that clipped regime too; only
+current limit. The fast method steps the motor exactly in that clipped regime too; only
 the steps on which the regime changes (or the gimbal is in an end stop) fall back to RK4
-sub-steps of the full nonlinear right-hand side (``reference.fast._fallback_substeps``), and
-the vectorised batch falls back on every clipped step. The goal bounds that cost as a
+sub-steps of the full nonlinear right-hand side (``reference.fast._fallback_substeps``). The
+goal bounds that cost as a
 RATIO against the identified rig (same case otherwise), measured side by side in one process
 with interleaved repetitions, best of N, as process CPU time:
 

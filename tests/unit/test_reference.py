@@ -189,3 +189,21 @@ def test_fast_method_steps_a_current_limited_motor_exactly_and_agrees_with_the_o
     np.testing.assert_allclose(fast["ship.roll"], oracle["ship.roll"], rtol=0, atol=1e-7)
     np.testing.assert_allclose(fast["motor.precession"], oracle["motor.precession"],
                                rtol=0, atol=1e-7)
+
+
+def test_vectorised_batch_steps_current_limited_motors_exactly_as_single_runs_do():
+    base = parameters.thesis_case("free_decay_lqr").params
+    base = base.replace(ship=parameters.load("ship", "rig_theoretical"))
+    runs = [base.with_overrides({"ship.initial_roll": math.radians(a), "sensor.seed": s})
+            for a, s in ((5.0, 1), (10.0, 2))]
+    signals = ["ship.roll", "motor.precession", "sensor.roll_meas"]
+    vec = reference.simulate_batch(runs, 0.3, signals=signals, engine="vectorised")
+    singles = [reference.simulate(p, 0.3, method="fast") for p in runs]
+    # measured: 364 run-steps held in a clipped regime (130 + 234 in the single runs), 5
+    # fallback steps for the batch (any run switching)
+    assert vec.stats["n_clipped_exact_steps"] == sum(
+        s.stats["n_clipped_exact_steps"] for s in singles)
+    assert vec.stats["n_fallback_steps"] <= 10
+    for i, single in enumerate(singles):
+        for name in signals:  # the same steps; measured 3e-17 rad (rounding), as the test above
+            np.testing.assert_allclose(vec[name][i], single[name], rtol=0, atol=1e-12)

@@ -31,12 +31,12 @@ Two methods
     gyroscopic coupling κ = L·cos α (it multiplies both τ_roll = −n κ α' and the gimbal torque
     κ φ'), is frozen over the step at its predicted mid-step value and the matrix exponential
     is interpolated from a table over κ. The wave torque is treated as linear over the step
-    (first-order hold, exact for a ramp). A single run steps a motor held at its voltage or
-    current limit over the whole step exactly too, in that clipped regime (κ at the mean of
-    the start and the predicted end angle). Other steps on which a nonlinearity is active
-    (motor voltage/current limit entered or left, precession end stop; in a batch any
-    limit) are integrated with RK4 sub-steps (20 for the rig's motor) of the full nonlinear
-    right-hand side with the same first-order-hold wave torque instead. Sensor, controller
+    (first-order hold, exact for a ramp). A motor held at its voltage or current limit over
+    the whole step is stepped exactly too, in that clipped regime (κ at the mean of the start
+    and the predicted end angle). Other steps on which a nonlinearity is active (motor
+    voltage/current limit entered or left, precession end stop) are integrated with RK4
+    sub-steps (20 for the rig's motor) of the full nonlinear right-hand side with the same
+    first-order-hold wave torque instead. Sensor, controller
     and spin ramp are the blocks' own float kernels (single run) or, in a batch, the
     sensor's law over arrays and an array replica of the controller (:func:`simulate_batch`).
     Supported: linear ship model, both motor models, every controller mode and sensor option.
@@ -175,9 +175,9 @@ def simulate_batch(
         updates), optionally in ``processes`` worker processes. ``"vectorised"``: one time
         loop over numpy arrays of shape (n_runs, ...) with an array replica of the sensor and
         controller updates (modes lqr, pvpi, body_state, off); it agrees with ``"loop"`` to
-        rounding (tested). A step on which any run needs the RK4 fallback is paid by the
-        whole batch, so runs that hit the motor's current limit or the end stops at
-        different times (the theoretical rig) are faster with ``"loop"``
+        rounding (tested). A run whose motor stays in one clipped regime over a step takes
+        that regime's exact step as a single run does; a step on which any run needs the
+        RK4 fallback (a regime switch, an end stop) is paid by the whole batch
         (docs/reference-model.md gives the measured costs).
     processes : int
         Worker processes for ``engine="loop"`` (2 on this machine's 2 cores).

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ModelError, ParameterError
-from .fast import _DRAW_CHUNK, _fallback_substeps, _FastRun, _wave_on_grid
+from .fast import _DRAW_CHUNK, _clipped_step, _fallback_substeps, _FastRun, _wave_on_grid
 from .plant import TICK, _grid
 from .result import _NAME, BatchResult, signal_names
 
@@ -189,6 +189,7 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     rec = {name: np.empty((R, n_rec)) for name in names}
     rec_time = np.arange(n_rec) * every * h
     n_fallback = 0
+    n_clipped = 0
     ramp_fade = float(gyro_mod.STOP_DAMPING_RAMP)
     stop_k = col(lambda p: p.gyro.stop_stiffness)
     stop_c = col(lambda p: p.gyro.stop_damping)
@@ -391,6 +392,18 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
                 v_star = skp * (target - omega_z) + ski * zz[:, 5]
                 out = (np.abs(v_star - emf) > reserve) | (np.abs(v_star) > vmax)
                 bad = bad | (out if all_dc else dc & out)
+        if any_dc and bad.any():  # a motor held in one clipped regime: its exact step
+            for run_k in np.flatnonzero(bad & dc).tolist():
+                if abs(z[run_k, 2]) > limit[run_k]:
+                    continue
+                clipped = _clipped_step(
+                    runs[run_k], u_all[run_k].tolist(), int(i0[run_k]), float(w[run_k]),
+                    float(mom_mid[run_k]), float(inv_dkappa[run_k]), float(c_g[run_k]),
+                    float(limit[run_k]))
+                if clipped is not None:
+                    z_new[run_k] = clipped
+                    bad[run_k] = contact_next[run_k] = False
+                    n_clipped += 1
         if bad.any():
             n_fallback += 1
             n_sub = n_fallback_sub
@@ -418,5 +431,6 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
         "wall_time": _time.perf_counter() - wall0,
         "n_intervals": float(n_steps),
         "n_fallback_steps": float(n_fallback),
+        "n_clipped_exact_steps": float(n_clipped),
     }
     return BatchResult(time=rec_time, signals=rec, stats=stats)

@@ -46,8 +46,8 @@ class _FastRun:
         self.n = gyro.n_gyros
         self.inertia, self.damping, self.stiffness = ship.inertia, ship.damping, ship.stiffness
         self.dc = motor.model == "dc"
-        self._motor = importlib.import_module("gyrostab.motor")
-        self.j_eff = self._motor.effective_inertia(motor)
+        self.motor_module = importlib.import_module("gyrostab.motor")
+        self.j_eff = self.motor_module.effective_inertia(motor)
         self.kappa_max = max(gyro.spin_inertia * gyro.target_spin_speed, 1e-12) * 1.0000001
         self._grid = np.linspace(0.0, self.kappa_max, _KAPPA_POINTS)
         self.dkappa = self._grid[1] - self._grid[0]
@@ -71,8 +71,8 @@ class _FastRun:
         if self.dc:
             # motor x_m = [α, ω, i, z_int], u_m = [rate_cmd, load, 1]; load = κ φ' − b_g ω/N
             # + τ_held
-            a_m, b_m = self._motor.regime_matrices(
-                m, self._motor.UNSATURATED if regime is None else regime)
+            a_m, b_m = self.motor_module.regime_matrices(
+                m, self.motor_module.UNSATURATED if regime is None else regime)
             a[2:, 2:] = a_m
             a[2:, 3] += b_m[:, 1] * (-g.precession_damping / nr)
             a[2:, 1] = b_m[:, 1] * kappa  # gimbal torque κ φ'
@@ -176,6 +176,40 @@ def _wave_on_grid(p_wave: Any, n_samples: int, h: float) -> np.ndarray:
     return np.where(t_grid - p_wave.start_time >= 0.0, values, 0.0)
 
 
+def _clipped_step(run: _FastRun, u: list[float], i0: int, w: float, mom_mid: float,
+                  inv_dkappa: float, c_g: float, limit: float) -> list[float] | None:
+    """``z(t + h)`` of a step the ``"dc"`` motor spends in one clipped regime, else None.
+
+    ``u = [z, rate_cmd, τ_wave, slope, τ_held]`` and the κ-table position ``(i0, w)`` of the
+    unsaturated step at the predicted mid-step angle. The regime at the start
+    (:func:`gyrostab.motor._regime`, the block's own test) must be clipped and the end in the
+    same regime and out of the end stops (``|α| <= limit``). The drive accelerates the gimbal
+    hard here, so κ and the held pendulum torque are taken at the mean of the start and the
+    predicted end angle (second order in h).
+    """
+    motor = run.motor_module
+    pm = run.p.motor
+    rate_cmd = u[6]
+    regime = motor._regime(u[3], u[5], rate_cmd, pm)
+    if regime is None or regime == motor.UNSATURATED:
+        return None
+    pair = run.clipped_table(regime)
+    u_clipped = np.array([*u, 1.0])
+    r = pair[i0].dot(u_clipped).tolist()
+    alpha_mid = 0.5 * (u[2] + r[2] + w * r[8])
+    q = mom_mid * math.cos(alpha_mid) * inv_dkappa
+    i_max = pair.shape[0] - 1
+    i0 = int(q)
+    i0 = 0 if i0 < 0 else (i_max if i0 > i_max else i0)
+    w = q - i0
+    u_clipped[9] = -c_g * math.sin(alpha_mid)
+    r = pair[i0].dot(u_clipped).tolist()
+    new = [r[k] + w * r[k + 6] for k in range(6)]
+    if abs(new[2]) > limit or motor._regime(new[3], new[5], rate_cmd, pm) != regime:
+        return None
+    return new
+
+
 def _simulate_fast_single(params: Any, stop_time: float, record_step: float | None,
                           discrete_chain: str) -> Result:
     """Fast method for one run: a loop over plain Python floats.
@@ -267,9 +301,6 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     n_fallback = 0
     n_clipped = 0
     u = np.empty(10)
-    u_clipped = np.ones(11)
-    motor_regime = importlib.import_module("gyrostab.motor")._regime
-    unsaturated = importlib.import_module("gyrostab.motor").UNSATURATED
     for k in range(n_steps + 1):
         t = k * h
         tw = tau_all[k]
@@ -355,30 +386,11 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
                     or v_star > vmax
         if bad and dc and abs(alpha) <= limit:
             # the motor clipped at the start: that regime's exact step if the end is in it too
-            regime = motor_regime(omega, speed_int, rate_cmd, pm)
-            if regime is not None and regime != unsaturated:
-                pair = run.clipped_table(regime)
-                u_clipped[:10] = u
-                r = pair[i0].dot(u_clipped).tolist()
-                # the drive accelerates the gimbal hard here: κ and the held pendulum torque
-                # at the mean of the start and predicted end angle (second order in h)
-                alpha_mid = 0.5 * (alpha + r[2] + w * r[8])
-                q = mom_mid * cos(alpha_mid) * inv_dkappa
-                i0 = int(q)
-                i0 = 0 if i0 < 0 else (i_max if i0 > i_max else i0)
-                w = q - i0
-                u_clipped[9] = -c_g * sin(alpha_mid)
-                r = pair[i0].dot(u_clipped).tolist()
-                c_alpha = r[2] + w * r[8]
-                c_omega = r[3] + w * r[9]
-                c_int = r[5] + w * r[11]
-                if abs(c_alpha) <= limit and \
-                        motor_regime(c_omega, c_int, rate_cmd, pm) == regime:
-                    bad = False
-                    n_clipped += 1
-                    n_phi, n_rate, n_alpha, n_omega = r[0] + w * r[6], r[1] + w * r[7], \
-                        c_alpha, c_omega
-                    n_current, n_int = r[4] + w * r[10], c_int
+            clipped = _clipped_step(run, u.tolist(), i0, w, mom_mid, inv_dkappa, c_g, limit)
+            if clipped is not None:
+                bad = False
+                n_clipped += 1
+                n_phi, n_rate, n_alpha, n_omega, n_current, n_int = clipped
         if bad:
             n_fallback += 1
             x = np.array([phi, rate, spin, alpha, omega, current, speed_int])
