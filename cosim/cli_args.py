@@ -13,9 +13,10 @@ import math
 from pathlib import Path
 from typing import Any
 
+from .algorithms import ALGORITHMS
 from .cli_errors import UsageError
 
-__all__ = ["ALGORITHMS", "DELEGATED_COMMANDS", "DELEGATED_MODULES", "build_parser", "parse_param"]
+__all__ = ["DELEGATED_COMMANDS", "DELEGATED_MODULES", "build_parser", "parse_param"]
 
 
 #: Subcommands implemented in other modules of the package (``<module>.main(argv)``).
@@ -29,7 +30,6 @@ DELEGATED_COMMANDS = {
 #: The module of each delegated subcommand.
 DELEGATED_MODULES = {name: "cosim.export" if name == "export" else f"cosim.studies.{name}"
                      for name in DELEGATED_COMMANDS}
-ALGORITHMS = ("jacobi", "gauss-seidel", "iterative")
 
 
 def parse_param(text: str, system: Any = None) -> tuple[str, Any]:

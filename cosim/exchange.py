@@ -169,11 +169,6 @@ class Exchange:
                 for arr, j, value in forces[i]:
                     arr[j] = value
 
-    @property
-    def has_input_forces(self) -> bool:
-        """Whether any input is currently overridden."""
-        return bool(self._u_force_arrays)
-
     # ------------------------------------------------------------------ overrides
     def force_input(self, name: str, value: float | None) -> None:
         """Hold input ``"inst.var"`` at ``value`` regardless of its connection (None = release)."""
