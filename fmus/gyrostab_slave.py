@@ -27,7 +27,7 @@ Semantics (docs/ARCHITECTURE.md, "FMU semantics")
   perturbed inputs at initialisation) are recomputed when an input is set afterwards, so a
   Gauss-Seidel master sees ``y(t, x, u_new)``.
 * In initialisation mode the outputs already follow the parameters and inputs set there
-  (masters exchange values before the first step); the step size is rounded to 12
+  (masters exchange values before the first step); the step size is rounded to 9
   significant digits (see :meth:`GyrostabSlave.do_step`).
 * Discrete blocks keep an integer sample index ``k``; every instant ``k * T`` in ``[t, t + h)``
   triggers one ``BLOCK.update`` with the held inputs (with ``h == T`` that is the single
@@ -81,6 +81,11 @@ __all__ = ["GyrostabSlave", "VariableInfo", "feedthrough_matrix", "fresh_base", 
 #: k*T lies before t + h. Communication points come from float products / sums, whose
 #: rounding error is ~1e-16 * t; 1e-6 * T is far above that and far below any step size.
 _SAMPLE_TOLERANCE = 1e-6
+
+#: Significant digits of the step size used. A step size computed as the difference of two
+#: float time points near t is off by up to ~t * 2.2e-16, i.e. t * 2.2e-13 / h relative:
+#: 9 digits absorb that up to t ~ 2000 s at h = 1 ms (docs/pythonfmu-workarounds.md).
+_STEP_DIGITS = 9
 
 
 def fresh_base(script_namespace: dict[str, Any] | None = None) -> type[GyrostabSlave]:
@@ -320,8 +325,8 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
     def do_step(self, current_time: float, step_size: float) -> bool:
         """Advance from ``current_time`` to ``current_time + step_size`` [s].
 
-        The step size is rounded to 12 significant digits (a relative change below 5e-13), so
-        float-difference step sizes hit the blocks' discretisation caches (see
+        The step size is rounded to 9 significant digits (a relative change below 5e-10), so
+        step sizes computed as float differences of time points are the step meant (see
         docs/pythonfmu-workarounds.md).
 
         Returns
@@ -368,11 +373,11 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
         return True
 
     def _round_step(self, step_size: float) -> float:
-        """The step size rounded to 12 significant digits, remembered (masters computing it
-        from float time points pass a few values alternately)."""
+        """The step size rounded to :data:`_STEP_DIGITS` significant digits, remembered
+        (masters computing it from float time points pass a few values alternately)."""
         if len(self._steps) > 64:
             self._steps.clear()
-        h = self._steps[step_size] = float(f"{step_size:.12g}")
+        h = self._steps[step_size] = float(f"{step_size:.{_STEP_DIGITS}g}")
         return h
 
     def _make_fast_path(self, p: BlockParams, h: float) -> None:

@@ -333,7 +333,7 @@ def test_state_includes_rng_and_tuned_parameters():
 
 def test_step_size_noise_from_float_time_differences_is_removed():
     # libcosim passes h = t[k+1] - t[k] in doubles: 0.0010000000000000009, 0.0009999999999999992
-    # ...; the adapter rounds h to 12 significant digits so the result is bit-identical to an
+    # ...; the adapter rounds h to 9 significant digits so the result is bit-identical to an
     # exact 1 ms step (and the blocks' (p, h)-keyed discretisation caches hit)
     exact, noisy = start(Lag, u=2.0), start(Lag, u=2.0)
     for k, h in enumerate([0.0010000000000000009, 0.0009999999999999992, 0.001]):
@@ -544,3 +544,17 @@ def test_requests_in_any_order_and_subsets_give_the_same_values():
         assert shuffled.get_real(outs) == full
     with pytest.raises(ValueError):
         shuffled.set_real(ins, [0.0])
+
+
+def test_step_sizes_from_float_time_points_late_in_a_run_are_the_step_meant():
+    # differences of float time points near t = 1000 s (libcosim's ns -> s) are off by up to
+    # ~1e-13 s, 1e-10 of a 1 ms step: all are the 1 ms step, the stepper is made once
+    calls.clear()
+    exact, noisy = start(FastLag, u=2.0), start(FastLag, u=2.0)
+    points = [(1_000_000_000_000 + k * 1_000_000) / 1e9 for k in range(200)]
+    steps = {b - a for a, b in zip(points, points[1:], strict=False)}
+    assert len(steps) > 1 and max(abs(h / 1e-3 - 1.0) for h in steps) > 5e-13
+    for a, b in zip(points, points[1:], strict=False):
+        assert exact.do_step(a, 1e-3) and noisy.do_step(a, b - a)
+    assert noisy.get_real([vr(noisy, "x")]) == exact.get_real([vr(exact, "x")])
+    assert [h for _, h in calls] == [1e-3, 1e-3]
