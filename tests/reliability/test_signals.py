@@ -38,7 +38,8 @@ FIGURES: list[dict] = []  # rows kept per trial, printed at the end (pytest -s)
 
 
 def _start(out: pathlib.Path, tmp: pathlib.Path) -> subprocess.Popen:
-    env = {**os.environ, "TMPDIR": str(tmp)}
+    # faulthandler: a run that does not end is made to print every thread's stack (SIGABRT)
+    env = {**os.environ, "TMPDIR": str(tmp), "PYTHONFAULTHANDLER": "1"}
     return subprocess.Popen(
         [sys.executable, "-m", "cosim", "run", str(SSP), "--set", "default", "--stop-time", "600",
          "--no-plot", "--out", str(out)],
@@ -51,6 +52,22 @@ def _wait_for_stepping(out: pathlib.Path, proc: subprocess.Popen, timeout: float
     while not (out / "results.csv.part").exists() and proc.poll() is None:
         assert time.monotonic() < deadline, "the run did not start stepping"
         time.sleep(0.01)
+
+
+def _communicate(proc: subprocess.Popen, where: str, timeout: float = 60) -> tuple[str, str]:
+    """The run's output once it exited; a run still alive after ``timeout`` seconds fails the
+    trial with the Python stacks of its threads (SIGABRT to a faulthandler-enabled child)."""
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.kill(proc.pid, signal.SIGABRT)
+        try:
+            _, stderr = proc.communicate(timeout=30)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+        pytest.fail(f"{where}: the run did not end within {timeout:g} s of the signal; its "
+                    f"stacks:\n{stderr[-8000:]}")
 
 
 def _processes_using(tmp: pathlib.Path) -> list[int]:
@@ -114,7 +131,7 @@ def test_stop_signal_keeps_the_results(tmp_path, private_tmp, name, how, phase):
         time.sleep(0.05)
         if proc.poll() is None:
             os.kill(proc.pid, signum)
-    stdout, stderr = proc.communicate(timeout=60)
+    stdout, stderr = _communicate(proc, where)
     assert proc.returncode == 128 + signum, f"{where}: exit {proc.returncode}\n{stderr}"
     assert "Traceback" not in stderr and "Fatal" not in stderr, f"{where}\n{stderr}"
     last = [ln for ln in stderr.splitlines() if ln.strip()][-1]
