@@ -1,6 +1,7 @@
 """Per-step cost of the pure blocks' calls: array API against the scalar fast paths (prints only).
 
     python bench/bench_kernels.py [--steps 180000] [--repeat 5] [--before /work/before/src]
+        [--replay 20000]
 
 Each block is replayed alone on the inputs it receives in a coupled run of the default set
 (``bench_fmus.record_inputs``), at the 1 ms step, in one process:
@@ -12,6 +13,11 @@ Each block is replayed alone on the inputs it receives in a coupled run of the d
   session's start), imported side by side under its own module objects. Its trajectory is
   compared with ``fast`` bit for bit (states and outputs); the wave's, whose contract is
   accuracy, by its largest difference relative to the realisation's RMS.
+
+With ``--before`` and ``--replay N``, the random replays of tests/unit/test_fast_paths.py
+(nonlinear and rig ship, gyro ramp and end stops, every controller mode with its limits),
+``N`` steps each, are also compared bit for bit: the other checkout's array API against this
+checkout's fast paths.
 
 Whole loops are timed with the process CPU clock, the variants interleaved, best of
 ``--repeat``; the empty loop's cost is subtracted. Figures are CPU µs per step, with the load
@@ -166,11 +172,78 @@ def bits(table: list) -> np.ndarray:
     return np.asarray(table, dtype=float).view(np.uint64)
 
 
+def replay_against(other: dict[str, ModuleType], n: int) -> tuple[int, int]:
+    """(steps compared, steps differing): random replays, ``other``'s array API vs ours."""
+    import dataclasses
+
+    sys.path.insert(0, str(ROOT / "tests" / "unit"))
+    import test_fast_paths as cases
+
+    from gyrostab import controller, gyro, parameters, ship
+
+    def theirs(module: ModuleType, p: Any) -> Any:  # the same record in the other's class
+        fields = {f.name: getattr(p, f.name) for f in dataclasses.fields(p)}
+        return module.BLOCK.params(**fields)
+
+    compared = differing = 0
+
+    def compare(x_old, y_old, x_new, y_new) -> None:
+        nonlocal compared, differing
+        compared += 1
+        same = np.array_equal(bits(x_old), bits(x_new)) and np.array_equal(bits(y_old),
+                                                                            bits(y_new))
+        differing += not same
+
+    def continuous(name: str, module: ModuleType, p: Any, h: float, inputs, jumps) -> None:
+        old, po = other[name].BLOCK, theirs(other[name], p)
+        advance = module.BLOCK.stepper(p, h)
+        x_old = old.initial_state(po)
+        x_new = x_old.tolist()
+        for k, u in enumerate(inputs.tolist()):
+            if k in jumps:
+                x_old, x_new = np.array(jumps[k]), list(jumps[k])
+            x_old = old.step(k * h, x_old, u, po, h)
+            y_old = old.outputs(k * h + h, x_old, u, po)
+            x_new, y_new = advance(k * h, x_new, u)
+            compare(x_old, y_old, x_new, y_new)
+
+    rng = np.random.default_rng(1)
+    for set_name, h in (("default", 1e-3), ("default", 0.01), ("rig_pendulum", 1e-3),
+                        ("rig_nonlinear", 1e-3), ("rig_nonlinear", 0.0123)):
+        jumps = {k: [rng.uniform(-0.9, 0.9), rng.normal(0.0, 1.0)] for k in range(0, n, 100)}
+        continuous("ship", ship, parameters.load("ship", set_name), h,
+                   rng.normal(0.0, 4.0, (n, 2)), jumps)
+    for set_name in ("default", "rpm1000_at_speed", "rpm2000"):
+        p = parameters.load("gyro", set_name)
+        limit, target = p.precession_limit, p.target_spin_speed
+        inputs = np.column_stack([rng.normal(0.0, 1.0, n),
+                                  rng.uniform(-limit - 0.03, limit + 0.03, n),
+                                  rng.normal(0.0, 3.0, n)])
+        jumps = {0: [0.0], n // 4: [target], n // 2: [target + 1.0], 3 * n // 4: [target - 1e-4]}
+        continuous("gyro", gyro, p, 1e-3, inputs, jumps)
+    for p in cases.controller_sets().values():
+        old, po = other["controller"], theirs(other["controller"], p)
+        sample = controller.sampler(p)
+        limit = p.precession_limit
+        inputs = np.column_stack([rng.normal(0.0, 0.3, n), rng.normal(0.0, 1.0, n),
+                                  rng.uniform(-limit - 0.1, limit + 0.1, n)])
+        x_old = old.initial_state(po)
+        x_new = x_old.tolist()
+        for k, u in enumerate(inputs.tolist()):
+            t = k * p.sample_period
+            x_old = old.update(t, x_old, u, po, None)
+            x_new, y_new = sample(t, x_new, u, None)
+            compare(x_old, old.outputs(t, x_old, po), x_new, y_new)
+    return compared, differing
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=180_000)
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--before", default=None, help="another checkout's src/ directory")
+    parser.add_argument("--replay", type=int, default=0,
+                        help="steps per random replay against --before (0: none)")
     args = parser.parse_args(argv)
     other = import_other(args.before) if args.before else None
     import bench_fmus  # noqa: E402 - after the other copy: it imports this checkout's fmus
@@ -180,6 +253,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench_kernels: {time.strftime('%H:%M:%S')} {load_average()}, {args.steps} steps")
     recorded = bench_fmus.record_inputs(args.steps)
     print(f"  inputs recorded; {load_average()}")
+    if other is not None and args.replay:
+        compared, differing = replay_against(other, args.replay)
+        print(f"  random replays, before array API vs fast paths: {compared} steps, "
+              f"{differing} differing")
     ours = {name: importlib.import_module(f"gyrostab.{name}") for name in BLOCKS}
     variants: dict[str, tuple] = {}
     for name in BLOCKS:
