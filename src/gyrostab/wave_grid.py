@@ -125,10 +125,11 @@ class GridSynthesis:
         return v[_PAD:-_PAD].tolist(), slopes.tolist()
 
     def sampler(self) -> Callable[[float], list[float]]:
-        """A new closure ``t -> [τ_wave(t)]`` with its own chunk in use (class docstring).
+        """A new closure ``t -> [τ_wave(t)]`` over the chunk in use (class docstring).
 
-        Each caller (an FMU instance) gets its own, so instances sharing this object never
-        see each other's chunk; the chunk's values and their grid index change together.
+        :attr:`sample` is the one every caller of :func:`grid_outputs` shares. The chunk in use
+        is one tuple, replaced whole, so callers interleaving (threads included) always read
+        a grid index with its own values.
         """
         p, h, tol, start = self.p, self.h, self.tolerance, self.p.start_time
         direct = outputs
@@ -137,13 +138,14 @@ class GridSynthesis:
         size = GRID_CHUNK
         offsets = [j * h for j in range(size)]  # j h, as the grid point's time in its chunk
         fill = self._fill
-        base, t0 = -2 * size, 0.0  # first grid index and start time of the chunk in use
-        values: list[float] = []
-        slopes: list[float] = []
-        after = size  # index in the chunk after the last one served (>= 1; size: none)
+        # (first grid index, start time, values, slopes) of the chunk in use
+        empty: list[float] = []
+        chunk_in_use: tuple[int, float, list[float], list[float]] = (-2 * size, 0.0, empty, empty)
+        after = size  # index in the chunk after the last one served, a hint (>= 1; size: none)
 
         def sample(t: float) -> list[float]:
-            nonlocal base, t0, values, slopes, after
+            nonlocal chunk_in_use, after
+            base, t0, values, slopes = chunk_in_use
             tau = t - start
             j = after
             if j < size:  # stepping on the grid: try the next point first (no division)
@@ -164,7 +166,7 @@ class GridSynthesis:
                     delta = (tau - chunk * size * h) - offsets[j]
                     if -tol <= delta <= tol:
                         values, slopes = fill(chunk)
-                        base, t0 = chunk * size, chunk * size * h
+                        chunk_in_use = (chunk * size, chunk * size * h, values, slopes)
                         after = j + 1
                         return [values[j] + delta * slopes[j]]
             return [float(direct(t, p)[0])]
@@ -185,6 +187,7 @@ def grid_synthesis(p: WaveParams, h: float) -> GridSynthesis:
 def grid_outputs(p: WaveParams, h: float) -> Callable[[float], list[float]]:
     """``t -> [tau_wave(t)]`` for the grid of step ``h`` (the SourceBlock ``grid_outputs``).
 
-    A new :meth:`GridSynthesis.sampler` of the shared :func:`grid_synthesis` per call.
+    The :attr:`GridSynthesis.sample` of the shared :func:`grid_synthesis`: a caller that
+    asks again (another step size and back) finds its chunk still filled.
     """
-    return grid_synthesis(p, float(h)).sampler()
+    return grid_synthesis(p, float(h)).sample

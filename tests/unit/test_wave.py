@@ -289,12 +289,13 @@ def test_grid_synthesis_near_grid_points_across_phasor_anchors(h):
 
 
 def test_grid_outputs_of_instances_sharing_parameters_are_independent():
-    """Each grid_outputs caller has its own chunk; equal parameters share the synthesis."""
+    """Callers with equal parameters share the synthesis and see only their own times."""
     p = gp.load("wave")
     equal = gp.load("wave")
     assert equal is not p and wave.grid_synthesis(equal, 1e-3) is wave.grid_synthesis(p, 1e-3)
     first, second = wave.grid_outputs(p, 1e-3), wave.grid_outputs(equal, 1e-3)
+    assert first is second  # asking again (e.g. after another step size) keeps the chunk
     alone = wave.GridSynthesis(p, 1e-3)
-    for k in range(0, 3000, 7):  # 150 s apart: a shared chunk would change at every call
+    for k in range(0, 3000, 7):  # 150 s apart: the shared chunk changes at every call
         t1, t2 = k * 1e-3, 150.0 + k * 1e-3
         assert first(t1) == [alone(t1)] and second(t2) == [alone(t2)]
