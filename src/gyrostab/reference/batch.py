@@ -392,7 +392,8 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
                 v_star = skp * (target - omega_z) + ski * zz[:, 5]
                 out = (np.abs(v_star - emf) > reserve) | (np.abs(v_star) > vmax)
                 bad = bad | (out if all_dc else dc & out)
-        if any_dc and bad.any():  # a motor held in one clipped regime: its exact step
+        needs_fallback = bool(bad.any())
+        if needs_fallback and any_dc:  # a motor held in one clipped regime: its exact step
             for run_k in np.flatnonzero(bad & dc).tolist():
                 if abs(z[run_k, 2]) > limit[run_k]:
                     continue
@@ -404,7 +405,8 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
                     z_new[run_k] = clipped
                     bad[run_k] = contact_next[run_k] = False
                     n_clipped += 1
-        if bad.any():
+            needs_fallback = bool(bad.any())
+        if needs_fallback:
             n_fallback += 1
             n_sub = n_fallback_sub
             hs = h / n_sub
