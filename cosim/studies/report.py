@@ -50,7 +50,7 @@ from .report_document import Report, md_table
 from .report_linear import section_lqr, section_motor, section_root_locus, section_ship
 from .report_runs import section_free_decay, section_performance, section_sysid, section_wave
 from .report_seeds import section_seeds
-from .run_errors import one_line
+from .run_errors import failure_text
 
 __all__ = ["Case", "Run", "build_cases", "run_cases", "save_run", "load_run", "write_report",
            "main"]
@@ -76,8 +76,8 @@ def write_report(out: Path, runs: Mapping[str, Run], quick: bool, wall: float,
         try:
             make()
         except Exception as exc:  # one broken section must not lose the others
-            rep.add(f"## {title}\n\n**This section failed:** {one_line(exc)}")
-            rep.row(title, "section failed", "–", one_line(exc)[:80])
+            rep.add(f"## {title}\n\n**This section failed:** {failure_text(exc)}")
+            rep.row(title, "section failed", "–", failure_text(exc)[:80])
     failed = [r for r in runs.values() if r.error]
     cosim_wall = sum(r.wall_time for r in runs.values())
     head = [

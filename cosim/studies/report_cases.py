@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .run_errors import one_line
+from .run_errors import failure_text
 
 __all__ = ["PERF_SIGNALS", "PERF_ROWS", "QUICK_PERF", "TABLE_5_1", "TABLE_5_5", "PVPI_GAINS",
            "Case", "Run", "build_cases", "run_cases", "save_run", "load_run"]
@@ -195,7 +195,7 @@ def _run_case(ssp: str, case: Case) -> Run:
                           stop_time=case.stop_time, step_size=case.step_size,
                           record=case.record)
     except Exception as exc:  # reported in the report, never lost
-        return Run(case, np.zeros(0), {}, _time.perf_counter() - started, error=one_line(exc))
+        return Run(case, np.zeros(0), {}, _time.perf_counter() - started, error=failure_text(exc))
     signals = {n: np.asarray(result[n], dtype=float).copy() for n in result.names}
     return Run(case, np.asarray(result.time, dtype=float).copy(), signals,
                float(result.wall_time), int(result.steps))
@@ -258,7 +258,7 @@ def run_cases(ssp: Path, cases: Sequence[Case], jobs: int = 2,
             try:
                 run = fut.result()
             except Exception as exc:  # a worker process died
-                run = Run(case, np.zeros(0), {}, 0.0, error=one_line(exc))
+                run = Run(case, np.zeros(0), {}, 0.0, error=failure_text(exc))
             runs[case.name] = run
             status = "FAILED " + run.error if run.error else f"{run.wall_time:.1f} s"
             print(f"[{i}/{len(order)}] {case.name}: {status}", file=stream, flush=True)

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-__all__ = ["one_line"]
+__all__ = ["failure_text"]
 
 
-def one_line(exc: BaseException) -> str:
+def failure_text(exc: BaseException) -> str:
     """``"<ExceptionType>: <message on one line>"``, plus `` -- <last FMU log line>`` if any."""
     text = " ".join(line.strip() for line in str(exc).splitlines() if line.strip())
     log = getattr(exc, "log", None)

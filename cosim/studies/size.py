@@ -78,7 +78,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m cosim size``: 0 ok, 2 bad input / unreachable target."""
     import dataclasses
 
-    from cosim.studies.tune import UsageError, _ship_from_size, parse_sea, write_json
+    from cosim.studies.tune import UsageError, _ship_from_size, parse_sea
+    from cosim.studies.tune_report import write_json
     from gyrostab import parameters, sizing
     from gyrostab.errors import ParameterError
     from gyrostab.units import rpm_to_rad_s

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from .dask_client import dask_client
-from .run_errors import one_line
+from .run_errors import failure_text
 from .sweep_grid import GridError, point_overrides
 from .sweep_table import csv_cell, csv_header
 
@@ -109,7 +109,7 @@ def run_point(point: Mapping[str, Any], ssp: str | None = None, fast: bool = Fal
         s = summary.summarize(damped, baseline=baseline, window=window,
                               scenario=point["base_set"])
     except Exception as exc:  # the row records it; the sweep goes on
-        row.update(status="error", error=one_line(exc),
+        row.update(status="error", error=failure_text(exc),
                    wall_time=round(_time.perf_counter() - started, 3))
         return row
     row.update(status="ok", error="")
@@ -198,7 +198,7 @@ def run_sweep(
                 except Exception as exc:  # the worker itself died / the task was lost
                     point = by_key[fut.key]
                     row = {k: v for k, v in point.items() if k in header}
-                    row.update(status="error", error=one_line(exc))
+                    row.update(status="error", error=failure_text(exc))
                 failed += row.get("status") != "ok"
                 writer.writerow({k: csv_cell(row.get(k)) for k in header})
                 fh.flush()

@@ -26,13 +26,11 @@ Exit status: 0 done, 2 bad input or infeasible limits (one line naming the const
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import math
 import os
 import sys
 import time as _time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -363,25 +361,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return str(value)
-
-
-def write_json(path: Path, data: Mapping[str, Any]) -> None:
-    """``json.dump`` with numpy values."""
-    path.write_text(json.dumps(data, indent=2, default=_json_default))
-
-
-def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    """Rows with the union of their keys as the header."""
-    header: list[str] = []
-    for r in rows:
-        header += [k for k in r if k not in header]
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=header)
-        w.writeheader()
-        w.writerows(rows)

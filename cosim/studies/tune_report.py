@@ -5,6 +5,8 @@ Angles in degrees and rates in rad/s at this edge only; the inputs are SI.
 
 from __future__ import annotations
 
+import csv
+import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -12,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["write", "gains_table", "pareto_plot"]
+__all__ = ["write", "gains_table", "pareto_plot", "write_json", "write_rows_csv"]
 
 
 def _fmt(value: float, digits: int = 4) -> str:
@@ -78,6 +80,30 @@ def pareto_plot(path: Path, result: Any, verified: Sequence[Sequence[Mapping[str
     plt.close(fig)
 
 
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return str(value)
+
+
+def write_json(path: Path, data: Mapping[str, Any]) -> None:
+    """``json.dump`` with numpy values."""
+    path.write_text(json.dumps(data, indent=2, default=_json_default))
+
+
+def write_rows_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    """Rows with the union of their keys as the header."""
+    header: list[str] = []
+    for r in rows:
+        header += [k for k in r if k not in header]
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=header)
+        w.writeheader()
+        w.writerows(rows)
+
+
 def write(out: Path, *, args: Any, set_name: str, params: Any, seas: Sequence[Any],
           limits: Any, result: Any, screened: Sequence[Any], controllers: Sequence[Any],
           verified: Sequence[Sequence[Mapping[str, Any]]], best: int,
@@ -86,7 +112,6 @@ def write(out: Path, *, args: Any, set_name: str, params: Any, seas: Sequence[An
           base_label: str = "thesis") -> dict[str, Any]:
     """Write the four outputs into ``out``; returns the JSON report (with
     ``markdown_table``, the per-sea objective table)."""
-    from cosim.studies.tune import write_csv, write_json
     from gyrostab import tuning
 
     out.mkdir(parents=True, exist_ok=True)
@@ -107,7 +132,7 @@ def write(out: Path, *, args: Any, set_name: str, params: Any, seas: Sequence[An
                          "max_precession_rate": v["max_precession_rate"],
                          "max_current": v["max_current"], "feasible": v["feasible"],
                          **{k: float(x) for k, x in fam.gains(c).items()}})
-    write_csv(out / "tune.csv", rows)
+    write_rows_csv(out / "tune.csv", rows)
     pareto_plot(out / "pareto.png", result, verified, limits, result.objective)
 
     def per_sea(j: int) -> list[float]:
