@@ -259,9 +259,7 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     i_max = table.shape[0] - 2
     inv_dkappa = 1.0 / run.dkappa
     ps, pg, pm, pse, pc = p.ship, p.gyro, p.motor, p.sensor, p.controller
-    inertia, damping, stiffness = ps.inertia, ps.damping, ps.stiffness
-    n_gyro, j_spin, c_g, b_g = pg.n_gyros, pg.spin_inertia, pg.pendulum_stiffness, \
-        pg.precession_damping
+    j_spin, c_g = pg.spin_inertia, pg.pendulum_stiffness
     limit = pg.precession_limit
     spin_target = pg.target_spin_speed
     gear = pm.gear_ratio
@@ -274,6 +272,8 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     sample: list[float] | None = None
     measure = sens_mod.measurement(pse)
     law = importlib.import_module("gyrostab.controller").command_law(pc)
+    gyro_out = gyro_mod.output_law(pg)
+    roll_acc_of = importlib.import_module("gyrostab.ship").acceleration_law(ps)
     sin, cos = math.sin, math.cos
     isfinite = math.isfinite
     # --- whole-run inputs
@@ -305,10 +305,9 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
         t = k * h
         tw = tau_all[k]
         arate = omega / gear
-        mom = j_spin * spin
-        cosa = cos(alpha)
-        tau_roll = -n_gyro * mom * arate * cosa
-        roll_acc = (tw + tau_roll - damping * rate - stiffness * phi) / inertia
+        y_gyro = gyro_out(spin, rate, alpha, arate)  # the gyro block's outputs (eqs 2.37/2.38)
+        tau_roll, mom = y_gyro[0], y_gyro[3]
+        roll_acc = roll_acc_of(phi, rate, tw + tau_roll)  # the ship block's phi''
         # ---- sensor sample at t (the block's own sample function)
         if not same_instant:
             prev = (s_roll, s_rate, s_prec)
@@ -326,9 +325,7 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
         # ---- controller sample at t (the block's own control law)
         rate_cmd, c_eint, c_pint, c_vrate = law(t, m_roll, m_rate, m_prec, c_eint, c_pint, c_vrate)
         if k % every == 0:
-            tau_prec = mom * rate * cosa - c_g * sin(alpha) - b_g * arate
-            if abs(alpha) > limit:
-                tau_prec += gyro_mod.end_stop_torque(alpha, arate, pg)
+            tau_prec = y_gyro[1]
             if dc:  # motor.outputs: the PI voltage clipped to the window (motor._voltage)
                 m_current = current
                 emf = kb * omega
