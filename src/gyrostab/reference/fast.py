@@ -273,6 +273,7 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     measure = sens_mod.measurement(pse)
     law = importlib.import_module("gyrostab.controller").command_law(pc)
     gyro_out = gyro_mod.output_law(pg)
+    applied_voltage = run.motor_module._voltage
     roll_acc_of = importlib.import_module("gyrostab.ship").acceleration_law(ps)
     sin, cos = math.sin, math.cos
     isfinite = math.isfinite
@@ -326,13 +327,9 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
         rate_cmd, c_eint, c_pint, c_vrate = law(t, m_roll, m_rate, m_prec, c_eint, c_pint, c_vrate)
         if k % every == 0:
             tau_prec = y_gyro[1]
-            if dc:  # motor.outputs: the PI voltage clipped to the window (motor._voltage)
+            if dc:  # motor.outputs: the PI voltage clipped to the window (the block's own)
                 m_current = current
-                emf = kb * omega
-                lo = max(emf - reserve, -vmax)
-                hi = min(emf + reserve, vmax)
-                v_star = skp * (gear * rate_cmd - omega) + ski * speed_int
-                m_voltage = lo if v_star < lo else (hi if v_star > hi else v_star)
+                m_voltage = applied_voltage(omega, speed_int, rate_cmd, pm)[1]
             else:
                 my = motor.outputs(t, np.array([alpha, omega, 0.0, 0.0]),
                                    np.array([rate_cmd, tau_prec]), pm)
