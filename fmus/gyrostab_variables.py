@@ -6,8 +6,8 @@ one ``local`` per block state, ``state.<name>``), keeps the getter/setter tables
 Integer, Boolean and String callbacks, reads the parameters' start values from the FMU's
 own ``modelDescription.xml`` and validates parameter changes before a step (errors logged
 naming the variable). :func:`feedthrough_matrix` finds the direct feedthrough that
-``build_fmus.py`` writes to ``<ModelStructure>``. The FMI step and the Real hot path live in
-:mod:`gyrostab_slave`, FMU state snapshots in :mod:`gyrostab_fmu_state`.
+the FMU builder (``fmus/builder``) writes to ``<ModelStructure>``. The FMI step and the Real
+hot path live in :mod:`gyrostab_slave`, FMU state snapshots in :mod:`gyrostab_fmu_state`.
 """
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ def feedthrough_matrix(
 
 
 class VariableInfo:
-    """Description of one FMI variable of a slave (what ``build_fmus.py`` writes to XML).
+    """Description of one FMI variable of a slave (what the FMU builder writes to XML).
 
     Attributes
     ----------

@@ -1,6 +1,6 @@
 """C shim that makes the pythonfmu FMUs loadable by non-Python FMI hosts (see ``build.py``).
 
-Usage from ``build_fmus.py`` on an unzipped FMU directory::
+Usage from the FMU builder (``fmus/builder/package.py``) on an unzipped FMU directory::
 
     from fmus.shim import compile_shim
     compile_shim(fmu_dir, "Ship")      # True, or False + RuntimeWarning without a C compiler

@@ -7,7 +7,8 @@ environment the FMU was built in, keeps one Python thread state per host thread 
 ``fmi2*`` function to pythonfmu's binary, renamed ``<id>_pythonfmu.so``. See ``shim.c`` for the
 details and for pythonfmu's exit-time use-after-free that the shim avoids.
 
-The call for ``build_fmus.py`` (on an UNZIPPED FMU directory, after ``pythonfmu build``)::
+The call of the FMU builder (``fmus/builder/package.py``; on an UNZIPPED FMU directory, after
+``pythonfmu build``)::
 
     from fmus.shim import compile_shim
     ok = compile_shim(fmu_dir, "Ship")          # -> bool; False (with a warning) without a compiler
