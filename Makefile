@@ -6,12 +6,16 @@ PIP     = $(VENV)/bin/pip
 STAMP   = $(VENV)/.installed
 BUILD  ?= build
 
-.PHONY: venv install fmus demo test test-fast lint typecheck check bench report clean
+.PHONY: venv install system-packages fmus demo test test-fast lint typecheck check bench report clean
 
 venv: $(STAMP)
 
+# Debian packages beside Python (gcc, libtbb12): installed as root, else named in a warning.
+system-packages:
+	@sh scripts/system-packages.sh
+
 # The one dependency list is pyproject.toml (extra `all` = fmu + cosim + interop + dev).
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml | system-packages
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --upgrade pip
 	$(PIP) install --quiet -e ".[all]"

@@ -49,3 +49,29 @@ def built_dir(tmp_path_factory) -> pathlib.Path:
     out = tmp_path_factory.mktemp("build")
     _load_builder().build_all(out, verbose=False)
     return out
+
+
+def ecos_libraries_missing() -> str:
+    """The shared libraries the ecos CLI (and ecospy) cannot find, as ``ldd`` prints them."""
+    import subprocess
+
+    spec = importlib.util.find_spec("ecospy")
+    if spec is None or spec.origin is None:
+        return "ecospy is not installed"
+    binary = pathlib.Path(spec.origin).parent / "binaries" / "ecos"
+    listing = subprocess.run(["ldd", str(binary)], capture_output=True, text=True).stdout
+    return "\n".join(line.strip() for line in listing.splitlines() if "not found" in line)
+
+
+@pytest.fixture(scope="session")
+def ecos_engine() -> None:
+    """Fail, naming the Debian package, when the Ecos engine the README promises cannot load.
+
+    ``make test`` installs the package (scripts/system-packages.sh) when it runs as root or
+    with password-less sudo; otherwise it warns, and only the Ecos tests fail, here.
+    """
+    missing = ecos_libraries_missing()
+    if missing:
+        pytest.fail("the Ecos engine (ecospy, ecos CLI) cannot load: "
+                    f"{missing}\ninstall Debian's libtbb12 (sudo apt-get install libtbb12, or "
+                    "run `make test` as root: scripts/system-packages.sh does it)", pytrace=False)

@@ -36,7 +36,7 @@ def test_same_as_libcosim(plant_pd_dir):
     assert ours(plant_pd_dir) == pytest.approx(theirs, rel=1e-12, abs=1e-15)
 
 
-def test_same_as_ecos_with_start_visibility(plant_pd_dir):
+def test_same_as_ecos_with_start_visibility(plant_pd_dir, ecos_engine):
     ecospy = pytest.importorskip("ecospy")
     ecospy.EcosLib.set_log_level("err")
     with ecospy.EcosSimulation(ssp_path=str(plant_pd_dir), step_size=1e-3) as sim:

@@ -304,7 +304,7 @@ def test_unshimmed_fmu_fails_in_c_host(c_host, oscillator_fmu, tmp_path):
 
 
 @pytest.mark.interop
-def test_ecos_cli_runs_shimmed_fmu_without_preload(shimmed_oscillator, tmp_path):
+def test_ecos_cli_runs_shimmed_fmu_without_preload(shimmed_oscillator, tmp_path, ecos_engine):
     """The ecos CLI (C++, TBB workers) simulates the shimmed FMU with no LD_PRELOAD."""
     import importlib.util
 
@@ -314,9 +314,6 @@ def test_ecos_cli_runs_shimmed_fmu_without_preload(shimmed_oscillator, tmp_path)
     ecos = tmp_path / "ecos"
     shutil.copy(Path(spec.origin).parent / "binaries" / "ecos", ecos)  # the wheel lacks +x
     ecos.chmod(0o755)
-    missing = subprocess.run(["ldd", str(ecos)], capture_output=True, text=True).stdout
-    if "not found" in missing:
-        pytest.skip(f"ecos CLI libraries missing (Debian libtbb12?):\n{missing}")
     result = subprocess.run(
         [str(ecos), "simulate", "--path", str(zip_fmu(shimmed_oscillator, tmp_path / "Osc.fmu")),
          "--stepSize", "0.001",

@@ -440,6 +440,9 @@ def run_libcosim_osp(ssp: str, set_name: str, stop_time: float, step_size: float
     return values, meta
 
 
+#: exit status of the harness when the engine it ran reported failure (its meta is still written)
+ENGINE_FAILED = 3
+
 RUNNERS = {"master": run_master, "libcosim": run_libcosim, "libcosim_osp": run_libcosim_osp,
            "ecospy": run_ecospy, "ecos_cli": run_ecos_cli, "fmpy": run_fmpy}
 
@@ -474,7 +477,8 @@ def run(engine: str, ssp: str | os.PathLike, set_name: str, stop_time: float,
     wall = time.perf_counter() - t0
     result: dict = {"returncode": proc.returncode, "wall": wall,
                     "stderr": (proc.stderr[-4000:] + proc.stdout[-2000:])}
-    if proc.returncode == 0 and pathlib.Path(out).exists():
+    # A child whose engine failed (ENGINE_FAILED) still writes its meta: keep it for the message.
+    if proc.returncode in (0, ENGINE_FAILED) and pathlib.Path(out).exists():
         with np.load(out) as data:
             for key in data.files:
                 result[key] = data[key]
@@ -506,7 +510,9 @@ def main(argv: list[str] | None = None) -> int:
     meta["total"] = time.perf_counter() - t0
     _, grid = _grid(args.stop, args.step)
     np.savez(args.out, time=grid, meta=json.dumps(meta), **values)
-    return 0
+    # An engine run as a child process (the ecos CLI) may fail without raising here: the
+    # harness never reports such a run as a success.
+    return ENGINE_FAILED if meta.get("returncode", 0) != 0 else 0
 
 
 if __name__ == "__main__":

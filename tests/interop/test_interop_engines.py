@@ -89,14 +89,14 @@ def test_libcosim_matches_master(runs, set_name):
 
 
 @pytest.mark.parametrize("set_name", SETS)
-def test_ecospy_matches_master(runs, set_name):
+def test_ecospy_matches_master(runs, set_name, ecos_engine):
     master = _ok(runs.get("master", set_name), "master")
     run = _ok(runs.get("ecospy", set_name), "ecospy")
     _assert_close(run, master, SAME_SEMANTICS_TOL, "ecospy")
 
 
 @pytest.mark.parametrize("set_name", SETS)
-def test_ecos_cli_without_preload_matches_master(runs, set_name):
+def test_ecos_cli_without_preload_matches_master(runs, set_name, ecos_engine):
     """The non-Python host loads the FMUs through the shim alone (no LD_PRELOAD)."""
     master = _ok(runs.get("master", set_name), "master")
     run = runs.get("ecos_cli", set_name)
@@ -111,7 +111,7 @@ def test_ecos_cli_without_preload_matches_master(runs, set_name):
     _assert_close(run, master, CSV_ROUNDING_TOL, "ecos CLI")
 
 
-def test_ecos_cli_stops_one_step_early(runs):
+def test_ecos_cli_stops_one_step_early(runs, ecos_engine):
     """Documented gap: ``--stopTime T`` gives N - 1 steps when T = N·h (accumulated clock)."""
     run = runs.get("ecos_cli", "default", stop_time=5.0, stop_margin=0.0)
     if run.get("meta", {}).get("returncode") in (-11, 139):

@@ -106,7 +106,7 @@ def test_osp_structure_validates_and_runs_in_libcosim(runs, exported, tmp_path):
     assert "Validation" in refused["stderr"] and "Bogus" in refused["stderr"]
 
 
-def test_enable_scenarios_equal_a_set_with_that_enable_time(runs, exported):
+def test_enable_scenarios_equal_a_set_with_that_enable_time(runs, exported, ecos_engine):
     """libcosim + JSON and ecos CLI + XML switch the controller on at 2 s, like enable_time=2."""
     stop = 6.0
     reference = runs.get("libcosim", "pvpi_1000", stop_time=stop,
