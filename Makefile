@@ -18,13 +18,15 @@ system-packages:
 $(STAMP): pyproject.toml | system-packages
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --upgrade pip
-	$(PIP) install --quiet -e ".[all]"
+	@# setuptools says "Editable installation" on every editable install of a two-root layout
+	PYTHONWARNINGS="ignore:Editable installation" $(PIP) install --quiet -e ".[all]"
 	touch $(STAMP)
 
 install: $(STAMP)
 
 # The FMUs and the SSP are rebuilt whenever a model, an adapter or the builder changes.
-FMU_SOURCES = build_fmus.py $(wildcard fmus/*.py fmus/builder/*.py fmus/shim/*.c src/gyrostab/*.py src/gyrostab/reference/*.py src/gyrostab/analysis/*.py src/gyrostab/data/*.toml)
+FMU_SOURCES = build_fmus.py $(wildcard fmus/*.py fmus/builder/*.py fmus/shim/*.c) \
+              $(shell find src/gyrostab -name '*.py' -o -name '*.toml')
 $(BUILD)/GyroStabilizer.ssp: $(STAMP) $(FMU_SOURCES)
 	$(PY) build_fmus.py --out $(BUILD)
 

@@ -13,7 +13,7 @@ Public API (see :mod:`cosim.execution` and :mod:`cosim.run`)::
         ex.initialize(); ex.simulate_until(10.0); ex.override("sensor.roll_meas", 0.0)
         ex.step(1000); res = ex.result()
 
-Roles (libcosim's): :mod:`cosim.ssp` (reading SSP files), :mod:`cosim.system` (the system
+Roles (libcosim's): :mod:`cosim.ssp` (reading SSP files), :mod:`cosim.ssp.system` (the system
 model + validation), :mod:`cosim.slave` (the slave interface), :mod:`cosim.fmu_slave` and
 :mod:`cosim.in_memory` (FMU and Python slaves), :mod:`cosim.algorithms` (Jacobi, Gauss-Seidel,
 iterative) on :mod:`cosim.exchange` and :mod:`cosim.schedule` (decimation, order),
@@ -42,8 +42,7 @@ from .result import SimulationResult
 from .run import simulate
 from .schedule import gauss_seidel_order
 from .slave import FMUError, FMUTerminated, Slave
-from .ssp import load_system
-from .system import Component, Connection, System, SystemValidationError, Variable
+from .ssp import Component, Connection, System, SystemValidationError, Variable, load_system
 
 __all__ = [
     "ALGORITHMS",

@@ -31,7 +31,7 @@ import numpy as np
 
 from .exchange import Exchange
 from .schedule import Schedule, gauss_seidel_order
-from .system import Component
+from .ssp.system import Component
 
 __all__ = [
     "ConvergenceWarning",

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from .slave import KIND_DTYPES, Slave
-from .system import Connection
+from .ssp.system import Connection
 
 __all__ = ["EXCHANGE_KINDS", "Exchange"]
 

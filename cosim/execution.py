@@ -4,19 +4,27 @@
 get/set/override by ``"instance.variable"``, observers (an :class:`~cosim.interfaces.Observable`
 view) and manipulators (a :class:`~cosim.interfaces.Manipulable` view), ``result()``,
 ``close()``; a context manager. The one-call run is :func:`cosim.run.simulate`, the result
-:class:`cosim.result.SimulationResult`. This module holds the life cycle (set-up,
-initialisation, stepping, result, failure, close); the access by name and the exchange it
-builds are :mod:`cosim.execution_access`, the use of the compiled core
-:mod:`cosim.execution_core`, the conversion of given values :mod:`cosim.parameter_values`.
+:class:`cosim.result.SimulationResult`; the conversion of given values is
+:mod:`cosim.ssp.parameter_values`, the compiled stepping :mod:`cosim.core`.
 
-Time is kept as the integer base-step count ``n``; ``current_time = t0 + n·h``.
+This file is one class, in sections: construction, the observable and manipulable views by
+name (and the exchange they build), the life cycle (set-up, initialisation, stepping), the
+stepping in the compiled core, and the end (result, failure, close).
+
+Time is kept as the integer base-step count ``n``; ``current_time = t0 + n·h``. Names are
+``"instance.variable"``; times in seconds.
 
 Error contract: when any call fails, the execution finishes its observers, writes the results
 recorded so far (if ``out_dir`` is set), terminates and frees every FMU, and re-raises. FMU
 failures are :class:`~cosim.slave.FMUError` naming the instance, the FMI function, the time and
 the FMU's last log lines. A slave that ends the simulation itself (``fmi2Discard`` +
 ``fmi2Terminated``) stops the run early without an error; ``result.meta["terminated_by"]``
-names it.
+names it. Access by name raises ``KeyError`` for an unknown instance or variable,
+``ParameterError`` for a value that variable cannot take, ``RuntimeError`` before the slaves
+exist. The compiled core: ``meta["stepping"]`` is ``"core"`` or ``"python"``, with the
+one-line reason in ``meta["stepping_notice"]``; ``core=True`` raises ``RuntimeError`` when the
+core cannot handle the run; FMI errors inside the core are raised as the Python path raises
+them.
 """
 
 from __future__ import annotations
@@ -29,30 +37,34 @@ from typing import Any
 
 import numpy as np
 
+from gyrostab.errors import ParameterError
+
+from . import interrupt
 from .algorithms import (
     Algorithm,
     ConvergenceWarning,
+    GaussSeidelAlgorithm,
     IterativeJacobiAlgorithm,
     initialize_coupled,
     make_algorithm,
 )
-from .core import DEFAULT_MAX_STEPS, CorePlan
+from .core import DEFAULT_MAX_STEPS, CorePlan, is_plain_recorder, load_library, unsupported_reason
 from .exchange import Exchange
-from .execution_core import CoreStepping
 from .fmu_slave import FMUSlave
+from .interfaces import InstanceVariables, ValueView
 from .manipulators import Manipulator, Scenario
 from .observers import Observer, Recorder, RecorderStream
-from .parameter_values import ParamValue, run_parameter_values
 from .result import SimulationResult
 from .schedule import decimation_factors
 from .slave import FMUError, FMUTerminated, Slave
-from .ssp import load_system
-from .system import System
+from .ssp.parameter_values import ParamValue, convert_value, run_parameter_values
+from .ssp.reader import load_system
+from .ssp.system import System
 
 __all__ = ["Execution"]
 
 
-class Execution(CoreStepping):
+class Execution:
     """A co-simulation run under stepwise control.
 
     Parameters
@@ -195,6 +207,205 @@ class Execution(CoreStepping):
         self._core_mode = core
         self._core_max_steps = int(core_max_steps)
         self._core_plan: CorePlan | None = None
+
+    # ------------------------------------------------------------------ clock
+    @property
+    def step_count(self) -> int:
+        """Base steps taken so far."""
+        return self._n
+
+    @property
+    def current_time(self) -> float:
+        """``t0 + n·h`` [s]."""
+        return self.start_time + self._n * self.step_size
+
+    @property
+    def slaves_alive(self) -> bool:
+        """Whether the slaves are instantiated and not freed."""
+        return self._phase in ("setup", "initialized")
+
+    # ------------------------------------------------------------------ observable
+    @property
+    def readable(self) -> bool:
+        """Whether the exchanged values are those of a completed step (:class:`Observable`)."""
+        return (self.exchange is not None and self.meta.get("error") is None
+                and self.slaves_alive)
+
+    def instances(self) -> list[InstanceVariables]:
+        """Every slave's name and variables, in system order (:class:`Observable`)."""
+        return [InstanceVariables(s.name, s.variables) for s in self.slaves]
+
+    def value_views(self, names: Sequence[str]) -> list[ValueView]:
+        """Live views of the exchanged values of ``names`` (:class:`Observable`)."""
+        ex = self.exchange
+        if ex is None:
+            raise RuntimeError("value views need an initialised execution")
+        views = []
+        for kind in ("Real", "Integer", "Boolean"):
+            cols = [j for j, n in enumerate(names) if ex.y_index[n][0] == kind]
+            if cols:
+                idx = np.array([ex.y_index[names[j]][1] for j in cols], dtype=np.intp)
+                views.append(ValueView(ex.Y[kind], idx, np.array(cols, dtype=np.intp)))
+        return views
+
+    def _build_exchange(self) -> Exchange:
+        observed: dict[str, list[str]] = {k: list(v) for k, v in self._extra_observed.items()}
+        settable: dict[str, list[str]] = {k: list(v) for k, v in self._extra_settable.items()}
+        for o in self._observers:
+            for name in o.variables(self):
+                inst, _, var = name.partition(".")
+                observed.setdefault(inst, []).append(var)
+        for m in self._manipulators:
+            for name in m.targets(self):
+                inst, _, var = name.partition(".")
+                try:
+                    v = self._slave(inst).variable(var)
+                except KeyError:
+                    continue  # reported with every other problem by the manipulator
+                if v.causality == "input":
+                    settable.setdefault(inst, []).append(var)
+                elif v.causality == "output":
+                    observed.setdefault(inst, []).append(var)
+        return Exchange(self.slaves, self.system.connections, observed, settable)
+
+    def _rebuild_exchange(self) -> None:
+        old = self.exchange
+        new = self._build_exchange()
+        if old is not None:
+            for store_old, store_new, idx_old, idx_new in ((old.Y, new.Y, old.y_index,
+                                                            new.y_index),
+                                                           (old.U, new.U, old.u_index,
+                                                            new.u_index)):
+                for name, (kind, j) in idx_new.items():
+                    if name in idx_old:
+                        k2, j2 = idx_old[name]
+                        store_new[kind][j] = store_old[k2][j2]
+                    elif store_new is new.Y and self.slaves_alive:
+                        s, v = self._resolve(name)  # newly observed: read its current value
+                        store_new[kind][j] = s.get_values(v.kind, [v.value_reference])[0]
+            for name, value in old.forced.items():
+                if name in new.u_index and name in old.u_index and name not in old.y_index:
+                    new.force_input(name, value)
+                else:
+                    new.force_output(name, value)
+        self.exchange = new
+        self._bind_algorithm()
+
+    def _bind_algorithm(self) -> None:
+        assert self.exchange is not None, "the exchange is built before the algorithm binds"
+        factors = [self.decimation[s.name] for s in self.slaves]
+        if isinstance(self.algorithm, GaussSeidelAlgorithm):
+            self.algorithm.bind(self.exchange, factors, self.step_size,
+                                components=list(self.system.components.values()))
+            self.meta["order"] = list(self.algorithm.order_names or ())
+        else:
+            self.algorithm.bind(self.exchange, factors, self.step_size)
+
+    # ------------------------------------------------------------------ access by name
+    def _slave(self, inst: str) -> Slave:
+        if not self.slaves:
+            raise RuntimeError("call setup() first")
+        try:
+            return self.slaves[self._index[inst]]
+        except KeyError:
+            raise KeyError(f"no instance {inst!r} in system {self.system.name!r}") from None
+
+    def _resolve(self, name: str):
+        inst, _, var = name.partition(".")
+        s = self._slave(inst)
+        return s, s.variable(var)
+
+    def get(self, name: str) -> Any:
+        """Current value of ``"instance.variable"`` (overridden outputs give the override)."""
+        s, v = self._resolve(name)
+        if self.exchange is not None and name in self.exchange.forced:
+            return self.exchange.forced[name]
+        return s.get_values(v.kind, [v.value_reference])[0]
+
+    def set(self, name: str, value: Any) -> None:
+        """Write a value once: a parameter, or an input until its connection next delivers.
+
+        For a persistent change of a connected input or of an output use :meth:`override`.
+        """
+        s, v = self._resolve(name)
+        inst, var = s.name, v.name
+        value = convert_value(inst, var, v.kind, value)
+        if v.causality == "parameter":
+            self._set_parameter(s, v, value)
+            return
+        if v.causality != "input":
+            raise ParameterError(inst, var, value, f"causality {v.causality!r} cannot be set")
+        if self.exchange is not None and name in self.exchange.u_index:
+            kind, j = self.exchange.u_index[name]
+            self.exchange.U[kind][j] = value
+        s.set_values(v.kind, [v.value_reference], [value])
+
+    def _set_parameter(self, s: Slave, v, value: Any) -> None:
+        name = f"{s.name}.{v.name}"
+        if v.variability != "tunable" and self._phase == "initialized":
+            raise ParameterError(s.name, v.name, value,
+                                 f"{v.variability} parameter can only be set before "
+                                 "initialisation ends (at the start time)")
+        if name not in self._param_original:
+            self._param_original[name] = s.get_values(v.kind, [v.value_reference])[0]
+        s.set_values(v.kind, [v.value_reference], [value])
+
+    def override(self, name: str, value: Any) -> None:
+        """Hold an input or output at ``value`` until :meth:`reset`; set a parameter."""
+        s, v = self._resolve(name)
+        value = convert_value(s.name, v.name, v.kind, value)
+        if v.causality == "parameter":
+            self._set_parameter(s, v, value)
+            return
+        if v.causality not in ("input", "output"):
+            raise ParameterError(s.name, v.name, value,
+                                 f"causality {v.causality!r} cannot be overridden")
+        if v.kind == "String":
+            if v.causality == "output":
+                raise ParameterError(s.name, v.name, value, "String outputs cannot be overridden")
+            s.set_values("String", [v.value_reference], [value])
+            return
+        if self.exchange is None:
+            raise RuntimeError("overrides need an initialised execution (call initialize())")
+        if v.causality == "input":
+            if name not in self.exchange.u_index:
+                self._extra_settable.setdefault(s.name, []).append(v.name)
+                self._rebuild_exchange()
+            self.exchange.force_input(name, value)
+        else:
+            if name not in self.exchange.y_index:
+                self._extra_observed.setdefault(s.name, []).append(v.name)
+                self._rebuild_exchange()
+            self.exchange.force_output(name, value)
+
+    def reset(self, name: str) -> None:
+        """End an override (parameters return to their value before the first change)."""
+        s, v = self._resolve(name)
+        if v.causality == "parameter":
+            if name in self._param_original:
+                s.set_values(v.kind, [v.value_reference], [self._param_original[name]])
+            return
+        if self.exchange is None:
+            return
+        if v.causality == "input" and name in self.exchange.u_index:
+            self.exchange.force_input(name, None)
+            self.exchange.copy_all()
+        elif v.causality == "output" and name in self.exchange.y_index:
+            self.exchange.force_output(name, None)
+            self.exchange.read((self._index[s.name],))
+            self.exchange.copy_all()
+
+    def check_target(self, name: str, time: float, value: Any = None) -> None:
+        """Raise ``KeyError``/``ValueError`` if an event at ``time`` cannot change ``name``."""
+        s, v = self._resolve(name)
+        if v.causality not in ("input", "output", "parameter"):
+            raise ValueError(f"causality {v.causality!r} cannot be changed")
+        if v.causality == "parameter" and v.variability != "tunable" and (
+                time > self.start_time + 1e-9 * self.step_size):
+            raise ValueError(f"{v.variability} parameter can only be changed at the start "
+                             f"time {self.start_time:g} s (variability must be tunable)")
+        if value is not None:
+            convert_value(s.name, v.name, v.kind, value)
 
     # ------------------------------------------------------------------ lifecycle
     def add_observer(self, observer: Observer) -> Observer:
@@ -365,6 +576,90 @@ class Execution(CoreStepping):
                 self._n = n
                 for o in observers:
                     o.step_complete(n, t0 + n * h)
+
+    # ------------------------------------------------------------------ compiled core
+    def _use_core(self) -> bool:
+        """Decide (once per plan) whether the compiled core steps; note why not in meta."""
+        if self._core_mode is False:
+            self.meta["stepping"] = "python"
+            return False
+        plan = self._core_plan
+        if plan is not None and plan.current():
+            self.meta["stepping"] = "core"
+            return True
+        lib, notice = load_library()
+        if not notice:
+            notice = unsupported_reason(self.algorithm, self.algorithm.schedule.period)
+        if not notice and self._core_mode is None:
+            python = [s.name for s in self.slaves if not isinstance(s, FMUSlave)]
+            if python:
+                notice = f"Python slaves ({', '.join(python)}) step in Python"
+        if notice:
+            if self._core_mode:
+                raise RuntimeError(f"core=True but {notice}")
+            self.meta["stepping"] = "python"
+            self.meta["stepping_notice"] = notice
+            self._core_plan = None
+            return False
+        recorder: Any = next((o for o in self._observers if is_plain_recorder(o)), None)
+        stop = None if self._core_plan is None else self._core_plan.stop
+        algorithm: Any = self.algorithm  # unsupported_reason() accepted it: Jacobi or GS
+        self._core_plan = CorePlan(lib, algorithm, self.start_time, self.step_size,
+                                   recorder, stop)
+        self.meta["stepping"] = "core"
+        self.meta.pop("stepping_notice", None)
+        return True
+
+    def _run_core(self, n_end: int) -> None:
+        """Step to ``n_end`` in the core, handing back to Python where it is needed: where a
+        manipulator acts before a step, where an observer other than the core-filled recorder
+        acts after one (:meth:`Observer.next_call_step`), every ``core_max_steps`` steps."""
+        plan = self._core_plan
+        assert plan is not None
+        observers = [o for o in self._observers if o is not plan.recorder]
+        stop = plan.stop  # shared by the plans of this execution
+
+        def request_stop() -> None:  # from the signal handler: end the C loop after this step
+            stop.value = 1
+
+        interrupt.add_listener(request_stop)
+        try:
+            self._run_core_loop(self._n, n_end, observers)
+        finally:
+            interrupt.remove_listener(request_stop)
+            stop.value = 0
+
+    def _run_core_loop(self, n: int, n_end: int, observers: list[Observer]) -> None:
+        plan = self._core_plan
+        assert plan is not None
+        t0, h = self.start_time, self.step_size
+        manipulators = self._manipulators
+        while n < n_end:
+            limit = min(n_end, n + self._core_max_steps)
+            if observers:
+                limit = min(limit, *(max(n + 1, o.next_call_step(n + 1)) for o in observers))
+            if manipulators:
+                t = t0 + n * h
+                for m in manipulators:
+                    if m.next_action_step(n) <= n:
+                        m.step_commencing(n, t)
+                limit = min(limit, *(max(n + 1, m.next_action_step(n + 1))
+                                     for m in manipulators))
+                if not plan.current():  # an override added a variable to the exchange
+                    self._use_core()
+                    plan = self._core_plan
+                    assert plan is not None
+            try:
+                n = plan.run(n, limit)
+            finally:
+                self._n = int(plan.outcome.steps)
+            for o in observers:  # the steps in between are no-ops for them (next_call_step)
+                o.step_complete(n, t0 + n * h)
+            if plan.stop.value and interrupt.requested() is not None:
+                self.meta.setdefault("interrupted", {
+                    "signal": interrupt.signal_name(interrupt.requested() or 0),
+                    "time": t0 + n * h})
+                interrupt.check(t0 + n * h)
 
     # ------------------------------------------------------------------ ending
     def result(self) -> SimulationResult:

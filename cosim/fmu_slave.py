@@ -32,7 +32,7 @@ from .slave import (
     Slave,
     status_name,
 )
-from .system import Component
+from .ssp.system import Component
 
 __all__ = ["FMUSlave"]
 
@@ -175,7 +175,7 @@ class FMUSlave(Slave):
             if path.is_dir():
                 unzip = str(path)
             else:
-                from . import archive  # untrusted archive: size-checked, removed at exit
+                from .ssp import archive  # untrusted archive: size-checked, removed at exit
 
                 self._unzip = str(archive.temp_dir("fmu"))
                 unzip = str(archive.extract(path, self._unzip))
@@ -310,7 +310,7 @@ class FMUSlave(Slave):
 
     def _cleanup_dir(self) -> None:
         if self._unzip is not None:
-            from .archive import remove_temp_dir
+            from .ssp.archive import remove_temp_dir
 
             remove_temp_dir(self._unzip)
             self._unzip = None

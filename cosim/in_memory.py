@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from .slave import ERROR, FMUError, Slave
-from .system import (
+from .ssp.system import (
     Component,
     Connection,
     DefaultExperiment,

@@ -15,7 +15,7 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
-from .system import Variable
+from .ssp.system import Variable
 
 __all__ = ["InstanceVariables", "ValueView", "Clock", "Observable", "Manipulable"]
 

@@ -87,7 +87,7 @@ def _handler(signum: int, _frame: object) -> None:
 
 def running_as_cli() -> bool:
     """Whether this interpreter is importing ``cosim`` for ``python -m cosim`` (not for
-    ``-m cosim.export`` or a library user): then the handler is installed at once, before
+    ``-m cosim.ssp.export`` or a library user): then the handler is installed at once, before
     the heavy imports, and :mod:`cosim.cli` restores Python's own for commands other than
     ``run``."""
     argv = getattr(sys, "orig_argv", [])

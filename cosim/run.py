@@ -16,7 +16,7 @@ from .execution import Execution
 from .manipulators import Event, Scenario, load_scenario, parse_event
 from .observers import Recorder
 from .result import SimulationResult
-from .system import System
+from .ssp.system import System
 
 __all__ = ["simulate"]
 

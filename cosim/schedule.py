@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 
-from .system import Component, Connection
+from .ssp.system import Component, Connection
 
 __all__ = ["decimation_factors", "Schedule", "gauss_seidel_order"]
 

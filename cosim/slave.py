@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .system import Variable
+from .ssp.system import Variable
 
 __all__ = [
     "FMUError",

@@ -42,29 +42,34 @@ Errors never raise from an FMI callback: they are logged with ``Fmi2Status.error
 call returns ``Fmi2Status.error`` / ``False``; the C shim (``fmus/shim``) maps them to
 ``fmi2Error``. Why, and the other pythonfmu 0.7.0 workarounds: docs/pythonfmu-workarounds.md.
 
-This module holds the FMI step and the Real hot path; the variable registry and parameter
-validation are :mod:`gyrostab_variables`, the FMU state snapshots :mod:`gyrostab_fmu_state`,
-the blocks' fast paths as called here :mod:`gyrostab_fast_paths`.
+This file is one class, in sections: construction, the block calls, the FMI callbacks and
+the Real hot path, the registration of the variables, parameter validation, the non-Real
+callbacks and the FMU state. It uses :mod:`gyrostab_variables` (variable descriptions,
+feedthrough), :mod:`gyrostab_fmu_state` (the snapshot and its bytes) and
+:mod:`gyrostab_fast_paths` (the blocks' fast paths as called here).
 """
 
 from __future__ import annotations
 
 import importlib
 import math
+import pathlib
 from collections.abc import Callable
 from operator import itemgetter
 from typing import TYPE_CHECKING, Any, ClassVar, cast
+from xml.etree import ElementTree
 
+import gyrostab_fmu_state
 import numpy as np
 from gyrostab_fast_paths import grid_for, sampler_for, stepper_for
-from gyrostab_fmu_state import FmuStateSnapshots
-from gyrostab_variables import VariableInfo, VariableRegistry, feedthrough_matrix, is_tunable
-from pythonfmu import DefaultExperiment
-from pythonfmu.enums import Fmi2Status
+from gyrostab_variables import START_PARSERS, VariableInfo, feedthrough_matrix, is_tunable
+from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Integer, Real, String
+from pythonfmu.enums import Fmi2Initial, Fmi2Status, Fmi2Variability
 
+from gyrostab import signals
 from gyrostab.block import ContinuousBlock, DiscreteBlock, NormalStream, SourceBlock
-from gyrostab.errors import GyrostabError
-from gyrostab.schema import BlockParams
+from gyrostab.errors import GyrostabError, InputError, ParameterError
+from gyrostab.schema import BlockParams, ParamInfo
 
 if TYPE_CHECKING:
     from gyrostab.block import Advance, Sample
@@ -121,7 +126,7 @@ def fresh_base(script_namespace: dict[str, Any] | None = None) -> type[GyrostabS
     return importlib.import_module("gyrostab_slave").GyrostabSlave
 
 
-class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
+class GyrostabSlave(Fmi2Slave):
     """FMI 2.0 co-simulation slave wrapping one gyrostab block.
 
     Subclasses set :attr:`block_name` (``"ship"``); the class name is the FMU model name.
@@ -180,13 +185,13 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
         self._inputs = [0.0] * len(self.input_names)
         self._outputs = [0.0] * len(self.output_names)
         self._outputs_stale = False
-        self._rng = None
+        self._rng: NormalStream | None = None
         self._sample_index = 0
         self._time = 0.0
         self._start_time = 0.0
         self._initialized = False
         self._failure: str | None = None
-        self._bad_input = None
+        self._bad_input: tuple[str, float] | None = None
         self._pending = False  # any of: dirty params, bad input, failure
         self._feedthrough = False
         self._period = math.nan  # sample period of a discrete block, set at initialisation
@@ -464,6 +469,335 @@ class GyrostabSlave(FmuStateSnapshots, VariableRegistry):
             except KeyError:
                 raise self._bad_type(vr, "Real (settable)") from None
         return False
+
+
+    def start_params(self) -> BlockParams:
+        """The parameters' start values, from the FMU's own ``modelDescription.xml``.
+
+        Read from ``resources/modelDescription.xml`` (the builder's copy: hosts need not
+        unpack the top-level file); without it, :meth:`default_params`.
+
+        Raises
+        ------
+        gyrostab.errors.ParameterError
+            A start value that is missing or invalid for the block (naming it).
+        """
+        model_description = (
+            pathlib.Path(self.resources) / "modelDescription.xml" if self.resources else None
+        )
+        if model_description is None or not model_description.is_file():
+            return self.default_params()
+        names = set(self.params_class.names())
+        values: dict[str, object] = {}
+        root = ElementTree.parse(model_description).getroot()
+        for variable in root.iter("ScalarVariable"):
+            name = variable.get("name")
+            if name is None or variable.get("causality") != "parameter" or name not in names:
+                continue
+            for kind in variable:
+                start = kind.get("start")
+                if start is not None:
+                    values[name] = START_PARSERS[kind.tag](start)
+        return self.params_class.from_dict(values)
+
+    def _register_variables(self, defaults: BlockParams) -> None:
+        """Register all FMI variables (start values of the parameters: ``defaults``)."""
+        self.variable_info: list[VariableInfo] = []
+        self._real_get: dict[int, Callable[[], float]] = {}
+        self._real_set: dict[int, Callable[[float], None]] = {}
+        self._int_get: dict[int, Callable[[], int]] = {}
+        self._int_set: dict[int, Callable[[int], None]] = {}
+        self._bool_get: dict[int, Callable[[], bool]] = {}
+        self._bool_set: dict[int, Callable[[bool], None]] = {}
+        self._str_get: dict[int, Callable[[], str]] = {}
+        self._str_set: dict[int, Callable[[str], None]] = {}
+        signals = set(self.input_names) | set(self.output_names)
+        clash = sorted(signals & set(self.params_class.names()))
+        if clash:  # FMI variable names must be unique
+            raise ValueError(
+                f"{self.block.name}: parameter(s) {', '.join(clash)} named like a signal"
+            )
+        for info in self.params_class.info():
+            self._register_parameter(info, defaults)
+        for index, name in enumerate(self.input_names):
+            self._register_input(index, name)
+        for index, name in enumerate(self.output_names):
+            self._register_output(index, name)
+        for index, name in enumerate(self.state_names):
+            self._register_state(index, name)
+        # hot path of get_real / set_real: value reference -> index, no per-variable closure
+        vr_of = {v.name: v.value_reference for v in self.variable_info}
+        self._input_index = {vr_of[name]: i for i, name in enumerate(self.input_names)}
+        self._output_index = {vr_of[name]: i for i, name in enumerate(self.output_names)}
+
+    # ------------------------------------------------------------------ registration
+    _TYPES: ClassVar[dict[str, type]] = {
+        "real": Real,
+        "integer": Integer,
+        "boolean": Boolean,
+        "string": String,
+    }
+
+    def _add(
+        self,
+        kind: str,
+        getter: Callable[[], Any],
+        setter: Callable[[Any], None] | None,
+        **fields: Any,
+    ) -> None:
+        causality = getattr(Fmi2Causality, fields["causality"])
+        variability = getattr(Fmi2Variability, fields["variability"])
+        initial = None
+        if fields["causality"] in ("output", "local"):
+            initial = Fmi2Initial.calculated
+        var = self._TYPES[kind](
+            fields["name"],
+            causality=causality,
+            variability=variability,
+            initial=initial,
+            description=fields.get("description") or None,
+            getter=getter,
+            setter=setter,
+        )
+        self.register_variable(var, nested=False)
+        vr = var.value_reference
+        tables: dict[str, tuple[dict[int, Any], dict[int, Any]]] = {
+            "real": (self._real_get, self._real_set),
+            "integer": (self._int_get, self._int_set),
+            "boolean": (self._bool_get, self._bool_set),
+            "string": (self._str_get, self._str_set),
+        }
+        table_get, table_set = tables[kind]
+        table_get[vr] = getter
+        if setter is not None:
+            table_set[vr] = setter
+        self.variable_info.append(VariableInfo(value_reference=vr, kind=kind, **fields))
+
+    def _register_parameter(self, info: ParamInfo, defaults: BlockParams) -> None:
+        name = info.name
+        convert: Callable[[Any], Any] = {
+            "real": float,
+            "integer": int,
+            "boolean": bool,
+            "string": str,
+        }[info.kind]
+
+        def getter() -> Any:
+            return convert(self._param_values[name])
+
+        def setter(value: Any) -> None:
+            self._param_values[name] = value
+            self._params_dirty = True
+            self._pending = True
+            if not self._initialized:
+                self._outputs_stale = True
+
+        description = info.description
+        if info.choices:
+            description = f"{description} (one of: {', '.join(info.choices)})"
+        self._add(
+            info.kind,
+            getter,
+            setter,
+            name=name,
+            causality="parameter",
+            variability="tunable" if is_tunable(info) else "fixed",
+            unit=info.unit if info.kind == "real" else "",
+            description=description,
+            start=getattr(defaults, name),
+            minimum=None if info.exclusive_minimum else info.minimum,
+            maximum=info.maximum,
+        )
+
+    def _register_input(self, index: int, name: str) -> None:
+        # self._inputs is looked up at call time: set_fmu_state replaces the array.
+        def getter() -> float:
+            return float(self._inputs[index])
+
+        def setter(value: float) -> None:
+            self._inputs[index] = value
+            if value - value != 0.0:  # NaN or +-inf
+                self._bad_input = (name, value)
+                self._pending = True
+            if self._feedthrough:
+                self._outputs_stale = True
+
+        self._add(
+            "real",
+            getter,
+            setter,
+            name=name,
+            causality="input",
+            variability="continuous",
+            unit=self.signal_unit(name),
+            description=self.signal_description(name, "input"),
+            start=0.0,
+        )
+
+    def _register_output(self, index: int, name: str) -> None:
+        def getter() -> float:
+            if self._outputs_stale:
+                self._refresh_outputs(self._time)
+            return self._outputs[index]
+
+        self._add(
+            "real",
+            getter,
+            None,
+            name=name,
+            causality="output",
+            variability="discrete" if self._kind == "discrete" else "continuous",
+            unit=self.signal_unit(name),
+            description=self.signal_description(name, "output"),
+            start=None,
+        )
+
+    def _register_state(self, index: int, name: str) -> None:
+        def getter() -> float:
+            return float(self._state[index])
+
+        self._add(
+            "real",
+            getter,
+            None,
+            name=f"state.{name}",
+            causality="local",
+            variability="discrete" if self._kind == "discrete" else "continuous",
+            unit=self.signal_unit(name),
+            description=f"internal state {name} of block {self.block.name}",
+            start=None,
+        )
+
+    # ------------------------------------------------------------------ metadata
+    def signal_unit(self, name: str) -> str:
+        """SI unit of an input/output/state name (:mod:`gyrostab.signals`)."""
+        return signals.unit(name)
+
+    def signal_description(self, name: str, causality: str) -> str:
+        """One-line description of an input or output (:mod:`gyrostab.signals`)."""
+        return signals.description(name) or f"{causality} {name} of block {self.block.name}"
+
+    # ------------------------------------------------------------------ errors, parameter changes
+    def _fail(self, message: str) -> None:
+        """Log ``message`` as an FMI error and refuse every later step."""
+        self._failure = message
+        self._pending = True
+        self.log(message, status=Fmi2Status.error)
+
+    @property
+    def failure(self) -> str | None:
+        """The message of the error that stopped this instance, or ``None``."""
+        return self._failure
+
+    def _validate(self) -> BlockParams | None:
+        """Build the Params record from the current values; log and return None if invalid."""
+        try:
+            record = self.params_class.from_dict(self._param_values)
+        except ParameterError as error:
+            self._fail(str(error))
+            return None
+        except (TypeError, ValueError) as error:  # should not happen: Params raises the above
+            self._fail(f"{self.block.name}: invalid parameters: {error}")
+            return None
+        return record
+
+    def _apply_pending(self, t: float) -> bool:
+        """Handle parameter changes, bad inputs and failures before a step."""
+        if self._failure is not None:
+            self.log(
+                f"{self.block.name}: instance is in error state ({self._failure}); "
+                f"do_step at t = {t:.6g} s refused",
+                status=Fmi2Status.error,
+            )
+            return False
+        if self._bad_input is not None:
+            name, value = self._bad_input
+            self._fail(str(InputError(self.block.name, name, value, t)))
+            return False
+        if self._params_dirty:
+            for info in self.params_class.info():
+                name = info.name
+                if not is_tunable(info) and self._param_values[name] != self._init_values[name]:
+                    self._fail(
+                        str(
+                            ParameterError(
+                                self.block.name,
+                                name,
+                                self._param_values[name],
+                                "is not tunable: it cannot change after initialisation",
+                            )
+                        )
+                    )
+                    return False
+            record = self._validate()
+            if record is None:
+                return False
+            self._params = record
+            self._params_dirty = False
+        self._pending = False
+        return True
+
+    # ------------------------------------------------------------------ non-Real callbacks
+    def _bad_type(self, vr: int, kind: str) -> TypeError:
+        return TypeError(f"Variable with valueReference={vr} is not of type {kind}!")
+
+    def get_integer(self, vrs: list[int]) -> list[int]:  # noqa: D102
+        try:
+            return [self._int_get[vr]() for vr in vrs]
+        except KeyError as error:
+            raise self._bad_type(error.args[0], "Integer") from None
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:  # noqa: D102
+        for vr, value in zip(vrs, values, strict=True):
+            try:
+                self._int_set[vr](int(value))
+            except KeyError:
+                raise self._bad_type(vr, "Integer") from None
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:  # noqa: D102
+        try:
+            return [self._bool_get[vr]() for vr in vrs]
+        except KeyError as error:
+            raise self._bad_type(error.args[0], "Boolean") from None
+
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:  # noqa: D102
+        for vr, value in zip(vrs, values, strict=True):
+            try:
+                self._bool_set[vr](bool(value))
+            except KeyError:
+                raise self._bad_type(vr, "Boolean") from None
+
+    def get_string(self, vrs: list[int]) -> list[str]:  # noqa: D102
+        try:
+            return [self._str_get[vr]() for vr in vrs]
+        except KeyError as error:
+            raise self._bad_type(error.args[0], "String") from None
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:  # noqa: D102
+        for vr, value in zip(vrs, values, strict=True):
+            try:
+                self._str_set[vr](str(value))
+            except KeyError:
+                raise self._bad_type(vr, "String") from None
+
+    # ------------------------------------------------------------------ FMU state
+    def _get_fmu_state(self) -> dict[str, Any]:
+        """All hidden state (``fmi2GetFMUstate``): :func:`gyrostab_fmu_state.snapshot`."""
+        return gyrostab_fmu_state.snapshot(self)
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        """Restore a snapshot of :meth:`_get_fmu_state` (``fmi2SetFMUstate``)."""
+        gyrostab_fmu_state.restore(self, state)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
+        """Serialise a snapshot (``fmi2SerializeFMUstate``)."""
+        return gyrostab_fmu_state.state_to_bytes(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
+        """Inverse of :meth:`_fmu_state_to_bytes` (``fmi2DeSerializeFMUstate``)."""
+        return gyrostab_fmu_state.state_from_bytes(state)
 
 
 def _picker(index: list[int], n: int) -> Callable[[list[float]], list[float]]:

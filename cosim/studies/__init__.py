@@ -2,19 +2,19 @@
 
 * :mod:`~cosim.studies.report` — ``python -m cosim report``: every thesis scenario, the
   thesis's tables beside ours (docs/report.md). Its cases and runs are
-  :mod:`~cosim.studies.report_cases`, the document :mod:`~cosim.studies.report_document`,
-  the sections :mod:`~cosim.studies.report_linear` (linear design),
-  :mod:`~cosim.studies.report_runs` (co-simulations) and :mod:`~cosim.studies.report_seeds`
+  :mod:`~cosim.studies.report.cases`, the document :mod:`~cosim.studies.report.document`,
+  the sections :mod:`~cosim.studies.report.linear` (linear design),
+  :mod:`~cosim.studies.report.runs` (co-simulations) and :mod:`~cosim.studies.report.seeds`
   (seed statistics).
 * :mod:`~cosim.studies.sweep` — ``python -m cosim sweep``: parameter grids (dask workers);
-  :mod:`~cosim.studies.sweep_grid` (grid file, product, overrides),
-  :mod:`~cosim.studies.sweep_runner` (dask tasks, one CSV row per run),
-  :mod:`~cosim.studies.sweep_table` (CSV cells, statistics over seeds).
-* :mod:`~cosim.studies.tune` (+ :mod:`~cosim.studies.tune_report`) — ``python -m cosim tune``:
+  :mod:`~cosim.studies.sweep.grid` (grid file, product, overrides),
+  :mod:`~cosim.studies.sweep.runner` (dask tasks, one CSV row per run),
+  :mod:`~cosim.studies.sweep.table` (CSV cells, statistics over seeds).
+* :mod:`~cosim.studies.tune` (+ :mod:`~cosim.studies.tune.report`) — ``python -m cosim tune``:
   controller gains over sea states.
 * :mod:`~cosim.studies.size` — ``python -m cosim size``: gyro sizing for a boat.
 
-They use the master (:func:`cosim.run.simulate`), the run figures (:mod:`cosim.summary`) and
+They use the master (:func:`cosim.run.simulate`), the run figures (:mod:`cosim.studies.summary`) and
 the pure models (:mod:`gyrostab`); nothing in the master imports them.
 :mod:`~cosim.studies.run_errors` gives the one-line text of a failed run and
 :mod:`~cosim.studies.dask_client` the dask client of ``sweep`` and ``tune``.

@@ -3,7 +3,7 @@
 For a boat (a parameter set, or a size through eqs 2.17-2.21) and a design sea, prints the
 angular momentum L, the flywheel spin speed and inertia, the precession limit and the
 body-state gain that reach the target roll reduction, with the precession drive's peak
-torque, rate and power (:func:`gyrostab.sizing.size_gyro`), beside the closed-form hand
+torque, rate and power (:func:`gyrostab.design.sizing.size_gyro`), beside the closed-form hand
 estimate and the Froude-scaled rig for comparison. Writes ``size.json`` with ``--out``.
 
 Exit status: 0 done, 2 bad input or an unreachable target (one line naming the variable).
@@ -46,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def size_text(sized: Any, model_params: Any, boat_params: Any) -> str:
     """The sizing result as aligned text lines (degrees and rpm at this edge)."""
-    from gyrostab import sizing
+    from gyrostab.design import sizing
 
     lam = (boat_params.wave.ship_mass / model_params.wave.ship_mass) ** (1.0 / 3.0)
     f = sizing.froude_factors(lam)
@@ -79,8 +79,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     import dataclasses
 
     from cosim.studies.tune import UsageError, _ship_from_size, parse_sea
-    from cosim.studies.tune_report import write_json
-    from gyrostab import parameters, sizing
+    from cosim.studies.tune.report import write_json
+    from gyrostab import parameters
+    from gyrostab.design import sizing
     from gyrostab.errors import ParameterError
     from gyrostab.units import rpm_to_rad_s
 

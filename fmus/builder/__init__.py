@@ -35,7 +35,7 @@ from .ssp import (
     ssd_root,
     write_ssp,
 )
-from .units import unit_element, unit_exponents
+from .unit_definitions import unit_element, unit_exponents
 
 __all__ = [
     "ADAPTER", "BASE_STEP", "FMU_DIR", "FMUS", "OSP_NS", "PACKAGE_DIR", "ROOT",

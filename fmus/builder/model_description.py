@@ -15,7 +15,7 @@ from typing import Any
 from xml.etree import ElementTree as ET
 
 from .settings import BASE_STEP, START_TIME, STOP_TIME
-from .units import unit_element
+from .unit_definitions import unit_element
 
 __all__ = ["format_value", "output_dependencies", "model_description"]
 

@@ -16,7 +16,7 @@ from xml.etree import ElementTree as ET
 
 from .model_description import format_value
 from .settings import BASE_STEP, FMUS, STOP_TIME, slave_class
-from .units import unit_element, unit_exponents
+from .unit_definitions import unit_element, unit_exponents
 
 __all__ = ["SSD_NS", "SSC_NS", "SSV_NS", "OSP_NS", "ssd_root", "add_component", "sample_period",
            "add_step_size_hint", "add_connections", "add_default_experiment", "ssd_document",

@@ -3,7 +3,7 @@
 A block module (``ship``, ``gyro``, ``motor``, ``sensor``, ``controller``, ``wave``) exposes
 pure functions in python-control's convention and bundles them in a module constant
 ``BLOCK``. The FMU adapters (``fmus/``), the monolithic reference simulation
-(:mod:`gyrostab.reference`) and the linear design model (:mod:`gyrostab.analysis`) all go
+(:mod:`gyrostab.reference`) and the linear design model (:mod:`gyrostab.design`) all go
 through this one descriptor, so there is exactly one implementation of each equation.
 
 Conventions

@@ -19,10 +19,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import cli, default_system
-from cosim.plots import amplitude_spectrum, plot_run
-from cosim.progress import ProgressBar, format_duration
+from cosim import cli
+from cosim.cli import default_system
+from cosim.cli.progress import ProgressBar, format_duration
 from cosim.result import SimulationResult
+from cosim.studies.plots import amplitude_spectrum, plot_run
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 RUN_TIMEOUT = 300  # [s] generous: the CI machine has 2 shared cores
@@ -101,10 +102,10 @@ def test_delegated_commands_forward_their_arguments(monkeypatch, capsys):
 
 
 def test_errors_are_reported_on_one_line_naming_instance_and_variable():
-    from cosim.cli_errors import is_usage_error, one_line
+    from cosim.cli.errors import is_usage_error, one_line
     from cosim.manipulators import ScenarioError
     from cosim.slave import FMUError
-    from cosim.system import SystemValidationError
+    from cosim.ssp.system import SystemValidationError
 
     fmu_error = FMUError("ship", "fmi2ExitInitializationMode", 0.0, 3,
                          ["[Error] logStatusError: ship.inertia = -1.0: must be > 0"])

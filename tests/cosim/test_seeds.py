@@ -1,4 +1,4 @@
-"""Seed statistics (cosim.seeds): seed sets, mean ± sd, thesis distance, ``run --seeds``."""
+"""Seed statistics (cosim.studies.seeds): seed sets, mean ± sd, thesis distance, ``run --seeds``."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from cosim import seeds
+from cosim.studies import seeds
 
 
 def test_seed_list_starts_with_the_case_seed_and_never_repeats():

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from cosim.result import SimulationResult
-from cosim.summary import (
+from cosim.studies.summary import (
     DEFAULT_WINDOW_FRACTION,
     FFT_AREA_BAND_HZ,
     GOAL_FFT_AREA_RATIO,

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from gyrostab import parameters, sizing, spectral, wave
+from gyrostab import parameters, wave
+from gyrostab.design import sizing, spectral
 from gyrostab.errors import ParameterError
 
 

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from gyrostab import controller, metrics, parameters, reference, spectral, tuning
+from gyrostab import controller, parameters, reference
+from gyrostab.design import metrics, spectral, tuning
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +35,7 @@ def test_lqr_gain_is_the_optimum_of_its_own_quadratic_cost(thesis):
     thesis's gain must land on controller.lqr_gain. Tolerances: J* within 0.5 % (band
     truncation 0.2 %, the 0.1 ms drive lag); K within 1.5 % (J is flat at its minimum:
     1.5 % in K changes J by ~1e-5 relative, the size of the quadrature error)."""
-    from gyrostab import analysis
+    from gyrostab import design
 
     q, r = (5.0, 0.05, 0.0017), 0.001
     p = thesis.replace("motor", model="first_order", time_constant=1e-4, dc_gain=1.0)
@@ -58,7 +59,7 @@ def test_lqr_gain_is_the_optimum_of_its_own_quadratic_cost(thesis):
                                   options={"xatol": 1e-4, "fatol": 1e-14, "maxiter": 3000})
     k_lqr = controller.lqr_gain(c.design_inertia, c.design_damping, c.design_stiffness,
                                 c.design_angular_momentum, 1, q, r)
-    design = analysis.lqr_design(q, r, analysis.plant_from_params(p))
+    design = design.lqr_design(q, r, design.plant_from_params(p))
     assert cost(k_lqr) == pytest.approx(math.pi * design.P[1, 1] / c.design_inertia**2,
                                         rel=0.005)
     np.testing.assert_allclose(res.x, k_lqr, rtol=0.015)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.ssp import load_system
+from cosim.ssp.reader import load_system
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -180,7 +180,7 @@ def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 
-    from cosim.ssp import load_system
+    from cosim.ssp.reader import load_system
 
     log_output_level(CosimLogLevel.ERROR)
     system = load_system(ssp)
@@ -213,7 +213,7 @@ def run_libcosim(ssp: str, set_name: str, stop_time: float, step_size: float,
     if zero_inputs_first_step:
         if scenario is not None:
             raise ValueError("zero_inputs_first_step and scenario cannot be combined")
-        from cosim.export import EngineEvent, libcosim_scenario
+        from cosim.ssp.export import EngineEvent, libcosim_scenario
 
         events = [EngineEvent(t, f"{c.end_element}.{c.end_connector}", "real", 0.0, action)
                   for c in system.connections
@@ -280,8 +280,8 @@ def run_ecos_cli(ssp: str, set_name: str, stop_time: float, step_size: float,
 
     ``scenario`` is an Ecos ScenarioConfig XML passed as ``--scenarioConfig``.
     """
-    from cosim.export import ECOS_CSV_NS
-    from cosim.ssp import load_system
+    from cosim.ssp.export import ECOS_CSV_NS
+    from cosim.ssp.reader import load_system
 
     n_steps, _ = _grid(stop_time, step_size)
     system = load_system(ssp)
@@ -342,7 +342,7 @@ def run_fmpy(ssp: str, set_name: str, stop_time: float, step_size: float,
     import fmpy.ssp.simulation as fmpy_ssp
     from fmpy.ssp.ssd import Parameter, ParameterSet
 
-    from cosim.ssp import load_system
+    from cosim.ssp.reader import load_system
 
     # fmpy 0.3.32's set_value raises "Unsupported type: String" and our sets choose the
     # control law by a String parameter (controller.mode): add the missing branch.
@@ -421,7 +421,7 @@ def run_master(ssp: str, set_name: str, stop_time: float, step_size: float,
 
 def run_libcosim_osp(ssp: str, set_name: str, stop_time: float, step_size: float,
                      variables: list[str], osp: str | None = None) -> tuple[dict, dict]:
-    """libcosim from an ``OspSystemStructure.xml`` (``osp``, e.g. written by cosim.export).
+    """libcosim from an ``OspSystemStructure.xml`` (``osp``, e.g. written by cosim.ssp.export).
 
     The OSP format has no worker-thread option, so libcosim steps the FMUs on its thread pool
     (slow with pythonfmu: keep these runs short). ``set_name`` is only recorded: the set is the

@@ -1,6 +1,6 @@
-"""``cosim.export`` without FMUs: OSP/scenario writers and their error messages.
+"""``cosim.ssp.export`` without FMUs: OSP/scenario writers and their error messages.
 
-Fast (no FMU is loaded): a hand-built two-component :class:`cosim.system.System` (the objects
+Fast (no FMU is loaded): a hand-built two-component :class:`cosim.ssp.system.System` (the objects
 :func:`cosim.ssp.load_system` returns are pure data; reading SSPs is tested in
 ``tests/cosim/test_system.py``).
 """
@@ -12,7 +12,7 @@ import json
 import pytest
 from lxml import etree
 
-from cosim.export import (
+from cosim.ssp.export import (
     CONTROLLER_OFF,
     EngineEvent,
     ExportError,
@@ -23,7 +23,7 @@ from cosim.export import (
     libcosim_scenario,
     osp_system_structure,
 )
-from cosim.system import (
+from cosim.ssp.system import (
     Component,
     Connection,
     DefaultExperiment,

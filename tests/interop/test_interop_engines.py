@@ -29,7 +29,7 @@ from interop_config import (
     WAVE_TORQUE_TOL,
 )
 
-from cosim.ssp import load_system
+from cosim.ssp.reader import load_system
 
 pytestmark = [pytest.mark.interop, pytest.mark.fmu]
 

@@ -1,4 +1,4 @@
-"""``cosim.export``: the files written for other tools load and run in those tools.
+"""``cosim.ssp.export``: the files written for other tools load and run in those tools.
 
 * ``OspSystemStructure.xml`` is validated by libcosim itself (it checks every OSP structure
   against its built-in ``OspSystemStructure.xsd`` and refuses invalid ones; a mutated copy
@@ -17,13 +17,13 @@ import pytest
 from interop_config import CSV_ROUNDING_TOL, SAME_SEMANTICS_TOL
 from lxml import etree
 
-from cosim.export import (
+from cosim.ssp.export import (
     CONTROLLER_OFF,
     ECOS_SCENARIO_NS,
     ExportError,
     export,
 )
-from cosim.ssp import load_system
+from cosim.ssp.reader import load_system
 
 pytestmark = [pytest.mark.interop, pytest.mark.fmu]
 

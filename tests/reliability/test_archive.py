@@ -1,4 +1,4 @@
-"""Untrusted archives cannot fill the disk: cosim.archive through the CLI and the library."""
+"""Untrusted archives cannot fill the disk: cosim.ssp.archive through the CLI and the library."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ import pytest
 import zipbomb
 from reliability_helpers import SSP, DiskProbe, cosim, needs_build
 
-from cosim import archive
-from cosim.ssp import load_system
-from cosim.system import SystemValidationError
+from cosim.ssp import archive
+from cosim.ssp.reader import load_system
+from cosim.ssp.system import SystemValidationError
 
 MiB = 1024 * 1024
 
@@ -125,7 +125,7 @@ def test_a_zip_that_is_not_an_ssp_is_named_by_the_users_file(tmp_path):
 
 @needs_build
 def test_one_unpacked_copy_per_ssp_per_process():
-    from cosim import ssp
+    from cosim.ssp import reader as ssp
 
     first = load_system(SSP)
     second = load_system(SSP)

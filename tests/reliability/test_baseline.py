@@ -17,7 +17,7 @@ import time
 import pytest
 from reliability_helpers import SSP, needs_build
 
-from cosim.cli_baseline import BaselineError, BaselineJob
+from cosim.cli.baseline import BaselineError, BaselineJob
 
 pytestmark = [needs_build, pytest.mark.skipif(os.name != "posix", reason="POSIX signals"),
               pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="one core: the baseline runs "

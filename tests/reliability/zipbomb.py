@@ -1,4 +1,4 @@
-"""Build zip bombs that are small on disk (tests of :mod:`cosim.archive`).
+"""Build zip bombs that are small on disk (tests of :mod:`cosim.ssp.archive`).
 
 The deflate stream of ``n`` MiB of zeros is built from one compressed MiB: after a full flush
 the compressor's history is empty, so every following MiB compresses to the same bytes, and

@@ -8,7 +8,8 @@ import re
 import numpy as np
 import pytest
 
-from cosim.studies import report, report_runs
+from cosim.studies import report
+from cosim.studies.report import runs as report_runs
 
 SECTIONS = (
     "## Summary",

@@ -1,4 +1,4 @@
-"""Tests of gyrostab.analysis against closed forms and the thesis's numbers.
+"""Tests of gyrostab.design against closed forms and the thesis's numbers.
 
 The plant coefficients are the thesis's (Table 5.5: theoretical 0.8615 / 0 / 30.94,
 identified 1.82 / 1.41 / 48.85; L = J3₃₃·Ω = 0.01834 kg·m² × 1000 rpm). They are written
@@ -13,7 +13,7 @@ import control as ct
 import numpy as np
 import pytest
 
-from gyrostab import analysis as an
+from gyrostab import design as an
 from gyrostab.errors import ParameterError
 
 L_1000 = 0.01834 * 1000.0 * 2.0 * math.pi / 60.0

@@ -8,7 +8,7 @@ import control as ct
 import numpy as np
 import pytest
 
-from gyrostab import identification as an
+from gyrostab.design import identification as an
 from gyrostab.errors import InputError, ParameterError
 
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from gyrostab import metrics
+from gyrostab.design import metrics
 from gyrostab.errors import ParameterError
 
 DT = 1e-3

@@ -131,7 +131,7 @@ def test_current_limited_exact_step_agrees_with_fine_rk4(params):
     u = np.array([3.0, -4.9])  # command far above the speed; load almost the stall torque
     x_rk4 = x_exact.copy()
     for k in range(20):
-        assert motor._regime(x_exact[1], x_exact[3], u[0], p) == (1, "current")
+        assert motor.regime_at(x_exact[1], x_exact[3], u[0], p) == (1, "current")
         x_exact = motor.step(k * H, x_exact, u, p, H)
         x_rk4 = rk4_step(motor.derivatives, k * H, x_rk4, u, p, H, n=1000)
     # same argument as the unsaturated case: exact affine discretisation vs RK4 at 1 us
@@ -144,7 +144,7 @@ def test_regime_change_step_falls_back_to_rk4_with_second_order_switch_error(par
     x = motor.initial_state(p)
     for k in range(200):
         new = motor.step(k * H, x, u, p, H)
-        if motor._regime(x[1], x[3], u[0], p) != motor._regime(new[1], new[3], u[0], p):
+        if motor.regime_at(x[1], x[3], u[0], p) != motor.regime_at(new[1], new[3], u[0], p):
             break
         x = new
     else:
@@ -242,7 +242,7 @@ def test_saturated_regime_matrices_match_the_right_hand_side(params):
     for _ in range(4000):
         x = np.array([0.1, rng.uniform(-1500, 1500), rng.uniform(-3, 3), rng.uniform(-50, 50)])
         u = np.array([rng.uniform(-12, 12), rng.uniform(-2, 2)])
-        regime = motor._regime(x[1], x[3], u[0], p)
+        regime = motor.regime_at(x[1], x[3], u[0], p)
         if regime is None:
             continue
         seen.add(regime)
@@ -259,16 +259,16 @@ def _regime_step_reference(x, u, p, h):
     start regime when the middle and the end are in it too, else RK4 (module docstring)."""
     x0, x1, x2, x3 = x
     rate_cmd, load = u
-    regime = motor._regime(x1, x3, rate_cmd, p)
+    regime = motor.regime_at(x1, x3, rate_cmd, p)
     if regime is not None:
-        full, half = motor._discretised(p, h, regime)
+        full, half = motor.discretised(p, h, regime)
 
         def row(r):
-            return motor._affine_row(r, x0, x1, x2, x3, rate_cmd, load)
+            return motor.affine_row(r, x0, x1, x2, x3, rate_cmd, load)
 
         end = [row(r) for r in full]
-        if (motor._regime(end[1], end[3], rate_cmd, p) == regime
-                and motor._regime(row(half[1]), row(half[3]), rate_cmd, p) == regime):
+        if (motor.regime_at(end[1], end[3], rate_cmd, p) == regime
+                and motor.regime_at(row(half[1]), row(half[3]), rate_cmd, p) == regime):
             return end
     return list(motor._rk4_dc(np.array(x), rate_cmd, load, p, h))
 
@@ -295,7 +295,7 @@ def test_stepper_is_bit_identical_to_the_regime_composition_and_to_step(params, 
         if k % 300 == 0:
             x = list(rng.normal(0.0, 1.0, 4) * [0.5, 300.0, 3.0, 30.0])
         u = [float(rng.normal(0.0, 3.0 if k % 2 else 0.3)), float(rng.normal(0.0, 5.0))]
-        seen.add(motor._regime(x[1], x[3], u[0], p))
+        seen.add(motor.regime_at(x[1], x[3], u[0], p))
         new, y = advance(k * H, x, u)
         assert _bits(new) == _bits(_regime_step_reference(x, u, p, H)), k
         assert _bits(y) == _bits(motor.outputs((k + 1) * H, np.array(new), np.array(u), p)), k

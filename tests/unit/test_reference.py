@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from gyrostab import analysis, parameters, reference
+from gyrostab import design, parameters, reference
 from gyrostab.errors import ParameterError
 
 
@@ -32,7 +32,7 @@ def uncoupled_decay():
 
 def test_free_decay_matches_the_analytic_oscillator(uncoupled_decay):
     p, result = uncoupled_decay
-    roll, rate = analysis.analytic_free_decay(
+    roll, rate = design.analytic_free_decay(
         result.time, p.ship.inertia, p.ship.damping, p.ship.stiffness,
         p.ship.initial_roll, p.ship.initial_roll_rate,
     )
@@ -146,7 +146,7 @@ def test_fast_method_reproduces_the_free_decay_closed_form():
     p = parameters.thesis_case("free_decay_lqr").params
     p = p.with_overrides({"gyro.target_spin_speed": 0.0, "controller.mode": "off"})
     res = reference.simulate(p, 5.0, method="fast")
-    roll, _ = analysis.analytic_free_decay(res.time, p.ship.inertia, p.ship.damping,
+    roll, _ = design.analytic_free_decay(res.time, p.ship.inertia, p.ship.damping,
                                            p.ship.stiffness, p.ship.initial_roll)
     # The exact discretisation is exact for the uncoupled linear ship: only rounding remains
     # (observed ~1e-15 rad); 1e-11 allows for 5000 steps of accumulated rounding.

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from gyrostab import parameters as gp
-from gyrostab import wave, wave_grid
+from gyrostab import wave
 from gyrostab.errors import ParameterError
 from gyrostab.units import G
+from gyrostab.wave import grid as wave_grid
 
 # A grid wide and fine enough that truncation and quadrature errors are < 1e-4 of m0 for
 # Tp in 3..8 s (the spectra decay as exp(-B/w^4) below the peak and w^-5 above).

@@ -4,11 +4,12 @@ This is the oracle the co-simulation is checked against and the fast path for sw
 composes the six block descriptors (:mod:`gyrostab.block`) with the wiring table
 :data:`gyrostab.wiring.CONNECTIONS` (the SSP's connections).
 
-Modules: :mod:`~gyrostab.reference.result` (recorded signals), :mod:`~gyrostab.reference.plant`
-(the coupled continuous plant, the integer time grid), :mod:`~gyrostab.reference.oracle`,
-:mod:`~gyrostab.reference.fast` (one run) and :mod:`~gyrostab.reference.batch` (vectorised
-runs); this package's :func:`simulate` and :func:`simulate_batch` choose among them. Method
-choice, accuracy and speed as measured: docs/reference-model.md.
+Modules: :mod:`~gyrostab.reference.result` (recorded signals),
+:mod:`~gyrostab.reference.coupled_plant` (the coupled continuous plant, the integer time grid),
+:mod:`~gyrostab.reference.oracle`, :mod:`~gyrostab.reference.fast` (one run) and
+:mod:`~gyrostab.reference.batch` (vectorised runs); this package's :func:`simulate` and
+:func:`simulate_batch` choose among them. Method choice, accuracy and speed as measured:
+docs/reference-model.md.
 
 Two methods
 -----------
@@ -63,9 +64,9 @@ import numpy as np
 
 from ..errors import ParameterError
 from .batch import _simulate_fast
+from .coupled_plant import TICK, _grid
 from .fast import _simulate_fast_single
 from .oracle import _simulate_oracle
-from .plant import TICK, _grid
 from .result import (
     _NAME,
     CONTINUOUS_BLOCKS,

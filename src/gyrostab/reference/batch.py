@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import ModelError, ParameterError
+from .coupled_plant import TICK, _grid
 from .fast import _DRAW_CHUNK, _clipped_step, _fallback_substeps, _FastRun, _wave_on_grid
-from .plant import TICK, _grid
 from .result import _NAME, BatchResult, signal_names
 
 
@@ -384,7 +384,7 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
         # ---- nonlinear events on this step: redo with fine RK4 on the full RHS
         contact_next = np.abs(z_new[:, 2]) > limit
         bad = contact_next if contact_now is None else contact_now | contact_next
-        if any_dc:  # motor._voltage's window |v* − K_b ω| ≤ R i_max, |v*| ≤ v_max, both ends
+        if any_dc:  # motor.voltage_at's window |v* − K_b ω| ≤ R i_max, |v*| ≤ v_max, both ends
             target = gear * c_rate
             for zz in (z, z_new):
                 omega_z = zz[:, 3]

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ModelError, ParameterError
-from .plant import TICK, _block, _grid, _Plant
+from .coupled_plant import TICK, _block, _grid, _Plant
 from .result import _NAME, Result, signal_names
 
 # --------------------------------------------------------------------------- fast method
@@ -182,7 +182,7 @@ def _clipped_step(run: _FastRun, u: list[float], i0: int, w: float, mom_mid: flo
 
     ``u = [z, rate_cmd, τ_wave, slope, τ_held]`` and the κ-table position ``(i0, w)`` of the
     unsaturated step at the predicted mid-step angle. The regime at the start
-    (:func:`gyrostab.motor._regime`, the block's own test) must be clipped and the end in the
+    (:func:`gyrostab.motor.regime_at`, the block's own test) must be clipped and the end in the
     same regime and out of the end stops (``|α| <= limit``). The drive accelerates the gimbal
     hard here, so κ and the held pendulum torque are taken at the mean of the start and the
     predicted end angle (second order in h).
@@ -190,7 +190,7 @@ def _clipped_step(run: _FastRun, u: list[float], i0: int, w: float, mom_mid: flo
     motor = run.motor_module
     pm = run.p.motor
     rate_cmd = u[6]
-    regime = motor._regime(u[3], u[5], rate_cmd, pm)
+    regime = motor.regime_at(u[3], u[5], rate_cmd, pm)
     if regime is None or regime == motor.UNSATURATED:
         return None
     pair = run.clipped_table(regime)
@@ -205,7 +205,7 @@ def _clipped_step(run: _FastRun, u: list[float], i0: int, w: float, mom_mid: flo
     u_clipped[9] = -c_g * math.sin(alpha_mid)
     r = pair[i0].dot(u_clipped).tolist()
     new = [r[k] + w * r[k + 6] for k in range(6)]
-    if abs(new[2]) > limit or motor._regime(new[3], new[5], rate_cmd, pm) != regime:
+    if abs(new[2]) > limit or motor.regime_at(new[3], new[5], rate_cmd, pm) != regime:
         return None
     return new
 
@@ -216,7 +216,7 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
 
     Continuous part as in :class:`_FastRun` (exact step with κ = L cos α frozen at mid-step,
     FOH wave torque). A step that starts and ends in the same clipped regime of the
-    ``"dc"`` motor (:func:`gyrostab.motor._regime`: held at its current or voltage limit) and
+    ``"dc"`` motor (:func:`gyrostab.motor.regime_at`: held at its current or voltage limit) and
     out of the end stops is the exact step of that regime (:meth:`_FastRun.clipped_table`),
     with κ and the held pendulum torque at the mean of the start and the predicted end angle
     (the drive accelerates the gimbal hard there); stats ``n_clipped_exact_steps`` counts
@@ -273,7 +273,7 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     measure = sens_mod.measurement(pse)
     law = importlib.import_module("gyrostab.controller").command_law(pc)
     gyro_out = gyro_mod.output_law(pg)
-    applied_voltage = run.motor_module._voltage
+    applied_voltage = run.motor_module.voltage_at
     roll_acc_of = importlib.import_module("gyrostab.ship").acceleration_law(ps)
     sin, cos = math.sin, math.cos
     isfinite = math.isfinite
@@ -366,7 +366,7 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
         n_current = r[4] + w * r[10]
         n_int = r[5] + w * r[11]
         bad = abs(alpha) > limit or abs(n_alpha) > limit
-        if dc and not bad:  # the voltage window (motor._voltage) at both ends of the step
+        if dc and not bad:  # the voltage window (motor.voltage_at) at both ends of the step
             target = gear * rate_cmd
             v_star = skp * (target - omega) + ski * speed_int
             emf = kb * omega

@@ -13,7 +13,15 @@ import numpy as np
 import scipy.integrate
 import scipy.linalg
 
-from .plant import TICK, _block, _BudgetExceededError, _check_finite, _Grid, _Plant, _Recorder
+from .coupled_plant import (
+    TICK,
+    _block,
+    _BudgetExceededError,
+    _check_finite,
+    _Grid,
+    _Plant,
+    _Recorder,
+)
 from .result import Result
 
 

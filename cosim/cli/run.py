@@ -1,0 +1,453 @@
+"""The ``run`` command: plan from the arguments, simulate (with the baseline), write the files.
+
+:func:`plan_run` checks every argument against the loaded system before anything runs
+(usage errors: exit status 2). :func:`run_command` writes ``DIR/results.csv`` (streamed),
+``meta.json``, ``baseline.csv``, ``summary.json`` and the PNG plots, each file whole or
+absent, and prints the summary. A stop request (SIGINT / SIGTERM) ends the run at a step
+boundary: the rows up to there are kept, ``summary.json`` says ``interrupted`` and the exit
+status is 130 / 143 (:func:`keep_interrupted_run`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+from .args import parse_param
+from .baseline import BaselineJob
+from .default_system import DEFAULT_SET, ensure_default_system
+from .errors import EXIT_OK, UsageError, one_line
+
+__all__ = ["RunPlan", "plan_run", "run_command", "has_variable", "prepare_out_dir", "simulate_both",
+           "summary_of", "write_summary", "keep_interrupted_run", "run_seeds", "RUN_OUTPUTS"]
+
+
+def _enable_time(system: Any, set_name: str | None, params: Mapping[str, Any],
+                 events: Sequence[Any]) -> float | None:
+    """When the controller switches on [s]: --param / event > parameter set > FMU start."""
+    key = "controller.enable_time"
+    for event in events:
+        if getattr(event, "target", None) == key and getattr(event, "action", "set") == "set":
+            return float(event.value)
+    if key in params:
+        return float(params[key])
+    try:
+        _comp, var = system.variable(key)
+    except KeyError:
+        return None
+    value = system.parameter_values(set_name).get("controller", {}).get("enable_time", var.start)
+    return None if value is None else float(value)
+
+
+def has_variable(system: Any, name: str) -> bool:
+    """Whether ``system`` has the variable ``"instance.variable"``."""
+    try:
+        system.variable(name)
+    except KeyError:
+        return False
+    return True
+
+
+def _progress_bar(label: str, start: float, stop: float | None) -> Any:
+    from .progress import ProgressBar
+
+    if stop is None or not stop > start:
+        return None
+    return ProgressBar(stop, start, label=label)
+
+
+@dataclasses.dataclass
+class RunPlan:
+    """Everything ``run`` decided from its arguments before simulating.
+
+    Attributes
+    ----------
+    ssp : Path
+        The system file.
+    system : cosim.System
+        The loaded, validated system.
+    set_name : str or None
+        SSP parameter set (``None``: the first set of each component).
+    params : dict
+        ``--param`` overrides, converted to the variables' FMI types.
+    events : list of Event
+        ``--scenario`` file events followed by ``--event`` ones.
+    thesis_case : gyrostab.parameters.ThesisCase or None
+        The thesis scenario the set names (window, stop time, thesis figures).
+    start_time, stop_time : float
+        Simulated interval [s].
+    out_dir : Path
+        Output directory.
+    simulate_options : dict
+        ``parameter_set``, ``step_size``, ``algorithm``, ``stop_time`` for
+        :func:`cosim.simulate` (the same for the damped and the baseline run).
+    record : tuple of str
+        Recorder patterns of the damped run.
+    """
+
+    ssp: Path
+    system: Any
+    set_name: str | None
+    params: dict[str, Any]
+    events: list[Any]
+    thesis_case: Any
+    start_time: float
+    stop_time: float | None
+    out_dir: Path
+    simulate_options: dict[str, Any]
+    record: tuple[str, ...]
+
+    def scenario(self, name: str = "run") -> Any:
+        """A fresh :class:`cosim.Scenario` of the events (a scenario keeps state while it
+        runs, so every run gets its own), or ``None``."""
+        from ..manipulators import Scenario
+
+        return Scenario(self.events, name=name) if self.events else None
+
+
+def plan_run(args: argparse.Namespace) -> RunPlan:
+    """Load the system and check every ``run`` argument against it.
+
+    Raises
+    ------
+    UsageError, SystemValidationError, ScenarioError
+        Unknown set, parameter or event target, malformed values (exit status 2).
+    """
+    from ..manipulators import load_scenario, parse_event
+    from ..ssp.reader import load_system
+    from ..studies import summary as summary_mod
+
+    ssp = args.ssp if args.ssp is not None else ensure_default_system()
+    system = load_system(ssp)
+    set_name = args.parameter_set
+    if set_name is None and args.ssp is None:
+        set_name = DEFAULT_SET
+    if set_name and set_name not in system.parameter_set_names:
+        available = ", ".join(system.parameter_set_names) or "none"
+        raise UsageError(f"--set {set_name}: system {system.name!r} has no such parameter "
+                         f"set (available: {available})")
+    params = dict(parse_param(p, system) for p in args.param)
+    if args.scenario is not None and not args.scenario.is_file():
+        raise UsageError(f"--scenario {args.scenario}: no such file")
+    events = list(load_scenario(args.scenario).events) if args.scenario is not None else []
+    events += [parse_event(e) for e in args.event]
+    for event in events:
+        if not has_variable(system, event.target):
+            raise UsageError(f"event at t = {event.time:g} s: no variable {event.target!r} in "
+                             f"system {system.name!r}")
+    thesis_case = summary_mod.scenario_for(set_name) if (
+        (set_name or DEFAULT_SET) in system.parameter_set_names) else None
+    stop_time = args.stop_time
+    if stop_time is None and thesis_case is not None:
+        stop_time = float(thesis_case.stop_time)
+    if stop_time is None:
+        stop_time = system.default_experiment.stop_time
+    record = tuple(args.record) if args.record else ("*",)
+    if args.record:  # the summary and the plots need roll and precession whatever is asked
+        record += tuple(n for n in (summary_mod.ROLL, summary_mod.PRECESSION)
+                        if has_variable(system, n) and n not in record)
+    out_dir = args.out if args.out is not None else Path("results") / (set_name or "default")
+    _check_run_edges(system, args.step, system.default_experiment.start_time, stop_time,
+                     events, record, out_dir)
+    return RunPlan(
+        ssp=Path(ssp), system=system, set_name=set_name, params=params, events=events,
+        thesis_case=thesis_case, start_time=system.default_experiment.start_time,
+        stop_time=stop_time,
+        out_dir=out_dir,
+        simulate_options=dict(parameter_set=set_name or None, step_size=args.step,
+                              algorithm=args.algorithm, stop_time=stop_time),
+        record=record,
+    )
+
+
+#: Largest share of the physical memory the recorder may preallocate before ``run`` refuses.
+_RECORD_MEMORY_SHARE = 0.5
+
+
+def _physical_memory() -> int | None:
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return None
+
+
+def _check_run_edges(system: Any, step: float | None, start: float, stop: float | None,
+                     events: Sequence[Any], record: Sequence[str], out_dir: Path) -> None:
+    """Usage errors found before anything runs: step vs. run length, step count vs. memory,
+    step vs. the FMUs' step-size hints, events outside the run, unmatched ``--record``
+    patterns, an ``--out`` that is not a directory."""
+    from ..observers import select_variables
+    from ..schedule import decimation_factors
+
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UsageError(f"--out {out_dir}: exists and is not a directory")
+    blocker = next((p for p in out_dir.parents if p.exists() and not p.is_dir()), None)
+    if blocker is not None:
+        raise UsageError(f"--out {out_dir}: {blocker} is a file, not a directory")
+    try:
+        names = select_variables(list(system.components.values()), record)
+    except KeyError as exc:
+        raise UsageError(f"--record: {exc.args[0]} in system {system.name!r}") from None
+    h = step if step is not None else system.base_step_size
+    if stop is not None and not stop > start:
+        raise UsageError(f"--stop-time {stop:g}: must be after the start time {start:g} s")
+    if h is not None and stop is not None:
+        if h > stop - start:
+            raise UsageError(f"--step {h:g}: longer than the run ({start:g} s to {stop:g} s)")
+        ratio = (stop - start) / h
+        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+            raise UsageError(f"--step {h:g}: the run from {start:g} s to {stop:g} s is "
+                             f"{ratio:.6g} steps, not a whole number (it would end at "
+                             f"{start + math.ceil(ratio) * h:g} s)")
+        steps = round(ratio)
+        need = (steps + 2) * (len(names) + 1) * 8
+        memory = _physical_memory()
+        if memory is not None and need > _RECORD_MEMORY_SHARE * memory:
+            raise UsageError(
+                f"--step {h:g}: {steps:.3g} steps from {start:g} s to {stop:g} s; recording "
+                f"{len(names)} variables would take {need / 2**30:.3g} GiB of the "
+                f"{memory / 2**30:.3g} GiB of memory (use a larger step or fewer --record)")
+    if h is not None:
+        hints = {c.name: c.step_size_hint for c in system.components.values()}
+        try:
+            decimation_factors(h, hints)
+        except ValueError as exc:
+            raise UsageError(f"--step {h:g}: {exc}") from None
+    for event in events:
+        if event.time < start or (stop is not None and event.time >= stop):
+            raise UsageError(f"event at t = {event.time:g} s ({event.target}): outside the "
+                             f"run, which steps from {start:g} s to {stop:g} s")
+
+
+def _start_baseline(plan: RunPlan) -> BaselineJob | None:
+    """Start the undamped run of the same sea (same set, ``controller.mode = "off"``)."""
+    from ..studies import summary as summary_mod
+
+    if not (has_variable(plan.system, "controller.mode")
+            and has_variable(plan.system, summary_mod.ROLL)):
+        print("note: no controller.mode / ship.roll in this system; skipping the baseline",
+              file=sys.stderr)
+        return None
+    params = {**plan.params, "controller.mode": "off"}
+    # same sea, controller off: an event switching the controller on is left out
+    events = [e for e in plan.events if e.target != "controller.mode"]
+    record = tuple(n for n in (summary_mod.ROLL, summary_mod.PRECESSION)
+                   if has_variable(plan.system, n))
+    return BaselineJob(plan.ssp, params=params, events=events, record=record,
+                       **plan.simulate_options)
+
+
+def simulate_both(plan: RunPlan, with_baseline: bool) -> tuple[Any, Any]:
+    """The damped run (in this process, with a progress bar) and the baseline (child)."""
+    from ..run import simulate
+
+    baseline_job = _start_baseline(plan) if with_baseline else None
+    try:
+        bar = _progress_bar("run", plan.start_time, plan.stop_time)
+        ok = False
+        try:
+            # out_dir: the master writes results.csv + meta.json, partially even on failure.
+            result = simulate(plan.system, params=plan.params, scenario=plan.scenario(),
+                              record=plan.record, out_dir=plan.out_dir, progress=bar,
+                              **plan.simulate_options)
+            ok = True
+        finally:
+            if bar is not None:
+                bar.close(final_line=ok)
+        try:
+            baseline = baseline_job.result() if baseline_job is not None else None
+        except BaseException as exc:
+            from ..interrupt import StopRequested
+
+            if isinstance(exc, StopRequested):  # the damped run is complete and kept
+                exc.time = result.time[-1] if len(result.time) else plan.start_time
+                exc.partial_result = result  # type: ignore[attr-defined]
+            raise
+    finally:
+        if baseline_job is not None:
+            baseline_job.close()
+    return result, baseline
+
+
+#: Files ``run`` writes into its output directory (stale ones are removed before a run).
+RUN_OUTPUTS = ("results.csv", "results.csv.part", "meta.json", "summary.json",
+               "baseline.csv", "roll.png", "precession.png", "spectra.png")
+
+
+def prepare_out_dir(out_dir: Path) -> None:
+    """Create the output directory and remove the previous run's outputs from it."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {out_dir}: {exc.strerror or exc}") from None
+    for name in RUN_OUTPUTS:
+        (out_dir / name).unlink(missing_ok=True)
+
+
+def summary_of(plan: RunPlan, result: Any, baseline: Any) -> dict[str, Any]:
+    """The run's ``summary.json`` content: the figures of
+    :func:`cosim.studies.summary.summarize` (for an interrupted run too short for them,
+    ``figures_error``) and the run's arguments."""
+    from ..studies import summary as summary_mod
+
+    try:
+        summary = summary_mod.summarize(result, baseline=baseline, scenario=plan.thesis_case)
+    except Exception as exc:  # an interrupted run may be too short for the figures
+        if result.meta.get("interrupted") is None:
+            raise
+        summary = {"completed": False, "figures_error": one_line(exc)}
+    summary["system"] = str(plan.ssp)
+    summary["parameter_set"] = plan.set_name or None
+    summary["params"] = dict(plan.params)
+    summary["events"] = [f"{e.time:g}:{e.target} {e.action} {e.value!r}" for e in plan.events]
+    summary["interrupted"] = result.meta.get("interrupted")
+    return summary
+
+
+def write_summary(summary: dict[str, Any], path: Path) -> Path:
+    """Write ``summary`` as JSON to ``path``, atomically (whole or absent); return ``path``."""
+    from ..results_file import atomic_target
+    from ..studies import summary as summary_mod
+
+    with atomic_target(path) as tmp:
+        summary_mod.write_summary(summary, tmp)
+    return path
+
+
+def _write_plots(plan: RunPlan, result: Any, baseline: Any, summary: dict[str, Any]
+                 ) -> list[Path]:
+    import tempfile
+
+    from ..studies.plots import plot_run
+
+    window = tuple(summary["window"]) if summary.get("window") else None
+    enable = _enable_time(plan.system, plan.set_name, plan.params, plan.events)
+    with tempfile.TemporaryDirectory(dir=plan.out_dir, prefix=".plots-") as tmp:
+        made = plot_run(result, tmp, baseline=baseline, enable_time=enable, window=window)
+        final = []
+        for path in made:  # each plot appears complete or not at all
+            os.replace(path, plan.out_dir / Path(path).name)
+            final.append(plan.out_dir / Path(path).name)
+    return final
+
+
+def keep_interrupted_run(plan: RunPlan, stop: Any) -> int:
+    """Keep what the stopped run recorded; one line on stderr; exit 130 / 143."""
+    from ..interrupt import exit_status, signal_name
+    from ..observers import select_variables
+    from ..results_file import atomic_write_text, csv_header, result_rows
+
+    partial = getattr(stop, "partial_result", None)
+    when = stop.time if stop.time is not None else plan.start_time
+    interrupted = {"signal": signal_name(stop.signum), "time": when}
+    plan.out_dir.mkdir(parents=True, exist_ok=True)
+    csv = plan.out_dir / "results.csv"
+    if not csv.exists():  # stopped before the first step: the columns, no rows
+        names = select_variables(list(plan.system.components.values()), plan.record)
+        atomic_write_text(csv, csv_header(names) + "\n")
+    rows = result_rows(csv)
+    if partial is not None:
+        partial.meta.setdefault("interrupted", interrupted)
+        summary = summary_of(plan, partial, None)
+    else:
+        summary = {"completed": False, "system": str(plan.ssp),
+                   "parameter_set": plan.set_name or None, "interrupted": interrupted}
+    write_summary(summary, plan.out_dir / "summary.json")
+    print(f"interrupted at t = {when:g} s; {rows} rows kept in {csv}", file=sys.stderr)
+    return exit_status(stop.signum)
+
+
+def run_command(args: argparse.Namespace, out: TextIO) -> int:
+    """``python -m cosim run``: simulate, write the files, print the summary; the exit status
+    (0, or 130 / 143 after a stop request). Usage errors and simulation errors raise."""
+    from ..interrupt import StopRequested, catch_signals, check, exit_status, requested
+    from ..studies import summary as summary_mod
+
+    if args.seeds > 1:
+        return run_seeds(args, out)
+
+    with catch_signals():
+        plan = plan_run(args)
+        try:
+            check(plan.start_time)
+            prepare_out_dir(plan.out_dir)
+            result, baseline = simulate_both(plan, with_baseline=not args.no_baseline)
+        except StopRequested as stop:
+            return keep_interrupted_run(plan, stop)
+        # From here on signals only set the flag: every file below is written atomically.
+        written = [plan.out_dir / "results.csv", plan.out_dir / "meta.json"]
+        if baseline is not None:
+            written.append(baseline.to_csv(plan.out_dir / "baseline.csv"))
+        summary = summary_of(plan, result, baseline)
+        written.append(write_summary(summary, plan.out_dir / "summary.json"))
+        if not args.no_plot:
+            written += _write_plots(plan, result, baseline, summary)
+        print(summary_mod.format_summary(summary), file=out)
+        print("wrote " + ", ".join(str(p) for p in written), file=out)
+        signum = requested()
+        if signum is not None:
+            print(f"interrupted while writing the results; the run was complete and every "
+                  f"file is whole ({len(result.time)} rows in {written[0]})", file=sys.stderr)
+            return exit_status(signum)
+    return EXIT_OK
+
+
+def run_seeds(args: Any, out: Any) -> int:
+    """``python -m cosim run --seeds N``: the co-simulation (and its baseline) per seed.
+
+    Seed ``s`` adds ``wave.seed = sensor.seed = s`` to the ``--param`` overrides; the first
+    seed is the ``--param wave.seed`` value, else the thesis case's, else 2024. Each seed
+    writes ``DIR/seed_<s>/`` (results.csv, baseline.csv, summary.json); ``DIR/seeds.json``
+    holds every summary and the mean ± sd, which are printed. Exit status as for ``run``.
+    """
+    import json
+
+    from ..interrupt import StopRequested, catch_signals, exit_status, requested
+    from ..studies.seeds import aggregate, format_seed_table, seed_list, seeded_overrides
+
+    with catch_signals():
+        plan = plan_run(args)
+        for name in ("wave.seed", "sensor.seed"):
+            if not has_variable(plan.system, name):
+                raise UsageError(f"--seeds: system {plan.system.name!r} has no {name}")
+        first = plan.params.get("wave.seed")
+        if first is None:
+            first = plan.thesis_case.params.wave.seed if plan.thesis_case is not None else 2024
+        summaries = []
+        for seed in seed_list(int(args.seeds), int(first)):
+            one = dataclasses.replace(plan, params={**plan.params, **seeded_overrides(seed)},
+                                      out_dir=plan.out_dir / f"seed_{seed}")
+            try:
+                prepare_out_dir(one.out_dir)
+                result, baseline = simulate_both(one, with_baseline=not args.no_baseline)
+            except StopRequested as stop:
+                return keep_interrupted_run(one, stop)
+            if baseline is not None:
+                baseline.to_csv(one.out_dir / "baseline.csv")
+            s = summary_of(one, result, baseline)
+            s["seed"] = seed
+            s["engine"] = "co-simulation (FMUs)"
+            write_summary(s, one.out_dir / "summary.json")
+            summaries.append(s)
+            print(f"seed {seed}: roll RMS {s.get('roll_rms_deg') or float('nan'):.4f} deg, "
+                  f"FFT-area ratio {s.get('fft_area_ratio') or float('nan'):.4f}", file=out,
+                  flush=True)
+        stats = aggregate(summaries)
+        thesis = summaries[0].get("thesis") if summaries[0].get("thesis_comparable") else {}
+        path = plan.out_dir / "seeds.json"
+        text = json.dumps({"engine": "co-simulation (FMUs)", "stats": stats,
+                           "summaries": summaries}, indent=2, allow_nan=False)
+        path.write_text(text + "\n")
+        print(format_seed_table(stats, thesis, source=f"{len(summaries)} seeds, co-simulation "
+                                "through the FMUs:"), file=out)
+        print(f"wrote {path} and {len(summaries)} seed_<s>/ directories", file=out)
+        signum = requested()
+        if signum is not None:
+            return exit_status(signum)
+    return EXIT_OK

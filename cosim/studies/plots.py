@@ -1,0 +1,261 @@
+"""PNG plots of a gyrostabilizer co-simulation run (matplotlib, Agg backend).
+
+Three figures, as in the thesis's chapter 6 (Figs 6.1-6.8):
+
+* ``roll.png`` – ship roll angle φ (``ship.roll``) [deg] against time, the undamped baseline
+  of the same sea behind it, the controller enable time and the operation window marked;
+* ``precession.png`` – precession angle α (``motor.precession``) [deg], same markings;
+* ``spectra.png`` – one-sided amplitude spectra of roll and precession in the operation window,
+  damped against baseline (Fig 6.8 compares FFTs the same way).
+
+Signals are in SI units (radians) in the results and converted to degrees only here.
+The functions take any object with ``.time`` (1-D array [s]), ``.names`` and ``result[name]``,
+so :class:`cosim.SimulationResult` and simple test doubles both work.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")  # never needs a display; must precede pyplot
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = [
+    "ROLL",
+    "PRECESSION",
+    "amplitude_spectrum",
+    "plot_time_series",
+    "plot_spectra",
+    "plot_run",
+]
+
+#: Variable holding the ship roll angle φ [rad].
+ROLL = "ship.roll"
+#: Variable holding the precession (gimbal) angle α [rad].
+PRECESSION = "motor.precession"
+
+_DAMPED_COLOUR = "tab:blue"
+_BASELINE_COLOUR = "tab:gray"
+_MAX_PLOTTED_FREQUENCY = 2.0  # [Hz]; the roll band of the rig is 0.2-0.5 Hz (thesis §5)
+
+
+def _has(result: Any, name: str) -> bool:
+    return result is not None and name in tuple(result.names)
+
+
+def _time(result: Any) -> np.ndarray:
+    return np.asarray(result.time, dtype=float)
+
+
+def amplitude_spectrum(
+    time: np.ndarray, signal: np.ndarray, window: tuple[float, float] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided amplitude spectrum of a uniformly sampled signal.
+
+    Parameters
+    ----------
+    time : ndarray
+        Sample times [s], uniformly spaced.
+    signal : ndarray
+        Samples (any unit; the spectrum has the same unit).
+    window : (t0, t1), optional
+        Only samples with ``t0 <= t <= t1`` are used [s].
+
+    Returns
+    -------
+    frequency : ndarray
+        Frequencies [Hz], ``0 .. f_Nyquist``.
+    amplitude : ndarray
+        ``2 |X_k| / N`` (``|X_0| / N`` at DC), so a sine of amplitude A shows a peak of
+        height A at its frequency when it falls on a bin.
+
+    Notes
+    -----
+    This is a display helper only. The thesis's performance figure (power ratio, area under
+    the Fourier transform) is computed by :mod:`gyrostab.design.metrics`.
+    """
+    time = np.asarray(time, dtype=float)
+    signal = np.asarray(signal, dtype=float)
+    if window is not None:
+        keep = (time >= window[0]) & (time <= window[1])
+        time, signal = time[keep], signal[keep]
+    n = signal.size
+    if n < 2:
+        return np.zeros(0), np.zeros(0)
+    dt = (time[-1] - time[0]) / (n - 1)
+    spectrum = np.abs(np.fft.rfft(signal)) / n
+    spectrum[1:] *= 2.0
+    if n % 2 == 0:
+        spectrum[-1] /= 2.0  # the Nyquist bin has no mirror image
+    return np.fft.rfftfreq(n, dt), spectrum
+
+
+def _mark_operation(ax: Any, enable_time: float | None, window: tuple[float, float] | None) -> None:
+    if window is not None:
+        ax.axvspan(window[0], window[1], color="tab:green", alpha=0.08, label="operation window")
+    if enable_time is not None:
+        ax.axvline(enable_time, color="tab:red", linestyle="--", linewidth=1.0,
+                   label=f"controller on ({enable_time:g} s)")
+
+
+def plot_time_series(
+    result: Any,
+    name: str,
+    path: str | Path,
+    *,
+    baseline: Any = None,
+    enable_time: float | None = None,
+    window: tuple[float, float] | None = None,
+    ylabel: str | None = None,
+    title: str | None = None,
+) -> Path:
+    """Plot one angle variable [rad → deg] against time and save it as PNG.
+
+    Parameters
+    ----------
+    result : SimulationResult-like
+        The (damped) run.
+    name : str
+        Variable to plot, e.g. ``"ship.roll"``.
+    path : str or Path
+        Output PNG file.
+    baseline : SimulationResult-like, optional
+        Undamped run of the same sea, drawn behind in grey.
+    enable_time : float, optional
+        Time the controller is switched on [s] (dashed red line).
+    window : (t0, t1), optional
+        Operation window [s] (shaded).
+    ylabel, title : str, optional
+        Axis label and title.
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    path = Path(path)
+    fig, ax = plt.subplots(figsize=(10, 4), constrained_layout=True)
+    try:
+        if _has(baseline, name):
+            ax.plot(_time(baseline), np.degrees(baseline[name]), color=_BASELINE_COLOUR,
+                    linewidth=0.8, label="undamped (controller off)")
+        ax.plot(_time(result), np.degrees(result[name]), color=_DAMPED_COLOUR, linewidth=0.9,
+                label="gyrostabilized")
+        _mark_operation(ax, enable_time, window)
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(ylabel or f"{name} [deg]")
+        ax.set_title(title or name, loc="left")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=4, fontsize="small",
+                  frameon=False)
+        fig.savefig(path, dpi=110)
+    finally:
+        plt.close(fig)
+    return path
+
+
+def plot_spectra(
+    result: Any,
+    path: str | Path,
+    *,
+    names: Sequence[tuple[str, str]] = ((ROLL, "roll φ"), (PRECESSION, "precession α")),
+    baseline: Any = None,
+    window: tuple[float, float] | None = None,
+    baseline_names: Sequence[str] = (ROLL,),
+) -> Path:
+    """Amplitude spectra [deg] in the operation window, damped against baseline, as PNG.
+
+    Parameters
+    ----------
+    result : SimulationResult-like
+        The (damped) run.
+    path : str or Path
+        Output PNG file.
+    names : sequence of (variable, label)
+        One subplot per variable present in ``result``.
+    baseline : SimulationResult-like, optional
+        Undamped run of the same sea.
+    window : (t0, t1), optional
+        Time window of the spectra [s] (default: the whole run).
+    baseline_names : sequence of str
+        Variables whose baseline spectrum is drawn (default roll only: with the controller
+        off the precession is zero).
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    path = Path(path)
+    present = [(n, label) for n, label in names if _has(result, n)]
+    fig, axes = plt.subplots(max(len(present), 1), 1, figsize=(10, 3.2 * max(len(present), 1)),
+                             constrained_layout=True, squeeze=False)
+    try:
+        span = "" if window is None else f", {window[0]:g}-{window[1]:g} s"
+        for ax, (name, label) in zip(axes[:, 0], present, strict=False):
+            if name in baseline_names and _has(baseline, name):
+                f_b, a_b = amplitude_spectrum(_time(baseline), np.degrees(baseline[name]), window)
+                ax.plot(f_b, a_b, color=_BASELINE_COLOUR, linewidth=0.9,
+                        label="undamped (controller off)")
+            f, a = amplitude_spectrum(_time(result), np.degrees(result[name]), window)
+            ax.plot(f, a, color=_DAMPED_COLOUR, linewidth=0.9, label="gyrostabilized")
+            ax.set_xlim(0.0, _MAX_PLOTTED_FREQUENCY)
+            ax.set_xlabel("frequency [Hz]")
+            ax.set_ylabel("amplitude [deg]")
+            ax.set_title(f"{label} spectrum ({name}{span})")
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="upper right", fontsize="small")
+        fig.savefig(path, dpi=110)
+    finally:
+        plt.close(fig)
+    return path
+
+
+def plot_run(
+    result: Any,
+    out_dir: str | Path,
+    *,
+    baseline: Any = None,
+    enable_time: float | None = None,
+    window: tuple[float, float] | None = None,
+) -> list[Path]:
+    """Write ``roll.png``, ``precession.png`` and ``spectra.png`` for one run.
+
+    Variables absent from ``result`` (e.g. a run that did not record the motor) are skipped.
+
+    Parameters
+    ----------
+    result : SimulationResult-like
+        The (damped) run.
+    out_dir : str or Path
+        Directory (created if missing).
+    baseline, enable_time, window
+        As for :func:`plot_time_series`.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    if _has(result, ROLL):
+        written.append(plot_time_series(
+            result, ROLL, out_dir / "roll.png", baseline=baseline, enable_time=enable_time,
+            window=window, ylabel="roll φ [deg]", title="Ship roll angle (ship.roll)"))
+    if _has(result, PRECESSION):
+        written.append(plot_time_series(
+            result, PRECESSION, out_dir / "precession.png", baseline=None,
+            enable_time=enable_time, window=window, ylabel="precession α [deg]",
+            title="Gyro precession angle (motor.precession)"))
+    if _has(result, ROLL) or _has(result, PRECESSION):
+        written.append(plot_spectra(result, out_dir / "spectra.png", baseline=baseline,
+                                    window=window))
+    return written

@@ -1,0 +1,371 @@
+"""Run summary: the thesis's performance figures for one co-simulation run.
+
+:func:`summarize` turns a :class:`cosim.SimulationResult` (and, optionally, the undamped
+baseline run of the same sea) into a flat, JSON-serialisable dict:
+
+* roll φ (``ship.roll``) and precession α (``motor.precession``) RMS and MAX |·| in the
+  operation window, in degrees (thesis Tables 6.2-6.6);
+* the thesis's figure of merit, the FFT-area ratio — area under the FFT amplitude spectrum
+  of the damped roll over that of the undamped roll, integrated over
+  ``0 <= f <= gyrostab.design.metrics.FFT_AREA_BAND_HZ`` (thesis §1.2 / §6.3; goal: below 0.15) —
+  which decides pass/fail; as a second, labelled figure the PSD-area ratio (≈ the RMS ratio
+  squared, far more lenient) and the RMS roll reduction ``RR = 1 − σ_damped / σ_undamped``
+  (physics.md §5, Perez 2005);
+* wall time, real-time factor, step count, algorithm and step size, and the thesis's own
+  figures for the scenario when there are some.
+
+The maths (both ratios, the verdict, RMS/MAX in a window, roll reduction) is
+:mod:`gyrostab.design.metrics`; this module only picks the signals and the window and arranges the
+numbers.
+
+Window rule: an explicit ``window`` wins; otherwise the scenario's operation window when the
+run's parameter set names a thesis scenario (:func:`gyrostab.parameters.thesis_case_names`);
+otherwise the last 60 % of the run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gyrostab.design import metrics
+from gyrostab.errors import ParameterError
+
+__all__ = [
+    "ROLL",
+    "PRECESSION",
+    "GOAL_FFT_AREA_RATIO",
+    "FFT_AREA_BAND_HZ",
+    "DEFAULT_WINDOW_FRACTION",
+    "summarize",
+    "resolve_window",
+    "scenario_for",
+    "write_summary",
+    "format_summary",
+]
+
+#: Ship roll angle φ [rad].
+ROLL = "ship.roll"
+#: Precession angle α [rad].
+PRECESSION = "motor.precession"
+#: Thesis goal (§1.2): damped / undamped roll FFT area must be below this.
+GOAL_FFT_AREA_RATIO = metrics.GOAL_FFT_AREA_RATIO
+#: Upper limit [Hz] of the band of the verdict's FFT areas.
+FFT_AREA_BAND_HZ = metrics.FFT_AREA_BAND_HZ
+#: Without a scenario window the statistics use this trailing fraction of the run.
+DEFAULT_WINDOW_FRACTION = 0.6
+
+
+# ----------------------------------------------------------------------------- helpers
+def _meta(result: Any) -> Mapping[str, Any]:
+    meta = getattr(result, "meta", None)
+    return meta if isinstance(meta, Mapping) else {}
+
+
+def _time(result: Any) -> np.ndarray:
+    return np.asarray(result.time, dtype=float)
+
+
+def _has(result: Any, name: str) -> bool:
+    names = result.names  # a sequence (SimulationResult) or a method (reference.Result)
+    return name in tuple(names() if callable(names) else names)
+
+
+def _finite_or_none(value: Any) -> float | None:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        return None
+    return value if math.isfinite(value) else None
+
+
+def scenario_for(set_name: str | None) -> Any:
+    """The :class:`gyrostab.parameters.ThesisCase` a parameter-set name refers to, or ``None``.
+
+    Parameters
+    ----------
+    set_name : str or None
+        SSP parameter-set name of the run (``"lqr_1000"``); ``None``/``""`` is the default set.
+    """
+    from gyrostab import parameters
+
+    name = set_name or "default"
+    try:
+        if name not in parameters.thesis_case_names():
+            return None
+        return parameters.thesis_case(name)
+    except Exception:  # a broken data file must not stop a run summary
+        return None
+
+
+def resolve_window(
+    result: Any, window: tuple[float, float] | None = None, scenario: Any = None
+) -> tuple[tuple[float, float], str]:
+    """Pick the operation window of a run and say where it came from.
+
+    Parameters
+    ----------
+    result : SimulationResult-like
+        Provides ``.time`` [s].
+    window : (t0, t1), optional
+        Explicit window [s]; wins when given.
+    scenario : gyrostab.parameters.ThesisCase, optional
+        Thesis scenario whose ``.window`` is used when it lies inside the run.
+
+    Returns
+    -------
+    window : (float, float)
+        ``(t0, t1)`` [s], clipped to the simulated interval.
+    source : str
+        ``"explicit"``, ``"scenario <name>"`` or ``"last 60 % of the run"``.
+
+    Raises
+    ------
+    ValueError
+        If the run has fewer than two samples or an explicit window is empty / outside it.
+    """
+    time = _time(result)
+    if time.size < 2:
+        raise ValueError(f"summary: the run has {time.size} sample(s); need at least 2")
+    t_start, t_end = float(time[0]), float(time[-1])
+    if window is not None:
+        t0, t1 = float(window[0]), float(window[1])
+        if not (t0 < t1) or t1 < t_start or t0 > t_end:
+            raise ValueError(
+                f"summary: window = ({t0:g}, {t1:g}) s is empty or outside the run "
+                f"({t_start:g}..{t_end:g} s)"
+            )
+        return (max(t0, t_start), min(t1, t_end)), "explicit"
+    if scenario is not None:
+        t0, t1 = (float(v) for v in scenario.window)
+        # The scenario window applies when the run covers its start (a shortened run keeps
+        # the window start and ends early; a run ending before it falls back to the rule).
+        if t0 < t_end:
+            return (max(t0, t_start), min(t1, t_end)), f"scenario {scenario.name}"
+    t0 = t_end - DEFAULT_WINDOW_FRACTION * (t_end - t_start)
+    return (t0, t_end), f"last {100 * DEFAULT_WINDOW_FRACTION:.0f} % of the run"
+
+
+def _angle_stats(result: Any, name: str, window: tuple[float, float]) -> dict[str, float | None]:
+    """RMS and MAX |·| of an angle in the window, in degrees (thesis Table 6.x columns)."""
+    if not _has(result, name):
+        return {"rms_deg": None, "max_deg": None}
+    time, signal = _time(result), np.asarray(result[name], dtype=float)
+    return {
+        "rms_deg": _finite_or_none(np.degrees(metrics.rms(time, signal, window))),
+        "max_deg": _finite_or_none(np.degrees(metrics.peak(time, signal, window))),
+    }
+
+
+def _run_info(result: Any) -> dict[str, Any]:
+    meta = _meta(result)
+    time = _time(result)
+    simulated = float(time[-1] - time[0]) if time.size else 0.0
+    wall = _finite_or_none(getattr(result, "wall_time", meta.get("wall_time")))
+    steps = getattr(result, "steps", meta.get("steps"))
+    return {
+        "system": str(meta.get("system", meta.get("source", ""))) or None,
+        "parameter_set": meta.get("parameter_set") or None,
+        "algorithm": meta.get("algorithm"),
+        "step_size": _finite_or_none(meta.get("step_size")),
+        "start_time": float(time[0]) if time.size else None,
+        "stop_time": float(time[-1]) if time.size else None,
+        "steps": int(steps) if steps is not None else None,
+        "completed": meta.get("completed"),
+        "wall_time": wall,
+        "real_time_factor": (simulated / wall) if wall else None,
+    }
+
+
+# ----------------------------------------------------------------------------- summary
+def summarize(
+    result: Any,
+    *,
+    baseline: Any = None,
+    window: tuple[float, float] | None = None,
+    scenario: Any = None,
+    goal: float = GOAL_FFT_AREA_RATIO,
+) -> dict[str, Any]:
+    """Performance figures of one run, as a flat JSON-serialisable dict.
+
+    Parameters
+    ----------
+    result : SimulationResult-like
+        ``.time`` [s], ``.names``, ``result[name]`` (SI, rad), and optionally ``.wall_time``
+        [s], ``.steps`` and ``.meta`` (``parameter_set``, ``algorithm``, ``step_size``, ...).
+    baseline : SimulationResult-like, optional
+        The undamped run of the *same sea* (same system and set, ``controller.mode = "off"``).
+        Without it the power ratio and roll reduction are ``None``.
+    window : (t0, t1), optional
+        Operation window [s]; see :func:`resolve_window` for the default.
+    scenario : gyrostab.parameters.ThesisCase or str, optional
+        Thesis scenario (object or name) for the window and the thesis's figures; default
+        the scenario named by ``result.meta["parameter_set"]`` if there is one.
+    goal : float, optional
+        FFT-area-ratio goal (thesis §1.2: 0.15).
+
+    Returns
+    -------
+    dict
+        Keys: ``system``, ``parameter_set``, ``scenario``, ``algorithm``, ``step_size`` [s],
+        ``start_time``/``stop_time`` [s], ``steps``, ``completed`` (the master reached its
+        stop time; ``None`` if unknown), ``wall_time`` [s], ``real_time_factor``,
+        ``window`` [s, s], ``window_source``, ``roll_rms_deg``, ``roll_max_deg``,
+        ``precession_rms_deg``, ``precession_max_deg``, ``baseline_roll_rms_deg``,
+        ``baseline_roll_max_deg``, ``baseline_wall_time`` [s], ``power_ratio``,
+        ``fft_area_ratio``, ``fft_area_band_hz``, ``roll_reduction_percent``,
+        ``goal_fft_area_ratio``, ``passed`` (the verdict on ``fft_area_ratio``; ``None``
+        without a baseline or on unequal records), ``thesis`` (the scenario's thesis
+        figures plus their ``fft_area_ratio``, ``{}`` if none) and ``thesis_comparable`` (the
+        run covered the thesis's whole window). Missing figures are ``None``.
+
+    Notes
+    -----
+    ``fft_area_ratio`` is the ratio of the areas under the FFT *amplitude* spectra of the roll
+    in the window, up to ``FFT_AREA_BAND_HZ`` (:func:`gyrostab.design.metrics.fft_area_ratio`): what
+    the thesis printed in §6.3 (0.0389 LQR / 0.0427 PV-PI against 0.3890 undamped, i.e.
+    0.100 / 0.110). Half the roll amplitude gives 0.5. The verdict is
+    :func:`gyrostab.design.metrics.meets_goal` on it.
+
+    ``power_ratio`` = P_damped / P_undamped with P the area under the power spectral density
+    (:func:`gyrostab.design.metrics.power_ratio`): half the roll amplitude gives 0.25, so it passes
+    0.15 for any roll reduction above ~61 %; a second figure, never the verdict.
+
+    Roll reduction RR = 100 (1 − RMS_damped / RMS_undamped) [%]
+    (:func:`gyrostab.design.metrics.roll_reduction`).
+    """
+    if isinstance(scenario, str):
+        scenario = scenario_for(scenario)
+    elif scenario is None:
+        scenario = scenario_for(_meta(result).get("parameter_set"))
+    (t0, t1), source = resolve_window(result, window, scenario)
+    win = (t0, t1)
+
+    summary: dict[str, Any] = _run_info(result)
+    summary["scenario"] = getattr(scenario, "name", None)
+    summary["window"] = [t0, t1]
+    summary["window_source"] = source
+    roll = _angle_stats(result, ROLL, win)
+    precession = _angle_stats(result, PRECESSION, win)
+    summary.update(
+        roll_rms_deg=roll["rms_deg"],
+        roll_max_deg=roll["max_deg"],
+        precession_rms_deg=precession["rms_deg"],
+        precession_max_deg=precession["max_deg"],
+        baseline_roll_rms_deg=None,
+        baseline_roll_max_deg=None,
+        baseline_wall_time=None,
+        power_ratio=None,
+        fft_area_ratio=None,
+        fft_area_band_hz=float(FFT_AREA_BAND_HZ),
+        roll_reduction_percent=None,
+        goal_fft_area_ratio=float(goal),
+        passed=None,
+    )
+    if baseline is not None and _has(result, ROLL) and _has(baseline, ROLL):
+        base = _angle_stats(baseline, ROLL, win)
+        summary["baseline_roll_rms_deg"] = base["rms_deg"]
+        summary["baseline_roll_max_deg"] = base["max_deg"]
+        summary["baseline_wall_time"] = _finite_or_none(getattr(baseline, "wall_time", None))
+        t_damped, roll_damped = _time(result), np.asarray(result[ROLL], dtype=float)
+        t_base, roll_base = _time(baseline), np.asarray(baseline[ROLL], dtype=float)
+        summary["power_ratio"] = _finite_or_none(metrics.power_ratio(
+            t_damped, roll_damped, roll_base, win, undamped_t=t_base))
+        ratio = None
+        if t_base.shape == t_damped.shape and np.allclose(t_base, t_damped):
+            try:
+                ratio = _finite_or_none(metrics.fft_area_ratio(
+                    t_damped, roll_damped, roll_base, win, FFT_AREA_BAND_HZ))
+            except ParameterError:  # window too short for 2 lines in the band: no verdict
+                ratio = None
+        summary["fft_area_ratio"] = ratio
+        if roll["rms_deg"] is not None and base["rms_deg"]:
+            summary["roll_reduction_percent"] = _finite_or_none(
+                metrics.roll_reduction(roll["rms_deg"], base["rms_deg"]))
+        summary["passed"] = None if ratio is None else metrics.meets_goal(ratio, goal)
+    thesis = getattr(scenario, "thesis", None)
+    thesis = {k: v for k, v in dict(thesis or {}).items()
+              if isinstance(v, (int, float, str, bool))}
+    if thesis.get("power_area") and thesis.get("power_area_undamped"):
+        # The thesis's own figure of merit: ratio of the areas under the FFT curves (§6.3).
+        thesis["fft_area_ratio"] = thesis["power_area"] / thesis["power_area_undamped"]
+    summary["thesis"] = thesis
+    # The thesis's figures are comparable only over the thesis's own window.
+    summary["thesis_comparable"] = bool(thesis) and scenario is not None and (
+        source == f"scenario {scenario.name}"
+        and (t0, t1) == tuple(float(v) for v in scenario.window))
+    return summary
+
+
+# ----------------------------------------------------------------------------- output
+def write_summary(summary: Mapping[str, Any], path: str | Path) -> Path:
+    """Write a summary as pretty-printed JSON (``NaN`` never appears: missing is ``null``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    return path
+
+
+def _fmt(value: Any, spec: str = ".4f", suffix: str = "") -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:{spec}}{suffix}"
+    return f"{value}{suffix}"
+
+
+def format_summary(summary: Mapping[str, Any]) -> str:
+    """The summary as a small aligned text table (what ``python -m cosim run`` prints)."""
+    thesis = (summary.get("thesis") or {}) if summary.get("thesis_comparable") else {}
+    t0, t1 = summary.get("window") or (None, None)
+    band = summary.get("fft_area_band_hz") or FFT_AREA_BAND_HZ
+    rows: list[tuple[str, str, str]] = [
+        ("system", _fmt(summary.get("system")), ""),
+        ("parameter set", _fmt(summary.get("parameter_set") or "(default)"), ""),
+        ("algorithm / step", f"{_fmt(summary.get('algorithm'))} / "
+         f"{_fmt(summary.get('step_size'), 'g', ' s')}", ""),
+        ("simulated", f"{_fmt(summary.get('start_time'), 'g')}..."
+         f"{_fmt(summary.get('stop_time'), 'g', ' s')} in {_fmt(summary.get('steps'))} steps",
+         ""),
+        ("wall time", _fmt(summary.get("wall_time"), ".2f", " s")
+         + (" (ended early)" if summary.get("completed") is False else ""), ""),
+        ("real-time factor", _fmt(summary.get("real_time_factor"), ".1f", "x"), ""),
+        ("window", f"{_fmt(t0, 'g')}..{_fmt(t1, 'g', ' s')} ({summary.get('window_source')})",
+         ""),
+        ("roll RMS", _fmt(summary.get("roll_rms_deg"), ".4f", " deg"),
+         _fmt(thesis.get("roll_rms_deg"), ".4f", " deg")),
+        ("roll MAX", _fmt(summary.get("roll_max_deg"), ".4f", " deg"),
+         _fmt(thesis.get("roll_max_deg"), ".4f", " deg")),
+        ("precession RMS", _fmt(summary.get("precession_rms_deg"), ".3f", " deg"),
+         _fmt(thesis.get("precession_rms_deg"), ".3f", " deg")),
+        ("precession MAX", _fmt(summary.get("precession_max_deg"), ".3f", " deg"),
+         _fmt(thesis.get("precession_max_deg"), ".3f", " deg")),
+        ("undamped roll RMS", _fmt(summary.get("baseline_roll_rms_deg"), ".4f", " deg"), ""),
+        ("roll reduction", _fmt(summary.get("roll_reduction_percent"), ".1f", " %"), ""),
+        (f"FFT-area ratio (f <= {band:g} Hz)", _fmt(summary.get("fft_area_ratio"), ".4f"),
+         _fmt(thesis.get("fft_area_ratio"), ".4f")),
+        ("PSD-area ratio (2nd figure)", _fmt(summary.get("power_ratio"), ".4f"), ""),
+    ]
+    passed = summary.get("passed")
+    verdict = "-" if passed is None else ("PASS" if passed else "FAIL")
+    goal = summary.get("goal_fft_area_ratio", GOAL_FFT_AREA_RATIO)
+    rows.append((f"goal FFT-area ratio < {goal:g}", verdict, ""))
+    show_thesis = any(r[2] not in ("", "-") for r in rows)
+    width = max(len(r[0]) for r in rows)
+    value_width = max(len(r[1]) for r in rows)
+    lines = []
+    if show_thesis:
+        lines.append(f"{'':{width}}  {'this run':<{value_width}}  thesis")
+    for label, value, ref in rows:
+        line = f"{label:<{width}}  {value:<{value_width}}"
+        if show_thesis and ref not in ("", "-"):
+            line += f"  {ref}"
+        lines.append(line.rstrip())
+    return "\n".join(lines)

@@ -1,0 +1,165 @@
+"""Parameter sweeps on dask: ``python -m cosim sweep GRID [options]``.
+
+GRID is a small TOML or JSON file of lists; their Cartesian product is the set of runs::
+
+    base_set = "lqr_1000"     # SSP parameter set / thesis scenario every run starts from
+    stop_time = 180.0         # [s] (default: the base scenario's)
+    baseline = true           # also run controller.mode = "off" (needed for the power ratio)
+
+    [grid]
+    sea_state  = [1, 2, 3]            # Table 2.1 -> wave.hs and the period T
+    spectrum   = ["ittc", "pm"]       # ittc: T is the mean period T1; pm/jonswap: T is Tp
+    rpm        = [1000, 2000]         # gyro.target_spin_speed
+    controller = ["lqr_1000", "pvpi"] # controller parameter sets (gyrostab/data/controller.toml)
+    tm         = [1.0, 1.5]           # wave.gain (the thesis's disturbance gain T_M)
+    seed       = [2024, 7]            # wave.seed = sensor.seed (or seeds = N at the top)
+
+    [params]                          # any "instance.variable", also lists, also in the product
+    "ship.inertia" = [1.82]
+
+Each run is one dask task. By default the task runs a co-simulation through the six FMUs
+(loaded inside the worker process from ``--ssp``, default ``build/GyroStabilizer.ssp``); with
+``--fast`` it runs the monolithic model :func:`gyrostab.reference.simulate` instead (same
+parameters). Results go to ``DIR/sweep.csv``, one row per run, **appended as each run
+completes**; a failed run writes its row with the ``error`` column set and never stops the
+others. The default cluster is a :class:`distributed.LocalCluster` of ``--workers`` processes
+(one thread each); ``--scheduler ADDRESS`` uses a running scheduler instead (its workers must
+see the SSP path and have this package installed).
+
+Seeds: ``seeds = N`` (top level) or ``--seeds N`` (default 11 when the grid has no ``seed``
+axis) adds a seed axis: the base set's seed, then 1, 2, ...; a seed sets ``wave.seed`` and
+``sensor.seed``. ``DIR/sweep_stats.csv`` then holds, for every combination of the other axes,
+mean ± sd over the seeds of each metric, the share of seeds that pass, and the base case's
+thesis figures with their distance in sd; the CLI prints it. Which engine produced the
+figures (FMUs, or ``--fast``) is in the ``engine`` column and the printed header.
+
+Summary metrics per row (:func:`cosim.studies.summary.summarize`, window = the base scenario's
+operation window, or the last 60 % of a shorter run): roll and precession RMS/MAX [deg],
+undamped roll RMS, roll reduction [%], the FFT-area ratio up to
+``gyrostab.design.metrics.FFT_AREA_BAND_HZ`` and its pass/fail against 0.15 (the thesis's figure of
+merit), the PSD-area ratio ``power_ratio`` (a second figure), wall times [s].
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from .grid import (
+    GRID_AXES,
+    GridError,
+    expand_grid,
+    load_grid,
+    normalise_grid,
+    point_overrides,
+    with_seeds,
+)
+from .runner import run_point, run_sweep
+from .table import (
+    METRIC_COLUMNS,
+    STAT_METRICS,
+    format_statistics,
+    seed_statistics,
+    write_statistics,
+)
+
+__all__ = [
+    "GRID_AXES",
+    "normalise_grid",
+    "GridError",
+    "load_grid",
+    "expand_grid",
+    "point_overrides",
+    "run_point",
+    "run_sweep",
+    "METRIC_COLUMNS",
+    "with_seeds",
+    "seed_statistics",
+    "write_statistics",
+    "format_statistics",
+    "STAT_METRICS",
+    "main",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Argument parser of ``python -m cosim sweep``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m cosim sweep",
+        description="Run the product of a grid of parameter lists on dask; write sweep.csv.")
+    parser.add_argument("grid", type=Path, metavar="GRID", help="grid file (.toml or .json)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="running dask scheduler (default: a LocalCluster)")
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                        metavar="N", help="LocalCluster worker processes (default 2)")
+    parser.add_argument("--out", type=Path, default=Path("results/sweep"), metavar="DIR",
+                        help="output directory (default results/sweep)")
+    parser.add_argument("--fast", action="store_true",
+                        help="monolithic reference model instead of the FMUs")
+    parser.add_argument("--ssp", type=Path, default=None,
+                        help="system (default build/GyroStabilizer.ssp, built when stale)")
+    parser.add_argument("--seeds", type=int, default=None, metavar="N",
+                        help="seeds per grid point when the grid has no seed axis "
+                             "(default 11: the base set's seed, 1, ..., 10)")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="print the expanded runs and exit")
+    return parser
+
+
+def _iter_lines(points: Sequence[Mapping[str, Any]]) -> Iterator[str]:
+    for p in points:
+        yield json.dumps({k: v for k, v in p.items()
+                          if k not in ("base_set", "step_size", "window", "baseline")})
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m cosim sweep``; returns the exit status.
+
+    0: every run succeeded; 1: some runs failed (their rows say why); 2: usage error.
+    """
+    args = build_parser().parse_args(argv)
+    try:
+        grid = load_grid(args.grid)
+        if args.seeds is not None and args.seeds < 1:
+            raise GridError(f"--seeds {args.seeds}: must be >= 1")
+        if args.seeds is not None and "seed" in grid["grid"] and not grid.get("seeds"):
+            raise GridError("--seeds: the grid has its own seed axis")
+        from cosim.studies.seeds import DEFAULT_SEED_COUNT
+
+        grid = with_seeds(grid, args.seeds or DEFAULT_SEED_COUNT)
+        points = expand_grid(grid)
+        if args.workers < 1:
+            raise GridError(f"--workers {args.workers}: must be >= 1")
+    except GridError as exc:
+        print(f"usage error: {exc}", file=sys.stderr)
+        return 2
+    if args.dry_run:
+        for line in _iter_lines(points):
+            print(line)
+        return 0
+    ssp = args.ssp
+    if not args.fast and ssp is None:
+        from cosim.cli import ensure_default_system
+
+        ssp = ensure_default_system()
+    out_csv = args.out / "sweep.csv"
+    print(f"sweep: {len(points)} runs ({'reference fast' if args.fast else 'FMU co-simulation'})"
+          f" on {args.scheduler or f'a LocalCluster of {args.workers} worker(s)'} -> {out_csv}",
+          file=sys.stderr, flush=True)
+    rows = run_sweep(points, out_csv, ssp=ssp, fast=args.fast, workers=args.workers,
+                     scheduler=args.scheduler)
+    failed = [r for r in rows if r.get("status") != "ok"]
+    for r in failed:
+        print(f"run {r.get('run')}: {r.get('error')}", file=sys.stderr)
+    stats = seed_statistics(rows, points)
+    stats_csv = write_statistics(stats, args.out / "sweep_stats.csv")
+    engine = "fast monolithic reference" if args.fast else "co-simulation through the FMUs"
+    print(f"mean ± sd over the seeds of each point ({engine}):\n" + format_statistics(stats))
+    print(f"wrote {out_csv} ({len(rows) - len(failed)} ok, {len(failed)} failed) and "
+          f"{stats_csv}")
+    return 1 if failed else 0
