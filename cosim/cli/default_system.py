@@ -18,7 +18,7 @@ __all__ = ["REPO_ROOT", "DEFAULT_BUILD_DIR", "SSP_NAME", "DEFAULT_SET", "ensure_
 
 
 #: Repository root (the directory holding ``build_fmus.py``).
-REPO_ROOT = Path(__file__).resolve().parents[1]
+REPO_ROOT = Path(__file__).resolve().parents[2]  # cosim/cli/default_system.py
 #: Where ``python -m cosim run`` without an SSP looks for / builds the project's system.
 DEFAULT_BUILD_DIR = REPO_ROOT / "build"
 #: File name of the project's system.

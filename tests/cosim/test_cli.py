@@ -120,6 +120,12 @@ def test_errors_are_reported_on_one_line_naming_instance_and_variable():
 
 
 # ----------------------------------------------------------------------------- default build
+def test_repo_root_holds_the_builder_and_the_sources():
+    root = default_system.REPO_ROOT
+    assert (root / "build_fmus.py").is_file() and (root / "src" / "gyrostab").is_dir()
+    assert default_system._sources_mtime(root) > 0.0
+
+
 def test_default_system_is_built_only_when_missing_or_stale(tmp_path, monkeypatch):
     calls: list[Path] = []
 
