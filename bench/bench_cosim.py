@@ -23,10 +23,24 @@ Two figures, each against its goal:
    equivalent: ``cosim.simulate(ssp, parameter_set="default")``, every signal recorded), in a
    fresh interpreter. Goal: ≥ 25× real time.
 
+3. **What a user waits for: the whole ``python -m cosim run`` against stepping alone**, each
+   in a fresh interpreter, alternated (stepping, ``cosim run``, stepping, ``make demo``'s run,
+   ... ``--repeats`` times) so that a change of load hits both alike. *Stepping alone* is the
+   master with no observer: ``Execution(ssp, parameter_set="default")``, set up and
+   initialised, then ``simulate_until()`` timed. The commands are timed from outside (process
+   start to exit): the default ``python -m cosim run`` (recording, the baseline, the CSV, the
+   summary, the plots) and ``make demo``'s ``python -m cosim run build/GyroStabilizer.ssp``,
+   both into a temporary ``--out``. Each command's ratio is taken against the mean of the
+   stepping runs just before and after it; the median over the repeats is printed beside its
+   goal (<= 1.5x), with the load average at each measurement and the CSV size. The ratio needs
+   a second free core (the baseline runs beside the damped run in a child process): on a
+   loaded machine it is higher.
+
 Usage::
 
     python bench/bench_cosim.py [--ssp build/GyroStabilizer.ssp] [--steps 1000]
                                 [--blocks 7] [--record '*'] [--skip-full] [--stop-time 180]
+                                [--only {master,full,run}] [--repeats 2]
 
 Without ``--ssp`` the project's ``build/GyroStabilizer.ssp`` is used (built if missing or stale).
 The machine's load average is printed with the figures: on a shared machine they vary.
@@ -46,6 +60,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 OVERHEAD_GOAL = 1.15  # master time per step / raw FMI-call floor per step
 REAL_TIME_GOAL = 25.0  # simulated time / wall time of the 180 s default scenario
+RUN_OVERHEAD_GOAL = 1.5  # wall time of `python -m cosim run` / stepping alone
 STEP_SIZE = 1e-3  # [s], the thesis's Simulink step and the SSP's base step
 PARAMETER_SET = "default"
 
@@ -177,6 +192,112 @@ def measure_full_run(ssp: Path, stop_time: float) -> dict:
     return figures
 
 
+_STEPPING_ALONE = """
+import json, sys, time
+from cosim.execution import Execution
+ex = Execution(sys.argv[1], parameter_set=sys.argv[2])
+try:
+    ex.setup()
+    ex.initialize()
+    started, cpu_started = time.perf_counter(), time.process_time()
+    ex.simulate_until()
+    wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
+finally:
+    ex.close()
+print(json.dumps({"wall_time": wall, "cpu_time": cpu, "stepping": ex.meta.get("stepping")}))
+"""
+
+
+def _loadavg() -> float:
+    return os.getloadavg()[0]
+
+
+def measure_stepping_alone(ssp: Path) -> dict:
+    """The master with no observer on the default case (fresh interpreter): stepping time."""
+    load = _loadavg()
+    proc = subprocess.run([sys.executable, "-c", _STEPPING_ALONE, str(ssp), PARAMETER_SET],
+                          capture_output=True, text=True, cwd=ROOT)
+    if proc.returncode != 0:
+        return {"error": (proc.stderr.strip().splitlines() or ["?"])[-1], "load": load}
+    figures = json.loads(proc.stdout.strip().splitlines()[-1])
+    figures["load"] = load
+    return figures
+
+
+def measure_command(argv: list[str], out_dir: Path) -> dict:
+    """Wall time of ``python -m cosim ARGV --out OUT_DIR`` from process start to exit, the
+    children's CPU time (this process's and the baseline child's) and the CSV size."""
+    load = _loadavg()
+    before = os.times()
+    started = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "cosim", *argv, "--out", str(out_dir)],
+                          capture_output=True, text=True, cwd=ROOT)
+    wall = time.perf_counter() - started
+    after = os.times()
+    if proc.returncode != 0:
+        return {"error": (proc.stderr.strip().splitlines() or ["?"])[-1], "load": load}
+    csv = out_dir / "results.csv"
+    with open(csv, "rb") as handle:
+        rows = sum(block.count(b"\n") for block in iter(lambda: handle.read(1 << 20), b"")) - 1
+    return {"wall_time": wall, "load": load,
+            "cpu_time": (after.children_user - before.children_user)
+            + (after.children_system - before.children_system),
+            "csv_bytes": csv.stat().st_size, "csv_rows": rows}
+
+
+def measure_run_overhead(ssp: Path, repeats: int) -> dict:
+    """Alternate stepping alone with the two commands (see module doc, figure 3)."""
+    import shutil
+    import tempfile
+
+    commands = {"cosim run": ["run"], "make demo": ["run", str(ssp)]}
+    stepping: list[dict] = []
+    runs: dict[str, list[dict]] = {name: [] for name in commands}
+    tmp = Path(tempfile.mkdtemp(prefix="bench-run-"))
+    try:
+        stepping.append(measure_stepping_alone(ssp))
+        for _ in range(repeats):
+            for name, argv in commands.items():
+                out = tmp / name.replace(" ", "-")
+                runs[name].append(measure_command(argv, out))
+                shutil.rmtree(out, ignore_errors=True)
+                stepping.append(measure_stepping_alone(ssp))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    errors = [f["error"] for f in [*stepping, *(f for v in runs.values() for f in v)]
+              if "error" in f]
+    if errors:
+        return {"error": errors[0]}
+    ratios: dict[str, list[float]] = {name: [] for name in commands}
+    k = 0
+    for _ in range(repeats):
+        for name in commands:
+            alone = 0.5 * (stepping[k]["wall_time"] + stepping[k + 1]["wall_time"])
+            ratios[name].append(runs[name][len(ratios[name])]["wall_time"] / alone)
+            k += 1
+    return {"stepping": stepping, "runs": runs, "ratios": ratios}
+
+
+def _print_run_overhead(figures: dict) -> None:
+    stepping = figures["stepping"]
+    walls = [f["wall_time"] for f in stepping]
+    print(f"   stepping alone  {statistics.median(walls):6.2f} s wall (median of "
+          f"{len(walls)}: " + ", ".join(f"{f['wall_time']:.2f} s ({f['cpu_time']:.2f} s CPU) at "
+                                        f"load {f['load']:.2f}" for f in stepping)
+          + f"); stepping: {stepping[0]['stepping']}")
+    for name, runs in figures["runs"].items():
+        ratios = figures["ratios"][name]
+        ratio = statistics.median(ratios)
+        print(f"   {name:<15} " + ", ".join(
+            f"{f['wall_time']:.2f} s wall ({f['cpu_time']:.2f} s CPU) at load {f['load']:.2f}"
+            for f in runs))
+        print(f"   {'':<15} results.csv {runs[0]['csv_bytes'] / 1e6:.1f} MB, "
+              f"{runs[0]['csv_rows']} rows")
+        print(f"   {'':<15} ratio to stepping alone {ratio:.2f}x [" + ", ".join(
+            f"{r:.2f}" for r in ratios) + f"] (goal <= {RUN_OVERHEAD_GOAL:g}x: "
+              f"{_verdict(ratio <= RUN_OVERHEAD_GOAL)})")
+
+
 def _verdict(ok: bool) -> str:
     return "meets goal" if ok else "MISSES goal"
 
@@ -193,6 +314,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="skip the 180 s default-scenario run")
     parser.add_argument("--stop-time", type=float, default=180.0,
                         help="length of the default-scenario run [s]")
+    parser.add_argument("--only", choices=("master", "full", "run"),
+                        help="measure one figure only (1 master, 2 full, 3 run)")
+    parser.add_argument("--repeats", type=int, default=2,
+                        help="alternations of figure 3 (default 2)")
     args = parser.parse_args(argv)
 
     sys.path.insert(0, str(ROOT))
@@ -204,7 +329,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench_cosim: {ssp}, set {PARAMETER_SET!r}, h = {STEP_SIZE * 1e3:g} ms, "
           f"{os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
 
-    for record in configs:
+    for record in configs if args.only in (None, "master") else ():
         over = measure_overhead(ssp, args.steps, args.blocks, record)
         what = f"recorder {', '.join(record)}" if record else "no recorder"
         print(f"\n1. master overhead vs raw FMI-call floor ({what}; {args.blocks} alternating "
@@ -225,14 +350,26 @@ def main(argv: list[str] | None = None) -> int:
         print("   floor per instance (set + doStep + get, CPU us/step): " + ", ".join(
             f"{k} {v:.1f}" for k, v in over["breakdown_us_per_step"].items()))
 
-    if args.skip_full:
-        return 0
-    print(f"\n2. {args.stop_time:g} s default scenario (cosim.simulate, fresh interpreter, "
+    if not args.skip_full and args.only in (None, "full"):
+        _print_full_run(ssp, args.stop_time)
+    if args.only in (None, "run"):
+        print(f"\n3. `python -m cosim run` (default case, {PARAMETER_SET!r}, 180 s) against "
+              f"stepping alone, fresh interpreters, alternated x{args.repeats}")
+        overhead = measure_run_overhead(ssp, args.repeats)
+        if "error" in overhead:
+            print(f"   FAILED: {overhead['error']}")
+        else:
+            _print_run_overhead(overhead)
+    return 0
+
+
+def _print_full_run(ssp: Path, stop_time: float) -> None:
+    print(f"\n2. {stop_time:g} s default scenario (cosim.simulate, fresh interpreter, "
           f"every signal recorded)")
-    full = measure_full_run(ssp, args.stop_time)
+    full = measure_full_run(ssp, stop_time)
     if "error" in full:
         print(f"   FAILED: {full['error']}")
-        return 0
+        return
     print(f"   wall time {full['wall_time']:.2f} s for {full['steps']} steps "
           f"({full['columns']} recorded columns); stepping alone {full.get('run_time', 0):.2f} s")
     print(f"   real-time factor {full['real_time_factor']:.2f}x (goal >= {REAL_TIME_GOAL:g}x: "
@@ -240,7 +377,6 @@ def main(argv: list[str] | None = None) -> int:
           f"{full.get('stepping_real_time_factor', float('nan')):.2f}x")
     print(f"   CPU time {full['cpu_time']:.2f} s: {full['cpu_real_time_factor']:.2f}x real time "
           f"per CPU second (what an idle machine would give)")
-    return 0
 
 
 if __name__ == "__main__":
