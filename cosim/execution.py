@@ -195,6 +195,9 @@ class Execution:
             "stop_time": self.stop_time,
             "parameter_set": self.parameter_set,
             "params": dict(params or {}),
+            # every value applied at set-up (the set's bindings, then params), by instance
+            "parameter_values": {inst: dict(values)
+                                 for inst, values in self._param_values.items()},
             "decimation": dict(self.decimation),
             "visibility": visibility,
             "terminated_by": None,

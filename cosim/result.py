@@ -40,7 +40,8 @@ class SimulationResult:
         Final residual of the initialisation fixed point.
     meta : dict
         ``algorithm``, ``step_size``, ``start_time``, ``stop_time``, ``parameter_set``,
-        ``params``, ``decimation``, ``order``, ``init_iterations``, ``init_converged``,
+        ``params``, ``parameter_values`` (instance -> variable -> value applied at set-up),
+        ``decimation``, ``order``, ``init_iterations``, ``init_converged``,
         ``iterations`` (iterative), ``run_time`` (stepping only) [s], ``terminated_by``,
         ``error``, ``events`` applied, ...
     logs : dict of str to list of str

@@ -9,7 +9,7 @@ Commands
     older than its sources) with the thesis default case: identified rig, LQR, 1000 rpm,
     Pierson-Moskowitz sea, 180 s, controller on at 40 s. Unless ``--no-baseline``, the same
     system and set is run a second time with ``controller.mode = "off"`` (the undamped roll
-    in the same sea), which the power ratio needs.
+    in the same sea), which the FFT-area ratio needs.
 ``info SSP``
     Components and their FMUs, variables (inputs / outputs / parameters with units and start
     values), connections, parameter sets and the default experiment.

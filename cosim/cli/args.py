@@ -108,6 +108,17 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _window(text: str) -> tuple[float, float]:
+    t0, sep, t1 = text.partition(",")
+    try:
+        window = (float(t0), float(t1))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected T0,T1 in seconds") from None
+    if not (sep and all(math.isfinite(t) for t in window) and window[0] < window[1]):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected T0,T1 with T0 < T1 [s]")
+    return window
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``python -m cosim`` argument parser."""
     common = argparse.ArgumentParser(add_help=False)
@@ -152,8 +163,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seeds", type=_positive_int, default=1, metavar="N",
                      help="run N seeds (wave.seed = sensor.seed = the set's seed, 1, 2, ...) "
                           "into DIR/seed_<s>/ and print mean ± sd (cosim.studies.seeds)")
+    run.add_argument("--window", type=_window, metavar="T0,T1",
+                     help="statistics window [s] (default: the scenario's operation window, "
+                          "else the last 60 %% of the run)")
     run.add_argument("--no-baseline", action="store_true",
-                     help="skip the undamped baseline run (no power ratio)")
+                     help="skip the undamped baseline run (no FFT-area ratio, no verdict)")
 
     info = sub.add_parser("info", parents=[common], help="describe a system")
     info.add_argument("ssp", type=Path, metavar="SSP")

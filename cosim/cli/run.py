@@ -24,8 +24,9 @@ from .baseline import BaselineJob
 from .default_system import DEFAULT_SET, ensure_default_system
 from .errors import EXIT_OK, UsageError, one_line
 
-__all__ = ["RunPlan", "plan_run", "run_command", "has_variable", "prepare_out_dir", "simulate_both",
-           "summary_of", "write_summary", "keep_interrupted_run", "run_seeds", "RUN_OUTPUTS"]
+__all__ = ["RunPlan", "plan_run", "run_command", "has_variable", "prepare_out_dir",
+           "simulate_both", "summary_of", "print_warnings", "write_summary",
+           "keep_interrupted_run", "run_seeds", "RUN_OUTPUTS"]
 
 
 def _enable_time(system: Any, set_name: str | None, params: Mapping[str, Any],
@@ -89,6 +90,8 @@ class RunPlan:
         :func:`cosim.simulate` (the same for the damped and the baseline run).
     record : tuple of str
         Recorder patterns of the damped run.
+    window : (float, float) or None
+        ``--window``: the summary's statistics window [s] (default: the summary's rule).
     """
 
     ssp: Path
@@ -102,6 +105,7 @@ class RunPlan:
     out_dir: Path
     simulate_options: dict[str, Any]
     record: tuple[str, ...]
+    window: tuple[float, float] | None = None
 
     def scenario(self, name: str = "run") -> Any:
         """A fresh :class:`cosim.Scenario` of the events (a scenario keeps state while it
@@ -155,6 +159,11 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     out_dir = args.out if args.out is not None else Path("results") / (set_name or "default")
     _check_run_edges(system, args.step, system.default_experiment.start_time, stop_time,
                      events, record, out_dir)
+    window = getattr(args, "window", None)
+    if window is not None and not (system.default_experiment.start_time <= window[0]
+                                   < window[1] <= (stop_time or math.inf)):
+        raise UsageError(f"--window {window[0]:g},{window[1]:g}: must lie inside the run "
+                         f"({system.default_experiment.start_time:g} s to {stop_time:g} s)")
     return RunPlan(
         ssp=Path(ssp), system=system, set_name=set_name, params=params, events=events,
         thesis_case=thesis_case, start_time=system.default_experiment.start_time,
@@ -163,6 +172,7 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         simulate_options=dict(parameter_set=set_name or None, step_size=args.step,
                               algorithm=args.algorithm, stop_time=stop_time),
         record=record,
+        window=window,
     )
 
 
@@ -296,8 +306,10 @@ def summary_of(plan: RunPlan, result: Any, baseline: Any) -> dict[str, Any]:
     ``figures_error``) and the run's arguments."""
     from ..studies import summary as summary_mod
 
+    enable = _enable_time(plan.system, plan.set_name, plan.params, plan.events)
     try:
-        summary = summary_mod.summarize(result, baseline=baseline, scenario=plan.thesis_case)
+        summary = summary_mod.summarize(result, baseline=baseline, scenario=plan.thesis_case,
+                                        enable_time=enable, window=plan.window)
     except Exception as exc:  # an interrupted run may be too short for the figures
         if result.meta.get("interrupted") is None:
             raise
@@ -305,9 +317,16 @@ def summary_of(plan: RunPlan, result: Any, baseline: Any) -> dict[str, Any]:
     summary["system"] = str(plan.ssp)
     summary["parameter_set"] = plan.set_name or None
     summary["params"] = dict(plan.params)
+    # every planned event (meta["events"] holds those applied, fewer after a stop)
     summary["events"] = [f"{e.time:g}:{e.target} {e.action} {e.value!r}" for e in plan.events]
     summary["interrupted"] = result.meta.get("interrupted")
     return summary
+
+
+def print_warnings(summary: Mapping[str, Any]) -> None:
+    """Each of the summary's warnings as one ``WARNING:`` line on stderr (logs see them)."""
+    for warning in summary.get("warnings") or ():
+        print(f"WARNING: {warning}", file=sys.stderr)
 
 
 def write_summary(summary: dict[str, Any], path: Path) -> Path:
@@ -434,6 +453,7 @@ def run_seeds(args: Any, out: Any) -> int:
             s["seed"] = seed
             s["engine"] = "co-simulation (FMUs)"
             write_summary(s, one.out_dir / "summary.json")
+            print_warnings(s)
             summaries.append(s)
             print(f"seed {seed}: roll RMS {s.get('roll_rms_deg') or float('nan'):.4f} deg, "
                   f"FFT-area ratio {s.get('fft_area_ratio') or float('nan'):.4f}", file=out,

@@ -77,7 +77,7 @@ def amplitude_spectrum(
 
     Notes
     -----
-    This is a display helper only. The thesis's performance figure (power ratio, area under
+    This is a display helper only. The thesis's performance figure (the FFT-area ratio, area under
     the Fourier transform) is computed by :mod:`gyrostab.design.metrics`.
     """
     time = np.asarray(time, dtype=float)

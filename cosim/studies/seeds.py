@@ -16,8 +16,9 @@ Two paths produce the per-seed figures, and every table says which:
 * per-seed co-simulations through the FMUs (``python -m cosim run --seeds N``,
   :func:`cosim.cli.run.run_seeds`; summaries from :func:`cosim.studies.summary.summarize`).
 
-:func:`aggregate` turns a list of summaries into mean, sample sd (ddof = 1) and n per figure;
-:func:`sd_distance` is ``(thesis − mean) / sd``.
+:func:`aggregate` turns a list of summaries into mean, sample sd (ddof = 1) and n per figure,
+with no sd below :data:`MIN_SD_COUNT` values (two values give an sd of one degree of freedom,
+which put a thesis figure "−581 sd" away); :func:`sd_distance` is ``(thesis − mean) / sd``.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ import numpy as np
 
 __all__ = [
     "DEFAULT_SEED_COUNT",
+    "MIN_SD_COUNT",
+    "N_TOO_SMALL",
     "PERFORMANCE_KEYS",
     "seed_list",
     "seeded_overrides",
@@ -45,16 +48,20 @@ __all__ = [
 
 #: Seeds per performance row in the report and the sweep (the issue asks for >= 10).
 DEFAULT_SEED_COUNT = 11
+#: Fewest values of which a standard deviation is given (fewer: "n too small").
+MIN_SD_COUNT = 3
+#: What a table prints in place of an sd (or a distance in sd) below MIN_SD_COUNT values.
+N_TOO_SMALL = f"n too small for an sd (< {MIN_SD_COUNT})"
 #: Summary figures that get a mean ± sd (keys of :func:`cosim.studies.summary.summarize`).
 PERFORMANCE_KEYS = (
     "roll_rms_deg", "roll_max_deg", "precession_rms_deg", "precession_max_deg",
-    "baseline_roll_rms_deg", "roll_reduction_percent", "fft_area_ratio", "power_ratio",
+    "baseline_roll_rms_deg", "roll_reduction_percent", "fft_area_ratio", "psd_area_ratio",
 )
 _LABELS = {
     "roll_rms_deg": "roll RMS [deg]", "roll_max_deg": "roll MAX [deg]",
     "precession_rms_deg": "precession RMS [deg]", "precession_max_deg": "precession MAX [deg]",
     "baseline_roll_rms_deg": "undamped roll RMS [deg]", "roll_reduction_percent": "RR [%]",
-    "fft_area_ratio": "FFT-area ratio", "power_ratio": "PSD-area ratio (2nd figure)",
+    "fft_area_ratio": "FFT-area ratio", "psd_area_ratio": "PSD-area ratio (2nd figure)",
 }
 
 
@@ -195,14 +202,14 @@ def aggregate(summaries: Sequence[Mapping[str, Any]],
     """Mean, sample standard deviation (ddof = 1) and count of each figure over the seeds.
 
     Missing (``None``) values are left out; a figure with no value has mean and sd ``None``,
-    one with a single value sd ``None``.
+    one with fewer than :data:`MIN_SD_COUNT` values sd ``None``.
     """
     stats: dict[str, dict[str, float | None]] = {}
     for key in keys:
         values = np.array([float(s[key]) for s in summaries if s.get(key) is not None])
         stats[key] = {
             "mean": float(np.mean(values)) if values.size else None,
-            "sd": float(np.std(values, ddof=1)) if values.size > 1 else None,
+            "sd": float(np.std(values, ddof=1)) if values.size >= MIN_SD_COUNT else None,
             "n": float(values.size),
         }
     passed = [bool(s["passed"]) for s in summaries if s.get("passed") is not None]
@@ -219,10 +226,14 @@ def sd_distance(value: float | None, mean: float | None, sd: float | None) -> fl
 
 
 def format_mean_sd(stat: Mapping[str, float | None], spec: str = ".4f") -> str:
-    """``"0.4550 ± 0.0240"`` (``"-"`` when missing; no ``±`` part for a single value)."""
+    """``"0.4550 ± 0.0240"``; ``"-"`` when missing; ``"0.4550 (n = 2, n too small for an
+    sd)"`` for 2 values, the value alone for 1."""
     mean, sd = stat.get("mean"), stat.get("sd")
     if mean is None:
         return "-"
+    n = int(stat.get("n") or 0)
+    if sd is None and n > 1:
+        return f"{mean:{spec}} (n = {n}, n too small for an sd)"
     return f"{mean:{spec}}" + ("" if sd is None else f" ± {sd:{spec}}")
 
 
@@ -242,9 +253,10 @@ def format_seed_table(stats: Mapping[str, Mapping[str, float | None]],
             continue
         ref = _thesis_value(key, thesis)
         dist = sd_distance(ref, stat["mean"], stat["sd"])
+        too_small = ref is not None and stat["sd"] is None
         rows.append((_LABELS.get(key, key), format_mean_sd(stat), f"{stat['n']:.0f}",
                      "-" if ref is None else f"{ref:.4f}",
-                     "-" if dist is None else f"{dist:+.1f}"))
+                     "n too small" if too_small else "-" if dist is None else f"{dist:+.1f}"))
     from gyrostab.design.metrics import GOAL_FFT_AREA_RATIO
 
     passed = stats.get("passed", {})

@@ -11,8 +11,11 @@ baseline run of the same sea) into a flat, JSON-serialisable dict:
   which decides pass/fail; as a second, labelled figure the PSD-area ratio (≈ the RMS ratio
   squared, far more lenient) and the RMS roll reduction ``RR = 1 − σ_damped / σ_undamped``
   (physics.md §5, Perez 2005);
-* wall time, real-time factor, step count, algorithm and step size, and the thesis's own
-  figures for the scenario when there are some.
+* wall time, real-time factor, step count, algorithm and step size, the run's overrides and
+  events, and the thesis's own figures for the scenario when there are some;
+* ``warnings``: what makes the figures unfit for a verdict (a window that straddles the
+  controller's start, a run in which the controller never switches on); with a warning there
+  is no verdict (``passed`` is ``None``).
 
 The maths (both ratios, the verdict, RMS/MAX in a window, roll reduction) is
 :mod:`gyrostab.design.metrics`; this module only picks the signals and the window and arranges the
@@ -21,6 +24,11 @@ numbers.
 Window rule: an explicit ``window`` wins; otherwise the scenario's operation window when the
 run's parameter set names a thesis scenario (:func:`gyrostab.parameters.thesis_case_names`);
 otherwise the last 60 % of the run.
+
+Thesis rule: the thesis's figures are comparable (``thesis_comparable``, the thesis column of
+:func:`format_summary`) only for a run of a thesis scenario over its whole window, without
+overrides (other than the seeds, :data:`SEED_PARAMETERS`: another realisation of the same
+sea), without events and without warnings; ``thesis_not_comparable`` says why otherwise.
 """
 
 from __future__ import annotations
@@ -42,6 +50,8 @@ __all__ = [
     "GOAL_FFT_AREA_RATIO",
     "FFT_AREA_BAND_HZ",
     "DEFAULT_WINDOW_FRACTION",
+    "SEED_PARAMETERS",
+    "ENABLE_TIME",
     "summarize",
     "resolve_window",
     "scenario_for",
@@ -59,6 +69,10 @@ GOAL_FFT_AREA_RATIO = metrics.GOAL_FFT_AREA_RATIO
 FFT_AREA_BAND_HZ = metrics.FFT_AREA_BAND_HZ
 #: Without a scenario window the statistics use this trailing fraction of the run.
 DEFAULT_WINDOW_FRACTION = 0.6
+#: Overrides that choose another realisation of the same sea and noise (not another case).
+SEED_PARAMETERS = ("wave.seed", "sensor.seed")
+#: The parameter that switches the controller on [s].
+ENABLE_TIME = "controller.enable_time"
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -162,6 +176,51 @@ def _angle_stats(result: Any, name: str, window: tuple[float, float]) -> dict[st
     }
 
 
+def _event_text(event: Any) -> str:
+    """``"60:sensor.roll_meas set 0"`` from an event dict of ``meta["events"]`` or an Event."""
+    get = event.get if isinstance(event, Mapping) else (lambda k: getattr(event, k, None))
+    when = _finite_or_none(get("time"))
+    at = "?" if when is None else f"{when:g}"
+    return f"{at}:{get('target')} {get('action') or 'set'} {get('value')!r}"
+
+
+def enable_time_of(result: Any) -> float | None:
+    """When the controller of a run switches on [s], from its metadata, or ``None``.
+
+    An event on :data:`ENABLE_TIME` wins over a ``params`` override, which wins over the
+    run's parameter values (``meta["parameter_values"]``, written by :class:`cosim.Execution`).
+    """
+    meta = _meta(result)
+    for event in meta.get("events") or ():
+        if isinstance(event, Mapping) and event.get("target") == ENABLE_TIME and (
+                event.get("action", "set") == "set"):
+            return _finite_or_none(event.get("value"))
+    params = meta.get("params") or {}
+    if ENABLE_TIME in params:
+        return _finite_or_none(params[ENABLE_TIME])
+    inst, _, var = ENABLE_TIME.partition(".")
+    values = (meta.get("parameter_values") or {}).get(inst) or {}
+    return _finite_or_none(values.get(var)) if var in values else None
+
+
+def window_warnings(window: tuple[float, float], stop_time: float,
+                    enable_time: float | None) -> list[str]:
+    """Why a window's figures are unfit for a verdict: the controller never switched on
+    before ``stop_time``, or ``window`` straddles its start (both [s]); ``[]`` if neither."""
+    if enable_time is None:
+        return []
+    t0, t1 = window
+    if enable_time >= stop_time:
+        return [f"the controller never switches on in this run ({ENABLE_TIME} = "
+                f"{enable_time:g} s, the run ends at {stop_time:g} s): every figure is the "
+                "uncontrolled rig's"]
+    if t0 < enable_time < t1:
+        return [f"the window {t0:g}..{t1:g} s straddles the controller's start at "
+                f"{enable_time:g} s: its figures mix uncontrolled and controlled roll (run to "
+                "the scenario's stop time, or give a window after the start: --window T0,T1)"]
+    return []
+
+
 def _run_info(result: Any) -> dict[str, Any]:
     meta = _meta(result)
     time = _time(result)
@@ -190,6 +249,7 @@ def summarize(
     window: tuple[float, float] | None = None,
     scenario: Any = None,
     goal: float = GOAL_FFT_AREA_RATIO,
+    enable_time: float | None = None,
 ) -> dict[str, Any]:
     """Performance figures of one run, as a flat JSON-serialisable dict.
 
@@ -200,7 +260,7 @@ def summarize(
         [s], ``.steps`` and ``.meta`` (``parameter_set``, ``algorithm``, ``step_size``, ...).
     baseline : SimulationResult-like, optional
         The undamped run of the *same sea* (same system and set, ``controller.mode = "off"``).
-        Without it the power ratio and roll reduction are ``None``.
+        Without it the area ratios and roll reduction are ``None``.
     window : (t0, t1), optional
         Operation window [s]; see :func:`resolve_window` for the default.
     scenario : gyrostab.parameters.ThesisCase or str, optional
@@ -208,6 +268,8 @@ def summarize(
         the scenario named by ``result.meta["parameter_set"]`` if there is one.
     goal : float, optional
         FFT-area-ratio goal (thesis §1.2: 0.15).
+    enable_time : float, optional
+        When the controller switches on [s]; default :func:`enable_time_of` the result.
 
     Returns
     -------
@@ -217,12 +279,15 @@ def summarize(
         stop time; ``None`` if unknown), ``wall_time`` [s], ``real_time_factor``,
         ``window`` [s, s], ``window_source``, ``roll_rms_deg``, ``roll_max_deg``,
         ``precession_rms_deg``, ``precession_max_deg``, ``baseline_roll_rms_deg``,
-        ``baseline_roll_max_deg``, ``baseline_wall_time`` [s], ``power_ratio``,
+        ``baseline_roll_max_deg``, ``baseline_wall_time`` [s], ``psd_area_ratio``,
         ``fft_area_ratio``, ``fft_area_band_hz``, ``roll_reduction_percent``,
         ``goal_fft_area_ratio``, ``passed`` (the verdict on ``fft_area_ratio``; ``None``
-        without a baseline or on unequal records), ``thesis`` (the scenario's thesis
-        figures plus their ``fft_area_ratio``, ``{}`` if none) and ``thesis_comparable`` (the
-        run covered the thesis's whole window). Missing figures are ``None``.
+        without a baseline, on unequal records or with a warning), ``params`` (the run's
+        overrides), ``events`` (``"T:inst.var action value"``), ``enable_time`` [s],
+        ``warnings`` (list of str), ``thesis`` (the scenario's thesis figures plus their
+        ``fft_area_ratio``, ``{}`` if none), ``thesis_comparable`` (see the module's thesis
+        rule) and ``thesis_not_comparable`` (why not, or ``None``). Missing figures are
+        ``None``.
 
     Notes
     -----
@@ -232,9 +297,10 @@ def summarize(
     0.100 / 0.110). Half the roll amplitude gives 0.5. The verdict is
     :func:`gyrostab.design.metrics.meets_goal` on it.
 
-    ``power_ratio`` = P_damped / P_undamped with P the area under the power spectral density
-    (:func:`gyrostab.design.metrics.power_ratio`): half the roll amplitude gives 0.25, so it passes
-    0.15 for any roll reduction above ~61 %; a second figure, never the verdict.
+    ``psd_area_ratio`` = P_damped / P_undamped with P the area under the power spectral
+    density (:func:`gyrostab.design.metrics.psd_area_ratio`): half the roll amplitude gives
+    0.25, so it passes 0.15 for any roll reduction above ~61 %; a second figure, never the
+    verdict.
 
     Roll reduction RR = 100 (1 − RMS_damped / RMS_undamped) [%]
     (:func:`gyrostab.design.metrics.roll_reduction`).
@@ -245,11 +311,19 @@ def summarize(
         scenario = scenario_for(_meta(result).get("parameter_set"))
     (t0, t1), source = resolve_window(result, window, scenario)
     win = (t0, t1)
+    meta = _meta(result)
+    if enable_time is None:
+        enable_time = enable_time_of(result)
 
     summary: dict[str, Any] = _run_info(result)
     summary["scenario"] = getattr(scenario, "name", None)
     summary["window"] = [t0, t1]
     summary["window_source"] = source
+    summary["params"] = dict(meta.get("params") or {})
+    summary["events"] = [_event_text(e) for e in meta.get("events") or ()]
+    summary["enable_time"] = enable_time
+    warnings = window_warnings(win, float(_time(result)[-1]), enable_time)
+    summary["warnings"] = warnings
     roll = _angle_stats(result, ROLL, win)
     precession = _angle_stats(result, PRECESSION, win)
     summary.update(
@@ -260,7 +334,7 @@ def summarize(
         baseline_roll_rms_deg=None,
         baseline_roll_max_deg=None,
         baseline_wall_time=None,
-        power_ratio=None,
+        psd_area_ratio=None,
         fft_area_ratio=None,
         fft_area_band_hz=float(FFT_AREA_BAND_HZ),
         roll_reduction_percent=None,
@@ -274,7 +348,7 @@ def summarize(
         summary["baseline_wall_time"] = _finite_or_none(getattr(baseline, "wall_time", None))
         t_damped, roll_damped = _time(result), np.asarray(result[ROLL], dtype=float)
         t_base, roll_base = _time(baseline), np.asarray(baseline[ROLL], dtype=float)
-        summary["power_ratio"] = _finite_or_none(metrics.power_ratio(
+        summary["psd_area_ratio"] = _finite_or_none(metrics.psd_area_ratio(
             t_damped, roll_damped, roll_base, win, undamped_t=t_base))
         ratio = None
         if t_base.shape == t_damped.shape and np.allclose(t_base, t_damped):
@@ -287,7 +361,8 @@ def summarize(
         if roll["rms_deg"] is not None and base["rms_deg"]:
             summary["roll_reduction_percent"] = _finite_or_none(
                 metrics.roll_reduction(roll["rms_deg"], base["rms_deg"]))
-        summary["passed"] = None if ratio is None else metrics.meets_goal(ratio, goal)
+        summary["passed"] = None if (ratio is None or warnings) else metrics.meets_goal(
+            ratio, goal)
     thesis = getattr(scenario, "thesis", None)
     thesis = {k: v for k, v in dict(thesis or {}).items()
               if isinstance(v, (int, float, str, bool))}
@@ -295,11 +370,30 @@ def summarize(
         # The thesis's own figure of merit: ratio of the areas under the FFT curves (§6.3).
         thesis["fft_area_ratio"] = thesis["power_area"] / thesis["power_area_undamped"]
     summary["thesis"] = thesis
-    # The thesis's figures are comparable only over the thesis's own window.
-    summary["thesis_comparable"] = bool(thesis) and scenario is not None and (
-        source == f"scenario {scenario.name}"
-        and (t0, t1) == tuple(float(v) for v in scenario.window))
+    reason = _not_comparable(summary, scenario, (t0, t1), source) if thesis else None
+    summary["thesis_comparable"] = bool(thesis) and reason is None
+    summary["thesis_not_comparable"] = reason
     return summary
+
+
+def _not_comparable(summary: Mapping[str, Any], scenario: Any, window: tuple[float, float],
+                    source: str) -> str | None:
+    """Why the thesis's figures do not apply to this run (the module's thesis rule)."""
+    if scenario is None:
+        return "no thesis scenario"
+    if source != f"scenario {scenario.name}" or window != tuple(
+            float(v) for v in scenario.window):
+        w0, w1 = (float(v) for v in scenario.window)
+        return f"window {window[0]:g}..{window[1]:g} s is not the thesis's {w0:g}..{w1:g} s"
+    changed = [f"{k}={v!r}" for k, v in summary.get("params", {}).items()
+               if k not in SEED_PARAMETERS]
+    if changed:
+        return "overrides " + ", ".join(changed)
+    if summary.get("events"):
+        return "events " + ", ".join(summary["events"])
+    if summary.get("warnings"):
+        return "see the warnings"
+    return None
 
 
 # ----------------------------------------------------------------------------- output
@@ -326,9 +420,16 @@ def format_summary(summary: Mapping[str, Any]) -> str:
     thesis = (summary.get("thesis") or {}) if summary.get("thesis_comparable") else {}
     t0, t1 = summary.get("window") or (None, None)
     band = summary.get("fft_area_band_hz") or FFT_AREA_BAND_HZ
+    params = summary.get("params") or {}
     rows: list[tuple[str, str, str]] = [
         ("system", _fmt(summary.get("system")), ""),
         ("parameter set", _fmt(summary.get("parameter_set") or "(default)"), ""),
+    ]
+    if params:
+        rows.append(("overrides", ", ".join(f"{k}={v!r}" for k, v in params.items()), ""))
+    if summary.get("events"):
+        rows.append(("events", ", ".join(summary["events"]), ""))
+    rows += [
         ("algorithm / step", f"{_fmt(summary.get('algorithm'))} / "
          f"{_fmt(summary.get('step_size'), 'g', ' s')}", ""),
         ("simulated", f"{_fmt(summary.get('start_time'), 'g')}..."
@@ -351,16 +452,21 @@ def format_summary(summary: Mapping[str, Any]) -> str:
         ("roll reduction", _fmt(summary.get("roll_reduction_percent"), ".1f", " %"), ""),
         (f"FFT-area ratio (f <= {band:g} Hz)", _fmt(summary.get("fft_area_ratio"), ".4f"),
          _fmt(thesis.get("fft_area_ratio"), ".4f")),
-        ("PSD-area ratio (2nd figure)", _fmt(summary.get("power_ratio"), ".4f"), ""),
+        ("PSD-area ratio (2nd figure)", _fmt(summary.get("psd_area_ratio"), ".4f"), ""),
     ]
     passed = summary.get("passed")
     verdict = "-" if passed is None else ("PASS" if passed else "FAIL")
+    if summary.get("warnings") and summary.get("fft_area_ratio") is not None:
+        verdict = "not judged (see the warning)"
     goal = summary.get("goal_fft_area_ratio", GOAL_FFT_AREA_RATIO)
     rows.append((f"goal FFT-area ratio < {goal:g}", verdict, ""))
+    if summary.get("thesis") and not summary.get("thesis_comparable"):
+        rows.append(("thesis figures", "not shown: " + str(
+            summary.get("thesis_not_comparable") or "not comparable"), ""))
     show_thesis = any(r[2] not in ("", "-") for r in rows)
     width = max(len(r[0]) for r in rows)
-    value_width = max(len(r[1]) for r in rows)
-    lines = []
+    value_width = max(len(r[1]) for r in rows if r[2] not in ("", "-")) if show_thesis else 0
+    lines = [f"WARNING: {w}" for w in summary.get("warnings") or ()]
     if show_thesis:
         lines.append(f"{'':{width}}  {'this run':<{value_width}}  thesis")
     for label, value, ref in rows:

@@ -59,6 +59,8 @@ def test_help_and_missing_command():
     ["run", "--algorithm", "euler"],        # not one of jacobi / gauss-seidel / iterative
     ["run", "--step", "-1e-3"],             # step must be > 0
     ["run", "--stop-time", "nan"],          # stop time must be finite
+    ["run", "--window", "70"],              # a window is T0,T1
+    ["run", "--window", "180,70"],          # T0 < T1
     ["frobnicate"],                         # unknown command
     ["info"],                               # SSP missing
 ])
@@ -324,10 +326,16 @@ def test_short_run_writes_results_summary_and_plots(built_dir, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == round(stop_time / step)
     assert summary["parameter_set"] == "lqr_1000" and summary["algorithm"] == "jacobi"
-    assert summary["power_ratio"] is not None  # the baseline ran
+    assert summary["psd_area_ratio"] is not None  # the baseline ran
     # last 60 % of the run (it ends before the thesis window 70-180 s); float rounding only
     assert summary["window"] == pytest.approx([0.4, 1.0], abs=1e-12)
     assert summary["events"] == ["0.5:wave.gain set 2.0"]
+    # the set switches the controller on at 40 s: a 1 s run is the uncontrolled rig's, said
+    # loudly, with no verdict and no thesis column
+    assert summary["enable_time"] == 40.0 and summary["passed"] is None
+    assert "never switches on" in summary["warnings"][0]
+    assert proc.stdout.startswith("WARNING: the controller never switches on in this run")
+    assert summary["thesis_comparable"] is False
     for name in ("roll.png", "precession.png", "spectra.png"):
         assert (out / name).read_bytes()[:8] == PNG_SIGNATURE
     assert "FFT-area ratio" in proc.stdout and "roll RMS" in proc.stdout

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import subprocess
 import sys
 
@@ -26,24 +25,34 @@ def test_aggregate_gives_the_sample_mean_and_sd():
     stats = seeds.aggregate(runs)
     # mean of 1, 2, 3 = 2; sample sd (ddof 1) = 1 exactly
     assert stats["roll_rms_deg"] == {"mean": 2.0, "sd": 1.0, "n": 3.0}
-    # a missing value is left out: mean 0.15, sd |0.2 - 0.1| / sqrt(2)
+    # a missing value is left out: mean 0.15 of two values, too few for an sd
     assert stats["fft_area_ratio"]["mean"] == pytest.approx(0.15, rel=1e-12)
-    assert stats["fft_area_ratio"]["sd"] == pytest.approx(0.1 / math.sqrt(2), rel=1e-12)
+    assert stats["fft_area_ratio"]["sd"] is None and stats["fft_area_ratio"]["n"] == 2.0
     assert stats["passed"] == {"mean": 0.5, "sd": None, "n": 2.0}  # 1 of 2 seeds with a ratio
-    assert stats["power_ratio"] == {"mean": None, "sd": None, "n": 0.0}
+    assert stats["psd_area_ratio"] == {"mean": None, "sd": None, "n": 0.0}
 
 
 def test_sd_distance_and_table():
     assert seeds.sd_distance(0.35, 0.45, 0.025) == pytest.approx(-4.0, rel=1e-12)
     assert seeds.sd_distance(None, 0.45, 0.025) is None
     assert seeds.sd_distance(0.35, 0.45, None) is None  # a single seed has no sd
-    stats = seeds.aggregate([{"roll_rms_deg": 0.43}, {"roll_rms_deg": 0.47}])
+    stats = seeds.aggregate([{"roll_rms_deg": v} for v in (0.43, 0.47, 0.45)])
     table = seeds.format_seed_table(stats, {"roll_rms_deg": 0.3497}, source="test")
     lines = table.splitlines()
     assert lines[0] == "test"
-    # mean 0.45, sd 0.02 * sqrt(2) = 0.0283; (0.3497 - 0.45) / 0.0283 = -3.5
-    assert lines[2].split() == ["roll", "RMS", "[deg]", "0.4500", "±", "0.0283", "2",
-                                "0.3497", "-3.5"]
+    # mean 0.45, sd 0.02 exactly; (0.3497 - 0.45) / 0.02 = -5.0
+    assert lines[2].split() == ["roll", "RMS", "[deg]", "0.4500", "±", "0.0200", "3",
+                                "0.3497", "-5.0"]
+
+
+def test_two_seeds_give_no_sd_and_no_distance():
+    # two values: an sd of one degree of freedom would place the thesis "-581 sd" away
+    stats = seeds.aggregate([{"roll_rms_deg": 0.4500}, {"roll_rms_deg": 0.4502}])
+    assert stats["roll_rms_deg"]["sd"] is None
+    table = seeds.format_seed_table(stats, {"roll_rms_deg": 0.3497})
+    row = next(line for line in table.splitlines() if line.startswith("roll RMS"))
+    assert "n = 2, n too small for an sd" in row and row.rstrip().endswith("n too small")
+    assert " sd" not in row.replace("an sd", "")  # no distance in sd
 
 
 @pytest.mark.fmu

@@ -53,10 +53,10 @@ def make_result(
 
 
 # ----------------------------------------------------------------------------- maths
-def test_half_amplitude_gives_power_ratio_one_quarter():
+def test_half_amplitude_gives_psd_area_ratio_one_quarter():
     summary = summarize(make_result(1.0), baseline=make_result(2.0))
     # PSD areas of a signal and its exact half on the same grid: 0.25 up to rounding.
-    assert summary["power_ratio"] == pytest.approx(0.25, rel=1e-12)
+    assert summary["psd_area_ratio"] == pytest.approx(0.25, rel=1e-12)
     # The FFT-amplitude area (the thesis's printed figure) scales with the amplitude.
     assert summary["fft_area_ratio"] == pytest.approx(0.5, rel=1e-12)
     # RR = 1 − σ_c/σ_u = 50 % exactly for an exact half (ratio of two RMS values).
@@ -64,10 +64,10 @@ def test_half_amplitude_gives_power_ratio_one_quarter():
     assert summary["passed"] is False
 
 
-def test_power_ratio_of_noisy_signal_against_itself_is_one():
+def test_psd_area_ratio_of_noisy_signal_against_itself_is_one():
     noisy = make_result(1.0, seed=1234)
     summary = summarize(noisy, baseline=make_result(1.0, seed=1234))
-    assert summary["power_ratio"] == pytest.approx(1.0, rel=1e-12)  # identical signals
+    assert summary["psd_area_ratio"] == pytest.approx(1.0, rel=1e-12)  # identical signals
     assert summary["roll_reduction_percent"] == pytest.approx(0.0, abs=1e-9)  # 100·(1 − 1)
 
 
@@ -78,7 +78,7 @@ def test_pass_fail_is_judged_on_the_fft_area_ratio(scale, passed):
     # 0.3 fails although its PSD-area ratio 0.09 is below 0.15 (the verdict is not the PSD's).
     summary = summarize(make_result(2.0 * scale), baseline=make_result(2.0))
     assert summary["fft_area_ratio"] == pytest.approx(scale, rel=1e-9)  # exact scaling
-    assert summary["power_ratio"] == pytest.approx(scale**2, rel=1e-9)  # exact scaling
+    assert summary["psd_area_ratio"] == pytest.approx(scale**2, rel=1e-9)  # exact scaling
     assert summary["goal_fft_area_ratio"] == GOAL_FFT_AREA_RATIO == 0.15
     assert summary["fft_area_band_hz"] == FFT_AREA_BAND_HZ == 2.0
     assert summary["passed"] is passed
@@ -96,7 +96,7 @@ def test_rms_and_max_in_degrees_match_the_sine_closed_forms():
 
 def test_without_baseline_the_ratio_and_verdict_are_missing():
     summary = summarize(make_result(1.0))
-    assert summary["power_ratio"] is None
+    assert summary["psd_area_ratio"] is None
     assert summary["roll_reduction_percent"] is None
     assert summary["passed"] is None
     assert summary["baseline_roll_rms_deg"] is None
@@ -157,7 +157,7 @@ def test_summary_json_round_trip_has_no_nan(tmp_path):
     summary = summarize(make_result(0.2), baseline=make_result(2.0))
     path = write_summary(summary, tmp_path / "out" / "summary.json")
     loaded = json.loads(path.read_text())
-    assert loaded["power_ratio"] == summary["power_ratio"]  # JSON floats round-trip exactly
+    assert loaded["psd_area_ratio"] == summary["psd_area_ratio"]  # JSON floats round-trip exactly
     assert loaded["passed"] is True
     assert "NaN" not in path.read_text()
 
@@ -168,7 +168,7 @@ def test_table_shows_values_verdict_and_thesis_column():
     assert "PASS" in table
     rows = {line[:28].strip(): line[29:].split() for line in table.splitlines()}
     assert rows["FFT-area ratio (f <= 2 Hz)"][0] == "0.1000"  # 0.2 / 2.0, the verdict's figure
-    assert rows["PSD-area ratio (2nd figure)"] == [f"{summary['power_ratio']:.4f}"]
+    assert rows["PSD-area ratio (2nd figure)"] == [f"{summary['psd_area_ratio']:.4f}"]
     assert rows["goal FFT-area ratio < 0.15"] == ["PASS"]
     assert "thesis" in table.splitlines()[0]
     assert "0.3497 deg" in table  # thesis roll RMS, Table 6.5
@@ -181,4 +181,63 @@ def test_window_too_short_for_the_band_gives_no_verdict():
     summary = summarize(make_result(1.0, stop_time=10.0), baseline=make_result(2.0,
                         stop_time=10.0), window=(9.7, 10.0))
     assert summary["fft_area_ratio"] is None and summary["passed"] is None
-    assert summary["power_ratio"] is not None  # the PSD needs no band
+    assert summary["psd_area_ratio"] is not None  # the PSD needs no band
+
+
+# ----------------------------------------------------------------------------- honesty
+def _with_meta(result: SimulationResult, **meta) -> SimulationResult:
+    result.meta.update(meta)
+    return result
+
+
+def test_overrides_and_events_make_a_run_not_thesis_comparable_and_are_printed():
+    plain = summarize(make_result(0.2), baseline=make_result(2.0))
+    assert plain["thesis_comparable"] is True and plain["thesis_not_comparable"] is None
+    changed = summarize(_with_meta(make_result(0.2), params={"wave.gain": 1.5}),
+                        baseline=make_result(2.0))
+    assert changed["thesis_comparable"] is False
+    assert changed["thesis_not_comparable"] == "overrides wave.gain=1.5"
+    table = format_summary(changed)
+    assert "thesis" not in table.splitlines()[0]  # no thesis column
+    assert "0.3497" not in table
+    assert ["overrides", "wave.gain=1.5"] in [line.split() for line in table.splitlines()]
+    assert "not shown: overrides wave.gain=1.5" in table
+    event = {"time": 60.0, "target": "sensor.roll_meas", "action": "set", "value": 0.0}
+    faulted = summarize(_with_meta(make_result(0.2), events=[event]), baseline=make_result(2.0))
+    assert faulted["events"] == ["60:sensor.roll_meas set 0.0"]
+    assert faulted["thesis_comparable"] is False
+    assert "60:sensor.roll_meas set 0.0" in format_summary(faulted)
+
+
+def test_seed_overrides_keep_the_thesis_comparison():
+    # another seed is another realisation of the thesis's sea, compared over seeds
+    seeded = summarize(_with_meta(make_result(0.2), params={"wave.seed": 3, "sensor.seed": 3}),
+                       baseline=make_result(2.0))
+    assert seeded["thesis_comparable"] is True
+
+
+def test_a_window_across_the_controller_start_is_warned_about_and_not_judged():
+    # a 60 s run of lqr_1000: the thesis window 70-180 s is outside it, the fallback window
+    # 24-60 s straddles the controller's start at 40 s
+    short = _with_meta(make_result(0.2, stop_time=60.0),
+                       parameter_values={"controller": {"enable_time": 40.0}})
+    summary = summarize(short, baseline=make_result(2.0, stop_time=60.0))
+    assert summary["enable_time"] == 40.0
+    assert summary["window"] == pytest.approx([24.0, 60.0], abs=1e-12)
+    assert len(summary["warnings"]) == 1 and "straddles the controller's start at 40 s" in (
+        summary["warnings"][0])
+    assert summary["fft_area_ratio"] == pytest.approx(0.1, rel=1e-9)  # still computed
+    assert summary["passed"] is None and summary["thesis_comparable"] is False
+    table = format_summary(summary)
+    assert table.splitlines()[0].startswith("WARNING: the window 24..60 s straddles")
+    assert "not judged (see the warning)" in table and "PASS" not in table
+
+
+def test_a_run_in_which_the_controller_never_starts_is_warned_about():
+    short = _with_meta(make_result(0.2, stop_time=30.0), params={"controller.enable_time": 40.0})
+    summary = summarize(short, baseline=make_result(2.0, stop_time=30.0))
+    assert "never switches on" in summary["warnings"][0] and summary["passed"] is None
+    # an explicit enable time and window after it: no warning
+    late = summarize(make_result(0.2), baseline=make_result(2.0), enable_time=40.0,
+                     window=(70.0, 180.0))
+    assert late["warnings"] == [] and late["passed"] is True

@@ -48,3 +48,37 @@ def test_size_prints_the_sizing_and_its_hand_check(capsys, tmp_path):
     assert "angular momentum L" in text and "hand estimate" in text
     sized = json.loads((tmp_path / "size.json").read_text())
     assert abs(sized["reduction"] - 0.7) < 1e-6
+
+
+def _figures(ratio, precession_deg, limits):
+    import math
+
+    peak = math.radians(precession_deg)
+    return {"ratio": ratio, "max_precession": peak, "max_precession_rate": 1.0,
+            "max_current": 1.0,
+            "violation": {"precession": peak / limits.precession - 1.0,
+                          "precession_rate": 1.0 / limits.precession_rate - 1.0,
+                          "current": 1.0 / limits.current - 1.0}}
+
+
+def test_tune_outcome_says_why_the_thesis_gains_were_or_were_not_beaten():
+    import math
+    from types import SimpleNamespace
+
+    from cosim.studies.tune.report import outcome_text
+    from gyrostab.design.tuning import Limits
+
+    limits = Limits(math.radians(65.0), 5.0, 5.0, 4.0)
+    seas = [SimpleNamespace(name=f"sea {i}") for i in range(2)]
+    # the thesis's gains break the 65 deg braking angle; the tuned ones stay inside, worse
+    broken = [[_figures(0.28, 68.2, limits), _figures(0.31, 60.0, limits)] for _ in seas]
+    text = outcome_text(broken, 1, seas, limits, "mean")
+    assert "thesis gains break a limit" in text and "precession 68.2 deg > 65.0 deg" in text
+    assert "worse than the thesis gains on 2 of 2 seas" in text and "not kept" in text
+    # both inside the limits, the tuned ones lower: beaten
+    beaten = [[_figures(0.28, 50.0, limits), _figures(0.20, 60.0, limits)] for _ in seas]
+    assert "The tuned gains beat the thesis gains" in outcome_text(beaten, 1, seas, limits,
+                                                                   "mean")
+    # nothing better: the base gains are kept, and it says so
+    kept = outcome_text(beaten, 0, seas, limits, "worst", base_label="base")
+    assert kept.startswith("The base gains are kept") and "ARE the base gains" in kept

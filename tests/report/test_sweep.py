@@ -120,20 +120,30 @@ def test_seeds_key_adds_a_seed_axis_and_seed_sets_both_random_sources(tmp_path):
 
 
 def test_seed_statistics_group_the_other_axes():
+    combos = [(1000, 1), (1000, 2), (1000, 3), (2000, 1), (2000, 2), (2000, 3)]
     points = [{"run": i, "rpm": rpm, "seed": seed, "base_set": "lqr_1000"}
-              for i, (rpm, seed) in enumerate([(1000, 1), (1000, 2), (2000, 1), (2000, 2)])]
+              for i, (rpm, seed) in enumerate(combos)]
     rows = [{**p, "status": "ok", "roll_rms_deg": v, "fft_area_ratio": r, "passed": r < 0.15}
-            for p, v, r in zip(points, (0.4, 0.6, 0.3, 0.5), (0.1, 0.2, 0.12, 0.14),
-                               strict=True)]
-    rows[3] = {**rows[3], "status": "error"}  # a failed seed is left out of the statistics
+            for p, v, r in zip(points, (0.4, 0.6, 0.5, 0.3, 0.5, 0.9),
+                               (0.1, 0.2, 0.12, 0.12, 0.14, 0.3), strict=True)]
+    rows[5] = {**rows[5], "status": "error"}  # a failed seed is left out of the statistics
     stats = sweep.seed_statistics(rows, points)
-    assert [s["rpm"] for s in stats] == [1000, 2000] and [s["n_seeds"] for s in stats] == [2, 1]
+    assert [s["rpm"] for s in stats] == [1000, 2000] and [s["n_seeds"] for s in stats] == [3, 2]
     assert stats[0]["roll_rms_deg_mean"] == pytest.approx(0.5, rel=1e-12)
-    assert stats[0]["roll_rms_deg_sd"] == pytest.approx(0.2 / 2**0.5, rel=1e-12)  # ddof 1
-    assert stats[0]["pass_share"] == 0.5 and stats[1]["roll_rms_deg_sd"] is None
-    # thesis LQR 1000 rpm 0.3497 deg: (0.3497 - 0.5) / 0.1414 = -1.06 sd
-    assert stats[0]["roll_rms_deg_sd_distance"] == pytest.approx((0.3497 - 0.5) / (0.2 / 2**0.5))
-    assert "rpm=1000: n=2; roll_rms_deg 0.5000 ± 0.1414" in sweep.format_statistics(stats)
+    assert stats[0]["roll_rms_deg_sd"] == pytest.approx(0.1, rel=1e-12)  # ddof 1 of 0.4 0.6 0.5
+    assert stats[0]["pass_share"] == pytest.approx(2 / 3)
+    assert stats[1]["roll_rms_deg_sd"] is None  # two seeds: too few for an sd
+    # rpm 1000 is the base case lqr_1000 as the thesis ran it: thesis 0.3497 deg,
+    # (0.3497 - 0.5) / 0.1 = -1.50 sd
+    assert stats[0]["thesis_comparable"] is True
+    assert stats[0]["roll_rms_deg_sd_distance"] == pytest.approx((0.3497 - 0.5) / 0.1)
+    # rpm 2000 is another case: the thesis's single LQR 1000 rpm figure does not apply
+    assert stats[1]["thesis_comparable"] is False
+    assert stats[1]["thesis_roll_rms_deg"] is None and stats[1]["roll_rms_deg_sd_distance"] is None
+    text = sweep.format_statistics(stats)
+    assert "rpm=1000: n=3; roll_rms_deg 0.5000 ± 0.1000 (thesis 0.3497: -1.5 sd)" in text
+    assert "rpm=2000: n=2; roll_rms_deg 0.4000 (n too small for an sd);" in text
+    assert "thesis" not in text.splitlines()[1]
 
 
 @pytest.mark.slow  # a LocalCluster of one worker and four 5 s fast-reference runs: ~10 s

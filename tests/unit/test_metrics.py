@@ -25,12 +25,12 @@ def _irregular_roll(seed: int = 3) -> np.ndarray:
 
 
 @pytest.mark.parametrize("method", ["welch", "periodogram"])
-def test_power_ratio_of_a_signal_with_itself_and_with_half_of_it(method):
+def test_psd_area_ratio_of_a_signal_with_itself_and_with_half_of_it(method):
     y = _irregular_roll()
     # both areas are computed by the same linear-in-y^2 operator: rounding only
-    assert metrics.power_ratio(T, y, y, (70, 180), method=method) == pytest.approx(1.0,
+    assert metrics.psd_area_ratio(T, y, y, (70, 180), method=method) == pytest.approx(1.0,
                                                                                   rel=1e-12)
-    assert metrics.power_ratio(T, 0.5 * y, y, (70, 180), method=method) == pytest.approx(
+    assert metrics.psd_area_ratio(T, 0.5 * y, y, (70, 180), method=method) == pytest.approx(
         0.25, rel=1e-12
     )
 
@@ -89,7 +89,7 @@ def test_roll_reduction_and_variance_reduction():
     assert metrics.variance_reduction(0.5, 1.0) == pytest.approx(75.0, rel=1e-15)
     # power ratio = (1 - RR)^2 (physics.md 5)
     y = _irregular_roll()
-    ratio = metrics.power_ratio(T, 0.3 * y, y, (70, 180))
+    ratio = metrics.psd_area_ratio(T, 0.3 * y, y, (70, 180))
     rr = metrics.roll_reduction(metrics.rms(T, 0.3 * y), metrics.rms(T, y))
     assert ratio == pytest.approx((1 - rr / 100) ** 2, rel=1e-9)
 
@@ -122,7 +122,7 @@ def test_bad_inputs_are_named():
     with pytest.raises(ParameterError, match=r"metrics\.method"):
         metrics.power_area(T, T, method="fft")
     with pytest.raises(ParameterError, match=r"metrics\.undamped"):
-        metrics.power_ratio(T, T, np.zeros_like(T))
+        metrics.psd_area_ratio(T, T, np.zeros_like(T))
 
 
 def test_fft_area_ratio_is_integrated_over_the_verdict_band_only():

@@ -250,7 +250,7 @@ def section_performance(rep: Report, runs: Mapping[str, Run]) -> None:
                          _pair(s, th, "roll_max_deg", ".4f"),
                          _pair(s, th, "precession_rms_deg", ".2f"),
                          _pair(s, th, "precession_max_deg", ".2f"), f"{run.wall_time:.0f}"])
-        pr = s.get("power_ratio")
+        pr = s.get("psd_area_ratio")
         fa = s.get("fft_area_ratio")
         th_fa = (th["power_area"] / th["power_area_undamped"]) if th.get("power_area") else None
         rows_power.append([name, cell(s.get("baseline_roll_rms_deg"), ".4f"),

@@ -174,7 +174,7 @@ def section_seeds(rep: Report, perf_rows: Sequence[tuple[str, str, str]]) -> Non
                     f"{ref:.4g} vs ours {sd.format_mean_sd(st[key], '.4g')} → {dist:+.1f} sd, "
                     + ("**reproduced**" if abs(dist) <= CONSISTENT_SD else "**not reproduced**"))
         share = st["passed"]["mean"]
-        table1.append([case, labels[case], *cells, cell(st["power_ratio"]["mean"], ".4f"),
+        table1.append([case, labels[case], *cells, cell(st["psd_area_ratio"]["mean"], ".4f"),
                        "–" if share is None else f"{100 * share:.0f} %"])
     head = (f"## 9. Seed statistics, wave band, PV-PI readings (fast reference, "
             f"{n_seeds} seeds)\n\n"
@@ -206,7 +206,7 @@ def section_seeds(rep: Report, perf_rows: Sequence[tuple[str, str, str]]) -> Non
                            sd.format_mean_sd(st["baseline_roll_rms_deg"], ".3f"),
                            sd.format_mean_sd(st["roll_rms_deg"], ".4f"),
                            sd.format_mean_sd(st["fft_area_ratio"], ".4f"),
-                           sd.format_mean_sd(st["power_ratio"], ".4f"),
+                           sd.format_mean_sd(st["psd_area_ratio"], ".4f"),
                            "–" if share is None else f"{100 * share:.0f} %"])
     text += ("\n\n### 9.2 The wave band (an assumption of ours; default 0.1–2 Hz)\n\n"
              "The thesis gives no synthesis band. The moment spectrum falls only as 1/ω above "

@@ -4,7 +4,7 @@ GRID is a small TOML or JSON file of lists; their Cartesian product is the set o
 
     base_set = "lqr_1000"     # SSP parameter set / thesis scenario every run starts from
     stop_time = 180.0         # [s] (default: the base scenario's)
-    baseline = true           # also run controller.mode = "off" (needed for the power ratio)
+    baseline = true           # also run controller.mode = "off" (needed for the FFT-area ratio)
 
     [grid]
     sea_state  = [1, 2, 3]            # Table 2.1 -> wave.hs and the period T
@@ -37,7 +37,7 @@ Summary metrics per row (:func:`cosim.studies.summary.summarize`, window = the b
 operation window, or the last 60 % of a shorter run): roll and precession RMS/MAX [deg],
 undamped roll RMS, roll reduction [%], the FFT-area ratio up to
 ``gyrostab.design.metrics.FFT_AREA_BAND_HZ`` and its pass/fail against 0.15 (the thesis's figure of
-merit), the PSD-area ratio ``power_ratio`` (a second figure), wall times [s].
+merit), the PSD-area ratio ``psd_area_ratio`` (a second figure), wall times [s].
 """
 
 from __future__ import annotations

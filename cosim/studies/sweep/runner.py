@@ -113,7 +113,7 @@ def run_point(point: Mapping[str, Any], ssp: str | None = None, fast: bool = Fal
                    wall_time=round(_time.perf_counter() - started, 3))
         return row
     row.update(status="ok", error="")
-    for key in ("fft_area_ratio", "passed", "power_ratio", "roll_rms_deg", "roll_max_deg",
+    for key in ("fft_area_ratio", "passed", "psd_area_ratio", "roll_rms_deg", "roll_max_deg",
                 "precession_rms_deg", "precession_max_deg", "baseline_roll_rms_deg",
                 "roll_reduction_percent", "baseline_wall_time"):
         row[key] = s.get(key)

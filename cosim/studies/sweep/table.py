@@ -19,7 +19,7 @@ __all__ = ["METRIC_COLUMNS", "STAT_METRICS", "csv_header", "csv_cell",
 
 #: Metric columns of the CSV (after ``run``, the axes and the ``params`` columns).
 METRIC_COLUMNS = (
-    "status", "error", "engine", "fft_area_ratio", "passed", "power_ratio",
+    "status", "error", "engine", "fft_area_ratio", "passed", "psd_area_ratio",
     "roll_rms_deg", "roll_max_deg", "precession_rms_deg", "precession_max_deg",
     "baseline_roll_rms_deg", "roll_reduction_percent", "window", "wall_time",
     "baseline_wall_time", "worker",
@@ -49,7 +49,7 @@ def csv_cell(value: Any) -> Any:
 #: Metrics that get mean ± sd over the seeds of a grid point (``sweep_stats.csv``).
 STAT_METRICS = ("roll_rms_deg", "roll_max_deg", "precession_rms_deg", "precession_max_deg",
                 "baseline_roll_rms_deg", "roll_reduction_percent", "fft_area_ratio",
-                "power_ratio")
+                "psd_area_ratio")
 
 
 def seed_statistics(rows: Sequence[Mapping[str, Any]], points: Sequence[Mapping[str, Any]]
@@ -58,10 +58,11 @@ def seed_statistics(rows: Sequence[Mapping[str, Any]], points: Sequence[Mapping[
 
     One dict per combination (in first-run order): its axis values, ``n_seeds`` (ok runs),
     ``<metric>_mean`` / ``<metric>_sd`` (sample sd, ddof 1) for :data:`STAT_METRICS`,
-    ``pass_share`` (share of seeds whose FFT-area ratio meets the goal) and, from the base
-    set's thesis figures, ``thesis_roll_rms_deg`` / ``thesis_fft_area_ratio`` and their
-    distance from the mean in sd (``*_sd_distance``; the thesis figure belongs to the base
-    case, so it is comparable only on the row that leaves the base case unchanged).
+    ``pass_share`` (share of seeds whose FFT-area ratio meets the goal), ``thesis_comparable``
+    and, on a comparable row only (its point leaves the base case's parameters, stop time
+    and window unchanged: the thesis's figures are of that one case), the base set's
+    ``thesis_roll_rms_deg`` / ``thesis_fft_area_ratio`` and their distance from the mean in
+    sd (``*_sd_distance``; ``None`` below :data:`cosim.studies.seeds.MIN_SD_COUNT` seeds).
     """
     from cosim.studies import summary
     from cosim.studies.seeds import aggregate, sd_distance
@@ -79,6 +80,9 @@ def seed_statistics(rows: Sequence[Mapping[str, Any]], points: Sequence[Mapping[
     base_set = str(points[0].get("base_set", "lqr_1000")) if points else "lqr_1000"
     case = summary.scenario_for(base_set)
     thesis = dict(getattr(case, "thesis", {}) or {})
+    same_run = bool(points) and case is not None and (
+        points[0].get("stop_time") in (None, float(case.stop_time))) and (
+        points[0].get("window") in (None, [float(v) for v in case.window]))
     if thesis.get("power_area") and thesis.get("power_area_undamped"):
         thesis["fft_area_ratio"] = thesis["power_area"] / thesis["power_area_undamped"]
     out = []
@@ -91,13 +95,31 @@ def seed_statistics(rows: Sequence[Mapping[str, Any]], points: Sequence[Mapping[
             entry[f"{metric}_mean"] = stats[metric]["mean"]
             entry[f"{metric}_sd"] = stats[metric]["sd"]
         entry["pass_share"] = stats["passed"]["mean"]
+        comparable = same_run and _leaves_case_unchanged(case, base_set, entry)
+        entry["thesis_comparable"] = comparable
         for metric in ("roll_rms_deg", "fft_area_ratio"):
-            ref = thesis.get(metric)
+            ref = thesis.get(metric) if comparable else None
             entry[f"thesis_{metric}"] = ref
             entry[f"{metric}_sd_distance"] = sd_distance(ref, stats[metric]["mean"],
                                                          stats[metric]["sd"])
         out.append(entry)
     return out
+
+
+def _leaves_case_unchanged(case: Any, base_set: str, axes: Mapping[str, Any]) -> bool:
+    """Whether a grid point's overrides (but the seeds) leave the thesis case's parameters
+    as they are (then the thesis's figures of that case apply to it)."""
+    from cosim.studies.summary import SEED_PARAMETERS
+
+    from .grid import point_overrides
+
+    point = {k: v for k, v in axes.items() if k != "seed"}
+    overrides = {k: v for k, v in point_overrides({**point, "base_set": base_set}).items()
+                 if k not in SEED_PARAMETERS}
+    try:
+        return bool(case.params.with_overrides(overrides) == case.params)
+    except Exception:  # an override the reference model does not know: another case
+        return False
 
 
 def write_statistics(stats: Sequence[Mapping[str, Any]], path: Path) -> Path:
@@ -119,19 +141,26 @@ def format_statistics(stats: Sequence[Mapping[str, Any]]) -> str:
     lines = []
     for entry in stats:
         label = ", ".join(f"{k}={v}" for k, v in entry.items()
-                          if k not in ("n_seeds", "pass_share") and not k.endswith(
+                          if k not in ("n_seeds", "pass_share", "thesis_comparable")
+                          and not k.endswith(
                               ("_mean", "_sd", "_sd_distance")) and not k.startswith("thesis_"))
         parts = [f"n={entry['n_seeds']}"]
         for metric, spec in (("roll_rms_deg", ".4f"), ("fft_area_ratio", ".4f")):
             mean, sd = entry.get(f"{metric}_mean"), entry.get(f"{metric}_sd")
             if mean is None:
                 continue
-            text = f"{metric} {mean:{spec}}" + ("" if sd is None else f" ± {sd:{spec}}")
-            dist = entry.get(f"{metric}_sd_distance")
-            if dist is not None:
-                text += f" (thesis {entry[f'thesis_{metric}']:{spec}}: {dist:+.1f} sd)"
+            text = f"{metric} {mean:{spec}}" + (
+                f" ± {sd:{spec}}" if sd is not None
+                else " (n too small for an sd)" if entry["n_seeds"] > 1 else "")
+            ref, dist = entry.get(f"thesis_{metric}"), entry.get(f"{metric}_sd_distance")
+            if ref is not None:
+                text += f" (thesis {ref:{spec}}: " + (
+                    f"{dist:+.1f} sd)" if dist is not None else "n too small)")
             parts.append(text)
         if entry.get("pass_share") is not None:
             parts.append(f"{100 * entry['pass_share']:.0f} % pass")
         lines.append(f"{label or 'base'}: " + "; ".join(parts))
+    if stats and not any(e.get("thesis_comparable") for e in stats):
+        lines.append("thesis figures: no grid point is the base case as the thesis ran it "
+                     "(its parameters, stop time and window), so none is compared")
     return "\n".join(lines)

@@ -359,6 +359,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"usage error: {exc}", file=sys.stderr)
         return 2
     print(report["markdown_table"])
+    print(report["outcome"])
     print(f"wrote {args.out}/tune.md, tune.csv, tune.json, pareto.png")
     return 0
 

@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["write", "gains_table", "pareto_plot", "write_json", "write_rows_csv"]
+__all__ = ["write", "gains_table", "outcome_text", "pareto_plot", "write_json",
+           "write_rows_csv"]
 
 
 def _fmt(value: float, digits: int = 4) -> str:
@@ -35,6 +36,60 @@ def gains_table(family: Any, base: Any, tuned: Any, base_label: str = "thesis") 
         if base.mode == "body_state":
             lines.append(f"| k_body | {_fmt(float(base.k_body))} | - |")
     return "\n".join(lines)
+
+
+def _limit_text(name: str, peak: float, limit: float) -> str:
+    if name == "precession":
+        return f"precession {math.degrees(peak):.1f} deg > {math.degrees(limit):.1f} deg"
+    unit = "rad/s" if name == "precession_rate" else "A"
+    label = "precession rate" if name == "precession_rate" else name
+    return f"{label} {peak:.3g} {unit} > {limit:.3g} {unit}"
+
+
+def outcome_text(verified: Sequence[Sequence[Mapping[str, Any]]], best: int, seas: Sequence[Any],
+                 limits: Any, objective: str, base_label: str = "thesis") -> str:
+    """In words: whether the tuned gains beat the base (thesis's) gains and why, and whether
+    the base gains were kept.
+
+    ``verified[s][j]`` are the time-domain figures of controller ``j`` on sea ``s``
+    (:func:`gyrostab.design.tuning.time_domain_figures`; ``j = 0`` the base gains), ``best``
+    the selected controller. The objective is the FFT-area ratio (lower is better).
+    """
+    from gyrostab.design import tuning
+
+    agg = np.mean if objective == "mean" else np.max
+    base = [float(v[0]["ratio"]) for v in verified]
+    tuned = [float(v[best]["ratio"]) for v in verified]
+    broken = []
+    for s, sea in enumerate(seas):
+        v = verified[s][0]
+        for name in tuning.CONSTRAINTS:
+            if v["violation"][name] >= 0.0:
+                broken.append(f"{_limit_text(name, v[f'max_{name}'], getattr(limits, name))}"
+                              f" on {sea.name}")
+    base_ok = not broken
+    figures = (f"{objective} FFT-area ratio {base_label} {agg(base):.4f}, tuned "
+               f"{agg(tuned):.4f}")
+    if best == 0:
+        return (f"The {base_label} gains are kept: no verified candidate meets every limit "
+                f"with a lower {objective} FFT-area ratio ({agg(base):.4f}). The tuned gains "
+                f"ARE the {base_label} gains.")
+    better = sum(t < b for t, b in zip(tuned, base, strict=True))
+    if base_ok:
+        if agg(tuned) < agg(base):
+            return (f"The tuned gains beat the {base_label} gains ({figures}; lower on "
+                    f"{better} of {len(seas)} seas), and both meet every limit. The "
+                    f"{base_label} gains are not kept.")
+        return (f"The tuned gains replace the {base_label} gains although they do not "
+                f"lower the objective ({figures}).")
+    head = (f"The {base_label} gains break a limit in the time domain ("
+            + "; ".join(broken) + "), so they cannot be the answer; the tuned gains are the "
+            f"best that meet every limit ({figures}).")
+    if agg(tuned) >= agg(base):
+        return (head + f" They are worse than the {base_label} gains on {len(seas) - better} "
+                f"of {len(seas)} seas: the price of staying within the limits. The "
+                f"{base_label} gains are not kept.")
+    return head + f" They are also better on {better} of {len(seas)} seas."
 
 
 def pareto_plot(path: Path, result: Any, verified: Sequence[Sequence[Mapping[str, Any]]],
@@ -70,7 +125,7 @@ def pareto_plot(path: Path, result: Any, verified: Sequence[Sequence[Mapping[str
                 c="tab:green", ms=7, label="candidates (time domain)" if j == 1 else None)
     ax.set_xlabel(f"precession use: max |precession| / limit (screen: {limits.peak_factor:g} "
                   "sigma / limit)")
-    ax.set_ylabel(f"{objective} power ratio (FFT area, damped / undamped)")
+    ax.set_ylabel(f"{objective} FFT-area ratio (roll, damped / undamped)")
     ax.set_yscale("log")
     ax.axhline(0.15, c="0.5", ls=":", lw=1, label="thesis goal 0.15")
     ax.grid(True, which="both", alpha=0.3)
@@ -148,22 +203,20 @@ def write(out: Path, *, args: Any, set_name: str, params: Any, seas: Sequence[An
     for name, agg in (("mean", np.mean), ("worst", np.max)):
         table.append(f"| **{name}** | {agg(per_sea(0)):.4f} | {agg(per_sea(best)):.4f} | | | |")
     markdown_table = "\n".join(table)
+    outcome = outcome_text(verified, best, seas, limits, result.objective, base_label)
     stage_lines = [f"| {k} | {v:.1f} |" for k, v in times.items()]
     md = [
         f"# Tuning: {result.family} on `{set_name}` ({result.objective} over {len(seas)} seas)",
         "",
-        "Objective: power ratio = FFT-area ratio of roll (damped / undamped, band 0-"
+        "Objective: the FFT-area ratio of roll (damped / undamped, band 0-"
         f"{tuning.BAND_HZ:g} Hz), time domain (gyrostab.reference fast path, {stop:g} s, "
         f"window {window[0]:g}-{window[1]:g} s). Limits: precession "
         f"{math.degrees(limits.precession):.1f} deg, rate {limits.precession_rate:g} rad/s, "
         f"current {limits.current:g} A (screen: {limits.peak_factor:g} sigma).",
         "",
+        "## Outcome", "", outcome, "",
         "## Gains", "", gains_table(fam, controllers[0], controllers[best], base_label), "",
         "## Objective per sea state (time domain)", "", markdown_table, "",
-        f"The {base_label} gains meet every limit in the time domain: "
-        f"{all(v[0]['feasible'] for v in verified)}."
-        + (f" No verified candidate beats them: the {base_label} gains are kept."
-           if best == 0 else ""), "",
         "## Stages", "", "| stage | wall time [s] |", "|---|---:|", *stage_lines, "",
         f"Load average (1, 5, 15 min) at start {tuple(round(x, 2) for x in load['start'])}, "
         f"at end {tuple(round(x, 2) for x in load['end'])}. Screen: "
@@ -173,7 +226,7 @@ def write(out: Path, *, args: Any, set_name: str, params: Any, seas: Sequence[An
     ]
     if fmu is not None:
         md += ["## FMU co-simulation of the tuned gains", "",
-               f"Sea {fmu['sea']}: power ratio {fmu['ratio']:.4f} (reference fast path "
+               f"Sea {fmu['sea']}: FFT-area ratio {fmu['ratio']:.4f} (reference fast path "
                f"{verified[0][best]['ratio']:.4f}), roll RMS {fmu['roll_rms_deg']:.3f} deg, "
                f"max precession {fmu['precession_max_deg']:.1f} deg; wall "
                f"{fmu['wall_time']:.1f} s (+ baseline {fmu['baseline_wall_time']:.1f} s).", ""]
@@ -187,6 +240,7 @@ def write(out: Path, *, args: Any, set_name: str, params: Any, seas: Sequence[An
               "screen_us_per_candidate": result.microseconds_per_evaluation,
               "n_screened": result.n_evaluations, "times": dict(times),
               "load": {k: list(v) for k, v in load.items()}, "fmu": fmu, "rows": rows,
+              "base_gains_kept": best == 0, "outcome": outcome,
               "markdown_table": markdown_table}
     write_json(out / "tune.json", report)
     return report

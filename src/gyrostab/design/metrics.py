@@ -13,7 +13,7 @@ Definitions
 * :func:`power_area` is the area under the one-sided power spectral density of the windowed,
   mean-removed signal, ``∫ P(f) df`` with ``P`` from :func:`scipy.signal.welch` (default) or
   :func:`scipy.signal.periodogram`; by Parseval it equals the signal's variance.
-  :func:`power_ratio` is ``power_area(damped) / power_area(undamped)``: 1 for a signal with
+  :func:`psd_area_ratio` is ``power_area(damped) / power_area(undamped)``: 1 for a signal with
   itself, 0.25 for half its amplitude, ``(1 − RR/100)²`` in terms of roll reduction.
 * :func:`fft_area` reproduces the thesis's figure of merit (§6.3, Figs 6.8/6.10: "the area
   under the curve (power) for the undamped signal is 0.3890 ..."), read as the area under the
@@ -60,7 +60,7 @@ __all__ = [
     "window_stats",
     "power_spectrum",
     "power_area",
-    "power_ratio",
+    "psd_area_ratio",
     "fft_amplitude_spectrum",
     "fft_area",
     "fft_area_ratio",
@@ -227,12 +227,13 @@ def power_area(
     return _band_integral(f, psd, f_max)
 
 
-def power_ratio(
+def psd_area_ratio(
     t, damped, undamped, window: Window = None, method: str = "welch",
     f_max: float | None = None, undamped_t=None, undamped_window: Window = None,
     segment_duration: float = 20.0,
 ) -> float:
-    """Spectral power ratio ``power_area(damped) / power_area(undamped)`` (thesis §1.2, §6.3).
+    """PSD-area ratio ``power_area(damped) / power_area(undamped)`` (thesis §1.2, §6.3; a
+    second figure: the goal is judged on :func:`fft_area_ratio`).
 
     ``undamped_t`` / ``undamped_window`` default to ``t`` / ``window`` (two runs on the same
     grid); the thesis compares the operation window of each run.
