@@ -1,7 +1,7 @@
 """Speed of the monolithic reference (prints figures; goals are checked here, not in tests).
 
 Goals (issue text): the default scenario (180 s of sea, controller at 1 kHz) in <= 5 s with
-the fast method, and a batch of 100 parameter sets x 180 s vectorised over numpy arrays in
+the fast engine, and a batch of 100 parameter sets x 180 s vectorised over numpy arrays in
 <= 30 s, on this 2-core machine. Each figure is printed as wall time and the process's own
 CPU time (the machine is shared; CPU time is the figure that does not depend on the load),
 with PASS/FAIL against its goal.
@@ -52,7 +52,7 @@ def main() -> None:
     t_fast = 20.0 if args.quick else stop
     for rec in (None, 0.01):
         res, wall, cpu = _timed(
-            lambda rec=rec: reference.simulate(p, t_fast, method="fast", record_step=rec))
+            lambda rec=rec: reference.simulate(p, t_fast, engine="fast", record_step=rec))
         scale = stop / t_fast
         print(f"GOAL 1 fast, 1 run, record every {rec or 0.001:g} s: {t_fast:g} s simulated in "
               f"{wall:.2f} s wall / {cpu:.2f} s CPU -> {wall * scale:.2f} s wall for {stop:g} s "
@@ -61,7 +61,7 @@ def main() -> None:
 
     # --- the oracle, for scale
     t_or = 2.0
-    res, wall, _ = _timed(lambda: reference.simulate(p, t_or, method="oracle"))
+    res, wall, _ = _timed(lambda: reference.simulate(p, t_or, engine="oracle"))
     print(f"oracle (DOP853, rtol 1e-10), 1 run: {t_or:g} s simulated in {wall:.2f} s "
           f"({res.stats['n_rhs'] / res.stats['n_intervals']:.1f} RHS calls per 1 ms interval)"
           f" -> {wall * stop / t_or:.0f} s for {stop:g} s")

@@ -2,14 +2,14 @@
 
 The theoretical rig (ship set ``rig_theoretical``: I44 0.86 kg m², B44 = 0, C44 30.9 N m/rad)
 rolls undamped before the controller starts, so the gimbal torque drives the motor into its
-current limit. The fast method steps the motor exactly in that clipped regime too; only
+current limit. The fast engine steps the motor exactly in that clipped regime too; only
 the steps on which the regime changes (or the gimbal is in an end stop) fall back to RK4
 sub-steps of the full nonlinear right-hand side (``reference.fast._fallback_substeps``). The
 goal bounds that cost as a
 RATIO against the identified rig (same case otherwise), measured side by side in one process
 with interleaved repetitions, best of N, as process CPU time:
 
-* single fast run (:func:`gyrostab.reference.simulate`, ``method="fast"``): theoretical /
+* single fast run (:func:`gyrostab.reference.simulate`, ``engine="fast"``): theoretical /
   identified <= ``SINGLE_RATIO_GOAL``;
 * vectorised batch of 3 seeds (:func:`gyrostab.reference.simulate_batch`): printed as a
   measured ratio without a goal. The vectorised engine falls back on every step on which ANY
@@ -60,7 +60,7 @@ def main() -> None:
     best: dict[tuple[str, str], float] = {}
     for rep in range(args.repeats):
         for rig, p in rigs.items():  # alternate the rigs: both see the same load drift
-            res, cpu = _cpu(lambda p=p: reference.simulate(p, stop, method="fast"))
+            res, cpu = _cpu(lambda p=p: reference.simulate(p, stop, engine="fast"))
             key = ("single", rig)
             best[key] = min(best.get(key, cpu), cpu)
             print(f"  rep {rep + 1} single {rig:<11} {cpu:7.2f} s CPU  "

@@ -90,17 +90,17 @@ def initialize_coupled(
 
 def _scaled_change(now: Mapping[str, np.ndarray], before: Mapping[str, np.ndarray]) -> float:
     worst = 0.0
-    for kind, arr in now.items():
+    for base_type, arr in now.items():
         if arr.size == 0:
             continue
-        if kind == "Real":
-            prev = before[kind]
+        if base_type == "Real":
+            prev = before[base_type]
             with np.errstate(invalid="ignore"):
                 diff = np.abs(arr - prev) / np.maximum(1.0, np.abs(arr))
             if not np.all(np.isfinite(diff)):
                 return math.inf
             worst = max(worst, float(diff.max()))
-        elif np.any(arr != before[kind]):
+        elif np.any(arr != before[base_type]):
             worst = max(worst, 1.0)
     return worst
 

@@ -18,12 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from .slave import KIND_DTYPES, Slave
+from .slave import BASE_TYPE_DTYPES, Slave
 from .ssp.system import Connection
 
-__all__ = ["EXCHANGE_KINDS", "Exchange"]
+__all__ = ["BASE_TYPES", "Exchange"]
 
-EXCHANGE_KINDS = ("Real", "Integer", "Boolean")
+BASE_TYPES = ("Real", "Integer", "Boolean")
 
 
 class Exchange:
@@ -53,15 +53,15 @@ class Exchange:
         self.connections = list(connections)
         observed = observed or {}
         settable = settable or {}
-        gets: list[dict[str, list[str]]] = [{k: [] for k in EXCHANGE_KINDS} for _ in slaves]
-        sets: list[dict[str, list[str]]] = [{k: [] for k in EXCHANGE_KINDS} for _ in slaves]
+        gets: list[dict[str, list[str]]] = [{k: [] for k in BASE_TYPES} for _ in slaves]
+        sets: list[dict[str, list[str]]] = [{k: [] for k in BASE_TYPES} for _ in slaves]
 
         def add(table: list[dict[str, list[str]]], inst: str, var: str) -> None:
             i = self.index[inst]
             v = self.slaves[i].variable(var)
-            if v.kind not in EXCHANGE_KINDS:
+            if v.base_type not in BASE_TYPES:
                 return
-            lst = table[i][v.kind]
+            lst = table[i][v.base_type]
             if var not in lst:
                 lst.append(var)
 
@@ -75,41 +75,41 @@ class Exchange:
             for n in names:
                 add(sets, inst, n)
 
-        #: ``(kind, index)`` in ``Y`` / ``U`` of ``"instance.variable"``
+        #: ``(base_type, index)`` in ``Y`` / ``U`` of ``"instance.variable"``
         self.y_index: dict[str, tuple[str, int]] = {}
         self.u_index: dict[str, tuple[str, int]] = {}
         self.Y: dict[str, np.ndarray] = {}
         self.U: dict[str, np.ndarray] = {}
         for table, store, index in ((gets, self.Y, self.y_index), (sets, self.U, self.u_index)):
-            for kind in EXCHANGE_KINDS:
-                total = sum(len(t[kind]) for t in table)
-                store[kind] = np.zeros(total, dtype=KIND_DTYPES[kind])
+            for base_type in BASE_TYPES:
+                total = sum(len(t[base_type]) for t in table)
+                store[base_type] = np.zeros(total, dtype=BASE_TYPE_DTYPES[base_type])
                 off = 0
                 for i, t in enumerate(table):
-                    for j, var in enumerate(t[kind]):
-                        index[f"{self.slaves[i].name}.{var}"] = (kind, off + j)
-                    off += len(t[kind])
+                    for j, var in enumerate(t[base_type]):
+                        index[f"{self.slaves[i].name}.{var}"] = (base_type, off + j)
+                    off += len(t[base_type])
         # bind views
         for i, s in enumerate(self.slaves):
             bget: dict[str, Any] = {}
             bset: dict[str, Any] = {}
             for table, store, index, out in ((gets, self.Y, self.y_index, bget),
                                              (sets, self.U, self.u_index, bset)):
-                for kind in EXCHANGE_KINDS:
-                    names = table[i][kind]
+                for base_type in BASE_TYPES:
+                    names = table[i][base_type]
                     if not names:
                         continue
                     first = index[f"{s.name}.{names[0]}"][1]
                     refs = np.array([s.variables[n].value_reference for n in names],
                                     dtype=np.uint32)
-                    out[kind] = (refs, store[kind][first:first + len(names)])
+                    out[base_type] = (refs, store[base_type][first:first + len(names)])
             s.bind(bget, bset)
         # initial U = start values of the inputs (what the FMU holds before any set)
-        for name, (kind, j) in self.u_index.items():
+        for name, (base_type, j) in self.u_index.items():
             inst, _, var = name.partition(".")
             start = self.slaves[self.index[inst]].variables[var].start
             if start is not None:
-                self.U[kind][j] = start
+                self.U[base_type][j] = start
         self._copies = self._build_copies(self.connections)
         self.copies_from = [
             self._build_copies([c for c in self.connections if c.start_element == s.name])
@@ -117,15 +117,15 @@ class Exchange:
         ]
         self._u_forces: dict[tuple[str, int], float] = {}
         self._u_force_arrays: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        #: per slave: list of (kind array, index, value) applied after each get
+        #: per slave: list of (the base type's array, index, value) applied after each get
         self.output_forces: list[list[tuple[np.ndarray, int, float]]] = [[] for _ in slaves]
         self._y_forces: dict[str, float] = {}
 
     def _build_copies(self, conns: Sequence[Connection]) -> list[tuple]:
         out: list[tuple] = []
-        for kind in EXCHANGE_KINDS:
+        for base_type in BASE_TYPES:
             sel = [c for c in conns
-                   if self.y_index.get(c.source, ("", 0))[0] == kind]
+                   if self.y_index.get(c.source, ("", 0))[0] == base_type]
             if not sel:
                 continue
             src = np.array([self.y_index[c.source][1] for c in sel], dtype=np.intp)
@@ -134,10 +134,10 @@ class Exchange:
             off = np.array([c.offset for c in sel], dtype=np.float64)
             identity = all(c.is_identity for c in sel)
             if identity and len(sel) == 1:  # a scalar assignment is ~5x cheaper than fancy
-                out.append((self.Y[kind], self.U[kind], int(src[0]), int(dst[0]), fac, off,
-                            True))
+                out.append((self.Y[base_type], self.U[base_type], int(src[0]), int(dst[0]),
+                            fac, off, True))
             else:
-                out.append((self.Y[kind], self.U[kind], src, dst, fac, off, identity))
+                out.append((self.Y[base_type], self.U[base_type], src, dst, fac, off, identity))
         return out
 
     # ------------------------------------------------------------------ copying
@@ -172,18 +172,18 @@ class Exchange:
     # ------------------------------------------------------------------ overrides
     def force_input(self, name: str, value: float | None) -> None:
         """Hold input ``"inst.var"`` at ``value`` regardless of its connection (None = release)."""
-        kind, j = self.u_index[name]
+        base_type, j = self.u_index[name]
         if value is None:
-            self._u_forces.pop((kind, j), None)
+            self._u_forces.pop((base_type, j), None)
         else:
-            self._u_forces[(kind, j)] = value
-            self.U[kind][j] = value
+            self._u_forces[(base_type, j)] = value
+            self.U[base_type][j] = value
         arrays = []
-        for k in EXCHANGE_KINDS:
+        for k in BASE_TYPES:
             items = [(j2, v) for (k2, j2), v in self._u_forces.items() if k2 == k]
             if items:
                 idx = np.array([a for a, _ in items], dtype=np.intp)
-                vals: np.ndarray = np.array([b for _, b in items], dtype=KIND_DTYPES[k])
+                vals: np.ndarray = np.array([b for _, b in items], dtype=BASE_TYPE_DTYPES[k])
                 arrays.append((self.U[k], idx, vals))
         self._u_force_arrays = arrays
 
@@ -194,12 +194,12 @@ class Exchange:
         step ``n`` is the link value over ``[t_n, t_n+1]`` (as if the source had output it at
         ``t_n``). Releasing leaves the value until the source is next read.
         """
-        kind, j = self.y_index[name]
+        base_type, j = self.y_index[name]
         if value is None:
             self._y_forces.pop(name, None)
         else:
             self._y_forces[name] = value
-            self.Y[kind][j] = value
+            self.Y[base_type][j] = value
         inst = name.partition(".")[0]
         i = self.index[inst]
         self.output_forces[i] = [
@@ -213,9 +213,9 @@ class Exchange:
     def forced(self) -> dict[str, float]:
         """Currently overridden ``"inst.var"`` names and values."""
         out = dict(self._y_forces)
-        for name, (kind, j) in self.u_index.items():
-            if (kind, j) in self._u_forces:
-                out[name] = self._u_forces[(kind, j)]
+        for name, (base_type, j) in self.u_index.items():
+            if (base_type, j) in self._u_forces:
+                out[name] = self._u_forces[(base_type, j)]
         return out
 
     def snapshot_u(self) -> dict[str, np.ndarray]:

@@ -244,11 +244,11 @@ class Execution:
         if ex is None:
             raise RuntimeError("value views need an initialised execution")
         views = []
-        for kind in ("Real", "Integer", "Boolean"):
-            cols = [j for j, n in enumerate(names) if ex.y_index[n][0] == kind]
+        for base_type in ("Real", "Integer", "Boolean"):
+            cols = [j for j, n in enumerate(names) if ex.y_index[n][0] == base_type]
             if cols:
                 idx = np.array([ex.y_index[names[j]][1] for j in cols], dtype=np.intp)
-                views.append(ValueView(ex.Y[kind], idx, np.array(cols, dtype=np.intp)))
+                views.append(ValueView(ex.Y[base_type], idx, np.array(cols, dtype=np.intp)))
         return views
 
     def _build_exchange(self) -> Exchange:
@@ -279,13 +279,13 @@ class Execution:
                                                             new.y_index),
                                                            (old.U, new.U, old.u_index,
                                                             new.u_index)):
-                for name, (kind, j) in idx_new.items():
+                for name, (base_type, j) in idx_new.items():
                     if name in idx_old:
                         k2, j2 = idx_old[name]
-                        store_new[kind][j] = store_old[k2][j2]
+                        store_new[base_type][j] = store_old[k2][j2]
                     elif store_new is new.Y and self.slaves_alive:
                         s, v = self._resolve(name)  # newly observed: read its current value
-                        store_new[kind][j] = s.get_values(v.kind, [v.value_reference])[0]
+                        store_new[base_type][j] = s.get_values(v.base_type, [v.value_reference])[0]
             for name, value in old.forced.items():
                 if name in new.u_index and name in old.u_index and name not in old.y_index:
                     new.force_input(name, value)
@@ -323,7 +323,7 @@ class Execution:
         s, v = self._resolve(name)
         if self.exchange is not None and name in self.exchange.forced:
             return self.exchange.forced[name]
-        return s.get_values(v.kind, [v.value_reference])[0]
+        return s.get_values(v.base_type, [v.value_reference])[0]
 
     def set(self, name: str, value: Any) -> None:
         """Write a value once: a parameter, or an input until its connection next delivers.
@@ -332,16 +332,16 @@ class Execution:
         """
         s, v = self._resolve(name)
         inst, var = s.name, v.name
-        value = convert_value(inst, var, v.kind, value)
+        value = convert_value(inst, var, v.base_type, value)
         if v.causality == "parameter":
             self._set_parameter(s, v, value)
             return
         if v.causality != "input":
             raise ParameterError(inst, var, value, f"causality {v.causality!r} cannot be set")
         if self.exchange is not None and name in self.exchange.u_index:
-            kind, j = self.exchange.u_index[name]
-            self.exchange.U[kind][j] = value
-        s.set_values(v.kind, [v.value_reference], [value])
+            base_type, j = self.exchange.u_index[name]
+            self.exchange.U[base_type][j] = value
+        s.set_values(v.base_type, [v.value_reference], [value])
 
     def _set_parameter(self, s: Slave, v, value: Any) -> None:
         name = f"{s.name}.{v.name}"
@@ -350,20 +350,20 @@ class Execution:
                                  f"{v.variability} parameter can only be set before "
                                  "initialisation ends (at the start time)")
         if name not in self._param_original:
-            self._param_original[name] = s.get_values(v.kind, [v.value_reference])[0]
-        s.set_values(v.kind, [v.value_reference], [value])
+            self._param_original[name] = s.get_values(v.base_type, [v.value_reference])[0]
+        s.set_values(v.base_type, [v.value_reference], [value])
 
     def override(self, name: str, value: Any) -> None:
         """Hold an input or output at ``value`` until :meth:`reset`; set a parameter."""
         s, v = self._resolve(name)
-        value = convert_value(s.name, v.name, v.kind, value)
+        value = convert_value(s.name, v.name, v.base_type, value)
         if v.causality == "parameter":
             self._set_parameter(s, v, value)
             return
         if v.causality not in ("input", "output"):
             raise ParameterError(s.name, v.name, value,
                                  f"causality {v.causality!r} cannot be overridden")
-        if v.kind == "String":
+        if v.base_type == "String":
             if v.causality == "output":
                 raise ParameterError(s.name, v.name, value, "String outputs cannot be overridden")
             s.set_values("String", [v.value_reference], [value])
@@ -386,7 +386,7 @@ class Execution:
         s, v = self._resolve(name)
         if v.causality == "parameter":
             if name in self._param_original:
-                s.set_values(v.kind, [v.value_reference], [self._param_original[name]])
+                s.set_values(v.base_type, [v.value_reference], [self._param_original[name]])
             return
         if self.exchange is None:
             return
@@ -408,7 +408,7 @@ class Execution:
             raise ValueError(f"{v.variability} parameter can only be changed at the start "
                              f"time {self.start_time:g} s (variability must be tunable)")
         if value is not None:
-            convert_value(s.name, v.name, v.kind, value)
+            convert_value(s.name, v.name, v.base_type, value)
 
     # ------------------------------------------------------------------ lifecycle
     def add_observer(self, observer: Observer) -> Observer:
@@ -446,14 +446,14 @@ class Execution:
             for s in self.slaves:
                 # typed once: by the system loader (SSP sets) or run_parameter_values (overrides)
                 values = self._param_values.get(s.name, {})
-                by_kind: dict[str, tuple[list[int], list[Any]]] = {}
+                by_type: dict[str, tuple[list[int], list[Any]]] = {}
                 for var, value in values.items():
                     v = s.variables[var]
-                    refs, vals = by_kind.setdefault(v.kind, ([], []))
+                    refs, vals = by_type.setdefault(v.base_type, ([], []))
                     refs.append(v.value_reference)
                     vals.append(value)
-                for kind, (refs, vals) in by_kind.items():
-                    s.set_values(kind, refs, vals)
+                for base_type, (refs, vals) in by_type.items():
+                    s.set_values(base_type, refs, vals)
         except BaseException as exc:
             self._fail(exc)
             raise
@@ -467,10 +467,10 @@ class Execution:
             return
         try:
             self.exchange = self._build_exchange()
-            for name, (kind, j) in self.exchange.u_index.items():
+            for name, (base_type, j) in self.exchange.u_index.items():
                 inst, _, var = name.partition(".")
                 if var in self._param_values.get(inst, {}):
-                    self.exchange.U[kind][j] = self._param_values[inst][var]
+                    self.exchange.U[base_type][j] = self._param_values[inst][var]
             self._bind_algorithm()
             for m in self._manipulators:
                 m.initialize(self)

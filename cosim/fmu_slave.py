@@ -21,10 +21,10 @@ from typing import Any
 import numpy as np
 
 from .slave import (
+    BASE_TYPE_DTYPES,
     DISCARD,
     ERROR,
     FATAL,
-    KIND_DTYPES,
     OK,
     WARNING,
     FMUError,
@@ -326,19 +326,19 @@ class FMUSlave(Slave):
         self._getters, self._setters, self._keep_bufs = [], [], []
         for table, direction, target in ((get, "Get", self._getters),
                                          (set_, "Set", self._setters)):
-            for kind, (refs, values) in table.items():
+            for base_type, (refs, values) in table.items():
                 if len(refs) == 0:
                     continue
                 refs = np.ascontiguousarray(refs, dtype=np.uint32)
-                if values.dtype != KIND_DTYPES[kind] or not values.flags.c_contiguous:
-                    raise TypeError(f"{self.name}: {kind} buffer must be contiguous "
-                                    f"{KIND_DTYPES[kind].__name__}")
+                if values.dtype != BASE_TYPE_DTYPES[base_type] or not values.flags.c_contiguous:
+                    raise TypeError(f"{self.name}: {base_type} buffer must be contiguous "
+                                    f"{BASE_TYPE_DTYPES[base_type].__name__}")
                 self._keep_bufs.extend([refs, values])
-                fname = f"fmi2{direction}{kind}"
+                fname = f"fmi2{direction}{base_type}"
                 target.append((self._fn[fname], refs.ctypes.data_as(vr_type), len(refs),
-                               values.ctypes.data_as(ptr_types[kind]), fname))
+                               values.ctypes.data_as(ptr_types[base_type]), fname))
         self._do_step = self._fn["fmi2DoStep"]
-        # fast paths for the common single-kind case
+        # fast paths for the common single-type case
         self._get1 = self._getters[0] if len(self._getters) == 1 else None
         self._set1 = self._setters[0] if len(self._setters) == 1 else None
 
@@ -357,7 +357,7 @@ class FMUSlave(Slave):
         raise self._fail(status, function)
 
     def get_outputs(self) -> None:
-        """One ``fmi2GetXXX`` per bound kind into the exchange buffers."""
+        """One ``fmi2GetXXX`` per bound base type into the exchange buffers."""
         c = self._c
         for fn, vr, n, buf, fname in self._getters:
             st = fn(c, vr, n, buf)
@@ -365,43 +365,43 @@ class FMUSlave(Slave):
                 raise self._fail(st, fname)
 
     def set_inputs(self) -> None:
-        """One ``fmi2SetXXX`` per bound kind from the exchange buffers."""
+        """One ``fmi2SetXXX`` per bound base type from the exchange buffers."""
         c = self._c
         for fn, vr, n, buf, fname in self._setters:
             st = fn(c, vr, n, buf)
             if st > WARNING:
                 raise self._fail(st, fname)
 
-    def get_values(self, kind: str, refs: Sequence[int]) -> list[Any]:
-        """Read ``refs`` of base type ``kind`` (one FMI call)."""
+    def get_values(self, base_type: str, refs: Sequence[int]) -> list[Any]:
+        """Read ``refs`` of the base type ``base_type`` (one FMI call)."""
         n = len(refs)
         vr = (ctypes.c_uint * n)(*refs)
-        if kind == "String":
+        if base_type == "String":
             out = (ctypes.c_char_p * n)()
             self._check(self._fn["fmi2GetString"](self._c, vr, n, out), "fmi2GetString")
             return [(v or b"").decode("utf-8") for v in out]
-        ctype = ctypes.c_double if kind == "Real" else ctypes.c_int
+        ctype = ctypes.c_double if base_type == "Real" else ctypes.c_int
         buf: ctypes.Array[Any] = (ctype * n)()
-        fname = f"fmi2Get{'Integer' if kind == 'Enumeration' else kind}"
+        fname = f"fmi2Get{'Integer' if base_type == 'Enumeration' else base_type}"
         self._check(self._fn[fname](self._c, vr, n, buf), fname)
-        if kind == "Boolean":
+        if base_type == "Boolean":
             return [bool(v) for v in buf]
         return list(buf)
 
-    def set_values(self, kind: str, refs: Sequence[int], values: Sequence[Any]) -> None:
-        """Write ``values`` to ``refs`` of base type ``kind`` (one FMI call)."""
+    def set_values(self, base_type: str, refs: Sequence[int], values: Sequence[Any]) -> None:
+        """Write ``values`` to ``refs`` of the base type ``base_type`` (one FMI call)."""
         n = len(refs)
         vr = (ctypes.c_uint * n)(*refs)
         arr: ctypes.Array[Any]
-        if kind == "String":
+        if base_type == "String":
             arr = (ctypes.c_char_p * n)(*[str(v).encode("utf-8") for v in values])
             fname = "fmi2SetString"
-        elif kind == "Real":
+        elif base_type == "Real":
             arr = (ctypes.c_double * n)(*[float(v) for v in values])
             fname = "fmi2SetReal"
         else:
             arr = (ctypes.c_int * n)(*[int(v) for v in values])
-            fname = "fmi2SetBoolean" if kind == "Boolean" else "fmi2SetInteger"
+            fname = "fmi2SetBoolean" if base_type == "Boolean" else "fmi2SetInteger"
         self._check(self._fn[fname](self._c, vr, n, arr), fname)
 
     # ------------------------------------------------------------------ state

@@ -120,7 +120,7 @@ class InMemorySlave(Slave):
         if len(self._by_ref) != len(self.variables):
             raise ValueError(f"{name}: duplicate value references")
         self.values: dict[str, Any] = {
-            v.name: (v.start if v.start is not None else _zero(v.kind))
+            v.name: (v.start if v.start is not None else _zero(v.base_type))
             for v in self.variables.values()
         }
         self.extra_state: dict[str, Any] = {}
@@ -188,10 +188,10 @@ class InMemorySlave(Slave):
                 v = buf[i]
                 self.values[n] = float(v) if buf.dtype == np.float64 else int(v)
 
-    def get_values(self, kind: str, refs: Sequence[int]) -> list[Any]:
+    def get_values(self, base_type: str, refs: Sequence[int]) -> list[Any]:
         return [self.values[self._by_ref[int(r)].name] for r in refs]
 
-    def set_values(self, kind: str, refs: Sequence[int], values: Sequence[Any]) -> None:
+    def set_values(self, base_type: str, refs: Sequence[int], values: Sequence[Any]) -> None:
         for r, v in zip(refs, values, strict=True):
             self.values[self._by_ref[int(r)].name] = v
 
@@ -208,5 +208,5 @@ class InMemorySlave(Slave):
         self.extra_state = extra
 
 
-def _zero(kind: str) -> Any:
-    return {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}[kind]
+def _zero(base_type: str) -> Any:
+    return {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}[base_type]

@@ -29,13 +29,13 @@ __all__ = [
     "FMUError",
     "FMUTerminated",
     "Slave",
-    "KIND_DTYPES",
+    "BASE_TYPE_DTYPES",
     "STATUS_NAMES",
     "status_name",
 ]
 
 #: numpy dtype of each exchanged base type (FMI 2.0: fmi2Boolean is a C int).
-KIND_DTYPES: dict[str, type] = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32}
+BASE_TYPE_DTYPES: dict[str, type] = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32}
 STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 #: FMI 2.0 status codes (fmi2Status).
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
@@ -154,27 +154,28 @@ class Slave(abc.ABC):
 
         Parameters
         ----------
-        get, set_ : mapping kind -> (value_references, values)
-            ``value_references`` a uint32 array, ``values`` an array of ``KIND_DTYPES[kind]``
-            of the same length (a view the master keeps reading/writing).
+        get, set_ : mapping base type -> (value_references, values)
+            ``value_references`` a uint32 array, ``values`` an array of
+            ``BASE_TYPE_DTYPES[base_type]`` of the same length (a view the master keeps
+            reading/writing).
         """
 
     @abc.abstractmethod
     def get_outputs(self) -> None:
-        """Fill the bound *get* buffers from the instance (one call per kind)."""
+        """Fill the bound *get* buffers from the instance (one call per base type)."""
 
     @abc.abstractmethod
     def set_inputs(self) -> None:
-        """Send the bound *set* buffers to the instance (one call per kind)."""
+        """Send the bound *set* buffers to the instance (one call per base type)."""
 
     # ------------------------------------------------------------------ one-off access
     @abc.abstractmethod
-    def get_values(self, kind: str, refs: Sequence[int]) -> list[Any]:
-        """Read variables of one kind (``Real``, ``Integer``, ``Boolean``, ``String``)."""
+    def get_values(self, base_type: str, refs: Sequence[int]) -> list[Any]:
+        """Read variables of one base type (``Real``, ``Integer``, ``Boolean``, ``String``)."""
 
     @abc.abstractmethod
-    def set_values(self, kind: str, refs: Sequence[int], values: Sequence[Any]) -> None:
-        """Write variables of one kind."""
+    def set_values(self, base_type: str, refs: Sequence[int], values: Sequence[Any]) -> None:
+        """Write variables of one base type."""
 
     # ------------------------------------------------------------------ state
     def get_state(self, previous: Any = None) -> Any:

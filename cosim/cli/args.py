@@ -22,7 +22,7 @@ __all__ = ["DELEGATED_COMMANDS", "DELEGATED_MODULES", "build_parser", "parse_par
 #: Subcommands implemented in other modules of the package (``<module>.main(argv)``).
 DELEGATED_COMMANDS = {
     "export": "export the SSP for libcosim / Ecos / cosim-cli (cosim.ssp.export)",
-    "report": "run the thesis scenarios and write a report (cosim.studies.report)",
+    "report": "run the thesis cases and write a report (cosim.studies.report)",
     "sweep": "parameter sweeps (cosim.studies.sweep)",
     "tune": "tune controller gains over sea states (cosim.studies.tune)",
     "size": "size a gyro for a boat and a design sea (cosim.studies.size)",
@@ -145,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--param", action="append", default=[], metavar="INST.VAR=VALUE",
                      help="override a parameter (repeatable)")
     run.add_argument("--stop-time", type=_positive_float, metavar="T",
-                     help="end time [s] (default: scenario / DefaultExperiment)")
+                     help="end time [s] (default: thesis case / DefaultExperiment)")
     run.add_argument("--step", type=_positive_float, metavar="H",
                      help="communication step [s] (default: the SSP's base step)")
     run.add_argument("--algorithm", choices=ALGORITHMS, default="jacobi",

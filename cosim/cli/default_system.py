@@ -23,7 +23,7 @@ REPO_ROOT = Path(__file__).resolve().parents[2]  # cosim/cli/default_system.py
 DEFAULT_BUILD_DIR = REPO_ROOT / "build"
 #: File name of the project's system.
 SSP_NAME = "GyroStabilizer.ssp"
-#: Thesis default case (scenario / SSP parameter-set name).
+#: Thesis default case (thesis case / SSP parameter-set name).
 DEFAULT_SET = "default"
 _FMU_SOURCE_PATTERNS = ("fmus/**/*.py", "fmus/**/*.c", "src/gyrostab/**/*.py",
                         "src/gyrostab/data/*")

@@ -1,5 +1,8 @@
 """Errors of the command line: exit statuses, usage errors and the one-line error message.
 
+:class:`UsageError` is :class:`cosim.errors.UsageError` (the one class, shared with the
+study commands).
+
 Exit status 0 success, 1 simulation error, 2 usage error or invalid system (130 / 143 for a
 stopped ``run``: :mod:`cosim.interrupt`). :func:`one_line` names the instance and the
 variable where the exception knows them (an FMU error adds the FMU's last log line).
@@ -11,13 +14,11 @@ __all__ = ["EXIT_OK", "EXIT_SIMULATION_ERROR", "EXIT_USAGE", "UsageError", "one_
            "is_usage_error"]
 
 
+from ..errors import UsageError
+
 EXIT_OK = 0
 EXIT_SIMULATION_ERROR = 1
 EXIT_USAGE = 2
-
-
-class UsageError(Exception):
-    """Bad command-line input (exit status 2); the message is printed as one line."""
 
 
 def one_line(exc: BaseException) -> str:
@@ -42,7 +43,7 @@ def one_line(exc: BaseException) -> str:
 
 def is_usage_error(exc: BaseException) -> bool:
     """Whether ``exc`` is the user's mistake (exit status 2): a usage error, an invalid system
-    or a bad scenario."""
+    or a bad scenario file."""
     from ..ssp.system import SystemValidationError
 
     if isinstance(exc, (UsageError, SystemValidationError)):

@@ -80,7 +80,7 @@ class RunPlan:
     events : list of Event
         ``--scenario`` file events followed by ``--event`` ones.
     thesis_case : gyrostab.parameters.ThesisCase or None
-        The thesis scenario the set names (window, stop time, thesis figures).
+        The thesis case the set names (window, stop time, thesis figures).
     start_time, stop_time : float
         Simulated interval [s].
     out_dir : Path
@@ -145,7 +145,7 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         if not has_variable(system, event.target):
             raise UsageError(f"event at t = {event.time:g} s: no variable {event.target!r} in "
                              f"system {system.name!r}")
-    thesis_case = summary_mod.scenario_for(set_name) if (
+    thesis_case = summary_mod.thesis_case_for(set_name) if (
         (set_name or DEFAULT_SET) in system.parameter_set_names) else None
     stop_time = args.stop_time
     if stop_time is None and thesis_case is not None:
@@ -308,7 +308,7 @@ def summary_of(plan: RunPlan, result: Any, baseline: Any) -> dict[str, Any]:
 
     enable = _enable_time(plan.system, plan.set_name, plan.params, plan.events)
     try:
-        summary = summary_mod.summarize(result, baseline=baseline, scenario=plan.thesis_case,
+        summary = summary_mod.summarize(result, baseline=baseline, thesis_case=plan.thesis_case,
                                         enable_time=enable, window=plan.window)
     except Exception as exc:  # an interrupted run may be too short for the figures
         if result.meta.get("interrupted") is None:

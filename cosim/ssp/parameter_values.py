@@ -22,8 +22,8 @@ __all__ = ["ParamValue", "convert_value", "run_parameter_values"]
 ParamValue = float | int | str | bool
 
 
-def convert_value(inst: str, var: str, kind: str, value: Any) -> Any:
-    """``value`` as the FMI base type ``kind`` of ``inst.var`` (see the module docstring).
+def convert_value(inst: str, var: str, base_type: str, value: Any) -> Any:
+    """``value`` as the FMI base type ``base_type`` of ``inst.var`` (see the module docstring).
 
     Raises
     ------
@@ -31,18 +31,18 @@ def convert_value(inst: str, var: str, kind: str, value: Any) -> Any:
         A value of the wrong type, or a non-finite Real.
     """
     try:
-        if kind == "Real":
+        if base_type == "Real":
             if isinstance(value, bool):
                 raise TypeError
             v = float(value)
             if not math.isfinite(v):
                 raise ParameterError(inst, var, value, "must be finite")
             return v
-        if kind == "Integer":
+        if base_type == "Integer":
             if isinstance(value, bool) or float(value) != int(float(value)):
                 raise TypeError
             return int(float(value))
-        if kind == "Boolean":
+        if base_type == "Boolean":
             if isinstance(value, str):
                 low = value.strip().lower()
                 if low not in ("true", "false", "1", "0"):
@@ -55,7 +55,7 @@ def convert_value(inst: str, var: str, kind: str, value: Any) -> Any:
     except ParameterError:
         raise
     except (TypeError, ValueError):
-        raise ParameterError(inst, var, value, f"must be a {kind} value") from None
+        raise ParameterError(inst, var, value, f"must be a {base_type} value") from None
 
 
 def run_parameter_values(
@@ -86,5 +86,5 @@ def run_parameter_values(
                                  f"causality {v.causality!r} cannot be set")
         if v.variability == "constant":
             raise ParameterError(inst, var, value, "is a constant")
-        values.setdefault(inst, {})[var] = convert_value(inst, var, v.kind, value)
+        values.setdefault(inst, {})[var] = convert_value(inst, var, v.base_type, value)
     return values, without_set

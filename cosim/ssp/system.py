@@ -32,8 +32,8 @@ __all__ = [
     "parse_value",
 ]
 
-#: The causality a connector ``kind`` must match in the modelDescription.
-_KIND_CAUSALITY = {
+#: The FMU causalities a connector's causality (its SSD ``kind`` attribute) may match.
+_CONNECTOR_CAUSALITIES = {
     "input": {"input"},
     "output": {"output"},
     "parameter": {"parameter"},
@@ -96,17 +96,28 @@ class Variable:
     unit: str = ""
 
     @property
-    def kind(self) -> str:
-        """Exchange kind: ``Real``, ``Integer`` (also enumerations), ``Boolean`` or ``String``."""
+    def base_type(self) -> str:
+        """The base type it is exchanged as: ``Real``, ``Integer`` (also enumerations),
+        ``Boolean`` or ``String``."""
         return "Integer" if self.type == "Enumeration" else self.type
 
 
 @dataclasses.dataclass(frozen=True)
 class Connector:
-    """An ``ssd:Connector`` of a component: name, kind (input/output/...) and type."""
+    """An ``ssd:Connector`` of a component.
+
+    Attributes
+    ----------
+    name : str
+    causality : str
+        The SSD ``kind`` attribute: ``input``, ``output``, ``inout``, ``parameter``,
+        ``calculatedParameter``.
+    type : str or None
+        The declared SSC type (``Real``, ...), ``None`` if the connector gives none.
+    """
 
     name: str
-    kind: str
+    causality: str
     type: str | None
 
 
@@ -345,8 +356,8 @@ def parse_value(type_name: str, text: str) -> ParamScalar:
 
 # --------------------------------------------------------------------------- validation
 def _types_compatible(a: str, b: str) -> bool:
-    kind = {"Enumeration": "Integer"}
-    return kind.get(a, a) == kind.get(b, b)
+    exchanged_as = {"Enumeration": "Integer"}
+    return exchanged_as.get(a, a) == exchanged_as.get(b, b)
 
 
 def validate(system: System) -> list[str]:
@@ -370,12 +381,12 @@ def validate(system: System) -> list[str]:
             if var is None:
                 problems.append(f"{where}: the FMU has no variable {conn.name!r}")
                 continue
-            allowed = _KIND_CAUSALITY.get(conn.kind)
+            allowed = _CONNECTOR_CAUSALITIES.get(conn.causality)
             if allowed is None:
-                problems.append(f"{where}: unknown connector kind {conn.kind!r}")
+                problems.append(f"{where}: unknown connector kind {conn.causality!r}")
             elif var.causality not in allowed:
                 problems.append(
-                    f"{where}: declared kind {conn.kind!r} but the FMU variable has "
+                    f"{where}: declared kind {conn.causality!r} but the FMU variable has "
                     f"causality {var.causality!r}"
                 )
             if conn.type is not None and not _types_compatible(conn.type, var.type):
@@ -434,7 +445,7 @@ def validate(system: System) -> list[str]:
         if start is not None and end is not None:
             if not _types_compatible(start.type, end.type):
                 problems.append(f"{where}: type {start.type} fed into {end.type}")
-            elif start.kind == "String":
+            elif start.base_type == "String":
                 problems.append(f"{where}: String connections are not supported")
             if not c.is_identity and (start.type != "Real" or end.type != "Real"):
                 problems.append(f"{where}: LinearTransformation needs Real connectors")

@@ -1,6 +1,6 @@
 """The thesis studies: commands that run many simulations and write their findings.
 
-* :mod:`~cosim.studies.report` — ``python -m cosim report``: every thesis scenario, the
+* :mod:`~cosim.studies.report` — ``python -m cosim report``: every thesis case, the
   thesis's tables beside ours (docs/report.md). Its cases and runs are
   :mod:`~cosim.studies.report.cases`, the document :mod:`~cosim.studies.report.document`,
   the sections :mod:`~cosim.studies.report.linear` (linear design),

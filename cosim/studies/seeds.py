@@ -190,7 +190,7 @@ def reference_seed_rows(
             n = len(chunk)
             for i, (label, seed, thesis_case, _, _) in enumerate(chunk):
                 s = summary.summarize(batch.run(i), baseline=batch.run(n + i), window=window,
-                                      scenario=thesis_case)
+                                      thesis_case=thesis_case)
                 s["seed"] = seed
                 s["engine"] = "reference-fast (vectorised batch)"
                 out[label].append(s)

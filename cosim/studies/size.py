@@ -27,7 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
         "Size a gyrostabilizer (momentum, spin speed, precession limit, drive torque and "
         "power) for a boat and a design sea."))
     p.add_argument("--set", dest="set_name", default="yacht_15m",
-                   help="base scenario / SSP parameter set (default yacht_15m)")
+                   help="base thesis case / SSP parameter set (default yacht_15m)")
     p.add_argument("--ship-size", default=None, metavar="length=L,beam=B,draft=T,"
                    "displacement=KG,gm=GM", help="ship from its size (eqs 2.17-2.21)")
     p.add_argument("--sea", default="thesis", help="thesis | ssN | SPECTRUM:HS:T")
@@ -78,7 +78,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m cosim size``: 0 ok, 2 bad input / unreachable target."""
     import dataclasses
 
-    from cosim.studies.tune import UsageError, _ship_from_size, parse_sea
+    from cosim.errors import UsageError
+    from cosim.studies.tune import _ship_from_size, parse_sea
     from cosim.studies.tune.report import write_json
     from gyrostab import parameters
     from gyrostab.design import sizing

@@ -12,7 +12,7 @@ baseline run of the same sea) into a flat, JSON-serialisable dict:
   squared, far more lenient) and the RMS roll reduction ``RR = 1 − σ_damped / σ_undamped``
   (physics.md §5, Perez 2005);
 * wall time, real-time factor, step count, algorithm and step size, the run's overrides and
-  events, and the thesis's own figures for the scenario when there are some;
+  events, and the thesis's own figures for the thesis case when there are some;
 * ``warnings``: what makes the figures unfit for a verdict (a window that straddles the
   controller's start, a run in which the controller never switches on); with a warning there
   is no verdict (``passed`` is ``None``).
@@ -21,12 +21,12 @@ The maths (both ratios, the verdict, RMS/MAX in a window, roll reduction) is
 :mod:`gyrostab.design.metrics`; this module only picks the signals and the window and arranges the
 numbers.
 
-Window rule: an explicit ``window`` wins; otherwise the scenario's operation window when the
-run's parameter set names a thesis scenario (:func:`gyrostab.parameters.thesis_case_names`);
+Window rule: an explicit ``window`` wins; otherwise the thesis case's operation window when the
+run's parameter set names a thesis case (:func:`gyrostab.parameters.thesis_case_names`);
 otherwise the last 60 % of the run.
 
 Thesis rule: the thesis's figures are comparable (``thesis_comparable``, the thesis column of
-:func:`format_summary`) only for a run of a thesis scenario over its whole window, without
+:func:`format_summary`) only for a run of a thesis case over its whole window, without
 overrides (other than the seeds, :data:`SEED_PARAMETERS`: another realisation of the same
 sea), without events and without warnings; ``thesis_not_comparable`` says why otherwise.
 """
@@ -54,7 +54,7 @@ __all__ = [
     "ENABLE_TIME",
     "summarize",
     "resolve_window",
-    "scenario_for",
+    "thesis_case_for",
     "write_summary",
     "format_summary",
 ]
@@ -67,7 +67,7 @@ PRECESSION = "motor.precession"
 GOAL_FFT_AREA_RATIO = metrics.GOAL_FFT_AREA_RATIO
 #: Upper limit [Hz] of the band of the verdict's FFT areas.
 FFT_AREA_BAND_HZ = metrics.FFT_AREA_BAND_HZ
-#: Without a scenario window the statistics use this trailing fraction of the run.
+#: Without a thesis case's window the statistics use this trailing fraction of the run.
 DEFAULT_WINDOW_FRACTION = 0.6
 #: Overrides that choose another realisation of the same sea and noise (not another case).
 SEED_PARAMETERS = ("wave.seed", "sensor.seed")
@@ -98,7 +98,7 @@ def _finite_or_none(value: Any) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def scenario_for(set_name: str | None) -> Any:
+def thesis_case_for(set_name: str | None) -> Any:
     """The :class:`gyrostab.parameters.ThesisCase` a parameter-set name refers to, or ``None``.
 
     Parameters
@@ -118,7 +118,7 @@ def scenario_for(set_name: str | None) -> Any:
 
 
 def resolve_window(
-    result: Any, window: tuple[float, float] | None = None, scenario: Any = None
+    result: Any, window: tuple[float, float] | None = None, thesis_case: Any = None
 ) -> tuple[tuple[float, float], str]:
     """Pick the operation window of a run and say where it came from.
 
@@ -128,15 +128,15 @@ def resolve_window(
         Provides ``.time`` [s].
     window : (t0, t1), optional
         Explicit window [s]; wins when given.
-    scenario : gyrostab.parameters.ThesisCase, optional
-        Thesis scenario whose ``.window`` is used when it lies inside the run.
+    thesis_case : gyrostab.parameters.ThesisCase, optional
+        Thesis case whose ``.window`` is used when it lies inside the run.
 
     Returns
     -------
     window : (float, float)
         ``(t0, t1)`` [s], clipped to the simulated interval.
     source : str
-        ``"explicit"``, ``"scenario <name>"`` or ``"last 60 % of the run"``.
+        ``"explicit"``, ``"thesis case <name>"`` or ``"last 60 % of the run"``.
 
     Raises
     ------
@@ -155,12 +155,12 @@ def resolve_window(
                 f"({t_start:g}..{t_end:g} s)"
             )
         return (max(t0, t_start), min(t1, t_end)), "explicit"
-    if scenario is not None:
-        t0, t1 = (float(v) for v in scenario.window)
-        # The scenario window applies when the run covers its start (a shortened run keeps
+    if thesis_case is not None:
+        t0, t1 = (float(v) for v in thesis_case.window)
+        # The thesis case's window applies when the run covers its start (a shortened run keeps
         # the window start and ends early; a run ending before it falls back to the rule).
         if t0 < t_end:
-            return (max(t0, t_start), min(t1, t_end)), f"scenario {scenario.name}"
+            return (max(t0, t_start), min(t1, t_end)), f"thesis case {thesis_case.name}"
     t0 = t_end - DEFAULT_WINDOW_FRACTION * (t_end - t_start)
     return (t0, t_end), f"last {100 * DEFAULT_WINDOW_FRACTION:.0f} % of the run"
 
@@ -217,7 +217,7 @@ def window_warnings(window: tuple[float, float], stop_time: float,
     if t0 < enable_time < t1:
         return [f"the window {t0:g}..{t1:g} s straddles the controller's start at "
                 f"{enable_time:g} s: its figures mix uncontrolled and controlled roll (run to "
-                "the scenario's stop time, or give a window after the start: --window T0,T1)"]
+                "the thesis case's stop time, or give a window after the start: --window T0,T1)"]
     return []
 
 
@@ -247,7 +247,7 @@ def summarize(
     *,
     baseline: Any = None,
     window: tuple[float, float] | None = None,
-    scenario: Any = None,
+    thesis_case: Any = None,
     goal: float = GOAL_FFT_AREA_RATIO,
     enable_time: float | None = None,
 ) -> dict[str, Any]:
@@ -263,9 +263,9 @@ def summarize(
         Without it the area ratios and roll reduction are ``None``.
     window : (t0, t1), optional
         Operation window [s]; see :func:`resolve_window` for the default.
-    scenario : gyrostab.parameters.ThesisCase or str, optional
-        Thesis scenario (object or name) for the window and the thesis's figures; default
-        the scenario named by ``result.meta["parameter_set"]`` if there is one.
+    thesis_case : gyrostab.parameters.ThesisCase or str, optional
+        Thesis case (object or name) for the window and the thesis's figures; default
+        the thesis case named by ``result.meta["parameter_set"]`` if there is one.
     goal : float, optional
         FFT-area-ratio goal (thesis §1.2: 0.15).
     enable_time : float, optional
@@ -274,7 +274,7 @@ def summarize(
     Returns
     -------
     dict
-        Keys: ``system``, ``parameter_set``, ``scenario``, ``algorithm``, ``step_size`` [s],
+        Keys: ``system``, ``parameter_set``, ``thesis_case``, ``algorithm``, ``step_size`` [s],
         ``start_time``/``stop_time`` [s], ``steps``, ``completed`` (the master reached its
         stop time; ``None`` if unknown), ``wall_time`` [s], ``real_time_factor``,
         ``window`` [s, s], ``window_source``, ``roll_rms_deg``, ``roll_max_deg``,
@@ -284,7 +284,7 @@ def summarize(
         ``goal_fft_area_ratio``, ``passed`` (the verdict on ``fft_area_ratio``; ``None``
         without a baseline, on unequal records or with a warning), ``params`` (the run's
         overrides), ``events`` (``"T:inst.var action value"``), ``enable_time`` [s],
-        ``warnings`` (list of str), ``thesis`` (the scenario's thesis figures plus their
+        ``warnings`` (list of str), ``thesis`` (the thesis case's figures plus their
         ``fft_area_ratio``, ``{}`` if none), ``thesis_comparable`` (see the module's thesis
         rule) and ``thesis_not_comparable`` (why not, or ``None``). Missing figures are
         ``None``.
@@ -305,18 +305,18 @@ def summarize(
     Roll reduction RR = 100 (1 − RMS_damped / RMS_undamped) [%]
     (:func:`gyrostab.design.metrics.roll_reduction`).
     """
-    if isinstance(scenario, str):
-        scenario = scenario_for(scenario)
-    elif scenario is None:
-        scenario = scenario_for(_meta(result).get("parameter_set"))
-    (t0, t1), source = resolve_window(result, window, scenario)
+    if isinstance(thesis_case, str):
+        thesis_case = thesis_case_for(thesis_case)
+    elif thesis_case is None:
+        thesis_case = thesis_case_for(_meta(result).get("parameter_set"))
+    (t0, t1), source = resolve_window(result, window, thesis_case)
     win = (t0, t1)
     meta = _meta(result)
     if enable_time is None:
         enable_time = enable_time_of(result)
 
     summary: dict[str, Any] = _run_info(result)
-    summary["scenario"] = getattr(scenario, "name", None)
+    summary["thesis_case"] = getattr(thesis_case, "name", None)
     summary["window"] = [t0, t1]
     summary["window_source"] = source
     summary["params"] = dict(meta.get("params") or {})
@@ -363,27 +363,27 @@ def summarize(
                 metrics.roll_reduction(roll["rms_deg"], base["rms_deg"]))
         summary["passed"] = None if (ratio is None or warnings) else metrics.meets_goal(
             ratio, goal)
-    thesis = getattr(scenario, "thesis", None)
+    thesis = getattr(thesis_case, "thesis", None)
     thesis = {k: v for k, v in dict(thesis or {}).items()
               if isinstance(v, (int, float, str, bool))}
     if thesis.get("power_area") and thesis.get("power_area_undamped"):
         # The thesis's own figure of merit: ratio of the areas under the FFT curves (§6.3).
         thesis["fft_area_ratio"] = thesis["power_area"] / thesis["power_area_undamped"]
     summary["thesis"] = thesis
-    reason = _not_comparable(summary, scenario, (t0, t1), source) if thesis else None
+    reason = _not_comparable(summary, thesis_case, (t0, t1), source) if thesis else None
     summary["thesis_comparable"] = bool(thesis) and reason is None
     summary["thesis_not_comparable"] = reason
     return summary
 
 
-def _not_comparable(summary: Mapping[str, Any], scenario: Any, window: tuple[float, float],
+def _not_comparable(summary: Mapping[str, Any], thesis_case: Any, window: tuple[float, float],
                     source: str) -> str | None:
     """Why the thesis's figures do not apply to this run (the module's thesis rule)."""
-    if scenario is None:
-        return "no thesis scenario"
-    if source != f"scenario {scenario.name}" or window != tuple(
-            float(v) for v in scenario.window):
-        w0, w1 = (float(v) for v in scenario.window)
+    if thesis_case is None:
+        return "no thesis case"
+    if source != f"thesis case {thesis_case.name}" or window != tuple(
+            float(v) for v in thesis_case.window):
+        w0, w1 = (float(v) for v in thesis_case.window)
         return f"window {window[0]:g}..{window[1]:g} s is not the thesis's {w0:g}..{w1:g} s"
     changed = [f"{k}={v!r}" for k, v in summary.get("params", {}).items()
                if k not in SEED_PARAMETERS]

@@ -1,4 +1,4 @@
-"""The one loader of the thesis's parameter sets and test scenarios (``gyrostab/data/*.toml``).
+"""The one loader of the thesis's parameter sets and thesis cases (``gyrostab/data/*.toml``).
 
 One topic (reading, resolving and validating the data files), hence the length.
 
@@ -71,7 +71,7 @@ BLOCK_NAMES: tuple[str, ...] = ("wave", "ship", "gyro", "motor", "sensor", "cont
 DATA_DIR = pathlib.Path(__file__).resolve().with_name("data")
 
 _SET_META_KEYS = frozenset({"base", "description"})
-_SCENARIO_KEYS = frozenset(
+_CASE_KEYS = frozenset(
     {"base", "description", "stop_time", "step_size", "window", "sets", "overrides", "thesis",
      "thesis_source"}
 )
@@ -435,49 +435,49 @@ class ThesisCase:
     overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
-def _scenario_table(data_dir: str | pathlib.Path | None) -> dict[str, Any]:
-    table = _read_toml("thesis_cases.toml", "scenario", data_dir)
+def _case_table(data_dir: str | pathlib.Path | None) -> dict[str, Any]:
+    table = _read_toml("thesis_cases.toml", "thesis_case", data_dir)
     for name, entry in table.items():
         if not isinstance(entry, dict):
-            raise ParameterError("scenario", name, entry, "entries must be [scenario] tables")
+            raise ParameterError("thesis_case", name, entry, "entries must be tables")
     return table
 
 
 def thesis_case_names(*, data_dir: str | pathlib.Path | None = None) -> tuple[str, ...]:
     """All thesis case names, ``"default"`` first."""
-    return _ordered(list(_scenario_table(data_dir)))
+    return _ordered(list(_case_table(data_dir)))
 
 
-def _resolve_scenario(
+def _resolve_case(
     table: Mapping[str, Any], name: str, chain: tuple[str, ...] = ()
 ) -> dict[str, Any]:
     if not isinstance(name, str) or name not in table:
-        what = "base" if chain else "scenario"
+        what = "base" if chain else "name"
         raise ParameterError(
-            "scenario", what, name, f"unknown scenario; available: "
+            "thesis_case", what, name, f"unknown thesis case; available: "
             f"{', '.join(_ordered(list(table)))}"
         )
     if name in chain:
         raise ParameterError(
-            "scenario", "base", name, "circular base chain " + " -> ".join((*chain, name))
+            "thesis_case", "base", name, "circular base chain " + " -> ".join((*chain, name))
         )
     entry = table[name]
     for key in entry:
-        if key not in _SCENARIO_KEYS:
+        if key not in _CASE_KEYS:
             raise ParameterError(
-                "scenario", f"{name}.{key}", entry[key],
-                f"unknown scenario key; expected one of {', '.join(sorted(_SCENARIO_KEYS))}",
+                "thesis_case", f"{name}.{key}", entry[key],
+                f"unknown thesis case key; expected one of {', '.join(sorted(_CASE_KEYS))}",
             )
     merged: dict[str, Any] = {"sets": {}, "overrides": {}}
     if "base" in entry:
-        merged = _resolve_scenario(table, entry["base"], (*chain, name))
+        merged = _resolve_case(table, entry["base"], (*chain, name))
         merged = {**merged, "sets": dict(merged["sets"]), "overrides": dict(merged["overrides"])}
     for key, value in entry.items():
         if key == "base":
             continue
         if key in ("sets", "overrides"):
             if not isinstance(value, dict):
-                raise ParameterError("scenario", f"{name}.{key}", value, "must be a table")
+                raise ParameterError("thesis_case", f"{name}.{key}", value, "must be a table")
             merged[key].update(value)
         else:  # scalars and the thesis table replace the base's wholesale
             merged[key] = value
@@ -486,7 +486,7 @@ def _resolve_scenario(
 
 def _real(name: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ParameterError("scenario", f"{name}.{key}", value, "must be a finite number")
+        raise ParameterError("thesis_case", f"{name}.{key}", value, "must be a finite number")
     return float(value)
 
 
@@ -498,16 +498,16 @@ def thesis_case(
     Raises
     ------
     ParameterError
-        Unknown scenario, base or key; a set name that a block does not have; an invalid
+        Unknown thesis case, base or key; a set name that a block does not have; an invalid
         override; stop time / window out of range.
     """
-    table = _scenario_table(data_dir)
-    spec = _resolve_scenario(table, name)
+    table = _case_table(data_dir)
+    spec = _resolve_case(table, name)
     sets = spec["sets"]
     for block, set_name in sets.items():
         if block not in BLOCK_NAMES:
             raise ParameterError(
-                "scenario", f"{name}.sets.{block}", set_name,
+                "thesis_case", f"{name}.sets.{block}", set_name,
                 f"unknown block; expected one of {', '.join(BLOCK_NAMES)}",
             )
     full_sets = {block: str(sets.get(block, "default")) for block in BLOCK_NAMES}
@@ -517,23 +517,23 @@ def thesis_case(
 
     stop_time = _real(name, "stop_time", spec.get("stop_time", 180.0))
     if not stop_time > 0:
-        raise ParameterError("scenario", f"{name}.stop_time", stop_time, "must be > 0")
+        raise ParameterError("thesis_case", f"{name}.stop_time", stop_time, "must be > 0")
     step_size = _real(name, "step_size", spec.get("step_size", 1e-3))
     if not 0 < step_size <= stop_time:
         raise ParameterError(
-            "scenario", f"{name}.step_size", step_size, "must be in (0, stop_time]"
+            "thesis_case", f"{name}.step_size", step_size, "must be in (0, stop_time]"
         )
     window_raw = spec.get("window", [0.0, stop_time])
     if not isinstance(window_raw, list) or len(window_raw) != 2:
-        raise ParameterError("scenario", f"{name}.window", window_raw, "must be [t0, t1]")
+        raise ParameterError("thesis_case", f"{name}.window", window_raw, "must be [t0, t1]")
     t0, t1 = (_real(name, "window", v) for v in window_raw)
     if not 0 <= t0 < t1 <= stop_time:
         raise ParameterError(
-            "scenario", f"{name}.window", window_raw, "must satisfy 0 <= t0 < t1 <= stop_time"
+            "thesis_case", f"{name}.window", window_raw, "must satisfy 0 <= t0 < t1 <= stop_time"
         )
     thesis_raw = spec.get("thesis", {})
     if not isinstance(thesis_raw, dict):
-        raise ParameterError("scenario", f"{name}.thesis", thesis_raw, "must be a table")
+        raise ParameterError("thesis_case", f"{name}.thesis", thesis_raw, "must be a table")
     thesis = {str(k): _real(name, f"thesis.{k}", v) for k, v in thesis_raw.items()}
     return ThesisCase(
         name=name,

@@ -117,17 +117,17 @@ def test_run_figures_wall_time_real_time_factor_steps():
 
 
 # ----------------------------------------------------------------------------- window
-def test_window_comes_from_the_thesis_scenario_named_by_the_set():
+def test_window_comes_from_the_thesis_case_named_by_the_set():
     summary = summarize(make_result(1.0, parameter_set="lqr_1000"))
     assert summary["window"] == [70.0, 180.0]  # thesis Table 6.5, 1000 rpm
-    assert summary["window_source"] == "scenario lqr_1000"
+    assert summary["window_source"] == "thesis case lqr_1000"
     assert summary["thesis"]["roll_rms_deg"] == 0.3497  # copied from the data file
     # The thesis's FFT-area ratio for LQR at 1000 rpm: 0.0389 / 0.3890.
     assert summary["thesis"]["fft_area_ratio"] == pytest.approx(0.1, rel=1e-9)  # one division
     assert summary["thesis_comparable"] is True
 
 
-def test_window_is_the_last_60_percent_without_a_scenario():
+def test_window_is_the_last_60_percent_without_a_thesis_case():
     result = make_result(1.0, stop_time=50.0, parameter_set="not_a_thesis_case")
     window, source = resolve_window(result)
     # (t_end − 0.6·span, t_end): two float operations on round numbers
@@ -136,7 +136,7 @@ def test_window_is_the_last_60_percent_without_a_scenario():
     assert summarize(result)["thesis"] == {}
 
 
-def test_run_shorter_than_the_scenario_window_falls_back_and_is_not_comparable():
+def test_run_shorter_than_the_thesis_case_window_falls_back_and_is_not_comparable():
     summary = summarize(make_result(1.0, stop_time=20.0, parameter_set="lqr_1000"))
     assert summary["window"] == pytest.approx([8.0, 20.0], abs=1e-12)  # 20 − 0.6·20, rounding
     assert summary["thesis_comparable"] is False

@@ -1,6 +1,6 @@
 """The co-simulation of GyroStabilizer.ssp against the monolithic reference.
 
-One 20 s scenario, run by the master (``cosim.simulate``) on the six built FMUs and by
+One 20 s run, made by the master (``cosim.simulate``) on the six built FMUs and by
 :func:`gyrostab.reference.simulate`: default sea (ITTC spectrum, wave seed 2024), flywheel at
 speed from t = 0 (``gyro.spin_acceleration = 0``), LQR switched on at 2 s and ramped in over
 3 s, sensor noise ON with the same seed in both (the Sensor FMU and the reference draw from
@@ -11,7 +11,7 @@ What is checked
 1. Jacobi at h = 1 ms reproduces the reference: roll RMS within 0.5 %, precession RMS within
    0.15 %, maximum differences a few percent of the signal; the fast reference itself agrees
    with the solve_ivp oracle on the first 2.5 s far below the co-simulation error.
-0. The scenario is what it claims: the sensor noise sequences of the two runs are identical
+0. The run is what it claims: the sensor noise sequences of the two runs are identical
    (to one gyro LSB) and the controller acts.
 2. The Jacobi error is first order in h: halving h (1 ms -> 0.5 ms) halves it, in RMS and
    pointwise (Richardson residual), and against the ideal loop it does not (see below).
@@ -98,7 +98,7 @@ def cosim_runs(built_dir):
 @pytest.fixture(scope="module")
 def references(system_params):
     """discrete_chain -> fast reference Result (recorded every 1 ms)."""
-    return {chain: reference.simulate(system_params, STOP_TIME, method="fast",
+    return {chain: reference.simulate(system_params, STOP_TIME, engine="fast",
                                       discrete_chain=chain)
             for chain in ("same_instant", "delayed")}
 
@@ -108,7 +108,7 @@ def _error_rms(run: dict[str, np.ndarray], ref: reference.Result, name: str) -> 
 
 
 # ---------------------------------------------------------------- 1. agreement at h = 1 ms
-def test_scenario_is_what_it_claims(system_params, references):
+def test_the_run_is_what_it_claims(system_params, references):
     assert system_params.sensor.noise and system_params.sensor.seed == 7
     assert system_params.controller.mode == "lqr"
     ref = references["same_instant"]
@@ -159,7 +159,7 @@ def test_jacobi_1ms_matches_the_reference(cosim_runs, references):
 
 
 def test_fast_reference_agrees_with_the_oracle(system_params, cosim_runs, references):
-    oracle = reference.simulate(system_params, ORACLE_WINDOW, method="oracle")
+    oracle = reference.simulate(system_params, ORACLE_WINDOW, engine="oracle")
     n = len(oracle.time)
     fast = references["same_instant"]
     np.testing.assert_allclose(fast.time[:n], oracle.time, rtol=0, atol=1e-12)

@@ -346,7 +346,7 @@ def test_do_step_failure_does_not_raise_through_fmpy_as_fatal(built_dir):
 
 
 # ---------------------------------------------------------------------------- SSP
-def test_ssp_validates_and_lists_every_scenario(built_dir):
+def test_ssp_validates_and_lists_every_thesis_case(built_dir):
     from fmpy.ssp.ssd import read_ssd
 
     ssd = read_ssd(str(built_dir / "GyroStabilizer.ssp"))  # validates against the SSP 1.0 XSD

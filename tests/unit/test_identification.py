@@ -74,7 +74,7 @@ def test_fit_second_order_on_the_reference_chirp_response():
     from gyrostab import parameters, reference
 
     sc = parameters.thesis_case("chirp_identification")
-    res = reference.simulate(sc.params, 30.0, method="fast")
+    res = reference.simulate(sc.params, 30.0, engine="fast")
     fit = an.fit_second_order(res.time, res["wave.tau_wave"], res["ship.roll"])
     ship = sc.params.ship
     # The reference is a continuous-time chirp integrated with a first-order-hold step; the

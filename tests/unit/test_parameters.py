@@ -1,4 +1,4 @@
-"""The TOML loader: every set and scenario loads, thesis values, derived values, errors."""
+"""The TOML loader: every set and thesis case loads, thesis values, derived values, errors."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ def test_every_block_has_a_default_set_listed_first():
 
 
 @pytest.mark.parametrize("name", gp.thesis_case_names())
-def test_every_scenario_loads(name):
+def test_every_thesis_case_loads(name):
     sc = gp.thesis_case(name)
     assert sc.name == name
     t0, t1 = sc.window
@@ -37,7 +37,7 @@ def test_every_scenario_loads(name):
     assert sc.description
 
 
-def test_required_scenarios_exist_default_first():
+def test_required_thesis_cases_exist_default_first():
     names = gp.thesis_case_names()
     assert names[0] == "default"
     required = {
@@ -49,7 +49,7 @@ def test_required_scenarios_exist_default_first():
     assert required <= set(names)
 
 
-def test_default_scenario_is_lqr_1000():
+def test_default_thesis_case_is_lqr_1000():
     assert gp.thesis_case("default").params == gp.thesis_case("lqr_1000").params
     assert gp.system() == gp.thesis_case("lqr_1000").params
     assert gp.system(case="pvpi_1000") == gp.thesis_case("pvpi_1000").params
@@ -124,7 +124,7 @@ def test_wave_gain_sets():
     assert (chirp.signal, chirp.amplitude, chirp.f_start, chirp.f_end) == ("chirp", 1, 0.5, 2)
 
 
-# ---------------------------------------------------------------------------- scenario facts
+# ------------------------------------------------------------------------- thesis case facts
 @pytest.mark.parametrize(
     ("name", "rpm", "gain", "enable", "window"),
     [
@@ -139,7 +139,7 @@ def test_wave_gain_sets():
         ("pvpi_2000_tm125", 2000, 1.25, 100, (130, 180)),
     ],
 )
-def test_thesis_test_scenarios(name, rpm, gain, enable, window):
+def test_thesis_test_cases(name, rpm, gain, enable, window):
     sc = gp.thesis_case(name)
     p = sc.params
     assert p.gyro.target_spin_speed == pytest.approx(rpm_to_rad_s(rpm), rel=1e-15)
@@ -157,7 +157,7 @@ def test_flywheel_reaches_speed_before_the_controller_starts(name):
         assert spin_up_time < p.controller.enable_time
 
 
-def test_free_decay_scenarios():
+def test_free_decay_thesis_cases():
     for name, mode in (("free_decay_lqr", "lqr"), ("free_decay_pvpi", "pvpi")):
         p = gp.thesis_case(name).params
         assert p.ship.initial_roll == pytest.approx(math.radians(20.0), rel=1e-15)
@@ -167,7 +167,7 @@ def test_free_decay_scenarios():
         assert p.controller.mode == mode
 
 
-def test_chirp_and_undamped_scenarios_switch_the_controller_off():
+def test_chirp_and_undamped_cases_switch_the_controller_off():
     chirp = gp.thesis_case("chirp_identification").params
     assert chirp.controller.mode == "off" and chirp.wave.signal == "chirp"
     undamped = gp.thesis_case("undamped").params
@@ -291,15 +291,15 @@ def test_rig_errors_name_the_parameter(data_dir):
         gp.load("ship", "rig_theoretical", data_dir=data_dir)
 
 
-def test_scenario_errors(data_dir):
-    with pytest.raises(ParameterError, match="unknown scenario"):
+def test_thesis_case_errors(data_dir):
+    with pytest.raises(ParameterError, match="unknown thesis case"):
         gp.thesis_case("lqr_3000")
     _append(data_dir / "thesis_cases.toml", '[w]\nbase = "lqr_1000"\nwindow = [150.0, 200.0]')
-    with pytest.raises(ParameterError, match=r"scenario\.w\.window"):
+    with pytest.raises(ParameterError, match=r"thesis_case\.w\.window"):
         gp.thesis_case("w", data_dir=data_dir)
     _append(data_dir / "thesis_cases.toml", '[s]\nbase = "lqr_1000"\nsets = { gyro = "rpm9000" }')
     with pytest.raises(ParameterError, match=r"gyro\.set = 'rpm9000'"):
         gp.thesis_case("s", data_dir=data_dir)
     _append(data_dir / "thesis_cases.toml", '[k]\nbase = "lqr_1000"\nstoptime = 10.0')
-    with pytest.raises(ParameterError, match=r"scenario\.k\.stoptime.*unknown scenario key"):
+    with pytest.raises(ParameterError, match=r"thesis_case\.k\.stoptime.*unknown thesis case key"):
         gp.thesis_case("k", data_dir=data_dir)

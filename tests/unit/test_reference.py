@@ -114,8 +114,8 @@ def test_bad_arguments_name_the_variable():
     p = parameters.system("default")
     with pytest.raises(ParameterError, match="reference.stop_time"):
         reference.simulate(p, -1.0)
-    with pytest.raises(ParameterError, match="reference.method"):
-        reference.simulate(p, 1.0, method="euler")
+    with pytest.raises(ParameterError, match="reference.engine"):
+        reference.simulate(p, 1.0, engine="euler")
     with pytest.raises(ParameterError, match="reference.record_step"):
         reference.simulate(p, 1.0, record_step=0.0)
 
@@ -129,7 +129,7 @@ def _lqr_on_small_roll(period=0.001):
 def test_fast_method_agrees_with_the_oracle():
     p = _lqr_on_small_roll()
     oracle = reference.simulate(p, 0.3)
-    fast = reference.simulate(p, 0.3, method="fast")
+    fast = reference.simulate(p, 0.3, engine="fast")
     assert fast.stats["n_fallback_steps"] == 0
     # Measured: roll 8e-13 rad of 1.7e-3, precession 3e-14 rad of 6e-3, rate_cmd identical.
     # The fast step is exact for the linear part; its errors are the frozen mid-step
@@ -145,7 +145,7 @@ def test_fast_method_agrees_with_the_oracle():
 def test_fast_method_reproduces_the_free_decay_closed_form():
     p = parameters.thesis_case("free_decay_lqr").params
     p = p.with_overrides({"gyro.target_spin_speed": 0.0, "controller.mode": "off"})
-    res = reference.simulate(p, 5.0, method="fast")
+    res = reference.simulate(p, 5.0, engine="fast")
     roll, _ = design.analytic_free_decay(res.time, p.ship.inertia, p.ship.damping,
                                            p.ship.stiffness, p.ship.initial_roll)
     # The exact discretisation is exact for the uncoupled linear ship: only rounding remains
@@ -157,7 +157,7 @@ def test_batch_loop_and_vectorised_engines_agree_with_single_runs():
     base = parameters.thesis_case("free_decay_lqr").params
     runs = [base.with_overrides({"ship.initial_roll": math.radians(a), "sensor.seed": s})
             for a, s in ((0.1, 1), (0.2, 2))]
-    singles = [reference.simulate(p, 0.5, method="fast") for p in runs]
+    singles = [reference.simulate(p, 0.5, engine="fast") for p in runs]
     loop = reference.simulate_batch(runs, 0.5, signals=["ship.roll", "sensor.roll_meas"])
     vec = reference.simulate_batch(runs, 0.5, signals=["ship.roll", "sensor.roll_meas"],
                                    engine="vectorised")
@@ -177,7 +177,7 @@ def test_fast_method_steps_a_current_limited_motor_exactly_and_agrees_with_the_o
     p = p.replace(ship=parameters.load("ship", "rig_theoretical")).with_overrides(
         {"ship.initial_roll": math.radians(5.0)})
     oracle = reference.simulate(p, 0.3)
-    fast = reference.simulate(p, 0.3, method="fast")
+    fast = reference.simulate(p, 0.3, engine="fast")
     # measured: 130 of the 300 steps in one clipped regime from start to end, 2 switching
     assert fast.stats["n_clipped_exact_steps"] >= 100
     assert fast.stats["n_fallback_steps"] <= 5
@@ -198,7 +198,7 @@ def test_vectorised_batch_steps_current_limited_motors_exactly_as_single_runs_do
             for a, s in ((5.0, 1), (10.0, 2))]
     signals = ["ship.roll", "motor.precession", "sensor.roll_meas"]
     vec = reference.simulate_batch(runs, 0.3, signals=signals, engine="vectorised")
-    singles = [reference.simulate(p, 0.3, method="fast") for p in runs]
+    singles = [reference.simulate(p, 0.3, engine="fast") for p in runs]
     # measured: 364 run-steps held in a clipped regime (130 + 234 in the single runs), 5
     # fallback steps for the batch (any run switching)
     assert vec.stats["n_clipped_exact_steps"] == sum(

@@ -69,7 +69,7 @@ class Case:
     name : str
         Key of the run in the report.
     parameter_set : str
-        SSP parameter set (= thesis scenario name).
+        SSP parameter set (= thesis case name).
     params : dict
         ``"instance.variable" -> value`` overrides on top of the set.
     stop_time : float

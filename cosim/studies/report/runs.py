@@ -201,7 +201,7 @@ def section_wave(rep: Report, runs: Mapping[str, Run]) -> None:
                         "σ_τ analytic [N m]", "σ_τ of the FMU run [N m]"], rows)
             + "\n\nThe thesis calls T the 'average wave period'; Table 2.1 lists the *mean* "
               "period T1, so the default reads it as T1 (ITTC two-parameter form, peak "
-              "5.18 s) and the scenarios `*_tp` keep the peak-period reading (Tp = 4 s). "
+              "5.18 s) and the thesis cases `*_tp` keep the peak-period reading (Tp = 4 s). "
               "The roll moment is 17 kg · g · GM · wave slope (slope coefficient 1), "
               f"{sea.n_components} components in {sea.omega_min / (2 * math.pi):g}–"
               f"{sea.omega_max / (2 * math.pi):g} Hz (a chosen band: it covers the open- and "
@@ -210,11 +210,11 @@ def section_wave(rep: Report, runs: Mapping[str, Run]) -> None:
               "cases.\n\n" + img)
 
 
-def _summary(run: Run, base: Run | None, scenario: str, window: tuple[float, float] | None
-           ) -> dict[str, Any]:
+def _summary(run: Run, base: Run | None, thesis_case: str,
+             window: tuple[float, float] | None) -> dict[str, Any]:
     from cosim.studies import summary
 
-    return summary.summarize(run, baseline=base, scenario=scenario, window=window)
+    return summary.summarize(run, baseline=base, thesis_case=thesis_case, window=window)
 
 
 def _pair(s: Mapping[str, Any], th: Mapping[str, Any], key: str, spec: str) -> str:

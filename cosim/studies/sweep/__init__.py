@@ -2,8 +2,8 @@
 
 GRID is a small TOML or JSON file of lists; their Cartesian product is the set of runs::
 
-    base_set = "lqr_1000"     # SSP parameter set / thesis scenario every run starts from
-    stop_time = 180.0         # [s] (default: the base scenario's)
+    base_set = "lqr_1000"     # SSP parameter set / thesis case every run starts from
+    stop_time = 180.0         # [s] (default: the base thesis case's)
     baseline = true           # also run controller.mode = "off" (needed for the FFT-area ratio)
 
     [grid]
@@ -33,7 +33,7 @@ mean ± sd over the seeds of each metric, the share of seeds that pass, and the 
 thesis figures with their distance in sd; the CLI prints it. Which engine produced the
 figures (FMUs, or ``--fast``) is in the ``engine`` column and the printed header.
 
-Summary metrics per row (:func:`cosim.studies.summary.summarize`, window = the base scenario's
+Summary metrics per row (:func:`cosim.studies.summary.summarize`, window = the base thesis case's
 operation window, or the last 60 % of a shorter run): roll and precession RMS/MAX [deg],
 undamped roll RMS, roll reduction [%], the FFT-area ratio up to
 ``gyrostab.design.metrics.FFT_AREA_BAND_HZ`` and its pass/fail against 0.15 (the thesis's figure of

@@ -52,17 +52,17 @@ def _simulate_one(point: Mapping[str, Any], overrides: Mapping[str, Any], ssp: s
     from gyrostab import parameters
 
     set_name = point["base_set"]
-    scenario = parameters.thesis_case(set_name)
-    stop = point["stop_time"] if point["stop_time"] is not None else scenario.stop_time
+    case = parameters.thesis_case(set_name)
+    stop = point["stop_time"] if point["stop_time"] is not None else case.stop_time
     started = _time.perf_counter()
     if fast:
         from gyrostab import reference
 
-        params = scenario.params.with_overrides(dict(overrides))
+        params = case.params.with_overrides(dict(overrides))
         try:
-            result = reference.simulate(params, float(stop), method="fast")
+            result = reference.simulate(params, float(stop), engine="fast")
         except ImportError:  # the vectorised fast path is not installed: exact oracle
-            result = reference.simulate(params, float(stop), method="oracle")
+            result = reference.simulate(params, float(stop), engine="oracle")
         signals = {n: result[n] for n in _SIGNALS}
         return _Series(result.time, signals, _time.perf_counter() - started, set_name)
     from cosim.run import simulate
@@ -107,7 +107,7 @@ def run_point(point: Mapping[str, Any], ssp: str | None = None, fast: bool = Fal
             baseline = _simulate_one(point, {**overrides, "controller.mode": "off"}, ssp, fast)
         window = tuple(point["window"]) if point.get("window") else None
         s = summary.summarize(damped, baseline=baseline, window=window,
-                              scenario=point["base_set"])
+                              thesis_case=point["base_set"])
     except Exception as exc:  # the row records it; the sweep goes on
         row.update(status="error", error=failure_text(exc),
                    wall_time=round(_time.perf_counter() - started, 3))

@@ -78,7 +78,7 @@ def seed_statistics(rows: Sequence[Mapping[str, Any]], points: Sequence[Mapping[
         else:
             groups.setdefault(key, [])
     base_set = str(points[0].get("base_set", "lqr_1000")) if points else "lqr_1000"
-    case = summary.scenario_for(base_set)
+    case = summary.thesis_case_for(base_set)
     thesis = dict(getattr(case, "thesis", {}) or {})
     same_run = bool(points) and case is not None and (
         points[0].get("stop_time") in (None, float(case.stop_time))) and (

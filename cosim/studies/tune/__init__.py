@@ -36,14 +36,12 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["build_parser", "parse_sea", "main", "run_tune"]
+from ...errors import UsageError
+
+__all__ = ["build_parser", "parse_sea", "main", "run_tune", "UsageError"]
 
 _SIGNALS = ("ship.roll", "motor.precession", "motor.precession_rate", "motor.current")
 _FAMILY_SETS = {"lqr": "lqr_1000", "pvpi": "pvpi_1000"}
-
-
-class UsageError(ValueError):
-    """A bad command-line value (exit 2)."""
 
 
 # =========================================================================== input
@@ -92,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
         "time-domain verification, FMU run)."))
     p.add_argument("--family", choices=("lqr", "pvpi"), default="lqr")
     p.add_argument("--set", dest="set_name", default=None,
-                   help="base scenario / SSP parameter set (default lqr_1000 or pvpi_1000)")
+                   help="base thesis case / SSP parameter set (default lqr_1000 or pvpi_1000)")
     p.add_argument("--ship-size", default=None, metavar="length=L,beam=B,draft=T,"
                    "displacement=KG,gm=GM", help="ship from its size (eqs 2.17-2.21)")
     p.add_argument("--param", action="append", default=[], metavar="BLOCK.NAME=VALUE",
@@ -254,8 +252,8 @@ def run_tune(args: argparse.Namespace, stream: Any = None) -> dict[str, Any]:
 
     stream = stream if stream is not None else sys.stderr
     set_name = args.set_name or _FAMILY_SETS[args.family]
-    scenario = parameters.thesis_case(set_name)
-    params = scenario.params
+    case = parameters.thesis_case(set_name)
+    params = case.params
     if args.ship_size:
         params = _ship_from_size(params, args.ship_size)
     if args.param:
@@ -269,8 +267,8 @@ def run_tune(args: argparse.Namespace, stream: Any = None) -> dict[str, Any]:
         precession_rate=args.max_rate, current=args.max_current)
     limits = tuning.Limits(limits.precession, limits.precession_rate, limits.current,
                            args.peak_factor)
-    stop = float(args.stop_time or scenario.stop_time)
-    window = scenario.window if args.stop_time is None else (0.4 * stop, stop)
+    stop = float(args.stop_time or case.stop_time)
+    window = case.window if args.stop_time is None else (0.4 * stop, stop)
     if args.workers < 1 or args.maxiter < 1:
         raise UsageError("--workers and --maxiter must be >= 1")
     times: dict[str, float] = {}
@@ -344,7 +342,7 @@ def run_tune(args: argparse.Namespace, stream: Any = None) -> dict[str, Any]:
                              seas=seas, limits=limits, result=result, screened=screened,
                              controllers=controllers, verified=verified, best=best,
                              fmu=fmu, times=times, load=load, window=window, stop=stop,
-                             base_label="thesis" if scenario.thesis else "base")
+                             base_label="thesis" if case.thesis else "base")
 
 
 # =========================================================================== CLI

@@ -63,7 +63,7 @@ def free_decay(
     stop_time: float = 20.0,
     *,
     initial_roll: float = math.radians(20.0),
-    method: str = "fast",
+    engine: str = "fast",
     **kwargs: Any,
 ) -> Any:
     """Free decay from ``initial_roll`` (default 20°, Fig 4.8) with no sea.
@@ -85,4 +85,4 @@ def free_decay(
             "wave.signal": "none",
         }
     )
-    return reference.simulate(p, stop_time, method=method, **kwargs)
+    return reference.simulate(p, stop_time, engine=engine, **kwargs)

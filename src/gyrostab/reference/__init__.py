@@ -8,12 +8,13 @@ Modules: :mod:`~gyrostab.reference.result` (recorded signals),
 :mod:`~gyrostab.reference.coupled_plant` (the coupled continuous plant, the integer time grid),
 :mod:`~gyrostab.reference.oracle`, :mod:`~gyrostab.reference.fast` (one run) and
 :mod:`~gyrostab.reference.batch` (vectorised runs); this package's :func:`simulate` and
-:func:`simulate_batch` choose among them. Method choice, accuracy and speed as measured:
+:func:`simulate_batch` choose among them (the keyword ``engine`` names the choice in both).
+Engine choice, accuracy and speed as measured:
 docs/reference-model.md.
 
-Two methods
------------
-``method="oracle"``
+Two engines of one run
+----------------------
+``engine="oracle"``
     The continuous blocks (ship, gyro, motor) form ONE state vector integrated by
     :func:`scipy.integrate.solve_ivp` at tight tolerance (``DOP853`` by default,
     ``solver="Radau"`` available). Inside it the coupling ship ↔ gyro ↔ motor is
@@ -26,7 +27,7 @@ Two methods
     from ONE ``numpy.random.default_rng(params.sensor.seed)`` owned by the sensor (three
     normals per sample when ``sensor.noise``), exactly as the Sensor FMU draws them, so
     noise sequences agree.
-``method="fast"``
+``engine="fast"``
     Fixed step h = controller sample period. The continuous part is advanced with an exact
     discretisation of its linear dynamics in which the only state-dependent coefficient, the
     gyroscopic coupling κ = L·cos α (it multiplies both τ_roll = −n κ α' and the gimbal torque
@@ -57,6 +58,7 @@ correspond to this record at t_{k−1}.
 from __future__ import annotations
 
 import time as _time
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -92,12 +94,13 @@ def simulate(
     params: Any,
     stop_time: float,
     *,
-    method: str = "oracle",
+    engine: str = "oracle",
     rtol: float = 1e-10,
     atol: float = 1e-12,
     record_step: float | None = None,
     solver: str = "DOP853",
     discrete_chain: str = "same_instant",
+    method: str | None = None,
 ) -> Result:
     """Simulate the complete system monolithically.
 
@@ -107,7 +110,7 @@ def simulate(
         All six blocks' parameters.
     stop_time : float
         End time [s] (a multiple of 1 ns).
-    method : {"oracle", "fast"}
+    engine : {"oracle", "fast"}
         See the module docstring.
     rtol, atol : float
         ``solve_ivp`` tolerances (oracle only). The defaults (1e-10 / 1e-12; states are
@@ -126,6 +129,8 @@ def simulate(
         ``"same_instant"``: at a common sample instant the controller uses the sensor output
         updated at that instant (ideal sampled-data loop). ``"delayed"``: it uses the sensor
         output held from the previous sample (what a Jacobi co-simulation step produces).
+    method : {"oracle", "fast"}, optional
+        Deprecated name of ``engine`` (kept for one release; a ``DeprecationWarning``).
 
     Returns
     -------
@@ -134,17 +139,21 @@ def simulate(
     Raises
     ------
     ParameterError
-        For a bad ``stop_time``, ``record_step``, ``method`` or sample periods.
+        For a bad ``stop_time``, ``record_step``, ``engine`` or sample periods.
     ModelError
         If the state becomes non-finite or the solver fails.
     """
-    if method not in ("oracle", "fast"):
-        raise ParameterError(_NAME, "method", method, "must be 'oracle' or 'fast'")
+    if method is not None:
+        warnings.warn("reference.simulate(method=...) is deprecated; use engine=...",
+                      DeprecationWarning, stacklevel=2)
+        engine = method
+    if engine not in ("oracle", "fast"):
+        raise ParameterError(_NAME, "engine", engine, "must be 'oracle' or 'fast'")
     if discrete_chain not in ("same_instant", "delayed"):
         raise ParameterError(
             _NAME, "discrete_chain", discrete_chain, "must be 'same_instant' or 'delayed'"
         )
-    if method == "fast":
+    if engine == "fast":
         return _simulate_fast_single(params, stop_time, record_step, discrete_chain)
     grid = _grid(params, stop_time, record_step)
     return _simulate_oracle(params, grid, rtol, atol, solver, discrete_chain)
@@ -159,7 +168,7 @@ def simulate_batch(
     engine: str = "loop",
     processes: int = 1,
 ) -> BatchResult:
-    """Fast method over a batch of parameter sets (sweeps, tuning).
+    """The fast engine over a batch of parameter sets (sweeps, tuning).
 
     Parameters
     ----------
@@ -172,7 +181,7 @@ def simulate_batch(
     signals : sequence of str, optional
         Signals to keep (default all of :func:`signal_names`).
     engine : {"loop", "vectorised"}
-        ``"loop"``: the single-run fast method per run (the blocks' own sensor and controller
+        ``"loop"``: the single-run fast engine per run (the blocks' own sensor and controller
         updates), optionally in ``processes`` worker processes. ``"vectorised"``: one time
         loop over numpy arrays of shape (n_runs, ...) with an array replica of the sensor and
         controller updates (modes lqr, pvpi, body_state, off); it agrees with ``"loop"`` to

@@ -1,7 +1,7 @@
 """The composed continuous plant (ship + gyro + motor) and the integer time grid.
 
 :class:`_Plant` couples the continuous blocks by :data:`gyrostab.wiring.CONNECTIONS` into one
-ODE with the controller command held; the oracle integrates it and the fast method uses its
+ODE with the controller command held; the oracle integrates it and the fast engine uses its
 right-hand side for the RK4 fallback. Times are integer multiples of :data:`TICK`.
 """
 
@@ -198,7 +198,7 @@ class _Plant:
         """Fixed-step classical RK4 from t0 to t1 with n sub-steps (fallback integrator).
 
         ``wave_foh = (tau_0, tau_1)`` [N·m] replaces the wave torque by the first-order hold
-        between its values at t0 and t1 (what the fast method's exact steps assume); default
+        between its values at t0 and t1 (what the fast engine's exact steps assume); default
         the wave block's own torque at every stage.
         """
         h = (t1 - t0) / n
@@ -236,11 +236,11 @@ class _Recorder:
         self.time[self.k] = t
         self.k += 1
 
-    def result(self, method: str, stats: dict[str, float]) -> Result:
+    def result(self, engine: str, stats: dict[str, float]) -> Result:
         return Result(
             time=self.time[: self.k].copy(),
             signals={n: self.data[i, : self.k].copy() for i, n in enumerate(self.names)},
-            method=method,
+            engine=engine,
             stats=stats,
         )
 

@@ -1,6 +1,6 @@
 """The fast method, one run: exact linear steps with the gyroscopic coupling frozen per step.
 
-See :mod:`gyrostab.reference` (``method="fast"``) for the model and its contract.
+See :mod:`gyrostab.reference` (``engine="fast"``) for the model and its contract.
 """
 
 from __future__ import annotations
@@ -405,4 +405,4 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     data = np.array(rows, dtype=float).reshape(n_rec, len(names))
     time_axis = np.arange(n_rec) * every * h
     return Result(time=time_axis, signals={n: data[:, i].copy() for i, n in enumerate(names)},
-                  method="fast", stats=stats)
+                  engine="fast", stats=stats)

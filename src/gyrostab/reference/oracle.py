@@ -1,6 +1,6 @@
 """The oracle: solve_ivp on the coupled continuous plant, exact zero-order-hold samples.
 
-See :mod:`gyrostab.reference` (``method="oracle"``) for the model and its contract.
+See :mod:`gyrostab.reference` (``engine="oracle"``) for the model and its contract.
 """
 
 from __future__ import annotations

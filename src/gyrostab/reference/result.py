@@ -64,16 +64,21 @@ class Result(_SignalLookup):
         Recording instants [s].
     signals : dict of str to ndarray
         ``"<block>.<output>"`` → values at ``time`` (SI units).
-    method : str
-        ``"oracle"`` or ``"fast"``.
+    engine : str
+        ``"oracle"`` or ``"fast"`` (:func:`gyrostab.reference.simulate`).
     stats : dict
         ``wall_time`` [s], ``n_intervals``, ``n_rhs`` (oracle) / ``n_fallback_steps`` (fast).
     """
 
     time: np.ndarray
     signals: dict[str, np.ndarray]
-    method: str = "oracle"
+    engine: str = "oracle"
     stats: dict[str, float] = dataclasses.field(default_factory=dict)
+
+    @property
+    def method(self) -> str:
+        """Deprecated name of :attr:`engine` (kept for one release)."""
+        return self.engine
 
     def __contains__(self, name: object) -> bool:
         return name == "time" or name in self.signals
@@ -128,6 +133,6 @@ class BatchResult(_SignalLookup):
         return Result(
             time=self.time,
             signals={k: v[index] for k, v in self.signals.items()},
-            method="fast",
+            engine="fast",
             stats=dict(self.stats),
         )

@@ -13,7 +13,7 @@ closed-loop resonances (wave.toml, docs/report.md).
 Reading of the thesis's "T = 4 s"
 ---------------------------------
 ``spectrum = "ittc", t1 = 4`` (the default) reads it as the *mean* period T1 (peak period
-Tp = T1/0.772 = 5.18 s); the wave set ``tp_reading`` (``spectrum = "pm"``, scenarios ``*_tp``)
+Tp = T1/0.772 = 5.18 s); the wave set ``tp_reading`` (``spectrum = "pm"``, thesis cases ``*_tp``)
 as the peak period. Why, and the effect on the thesis's comparison figures:
 docs/wave-model.md.
 
