@@ -28,37 +28,86 @@ Modules (each name is re-exported here as ``gyrostab.design.<name>``)
   20° free-decay test (Fig 4.8).
 
 All quantities SI, angles in radians.
+
+The names are loaded on first use (PEP 562 ``__getattr__``), so importing a submodule such as
+:mod:`gyrostab.design.metrics` does not import python-control (about 1 s of start-up that
+``python -m cosim run`` does not need). ``linear_plant`` and ``free_decay`` are each a module
+and a function of that module; as attributes of this package they are the functions, also
+after the submodules were imported.
 """
 
 from __future__ import annotations
 
-from .free_decay import analytic_free_decay, free_decay
-from .linear_plant import (
-    ShipPlant,
-    linear_plant,
-    lqr_plant,
-    plant_from_params,
-    thesis_printed_plant,
-)
-from .lqr import (
-    Controllability,
-    LQRDesign,
-    controllability,
-    lqr_closed_loop,
-    lqr_design,
-    riccati_residual,
-    table_6_4,
-)
-from .transfer import (
-    bode_data,
-    closed_loop_roll,
-    eq_4_15,
-    eq_4_16_printed,
-    eq_4_17_printed,
-    is_stable,
-    pvpi_transfer_function,
-    root_locus_over_momentum,
-)
+import importlib
+import sys
+import types
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .free_decay import analytic_free_decay, free_decay
+    from .linear_plant import (
+        ShipPlant,
+        linear_plant,
+        lqr_plant,
+        plant_from_params,
+        thesis_printed_plant,
+    )
+    from .lqr import (
+        Controllability,
+        LQRDesign,
+        controllability,
+        lqr_closed_loop,
+        lqr_design,
+        riccati_residual,
+        table_6_4,
+    )
+    from .transfer import (
+        bode_data,
+        closed_loop_roll,
+        eq_4_15,
+        eq_4_16_printed,
+        eq_4_17_printed,
+        is_stable,
+        pvpi_transfer_function,
+        root_locus_over_momentum,
+    )
+
+#: The submodule each re-exported name comes from.
+_SOURCES = {
+    "free_decay": ("analytic_free_decay", "free_decay"),
+    "linear_plant": ("ShipPlant", "linear_plant", "lqr_plant", "plant_from_params",
+                     "thesis_printed_plant"),
+    "lqr": ("Controllability", "LQRDesign", "controllability", "lqr_closed_loop", "lqr_design",
+            "riccati_residual", "table_6_4"),
+    "transfer": ("bode_data", "closed_loop_roll", "eq_4_15", "eq_4_16_printed",
+                 "eq_4_17_printed", "is_stable", "pvpi_transfer_function",
+                 "root_locus_over_momentum"),
+}
+_MODULE_OF = {name: module for module, names in _SOURCES.items() for name in names}
+
+
+def __getattr__(name: str) -> Any:
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+class _Package(types.ModuleType):
+    """This package's module type: the import system binds a submodule as an attribute of
+    its package when it loads it; for the two names that are a function too, the function is
+    kept (or loaded on first use)."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in _MODULE_OF and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
+
 
 __all__ = [
     "ShipPlant",
