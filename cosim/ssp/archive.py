@@ -29,6 +29,7 @@ import fcntl
 import os
 import pathlib
 import re
+import secrets
 import shutil
 import tempfile
 import time
@@ -255,19 +256,37 @@ def _lock_path(path: str | os.PathLike[str]) -> str:
 
 
 def temp_dir(kind: str) -> pathlib.Path:
-    """A new temporary directory ``$TMPDIR/cosim-<kind>-<pid>-XXXX`` removed at exit.
+    """A new temporary directory ``$TMPDIR/cosim-<kind>-<pid>-XXXXXXXX`` removed at exit.
 
     Its owner holds an exclusive ``flock`` on ``<dir>.lock`` while it lives (a forked child
     shares it), so :func:`sweep_stale` in any process, PID namespace or container tells a
-    live directory from one whose owner is gone.
+    live directory from one whose owner is gone. The lock file is created (``O_EXCL``) and
+    locked *before* the directory is made: a sweeper, which looks only at directories, can
+    never find a live one unlocked.
     """
     sweep_stale()
-    path = tempfile.mkdtemp(prefix=f"{_PREFIX}{kind}-{os.getpid()}-")
-    fd = os.open(_lock_path(path), os.O_CREAT | os.O_WRONLY | os.O_CLOEXEC, 0o600)
-    fcntl.flock(fd, fcntl.LOCK_EX)
-    _LOCKS[path] = fd
-    _OWN[path] = os.getpid()
-    return pathlib.Path(path)
+    base = tempfile.gettempdir()
+    for _attempt in range(100):
+        path = os.path.join(base, f"{_PREFIX}{kind}-{os.getpid()}-{secrets.token_hex(4)}")
+        try:
+            fd = os.open(_lock_path(path), os.O_CREAT | os.O_EXCL | os.O_WRONLY | os.O_CLOEXEC,
+                         0o600)
+        except FileExistsError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            os.mkdir(path, 0o700)
+        except BaseException as exc:
+            with contextlib.suppress(OSError):
+                os.unlink(_lock_path(path))
+            os.close(fd)
+            if isinstance(exc, FileExistsError):
+                continue
+            raise
+        _LOCKS[path] = fd
+        _OWN[path] = os.getpid()
+        return pathlib.Path(path)
+    raise FileExistsError(f"no free name for a temporary directory {_PREFIX}{kind}-* in {base}")
 
 
 def _release(path: str) -> None:
