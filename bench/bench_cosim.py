@@ -19,7 +19,7 @@ Two figures, each against its goal:
    cross-check on a shared machine). Goal: overhead ≤ 1.15× floor.
    A per-instance breakdown of the floor shows which FMU the time goes to.
 
-2. **Wall time and real-time factor of the 180 s default scenario** (``python -m cosim run``
+2. **Wall time and real-time factor of the 180 s default thesis case** (``python -m cosim run``
    equivalent: ``cosim.simulate(ssp, parameter_set="default")``, every signal recorded), in a
    fresh interpreter. Goal: ≥ 25× real time.
 
@@ -59,7 +59,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 OVERHEAD_GOAL = 1.15  # master time per step / raw FMI-call floor per step
-REAL_TIME_GOAL = 25.0  # simulated time / wall time of the 180 s default scenario
+REAL_TIME_GOAL = 25.0  # simulated time / wall time of the 180 s default thesis case
 RUN_OVERHEAD_GOAL = 1.5  # wall time of `python -m cosim run` / stepping alone
 STEP_SIZE = 1e-3  # [s], the thesis's Simulink step and the SSP's base step
 PARAMETER_SET = "default"
@@ -179,7 +179,7 @@ print(json.dumps({"wall_time": time.perf_counter() - started,
 
 
 def measure_full_run(ssp: Path, stop_time: float) -> dict:
-    """The default scenario in a fresh interpreter; wall time and real-time factor."""
+    """The default thesis case in a fresh interpreter; wall time and real-time factor."""
     proc = subprocess.run([sys.executable, "-c", _FULL_RUN, str(ssp), PARAMETER_SET,
                            str(stop_time)], capture_output=True, text=True, cwd=ROOT)
     if proc.returncode != 0:
@@ -311,9 +311,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="recorder pattern in both executions (repeatable; default: "
                              "measure twice, with '*' as `run` records and with no recorder)")
     parser.add_argument("--skip-full", action="store_true",
-                        help="skip the 180 s default-scenario run")
+                        help="skip the 180 s default-case run")
     parser.add_argument("--stop-time", type=float, default=180.0,
-                        help="length of the default-scenario run [s]")
+                        help="length of the default-case run [s]")
     parser.add_argument("--only", choices=("master", "full", "run"),
                         help="measure one figure only (1 master, 2 full, 3 run)")
     parser.add_argument("--repeats", type=int, default=2,
@@ -364,7 +364,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _print_full_run(ssp: Path, stop_time: float) -> None:
-    print(f"\n2. {stop_time:g} s default scenario (cosim.simulate, fresh interpreter, "
+    print(f"\n2. {stop_time:g} s default thesis case (cosim.simulate, fresh interpreter, "
           f"every signal recorded)")
     full = measure_full_run(ssp, stop_time)
     if "error" in full:

@@ -450,7 +450,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stop", type=float, default=10.0, help="simulated time per engine run")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--block-steps", type=int, default=180_000,
-                        help="in-process steps (default: the whole 180 s default scenario)")
+                        help="in-process steps (default: the whole 180 s default thesis case)")
     parser.add_argument("--host-steps", type=int, default=20000)
     parser.add_argument("--skip-engines", action="store_true")
     parser.add_argument("--skip-blocks", action="store_true")

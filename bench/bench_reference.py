@@ -1,6 +1,6 @@
 """Speed of the monolithic reference (prints figures; goals are checked here, not in tests).
 
-Goals (issue text): the default scenario (180 s of sea, controller at 1 kHz) in <= 5 s with
+Goals (issue text): the default thesis case (180 s of sea, controller at 1 kHz) in <= 5 s with
 the fast engine, and a batch of 100 parameter sets x 180 s vectorised over numpy arrays in
 <= 30 s, on this 2-core machine. Each figure is printed as wall time and the process's own
 CPU time (the machine is shared; CPU time is the figure that does not depend on the load),
@@ -48,7 +48,7 @@ def main() -> None:
     stop = sc.stop_time
     print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores)")
 
-    # --- goal 1: one run of the default scenario
+    # --- goal 1: one run of the default thesis case
     t_fast = 20.0 if args.quick else stop
     for rec in (None, 0.01):
         res, wall, cpu = _timed(
