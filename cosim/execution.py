@@ -686,7 +686,18 @@ class Execution:
         logs = {s.name: list(s.log) for s in self.slaves}
         if rec is None:
             return SimulationResult(np.zeros(0), [], np.zeros((0, 0)), meta, logs)
-        return SimulationResult(rec.time.copy(), list(rec.names), rec.data.copy(), meta, logs)
+        return SimulationResult(rec.time.copy(), list(rec.names), rec.data.copy(), meta, logs,
+                                units=self._units(rec.names))
+
+    def _units(self, names: Sequence[str]) -> dict[str, str]:
+        """The unit of each ``"instance.variable"`` (modelDescription's, ``""`` if none)."""
+        by_instance = {s.name: s.variables for s in self.slaves}
+        units = {}
+        for name in names:
+            inst, _, var = name.partition(".")
+            v = by_instance.get(inst, {}).get(var)
+            units[name] = str(getattr(v, "unit", "") or "")
+        return units
 
     def _fail(self, exc: BaseException) -> None:
         from .interrupt import StopRequested
@@ -741,3 +752,7 @@ class Execution:
 
     def __exit__(self, *exc_info: Any) -> None:
         self.close()
+
+
+# help(Execution.__init__) shows the parameters (documented once, on the class).
+Execution.__init__.__doc__ = Execution.__doc__

@@ -46,17 +46,30 @@ class SimulationResult:
         ``error``, ``events`` applied, ...
     logs : dict of str to list of str
         FMU log lines per instance.
+    units : dict of str to str
+        Unit of each column, from the FMUs' modelDescription.xml (SI: ``"rad"``,
+        ``"rad/s"``, ``"N.m"``, ...; ``""`` where the FMU gives none).
     completed : bool
         Whether the run reached its stop time.
+
+    Examples
+    --------
+    >>> r = cosim.simulate("build/GyroStabilizer.ssp", stop_time=1.0)   # doctest: +SKIP
+    >>> r["ship.roll"], r.units["ship.roll"]                            # doctest: +SKIP
+    (array([...]), 'rad')
+    >>> r.to_pandas()["ship.roll"]                  # pandas, if installed  # doctest: +SKIP
     """
 
     def __init__(self, time: np.ndarray, names: Sequence[str], data: np.ndarray,
-                 meta: dict[str, Any], logs: Mapping[str, list[str]] | None = None) -> None:
+                 meta: dict[str, Any], logs: Mapping[str, list[str]] | None = None, *,
+                 units: Mapping[str, str] | None = None) -> None:
         self.time = np.asarray(time)
         self.names = list(names)
         self.data = np.asarray(data)
         self.meta = dict(meta)
         self.logs = dict(logs or {})
+        given = dict(units or {})
+        self.units = {n: str(given.get(n, "")) for n in self.names}
         self._col = {n: j for j, n in enumerate(self.names)}
 
     @property
@@ -90,6 +103,30 @@ class SimulationResult:
 
     def __contains__(self, name: object) -> bool:
         return name in self._col
+
+    def to_pandas(self) -> Any:
+        """The time series as a :class:`pandas.DataFrame` (pandas is optional).
+
+        Index ``time`` [s]; one column per ``"instance.variable"``, SI values as recorded;
+        ``df.attrs["units"]`` maps each column to its unit and ``df.attrs["meta"]`` is
+        :attr:`meta`.
+
+        Raises
+        ------
+        ImportError
+            pandas is not installed (``pip install pandas``); the project does not need it.
+        """
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("SimulationResult.to_pandas() needs pandas, which gyrostab does "
+                              "not install: pip install pandas (or use result.time, "
+                              "result[name], result.units)") from None
+        frame = pd.DataFrame(self.data, index=pd.Index(self.time, name="time"),
+                             columns=list(self.names))
+        frame.attrs["units"] = dict(self.units)
+        frame.attrs["meta"] = dict(self.meta)
+        return frame
 
     def to_csv(self, path: str | pathlib.Path) -> pathlib.Path:
         """Write fmpy's CSV layout (``time`` then ``instance.variable`` columns)."""

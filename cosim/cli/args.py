@@ -163,6 +163,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seeds", type=_positive_int, default=1, metavar="N",
                      help="run N seeds (wave.seed = sensor.seed = the set's seed, 1, 2, ...) "
                           "into DIR/seed_<s>/ and print mean ± sd (cosim.studies.seeds)")
+    run.add_argument("--real-time", type=_positive_float, nargs="?", const=1.0, default=None,
+                     metavar="FACTOR",
+                     help="pace the run to the wall clock, FACTOR simulated seconds per wall "
+                          "second (default 1 = real time); the summary gives the deadline "
+                          "misses and the worst lateness")
     run.add_argument("--window", type=_window, metavar="T0,T1",
                      help="statistics window [s] (default: the scenario's operation window, "
                           "else the last 60 %% of the run)")

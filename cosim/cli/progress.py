@@ -1,10 +1,11 @@
-"""Plain-text progress bar with ETA for long co-simulation runs (no tqdm needed).
+"""Progress of long commands: a live bar on a terminal, plain lines in logs.
 
-The bar is written to ``stderr`` so that ``stdout`` stays clean for the run summary. It is
-only drawn on an interactive terminal, and only once a run has lasted longer than
-``min_duration`` wall-clock seconds (a short run stays quiet). When the stream is not a TTY
-(CI logs, pipes) nothing is drawn while running and a single final line is written when
-the run ends, so logs stay readable.
+The bar is written to ``stderr`` so that ``stdout`` stays clean for the run summary. On an
+interactive terminal it is drawn in place, once a run has lasted longer than ``min_duration``
+wall-clock seconds (a short run stays quiet). When the stream is not a TTY (CI logs, pipes,
+``nohup``, a file) nothing is redrawn: one plain line is written every ``log_interval``
+wall-clock seconds (default 10 s) while the run goes on, and a final line when it ends, so a
+log shows that a 5-minute stage is alive and how far it is.
 
 Example
 -------
@@ -14,6 +15,11 @@ Example
 
 The bar is the master's ``progress(fraction, time)`` callback; :meth:`ProgressBar.update`
 takes the simulated time alone.
+
+Why not tqdm: tqdm 4.70 was tried; it writes a line per ``mininterval`` in a pipe too, but it
+counts iterations, so the simulated time, the real-time factor and the stage counts of
+``tune`` would still need this adapter, for a new run-time dependency; the bar itself is a
+few lines (:meth:`ProgressBar.line`).
 """
 
 from __future__ import annotations
@@ -67,6 +73,8 @@ class ProgressBar:
     refresh_interval : float, optional
         Minimum wall-clock time [s] between two redraws (default 0.1 s), so the bar costs
         nothing measurable even when :meth:`update` is called every step.
+    log_interval : float, optional
+        When not interactive: wall-clock time [s] between two progress lines (default 10 s).
     width : int, optional
         Number of characters of the bar itself.
     label : str, optional
@@ -89,6 +97,7 @@ class ProgressBar:
         interactive: bool | None = None,
         min_duration: float = 1.0,
         refresh_interval: float = 0.1,
+        log_interval: float = 10.0,
         width: int = 30,
         label: str = "simulating",
         clock: Callable[[], float] = time.perf_counter,
@@ -107,11 +116,13 @@ class ProgressBar:
         self.interactive = interactive
         self.min_duration = float(min_duration)
         self.refresh_interval = float(refresh_interval)
+        self.log_interval = float(log_interval)
         self.width = int(width)
         self.label = label
         self._clock = clock
         self._wall_start = clock()
         self._last_draw = -math.inf
+        self._last_log = self._wall_start
         self._drawn = False
         self._closed = False
         self.time = self.start_time
@@ -173,9 +184,15 @@ class ProgressBar:
         Cheap enough to call every step: it redraws at most every ``refresh_interval``.
         """
         self.time = float(time)
-        if not self.interactive or self._closed:
+        if self._closed:
             return
         now = self._clock()
+        if not self.interactive:
+            if now - self._last_log >= self.log_interval:
+                self._last_log = now
+                self.stream.write(self.line() + "\n")
+                self.stream.flush()
+            return
         if now - self._wall_start < self.min_duration:
             return
         if now - self._last_draw < self.refresh_interval:

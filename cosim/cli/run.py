@@ -92,6 +92,8 @@ class RunPlan:
         Recorder patterns of the damped run.
     window : (float, float) or None
         ``--window``: the summary's statistics window [s] (default: the summary's rule).
+    real_time : float or None
+        ``--real-time``: pace the damped run (never the baseline) to the wall clock.
     """
 
     ssp: Path
@@ -106,6 +108,7 @@ class RunPlan:
     simulate_options: dict[str, Any]
     record: tuple[str, ...]
     window: tuple[float, float] | None = None
+    real_time: float | None = None
 
     def scenario(self, name: str = "run") -> Any:
         """A fresh :class:`cosim.Scenario` of the events (a scenario keeps state while it
@@ -173,6 +176,7 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
                               algorithm=args.algorithm, stop_time=stop_time),
         record=record,
         window=window,
+        real_time=getattr(args, "real_time", None),
     )
 
 
@@ -265,7 +269,7 @@ def simulate_both(plan: RunPlan, with_baseline: bool) -> tuple[Any, Any]:
             # out_dir: the master writes results.csv + meta.json, partially even on failure.
             result = simulate(plan.system, params=plan.params, scenario=plan.scenario(),
                               record=plan.record, out_dir=plan.out_dir, progress=bar,
-                              **plan.simulate_options)
+                              real_time=plan.real_time, **plan.simulate_options)
             ok = True
         finally:
             if bar is not None:

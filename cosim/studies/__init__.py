@@ -16,6 +16,15 @@
 
 They use the master (:func:`cosim.run.simulate`), the run figures (:mod:`cosim.studies.summary`) and
 the pure models (:mod:`gyrostab`); nothing in the master imports them.
+
+The run figures of ``python -m cosim run`` from Python: :func:`summarize` (``result``,
+``baseline=`` the same run with ``params={"controller.mode": "off"}``, ``window=(t0, t1)``)
+and :func:`format_summary` (the CLI's table), re-exported here from
+:mod:`cosim.studies.summary`.
 :mod:`~cosim.studies.run_errors` gives the one-line text of a failed run and
 :mod:`~cosim.studies.dask_client` the dask client of ``sweep`` and ``tune``.
 """
+
+from .summary import format_summary, summarize
+
+__all__ = ["format_summary", "summarize"]

@@ -238,6 +238,8 @@ def _run_info(result: Any) -> dict[str, Any]:
         "completed": meta.get("completed"),
         "wall_time": wall,
         "real_time_factor": (simulated / wall) if wall else None,
+        "real_time": dict(meta["real_time"]) if isinstance(meta.get("real_time"), Mapping)
+        else None,
     }
 
 
@@ -277,7 +279,8 @@ def summarize(
         Keys: ``system``, ``parameter_set``, ``thesis_case``, ``algorithm``, ``step_size`` [s],
         ``start_time``/``stop_time`` [s], ``steps``, ``completed`` (the master reached its
         stop time; ``None`` if unknown), ``wall_time`` [s], ``real_time_factor``,
-        ``window`` [s, s], ``window_source``, ``roll_rms_deg``, ``roll_max_deg``,
+        ``real_time`` (a paced run's :meth:`cosim.pacing.RealTimePacer.report`, else
+        ``None``), ``window`` [s, s], ``window_source``, ``roll_rms_deg``, ``roll_max_deg``,
         ``precession_rms_deg``, ``precession_max_deg``, ``baseline_roll_rms_deg``,
         ``baseline_roll_max_deg``, ``baseline_wall_time`` [s], ``psd_area_ratio``,
         ``fft_area_ratio``, ``fft_area_band_hz``, ``roll_reduction_percent``,
@@ -438,6 +441,13 @@ def format_summary(summary: Mapping[str, Any]) -> str:
         ("wall time", _fmt(summary.get("wall_time"), ".2f", " s")
          + (" (ended early)" if summary.get("completed") is False else ""), ""),
         ("real-time factor", _fmt(summary.get("real_time_factor"), ".1f", "x"), ""),
+    ]
+    paced = summary.get("real_time")
+    if paced:
+        rows.append(("real-time pacing", f"factor {paced['factor']:g}: "
+                     f"{paced['deadline_misses']} of {paced['steps']} steps late, worst "
+                     f"{1e3 * paced['worst_lateness']:.3g} ms", ""))
+    rows += [
         ("window", f"{_fmt(t0, 'g')}..{_fmt(t1, 'g', ' s')} ({summary.get('window_source')})",
          ""),
         ("roll RMS", _fmt(summary.get("roll_rms_deg"), ".4f", " deg"),

@@ -188,6 +188,21 @@ def test_progress_bar_stays_quiet_for_short_runs_and_pipes():
     assert pipe.getvalue().count("\n") == 1 and "\r" not in pipe.getvalue()
 
 
+def test_progress_in_a_log_is_a_plain_line_every_log_interval():
+    clock, log = FakeClock(), io.StringIO()  # StringIO is not a TTY: a log file
+    bar = ProgressBar(300.0, stream=log, clock=clock, label="tune", log_interval=10.0)
+    for t in range(1, 301):  # 300 s of simulated time at 10 per wall second: 30 s of wall
+        clock.now += 0.1
+        bar.update(float(t))
+    bar.close()
+    lines = log.getvalue().splitlines()
+    # a line at 10, 20 and 30 s of wall time (float sums of 0.1 may put the last one a step
+    # late, never a line early), then the final one; no carriage return
+    assert len(lines) in (3, 4) and "\r" not in log.getvalue()
+    assert lines[0].startswith("tune [") and "/300.0 s" in lines[0] and "ETA" in lines[0]
+    assert lines[-1].startswith("tune: 300 s simulated in 30.0 s")
+
+
 def test_progress_bar_rejects_bad_times_and_formats_durations():
     with pytest.raises(ValueError, match="stop_time"):
         ProgressBar(1.0, 2.0)
