@@ -20,28 +20,23 @@ recorder's buffer is full, after the step in which a stop was requested (:attr:`
 and on a failed FMI call (reported by the slave exactly as the Python path does: instance,
 function, time, status).
 
-The C library is compiled on first use with the C compiler of ``fmus/shim`` (``$CC``, cc, gcc,
-clang) into a cache directory (``$GYROSTAB_CORE_CACHE``, else ``~/.cache/gyrostab``, else the
-temporary directory) keyed by the source's hash; :func:`load_library` returns ``None`` with
-a one-line reason when that is impossible (no compiler, no writable directory).
+The C library is compiled on first use by :func:`cosim.native.load` (``$CC``, cc, gcc, clang;
+cached in ``$GYROSTAB_CORE_CACHE``, else ``~/.cache/gyrostab``, else the temporary directory,
+keyed by the source's hash); :func:`load_library` returns ``None`` with a one-line reason when
+that is impossible (no compiler, no writable directory).
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
 import pathlib
-import platform
-import shutil
-import subprocess
-import sys
-import tempfile
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from . import native
 from .algorithms import GaussSeidelAlgorithm, JacobiAlgorithm
 from .exchange import Exchange
 from .fmu_slave import FMUSlave
@@ -127,37 +122,6 @@ _LIBRARY: Any = None
 _NOTICE = ""
 
 
-def _cache_dirs() -> list[pathlib.Path]:
-    env = os.environ.get("GYROSTAB_CORE_CACHE")
-    if env:
-        return [pathlib.Path(env)]
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    home = pathlib.Path(xdg) if xdg else pathlib.Path.home() / ".cache"
-    return [home / "gyrostab", pathlib.Path(tempfile.gettempdir()) / f"gyrostab-{os.getuid()}"]
-
-
-def _compiler() -> str | None:
-    for candidate in (os.environ.get("CC"), "cc", "gcc", "clang"):
-        if candidate and shutil.which(candidate):
-            return shutil.which(candidate)
-    return None
-
-
-def _compile(compiler: str, target: pathlib.Path) -> None:
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=target.stem + ".", suffix=".so", dir=target.parent)
-    os.close(fd)
-    try:
-        cmd = [compiler, *FLAGS, str(SOURCE), "-o", tmp]
-        done = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        if done.returncode != 0:
-            raise OSError(f"{' '.join(cmd)} failed: {done.stderr.strip()[-300:]}")
-        os.replace(tmp, target)  # atomic: concurrent processes see the old or the new file
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 def load_library() -> tuple[Any, str]:
     """The compiled core (``ctypes.PyDLL``) and ``""``, or ``None`` and a one-line reason.
 
@@ -170,28 +134,8 @@ def load_library() -> tuple[Any, str]:
     if os.environ.get("GYROSTAB_CORE", "1") == "0":
         _NOTICE = "stepping core disabled by GYROSTAB_CORE=0"
         return None, _NOTICE
-    if not sys.platform.startswith("linux"):
-        _NOTICE = f"stepping core not built on {sys.platform}"
-        return None, _NOTICE
-    if not SOURCE.is_file():
-        _NOTICE = f"stepping core source {SOURCE.name} not installed, stepping in Python"
-        return None, _NOTICE
-    compiler = _compiler()
-    stamp = " ".join([*FLAGS, platform.machine(), compiler or ""]).encode()
-    key = hashlib.sha256(SOURCE.read_bytes() + stamp).hexdigest()[:16]
-    problems = []
-    for folder in _cache_dirs():
-        target = folder / f"cosim-core-{key}.so"
-        try:
-            if not target.is_file():
-                if compiler is None:
-                    problems.append("no C compiler ($CC, cc, gcc, clang)")
-                    break
-                _compile(compiler, target)
-            lib = ctypes.PyDLL(str(target))
-        except OSError as exc:
-            problems.append(f"{folder}: {exc}")
-            continue
+    lib, problem = native.load(SOURCE, FLAGS, "cosim-core", ctypes.PyDLL, "stepping core")
+    if lib is not None:
         lib.core_run.argtypes = [_P, _I64, _I64, _P]
         lib.core_run.restype = _I64
         lib.core_floor.argtypes = [_P, _I64, _I64]
@@ -199,12 +143,11 @@ def load_library() -> tuple[Any, str]:
         lib.core_layout.argtypes = [_I64]
         lib.core_layout.restype = _I64
         bad = [t.__name__ for k, t in enumerate(_LAYOUT) if lib.core_layout(k) != ctypes.sizeof(t)]
-        if bad:
-            problems.append(f"struct layout differs from core.c: {', '.join(bad)}")
-            break
-        _LIBRARY = lib
-        return lib, ""
-    _NOTICE = "stepping core unavailable, stepping in Python: " + "; ".join(problems)
+        if not bad:
+            _LIBRARY = lib
+            return lib, ""
+        problem = f"stepping core unavailable: struct layout differs from core.c: {', '.join(bad)}"
+    _NOTICE = f"{problem}, stepping in Python"
     return None, _NOTICE
 
 

@@ -16,6 +16,9 @@ Its interface is deliberately narrow so that any stepping loop can feed it::
 :class:`cosim.observers.RecorderStream` is the observer that feeds it from a
 :class:`cosim.Recorder` in the Python stepping loop.
 
+Every value is written as ``'%.17g'`` prints it (read back as the same double;
+:mod:`cosim.csv_format`, in blocks of rows).
+
 :func:`write_csv` (a whole result table), :func:`atomic_write_text` and :func:`atomic_target`
 write result files through a temporary file in the same directory and :func:`os.replace`, so
 a file is either the old complete one or the new complete one, never truncated.
@@ -31,6 +34,8 @@ from collections.abc import Iterator, Sequence
 from typing import IO
 
 import numpy as np
+
+from .csv_format import write_rows
 
 __all__ = ["ResultsStream", "atomic_write_text", "atomic_target", "csv_header", "write_csv",
            "result_rows", "PARTIAL_SUFFIX", "DEFAULT_FLUSH_INTERVAL"]
@@ -86,8 +91,9 @@ def write_csv(path: str | pathlib.Path, time: np.ndarray, names: Sequence[str],
     path = pathlib.Path(path)
     table = np.column_stack([time, data]) if len(names) else time.reshape(-1, 1)
     with atomic_target(path) as tmp:  # never a truncated file, whatever interrupts
-        np.savetxt(tmp, table, delimiter=",", header=csv_header(names), comments="",
-                   fmt="%.17g")
+        with open(tmp, "wb") as handle:
+            handle.write((csv_header(names) + "\n").encode())
+            write_rows(handle, table)
     return path
 
 
@@ -122,8 +128,8 @@ class ResultsStream:
         self._pending: list[tuple[np.ndarray, np.ndarray]] = []
         self._flushed_at: float | None = None
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: IO[str] | None = open(self.partial, "w")  # noqa: SIM115 - kept open
-        self._file.write(csv_header(self.names) + "\n")
+        self._file: IO[bytes] | None = open(self.partial, "wb")  # noqa: SIM115 - kept open
+        self._file.write((csv_header(self.names) + "\n").encode())
         self._file.flush()
 
     def rows(self, t_now: float, time: np.ndarray, data: np.ndarray) -> None:
@@ -149,7 +155,7 @@ class ResultsStream:
         data = np.concatenate([d for _, d in self._pending])
         self._pending.clear()
         table = np.column_stack([time, data]) if self.names else time.reshape(-1, 1)
-        np.savetxt(self._file, table, delimiter=",", fmt="%.17g")
+        write_rows(self._file, table)
         self._file.flush()
         self.rows_written += len(time)
         self.last_time = float(time[-1])

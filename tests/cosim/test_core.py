@@ -24,6 +24,7 @@ from cosim import (
     Scenario,
     Variable,
     in_memory_system,
+    native,
     simulate,
 )
 from cosim import core as core_module
@@ -210,7 +211,7 @@ def test_no_compiler_falls_back_without_failing(monkeypatch, tmp_path):
     monkeypatch.setattr(core_module, "_LIBRARY", None)
     monkeypatch.setattr(core_module, "_NOTICE", "")
     monkeypatch.setenv("GYROSTAB_CORE_CACHE", str(tmp_path / "empty"))
-    monkeypatch.setattr(core_module, "_compiler", lambda: None)
+    monkeypatch.setattr(native, "compiler", lambda: None)
     lib, notice = core_module.load_library()
     assert lib is None and "no C compiler" in notice and "\n" not in notice
     system, slaves = _fake_system(False)
