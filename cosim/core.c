@@ -4,12 +4,12 @@
  * Runs the master's fixed call plan for many base steps per call: per step n the ops of
  * schedule phase n % period (batched fmi2SetXXX, fmi2DoStep, batched fmi2GetXXX with output
  * overrides, connection copies U[dst] = fac*Y[src] + off, input overrides), then one row of
- * the recorder every `every` steps. The arrays (exchange vectors, value references, recorder
+ * each recorder every `every` steps of its own. The arrays (exchange vectors, value references, recorder
  * buffers) belong to Python (numpy); the FMI functions are the ones fmpy loaded, so the
  * instances are shared with the Python path. Every FMI status is checked.
  *
  * Hand-back (core_run returns): the end step, a failed call (slave, function id, status),
- * a full recorder buffer, or a nonzero *stop flag (checked after every step).
+ * a full recorder buffer (any of them), or a nonzero *stop flag (checked after every step).
  *
  * Floating point: compiled with -ffp-contract=off so that fac*y + off is rounded twice, as
  * numpy does (bit-identical trajectories with the Python path); time t = t0 + (double)n*h as
@@ -116,7 +116,8 @@ typedef struct {
     const int64_t *copy_start; /* copies of group g: [copy_start[g], copy_start[g+1]) */
     const core_uforce *uforces;
     int64_t n_uforces;
-    core_recorder *recorder; /* NULL: nothing recorded */
+    core_recorder *recorders; /* n_recorders of them (none: nothing recorded) */
+    int64_t n_recorders;
     double *last_time;       /* per slave: communication point of its last fmi2DoStep */
     volatile int32_t *stop;  /* nonzero: return after the current step */
 } core_plan;
@@ -200,14 +201,21 @@ static void record_row(core_recorder *r, int64_t step, double time) {
 }
 
 /* Step n_start .. n_end-1 (or until a hand-back reason); fills *out. Returns out->reason. */
+static int recorder_full(const core_plan *p, int64_t n) {
+    for (int64_t k = 0; k < p->n_recorders; k++) {
+        const core_recorder *rec = &p->recorders[k];
+        if ((n + 1) % rec->every == 0 && rec->rows >= rec->capacity) return 1;
+    }
+    return 0;
+}
+
 EXPORT int64_t core_run(const core_plan *p, int64_t n_start, int64_t n_end, core_outcome *out) {
-    core_recorder *rec = p->recorder;
     int64_t n = n_start;
     out->slave = -1;
     out->function = -1;
     out->status = 0;
     for (; n < n_end; n++) {
-        if (rec && (n + 1) % rec->every == 0 && rec->rows >= rec->capacity) {
+        if (p->n_recorders && recorder_full(p, n)) {
             out->reason = RECORDER_FULL;
             break;
         }
@@ -251,8 +259,10 @@ EXPORT int64_t core_run(const core_plan *p, int64_t n_start, int64_t n_end, core
                 return FAILED;
             }
         }
-        if (rec && (n + 1) % rec->every == 0)
-            record_row(rec, n + 1, p->t0 + (double)(n + 1) * p->h);
+        for (int64_t k = 0; k < p->n_recorders; k++) {
+            core_recorder *rec = &p->recorders[k];
+            if ((n + 1) % rec->every == 0) record_row(rec, n + 1, p->t0 + (double)(n + 1) * p->h);
+        }
         if (p->stop && *p->stop) {
             n++;
             out->reason = STOPPED;

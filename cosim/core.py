@@ -6,7 +6,8 @@
 ``U[dst] = factor·Y[src] + offset``, input overrides — and runs it in ``core.c`` on the same
 numpy exchange vectors, the same value-reference arrays and the same FMI functions fmpy
 loaded (so instances, buffers and results are shared with the Python path, bit for bit). A
-plain :class:`~cosim.observers.Recorder` is filled from C, row by row, in its own buffers.
+plain :class:`~cosim.observers.Recorder` (or several, each at its own ``every``) is filled from
+C, row by row, in its own buffers.
 
 Handled: Jacobi and Gauss-Seidel, multi-rate decimation (schedule period <= 4096), output
 and input overrides, linear transformations. Not handled (the execution steps in Python):
@@ -106,7 +107,7 @@ class _Plan(ctypes.Structure):
     _fields_ = [("t0", ctypes.c_double), ("h", ctypes.c_double), ("slaves", _P),
                 ("n_slaves", _I64), ("ops", _P), ("phase_start", _P), ("period", _I64),
                 ("copies", _P), ("copy_start", _P), ("uforces", _P), ("n_uforces", _I64),
-                ("recorder", _P), ("last_time", _P), ("stop", _P)]
+                ("recorders", _P), ("n_recorders", _I64), ("last_time", _P), ("stop", _P)]
 
 
 class _Outcome(ctypes.Structure):
@@ -248,8 +249,8 @@ class CorePlan:
         Bound (``algorithm.exchange``, ``schedule``, ``step_sizes``).
     t0, h : float
         Start time and base step [s] (``t_n = t0 + n·h``).
-    recorder : Recorder, optional
-        A started plain recorder the core fills.
+    recorders : sequence of Recorder
+        Started plain recorders the core fills (each at its own ``every``).
     stop : ctypes.c_int32, optional
         The stop flag (nonzero: :meth:`run` returns after the current step); a new one by
         default, :attr:`stop`.
@@ -259,14 +260,14 @@ class CorePlan:
     """
 
     def __init__(self, lib: Any, algorithm: JacobiAlgorithm | GaussSeidelAlgorithm, t0: float,
-                 h: float, recorder: Recorder | None = None,
+                 h: float, recorders: Sequence[Recorder] = (),
                  stop: ctypes.c_int32 | None = None) -> None:
         self.lib = lib
         self.algorithm = algorithm
         ex: Exchange = algorithm.exchange
         self.exchange = ex
         self.schedule = algorithm.schedule
-        self.recorder = recorder
+        self.recorders = list(recorders)
         keep: list[Any] = []
         self._keep = keep
         self.slaves = list(algorithm.slaves)
@@ -300,16 +301,17 @@ class CorePlan:
         ops, phase_start = self._ops(algorithm)
         self.last_time = np.full(len(rows), np.nan)
         self.stop = ctypes.c_int32(0) if stop is None else stop
-        self._rec = _Recorder()
+        self._recs = (_Recorder * max(1, len(self.recorders)))()
         self.plan = _Plan(
             float(t0), float(h), ctypes.addressof(self._slave_structs), len(rows),
             _struct_array(_Op, ops, keep), _i64(phase_start, keep), self.schedule.period,
             _struct_array(_Copy, copies, keep), _i64(copy_start, keep), 0, 0,
-            0 if recorder is None else ctypes.addressof(self._rec),
+            ctypes.addressof(self._recs), len(self.recorders),
             self.last_time.ctypes.data, ctypes.addressof(self.stop))
         self.outcome = _Outcome()
         self._overrides: tuple[Any, list[Any]] | None = None
-        self._rec_buffers: tuple[Any, Any] | None = None
+        self._rec_buffers: list[tuple[Any, Any] | None] = [None] * len(self.recorders)
+        self._rec_items: list[Any] = [None] * len(self.recorders)
         self._refresh()
 
     # ------------------------------------------------------------------ building
@@ -356,15 +358,14 @@ class CorePlan:
             self.plan.n_uforces = len(uforces)
             self._override_keep = keep
             self._overrides = overrides
-        rec = self.recorder
-        if rec is not None:
-            if self._rec_buffers is None or rec._time is not self._rec_buffers[0] or (
-                    rec._data is not self._rec_buffers[1]):
-                self._set_recorder(rec)
-            self._rec.rows = rec._rows  # Python may have recorded in between
-            self._rec.last_step = rec._last_step
+        for k, rec in enumerate(self.recorders):
+            buffers = self._rec_buffers[k]
+            if buffers is None or rec._time is not buffers[0] or rec._data is not buffers[1]:
+                self._set_recorder(k, rec)
+            self._recs[k].rows = rec._rows  # Python may have recorded in between
+            self._recs[k].last_step = rec._last_step
 
-    def _set_recorder(self, rec: Recorder) -> None:
+    def _set_recorder(self, k: int, rec: Recorder) -> None:
         ex = self.exchange
         items = []
         for col, name in enumerate(rec.names):
@@ -375,12 +376,12 @@ class CorePlan:
         if not (data.flags.c_contiguous and data.dtype == np.float64
                 and time.flags.c_contiguous and time.dtype == np.float64):
             raise TypeError("recorder buffers must be contiguous float64")
-        self._rec_items = (_Item * max(1, len(items)))(*items)
-        r = self._rec
+        self._rec_items[k] = (_Item * max(1, len(items)))(*items)
+        r = self._recs[k]
         r.time, r.data = time.ctypes.data, data.ctypes.data
         r.capacity, r.columns = min(data.shape[0], time.shape[0]), data.shape[1]
-        r.every, r.items, r.n_items = rec.every, ctypes.addressof(self._rec_items), len(items)
-        self._rec_buffers = (time, data)
+        r.every, r.items, r.n_items = rec.every, ctypes.addressof(self._rec_items[k]), len(items)
+        self._rec_buffers[k] = (time, data)
 
     def current(self) -> bool:
         """Whether the plan still matches the algorithm's exchange and schedule (else build a
@@ -406,7 +407,9 @@ class CorePlan:
         if out.reason == FAILED:
             self._raise(out)
         if out.reason == RECORDER_FULL:
-            self.recorder._grow()  # type: ignore[union-attr]
+            for rec in self.recorders:
+                if rec._rows >= min(rec._time.shape[0], rec._data.shape[0]):
+                    rec._grow()
         return int(out.steps)
 
     def floor(self, n: int, n_end: int) -> None:
@@ -414,10 +417,9 @@ class CorePlan:
         self.lib.core_floor(ctypes.addressof(self.plan), n, n_end)
 
     def _sync(self) -> None:
-        rec = self.recorder
-        if rec is not None:
-            rec._rows = int(self._rec.rows)
-            rec._last_step = int(self._rec.last_step)
+        for rec, r in zip(self.recorders, self._recs, strict=False):
+            rec._rows = int(r.rows)
+            rec._last_step = int(r.last_step)
         for s, t, cb in zip(self.slaves, self.last_time, self.callbacks, strict=True):
             if cb is None and not np.isnan(t):
                 s.time = float(t)

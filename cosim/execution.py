@@ -604,11 +604,11 @@ class Execution:
             self.meta["stepping_notice"] = notice
             self._core_plan = None
             return False
-        recorder: Any = next((o for o in self._observers if is_plain_recorder(o)), None)
+        recorders: Any = [o for o in self._observers if is_plain_recorder(o)]
         stop = None if self._core_plan is None else self._core_plan.stop
         algorithm: Any = self.algorithm  # unsupported_reason() accepted it: Jacobi or GS
         self._core_plan = CorePlan(lib, algorithm, self.start_time, self.step_size,
-                                   recorder, stop)
+                                   recorders, stop)
         self.meta["stepping"] = "core"
         self.meta.pop("stepping_notice", None)
         return True
@@ -619,7 +619,7 @@ class Execution:
         acts after one (:meth:`Observer.next_call_step`), every ``core_max_steps`` steps."""
         plan = self._core_plan
         assert plan is not None
-        observers = [o for o in self._observers if o is not plan.recorder]
+        observers = [o for o in self._observers if not any(o is r for r in plan.recorders)]
         stop = plan.stop  # shared by the plans of this execution
 
         def request_stop() -> None:  # from the signal handler: end the C loop after this step

@@ -146,6 +146,31 @@ def test_hand_back_knob_decimated_recorder_growth_and_python_observers():
     assert e_core.calls == 120 // 7 + 1  # and at the end: the core called Python only there
 
 
+def test_several_recorders_each_at_its_own_interval_are_filled_in_the_core(monkeypatch):
+    samples_in_python = []
+    sample = Recorder._sample
+
+    def counted(self, step, time):
+        samples_in_python.append(step)
+        sample(self, step, time)
+
+    monkeypatch.setattr(Recorder, "_sample", counted)  # still a plain recorder
+    runs = {}
+    for core in (False, True):
+        every_3, every_1 = Recorder(("*",), every=3, capacity=5), Recorder(("x.y", "k.y"))
+        samples_in_python.clear()
+        base = _run(core, every=7, observers=[every_3, every_1], max_steps=11)[0]
+        runs[core] = (base, every_3, every_1, list(samples_in_python))
+    for a, b in zip(runs[False][:3], runs[True][:3], strict=True):
+        np.testing.assert_array_equal(a.time, b.time)
+        np.testing.assert_array_equal(a.data, b.data)
+    assert len(runs[True][2].time) == 121 and len(runs[True][1].time) == 41  # 0..120 steps
+    # the core fills all three (every 7, 3 and 1 steps, the first one grown): Python records
+    # only the initial row of each and the off-grid last row of the every-7 one (120 % 7 != 0)
+    assert sorted(runs[True][3]) == [0, 0, 0, 120]
+    assert len(runs[False][3]) > 120
+
+
 def test_slave_exception_reported_like_python_with_partial_results(tmp_path):
     def failing(core):
         def step(s, t, h):
