@@ -96,6 +96,37 @@ def test_oracle_converges_as_the_tolerance_tightens():
     assert errors[1] < 1e-7
 
 
+def test_oracle_continues_after_a_solver_step_that_covered_a_whole_interval(monkeypatch):
+    """Regression: ``first_step`` is clamped to the next interval's own length.
+
+    Uncoupled (L = 0) free decay at the 1 ms sample period: the solver covers intervals in
+    one step, and t_next - t rounds below 1 ms on some (0.00099999999999999920 at 7 ms), so
+    passing the last step on unclamped made solve_ivp raise "first_step exceeds bounds".
+    """
+    import scipy.integrate
+
+    from gyrostab.reference import oracle
+
+    calls = []
+    solve = scipy.integrate.solve_ivp
+
+    def recording(fun, t_span, y0, **kwargs):
+        calls.append((kwargs.get("first_step"), t_span[1] - t_span[0]))
+        return solve(fun, t_span, y0, **kwargs)
+
+    monkeypatch.setattr(oracle.scipy.integrate, "solve_ivp", recording)
+    p = parameters.thesis_case("free_decay_lqr").params
+    p = p.with_overrides({"gyro.target_spin_speed": 0.0, "controller.mode": "off"})
+    res = reference.simulate(p, 0.05)
+    # the case this test is for happened: a step that covered an interval whole was passed
+    # on to an interval that is shorter than 1 ms by rounding
+    assert any(first is not None and first == span and span < 1e-3 for first, span in calls)
+    roll, _ = design.analytic_free_decay(res.time, p.ship.inertia, p.ship.damping,
+                                         p.ship.stiffness, p.ship.initial_roll)
+    # rtol 1e-10 over 50 ms of a 0.35 rad oscillation: 1e-9 rad leaves an order of margin
+    np.testing.assert_allclose(res["ship.roll"], roll, atol=1e-9)
+
+
 def test_oracle_solvers_agree_on_the_coupled_system():
     p = parameters.thesis_case("free_decay_lqr").params
     p = _slow_sampling(p.with_overrides({"ship.initial_roll": math.radians(0.1)}))

@@ -70,6 +70,12 @@ def _simulate_oracle(params: Any, grid: _Grid, rtol: float, atol: float, solver:
             break
         t_next = (tick + step) * TICK
         plant.rhs_budget = plant.n_rhs + max_rhs_per_interval
+        if first_step is not None:
+            # solve_ivp requires first_step <= t_next - t, which rounds to either side of
+            # step * TICK (0.00099999999999999920 for 1 ms at t = 7 ms): clamp to this
+            # interval's own length, else a step that covered the previous interval whole
+            # exceeds the bound
+            first_step = min(first_step, t_next - t)
         try:
             sol = scipy.integrate.solve_ivp(
                 plant.rhs,
@@ -87,7 +93,7 @@ def _simulate_oracle(params: Any, grid: _Grid, rtol: float, atol: float, solver:
         if ok:
             x = sol.y[:, -1]
             if sol.t.size >= 2:
-                first_step = min(float(sol.t[-1] - sol.t[-2]), step * TICK)
+                first_step = float(sol.t[-1] - sol.t[-2])
         else:
             # A sliding mode on a switching surface of the right-hand side stalls every
             # adaptive solver; integrate this interval with fine fixed RK4 sub-steps instead.
