@@ -32,7 +32,12 @@ __all__ = ["RunPlan", "plan_run", "run_command", "has_variable", "prepare_out_di
 def _enable_time(system: Any, set_name: str | None, params: Mapping[str, Any],
                  events: Sequence[Any]) -> float | None:
     """When the controller switches on [s]: --param / event > parameter set > FMU start."""
-    key = "controller.enable_time"
+    return _run_value(system, set_name, params, events, "controller.enable_time")
+
+
+def _run_value(system: Any, set_name: str | None, params: Mapping[str, Any],
+               events: Sequence[Any], key: str) -> float | None:
+    """A Real parameter of the run: the first event setting it > --param > set > FMU start."""
     for event in events:
         if getattr(event, "target", None) == key and getattr(event, "action", "set") == "set":
             return float(event.value)
@@ -42,8 +47,12 @@ def _enable_time(system: Any, set_name: str | None, params: Mapping[str, Any],
         _comp, var = system.variable(key)
     except KeyError:
         return None
-    value = system.parameter_values(set_name).get("controller", {}).get("enable_time", var.start)
-    return None if value is None else float(value)
+    inst, _, name = key.partition(".")
+    value = system.parameter_values(set_name).get(inst, {}).get(name, var.start)
+    try:
+        return None if value is None else float(value)
+    except (TypeError, ValueError):
+        return None
 
 
 def has_variable(system: Any, name: str) -> bool:
@@ -291,7 +300,7 @@ def simulate_both(plan: RunPlan, with_baseline: bool) -> tuple[Any, Any]:
 
 #: Files ``run`` writes into its output directory (stale ones are removed before a run).
 RUN_OUTPUTS = ("results.csv", "results.csv.part", "meta.json", "summary.json",
-               "baseline.csv", "roll.png", "precession.png", "spectra.png")
+               "baseline.csv", "roll.png", "precession.png", "current.png", "spectra.png")
 
 
 def prepare_out_dir(out_dir: Path) -> None:
@@ -347,12 +356,15 @@ def _write_plots(plan: RunPlan, result: Any, baseline: Any, summary: dict[str, A
                  ) -> list[Path]:
     import tempfile
 
-    from ..studies.plots import plot_run
+    from ..studies.plots import LIMIT_NAMES, plot_run
 
     window = tuple(summary["window"]) if summary.get("window") else None
     enable = _enable_time(plan.system, plan.set_name, plan.params, plan.events)
+    limits = {key: _run_value(plan.system, plan.set_name, plan.params, plan.events, name)
+              for key, name in LIMIT_NAMES.items() if has_variable(plan.system, name)}
     with tempfile.TemporaryDirectory(dir=plan.out_dir, prefix=".plots-") as tmp:
-        made = plot_run(result, tmp, baseline=baseline, enable_time=enable, window=window)
+        made = plot_run(result, tmp, baseline=baseline, enable_time=enable, window=window,
+                        limits=limits, figures=summary)
         final = []
         for path in made:  # each plot appears complete or not at all
             os.replace(path, plan.out_dir / Path(path).name)

@@ -1,12 +1,16 @@
 """PNG plots of a gyrostabilizer co-simulation run (matplotlib, Agg backend).
 
-Three figures, as in the thesis's chapter 6 (Figs 6.1-6.8):
+Four figures, as in the thesis's chapter 6 (Figs 6.1-6.8), each titled with the system, the
+parameter set and the overrides (``context``) so that it can be pasted into a report:
 
 * ``roll.png`` – ship roll angle φ (``ship.roll``) [deg] against time, the undamped baseline
   of the same sea behind it, the controller enable time and the operation window marked;
-* ``precession.png`` – precession angle α (``motor.precession``) [deg], same markings;
+* ``precession.png`` – precession angle α (``motor.precession``) [deg], same markings, with
+  the controller's braking angle and the gimbal's end stops (``limits``);
+* ``current.png`` – the precession motor's current (``motor.current``) [A] with its limit;
 * ``spectra.png`` – one-sided amplitude spectra of roll and precession in the operation window,
-  damped against baseline (Fig 6.8 compares FFTs the same way).
+  damped against baseline (Fig 6.8 compares FFTs the same way), with the verdict's band, the
+  FFT-area and PSD-area ratios and the 0.15 goal (``figures``, a run summary).
 
 Signals are in SI units (radians) in the results and converted to degrees only here.
 The functions take any object with ``.time`` (1-D array [s]), ``.names`` and ``result[name]``,
@@ -15,7 +19,7 @@ so :class:`cosim.SimulationResult` and simple test doubles both work.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,20 +33,28 @@ import numpy as np  # noqa: E402
 __all__ = [
     "ROLL",
     "PRECESSION",
+    "CURRENT",
+    "LIMIT_NAMES",
     "amplitude_spectrum",
     "plot_time_series",
     "plot_spectra",
     "plot_run",
+    "run_context",
 ]
 
 #: Variable holding the ship roll angle φ [rad].
 ROLL = "ship.roll"
 #: Variable holding the precession (gimbal) angle α [rad].
 PRECESSION = "motor.precession"
+#: Variable holding the precession motor's current [A].
+CURRENT = "motor.current"
+#: The parameters drawn as limits: ``limits`` keys of :func:`plot_run` (SI: rad, rad, A).
+LIMIT_NAMES = {"braking": "controller.precession_limit", "end_stop": "gyro.precession_limit",
+               "current": "motor.current_limit"}
 
 _DAMPED_COLOUR = "tab:blue"
 _BASELINE_COLOUR = "tab:gray"
-_MAX_PLOTTED_FREQUENCY = 2.0  # [Hz]; the roll band of the rig is 0.2-0.5 Hz (thesis §5)
+_MAX_PLOTTED_FREQUENCY = 3.0  # [Hz]; past the verdict band (0-2 Hz), so its edge shows
 
 
 def _has(result: Any, name: str) -> bool:
@@ -114,8 +126,11 @@ def plot_time_series(
     window: tuple[float, float] | None = None,
     ylabel: str | None = None,
     title: str | None = None,
+    context: str | None = None,
+    limits: Sequence[tuple[float, str, str]] = (),
+    to_display: Any = np.degrees,
 ) -> Path:
-    """Plot one angle variable [rad → deg] against time and save it as PNG.
+    """Plot one variable against time and save it as PNG (angles: rad → deg).
 
     Parameters
     ----------
@@ -133,6 +148,12 @@ def plot_time_series(
         Operation window [s] (shaded).
     ylabel, title : str, optional
         Axis label and title.
+    context : str, optional
+        The run (system, set, overrides) as the figure's first title line.
+    limits : sequence of (value, label, colour)
+        Horizontal lines at ±value (display units), e.g. the braking angle.
+    to_display : callable
+        SI → display units (default :func:`numpy.degrees`; identity for a current).
 
     Returns
     -------
@@ -143,16 +164,21 @@ def plot_time_series(
     fig, ax = plt.subplots(figsize=(10, 4), constrained_layout=True)
     try:
         if _has(baseline, name):
-            ax.plot(_time(baseline), np.degrees(baseline[name]), color=_BASELINE_COLOUR,
+            ax.plot(_time(baseline), to_display(baseline[name]), color=_BASELINE_COLOUR,
                     linewidth=0.8, label="undamped (controller off)")
-        ax.plot(_time(result), np.degrees(result[name]), color=_DAMPED_COLOUR, linewidth=0.9,
+        ax.plot(_time(result), to_display(result[name]), color=_DAMPED_COLOUR, linewidth=0.9,
                 label="gyrostabilized")
         _mark_operation(ax, enable_time, window)
+        for value, label, colour in limits:
+            ax.axhline(value, color=colour, linestyle=":", linewidth=1.0, label=label)
+            ax.axhline(-value, color=colour, linestyle=":", linewidth=1.0)
         ax.set_xlabel("time [s]")
         ax.set_ylabel(ylabel or f"{name} [deg]")
         ax.set_title(title or name, loc="left")
+        if context:
+            fig.suptitle(context, x=0.01, ha="left", fontsize="medium")
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=4, fontsize="small",
+        ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=3, fontsize="small",
                   frameon=False)
         fig.savefig(path, dpi=110)
     finally:
@@ -168,6 +194,8 @@ def plot_spectra(
     baseline: Any = None,
     window: tuple[float, float] | None = None,
     baseline_names: Sequence[str] = (ROLL,),
+    context: str | None = None,
+    figures: Mapping[str, Any] | None = None,
 ) -> Path:
     """Amplitude spectra [deg] in the operation window, damped against baseline, as PNG.
 
@@ -186,6 +214,12 @@ def plot_spectra(
     baseline_names : sequence of str
         Variables whose baseline spectrum is drawn (default roll only: with the controller
         off the precession is zero).
+    context : str, optional
+        The run (system, set, overrides) as the figure's first title line.
+    figures : mapping, optional
+        A run summary (:func:`cosim.studies.summary.summarize`): its ``fft_area_ratio``,
+        ``psd_area_ratio``, ``fft_area_band_hz``, ``goal_fft_area_ratio`` and ``passed`` are
+        written on the roll spectrum, and the band is shaded.
 
     Returns
     -------
@@ -209,12 +243,49 @@ def plot_spectra(
             ax.set_xlabel("frequency [Hz]")
             ax.set_ylabel("amplitude [deg]")
             ax.set_title(f"{label} spectrum ({name}{span})")
+            if name == ROLL and figures:
+                _mark_verdict(ax, figures)
             ax.grid(True, alpha=0.3)
             ax.legend(loc="upper right", fontsize="small")
+        if context:
+            fig.suptitle(context, x=0.01, ha="left", fontsize="medium")
         fig.savefig(path, dpi=110)
     finally:
         plt.close(fig)
     return path
+
+
+def _mark_verdict(ax: Any, figures: Mapping[str, Any]) -> None:
+    """Shade the verdict's band and write both area ratios and the goal on the roll axes."""
+    band = float(figures.get("fft_area_band_hz") or 2.0)
+    goal = float(figures.get("goal_fft_area_ratio") or 0.15)
+    ax.axvspan(0.0, band, color="tab:green", alpha=0.06, label=f"verdict band 0-{band:g} Hz")
+    ax.axvline(band, color="tab:green", linewidth=0.8, linestyle="--")
+
+    def ratio(key: str) -> str:
+        value = figures.get(key)
+        return "-" if value is None else f"{float(value):.4f}"
+
+    passed = figures.get("passed")
+    verdict = ("not judged" if passed is None else "PASS" if passed else "FAIL")
+    text = (f"FFT-area ratio {ratio('fft_area_ratio')} (goal < {goal:g}: {verdict})\n"
+            f"PSD-area ratio {ratio('psd_area_ratio')} (2nd figure)")
+    ax.text(0.98, 0.55, text, transform=ax.transAxes, ha="right", va="top",
+            fontsize="small", bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.8})
+
+
+def run_context(summary: Mapping[str, Any]) -> str:
+    """``"GyroStabilizer.ssp · set lqr_1000 · wave.gain=1.25 · event 60:..."`` of a summary
+    (its ``system``, ``parameter_set``, ``params``, ``events``)."""
+    parts = [Path(str(summary.get("system") or "system")).name,
+             f"set {summary.get('parameter_set') or '(default)'}"]
+    params = summary.get("params") or {}
+    if params:
+        parts.append(", ".join(f"{k}={v!r}" for k, v in params.items()))
+    events = summary.get("events") or ()
+    if events:
+        parts.append("events " + ", ".join(events))
+    return "  ·  ".join(parts)
 
 
 def plot_run(
@@ -224,8 +295,12 @@ def plot_run(
     baseline: Any = None,
     enable_time: float | None = None,
     window: tuple[float, float] | None = None,
+    context: str | None = None,
+    limits: Mapping[str, float | None] | None = None,
+    figures: Mapping[str, Any] | None = None,
 ) -> list[Path]:
-    """Write ``roll.png``, ``precession.png`` and ``spectra.png`` for one run.
+    """Write ``roll.png``, ``precession.png``, ``current.png`` and ``spectra.png`` for one
+    run.
 
     Variables absent from ``result`` (e.g. a run that did not record the motor) are skipped.
 
@@ -235,8 +310,13 @@ def plot_run(
         The (damped) run.
     out_dir : str or Path
         Directory (created if missing).
-    baseline, enable_time, window
+    baseline, enable_time, window, context
         As for :func:`plot_time_series`.
+    limits : mapping, optional
+        Keys of :data:`LIMIT_NAMES` (SI: ``braking`` and ``end_stop`` [rad], ``current``
+        [A]); each one given is drawn.
+    figures : mapping, optional
+        The run summary, for the spectra (see :func:`plot_spectra`).
 
     Returns
     -------
@@ -246,16 +326,31 @@ def plot_run(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
+    given = {k: float(v) for k, v in (limits or {}).items() if v is not None}
+    if context is None and figures is not None:
+        context = run_context(figures)
     if _has(result, ROLL):
         written.append(plot_time_series(
             result, ROLL, out_dir / "roll.png", baseline=baseline, enable_time=enable_time,
-            window=window, ylabel="roll φ [deg]", title="Ship roll angle (ship.roll)"))
+            window=window, ylabel="roll φ [deg]", title="Ship roll angle (ship.roll)",
+            context=context))
     if _has(result, PRECESSION):
+        marks = [(float(np.degrees(given[key])), f"{label} ±{np.degrees(given[key]):.0f}°",
+                  colour) for key, label, colour in (("braking", "braking angle", "tab:orange"),
+                                                     ("end_stop", "end stops", "tab:red"))
+                 if key in given]
         written.append(plot_time_series(
             result, PRECESSION, out_dir / "precession.png", baseline=None,
             enable_time=enable_time, window=window, ylabel="precession α [deg]",
-            title="Gyro precession angle (motor.precession)"))
+            title="Gyro precession angle (motor.precession)", context=context, limits=marks))
+    if _has(result, CURRENT):
+        marks = ([(float(given["current"]), f"current limit ±{given['current']:g} A",
+                   "tab:red")] if "current" in given else [])
+        written.append(plot_time_series(
+            result, CURRENT, out_dir / "current.png", baseline=None, enable_time=enable_time,
+            window=window, ylabel="current [A]", title="Precession motor current "
+            "(motor.current)", context=context, limits=marks, to_display=np.asarray))
     if _has(result, ROLL) or _has(result, PRECESSION):
         written.append(plot_spectra(result, out_dir / "spectra.png", baseline=baseline,
-                                    window=window))
+                                    window=window, context=context, figures=figures))
     return written

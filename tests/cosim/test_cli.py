@@ -220,16 +220,47 @@ def test_amplitude_spectrum_peak_equals_sine_amplitude():
     assert amp.max() == pytest.approx(3.0, rel=1e-9)  # on-bin sine: exact up to rounding
 
 
-def test_plot_run_writes_three_pngs(tmp_path):
+def test_plot_run_writes_four_annotated_pngs(tmp_path, monkeypatch):
+    import matplotlib.figure
+
+    texts: dict[str, list[str]] = {}
+    save = matplotlib.figure.Figure.savefig
+
+    def keep_texts(fig, path, *args, **kwargs):  # every string drawn, per file
+        drawn = [t.get_text() for t in fig.texts]
+        for ax in fig.axes:
+            drawn += [ax.get_title(), ax.get_title("left"), *(t.get_text() for t in ax.texts)]
+            legend = ax.get_legend()
+            drawn += [t.get_text() for t in legend.get_texts()] if legend else []
+        texts[Path(path).name] = drawn
+        return save(fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep_texts)
     time = np.arange(0.0, 40.0, 0.05)  # coarse on purpose: rendering time, not accuracy
     roll = np.radians(1.0) * np.sin(2 * np.pi * 0.4 * time)
-    damped = SimulationResult(time, ["ship.roll", "motor.precession"],
-                              np.column_stack([0.3 * roll, 10 * roll]), {})
+    damped = SimulationResult(time, ["ship.roll", "motor.precession", "motor.current"],
+                              np.column_stack([0.3 * roll, 10 * roll, 50 * roll]), {})
     baseline = SimulationResult(time, ["ship.roll"], roll[:, None], {})
-    files = plot_run(damped, tmp_path, baseline=baseline, enable_time=10.0, window=(20.0, 40.0))
-    assert [f.name for f in files] == ["roll.png", "precession.png", "spectra.png"]
+    summary = {"system": "build/GyroStabilizer.ssp", "parameter_set": "lqr_1000",
+               "params": {"wave.gain": 1.25}, "events": ["60:sensor.roll_meas set 0.0"],
+               "fft_area_ratio": 0.1817, "psd_area_ratio": 0.0155, "fft_area_band_hz": 2.0,
+               "goal_fft_area_ratio": 0.15, "passed": False}
+    limits = {"braking": np.radians(65.0), "end_stop": np.radians(70.0), "current": 5.0}
+    files = plot_run(damped, tmp_path, baseline=baseline, enable_time=10.0, window=(20.0, 40.0),
+                     limits=limits, figures=summary)
+    assert [f.name for f in files] == ["roll.png", "precession.png", "current.png",
+                                       "spectra.png"]
     for f in files:
         assert f.read_bytes()[:8] == PNG_SIGNATURE and f.stat().st_size > 10_000
+        # the title says which run: system, set, overrides, events
+        assert ("GyroStabilizer.ssp  ·  set lqr_1000  ·  wave.gain=1.25  ·  events "
+                "60:sensor.roll_meas set 0.0") in texts[f.name]
+    assert "braking angle ±65°" in texts["precession.png"]
+    assert "end stops ±70°" in texts["precession.png"]
+    assert "current limit ±5 A" in texts["current.png"]
+    assert "verdict band 0-2 Hz" in texts["spectra.png"]
+    assert ("FFT-area ratio 0.1817 (goal < 0.15: FAIL)\nPSD-area ratio 0.0155 (2nd figure)"
+            in texts["spectra.png"])
 
 
 # ----------------------------------------------------------------------------- built system
@@ -351,7 +382,7 @@ def test_short_run_writes_results_summary_and_plots(built_dir, tmp_path):
     assert "never switches on" in summary["warnings"][0]
     assert proc.stdout.startswith("WARNING: the controller never switches on in this run")
     assert summary["thesis_comparable"] is False
-    for name in ("roll.png", "precession.png", "spectra.png"):
+    for name in ("roll.png", "precession.png", "current.png", "spectra.png"):
         assert (out / name).read_bytes()[:8] == PNG_SIGNATURE
     assert "FFT-area ratio" in proc.stdout and "roll RMS" in proc.stdout
     baseline = np.loadtxt(out / "baseline.csv", delimiter=",", skiprows=1)
