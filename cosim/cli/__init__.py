@@ -6,10 +6,10 @@ Commands
     Simulate a system, write ``DIR/results.csv``, ``DIR/summary.json`` and PNG plots
     (``roll.png``, ``precession.png``, ``current.png``, ``spectra.png``), and print the run
     summary. Without ``SSP`` the project's own ``build/GyroStabilizer.ssp`` is used (built
-    first when missing or older than its sources) with the thesis default case: identified rig, LQR, 1000 rpm,
-    Pierson-Moskowitz sea, 180 s, controller on at 40 s. Unless ``--no-baseline``, the same
-    system and set is run a second time with ``controller.mode = "off"`` (the undamped roll
-    in the same sea), which the FFT-area ratio needs.
+    first when missing or older than its sources) with the thesis default case: identified
+    rig, LQR, 1000 rpm, Pierson-Moskowitz sea, 180 s, controller on at 40 s. Unless
+    ``--no-baseline``, the same system and set is run a second time with ``controller.mode =
+    "off"`` (the undamped roll in the same sea), which the FFT-area ratio needs.
 ``info SSP``
     Components and their FMUs, variables (inputs / outputs / parameters with units and start
     values), connections, parameter sets and the default experiment.
