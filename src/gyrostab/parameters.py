@@ -337,6 +337,11 @@ class SystemParams:
     sensor: SensorParams
     controller: ControllerParams
 
+    def __post_init__(self) -> None:
+        # The controller's design plant follows the ship and the gyro unless set on purpose
+        # (ControllerParams.design_plant_from_ship): one source of truth for I44, B44, C44, L.
+        object.__setattr__(self, "controller", self.controller.following(self.ship, self.gyro))
+
     def block(self, name: str) -> BlockParams:
         """The record of block ``name``."""
         if name not in BLOCK_NAMES:
@@ -390,6 +395,16 @@ class SystemParams:
             for key, value in record.to_dict().items():
                 out[f"{name}.{key}"] = value
         return out
+
+    def differences(self, base: SystemParams) -> dict[str, Any]:
+        """``{"block.name": value}`` of every parameter whose value differs from ``base``'s.
+
+        The FMU-level overrides that turn a run of ``base`` (an SSP parameter set) into a run
+        of these parameters, derived values included (the controller's design plant after a
+        ship override): ``case.params.with_overrides(o).differences(case.params)``.
+        """
+        mine, theirs = self.to_dict(), base.to_dict()
+        return {k: v for k, v in mine.items() if theirs.get(k) != v}
 
 
 # ---------------------------------------------------------------------------- thesis cases

@@ -32,7 +32,7 @@ def test_lqr_gain_is_the_optimum_of_its_own_quadratic_cost(thesis):
     cost J = E[xᵀQx + R u²] under white wave torque is the LQR gain of (Q, R), and its cost
     is analytic, J* = π·P22/I44² (one-sided unit spectrum: ∫₀^∞|H|²dω = π‖H‖₂², and
     ‖·‖₂² of the LQR loop = Bwᵀ P Bw). The screen's variances give J; Nelder-Mead from the
-    thesis's gain must land on controller.lqr_gain. Tolerances: J* within 0.5 % (band
+    thesis's gain must land on the LQR design's gain. Tolerances: J* within 0.5 % (band
     truncation 0.2 %, the 0.1 ms drive lag); K within 1.5 % (J is flat at its minimum:
     1.5 % in K changes J by ~1e-5 relative, the size of the quadrature error)."""
     from gyrostab import design
@@ -57,10 +57,9 @@ def test_lqr_gain_is_the_optimum_of_its_own_quadratic_cost(thesis):
     res = scipy.optimize.minimize(cost, [c.k_roll, c.k_roll_rate, c.k_precession],
                                   method="Nelder-Mead",
                                   options={"xatol": 1e-4, "fatol": 1e-14, "maxiter": 3000})
-    k_lqr = controller.lqr_gain(c.design_inertia, c.design_damping, c.design_stiffness,
-                                c.design_angular_momentum, 1, q, r)
+    k_lqr = controller.lqr_design(q, r, controller.design_plant(c)).gain
     design = design.lqr_design(q, r, design.plant_from_params(p))
-    assert cost(k_lqr) == pytest.approx(math.pi * design.P[1, 1] / c.design_inertia**2,
+    assert cost(k_lqr) == pytest.approx(math.pi * design.riccati[1, 1] / c.design_inertia**2,
                                         rel=0.005)
     np.testing.assert_allclose(res.x, k_lqr, rtol=0.015)
     assert k_lqr[2] == pytest.approx(math.sqrt(q[2] / r), rel=1e-9)  # K3 = √(Q33/R) exactly

@@ -162,3 +162,35 @@ def test_fast_sweep_with_seeds_writes_the_statistics(tmp_path, capsys):
     # both CSVs keep 6 significant digits: the mean of the rounded values agrees to 1e-5
     assert float(stats[0]["roll_rms_deg_mean"]) == pytest.approx(sum(rms) / 2, rel=1e-5)
     assert "mean ± sd over the seeds" in capsys.readouterr().out
+
+
+def test_a_sweep_of_the_ship_inertia_moves_the_fmus_design_plant(monkeypatch):
+    """The controller's LQR design plant follows the ship (controller.design_plant_from_ship):
+    through the FMUs, a point that changes ship.inertia also sets controller.design_inertia,
+    and a point that sets the design plant on purpose keeps it."""
+    import numpy as np
+
+    import cosim.run
+    from cosim.studies.sweep import runner
+
+    seen: list[dict] = []
+
+    class _Run:
+        time = np.array([0.0, 1.0])
+        wall_time = 0.0
+
+        def __getitem__(self, name):
+            return np.zeros(2)
+
+    def fake_simulate(ssp, *, params, **kwargs):
+        seen.append(dict(params))
+        return _Run()
+
+    monkeypatch.setattr(cosim.run, "simulate", fake_simulate)
+    point = {"base_set": "lqr_1000", "stop_time": 1.0}
+    for overrides in ({"ship.inertia": 3.0},
+                      {"ship.inertia": 3.0, "controller.design_inertia": 2.5}):
+        runner._simulate_one(point, overrides, "unused.ssp", fast=False)
+    assert seen[0] == {"ship.inertia": 3.0, "controller.design_inertia": 3.0}
+    assert seen[1] == {"ship.inertia": 3.0, "controller.design_inertia": 2.5,
+                       "controller.design_plant_from_ship": False}

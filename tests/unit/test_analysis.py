@@ -61,10 +61,10 @@ def test_lqr_riccati_residual_and_k3(plant, q):
     assert np.all(design.closed_loop_poles.real < 0)
     # K3 = sqrt(Q33/R) exactly because A's third column is zero (lqr_design Notes); 1e-9
     # relative is rounding.
-    assert design.K[2] == pytest.approx(math.sqrt(q[2] / 0.001), rel=1e-9)
+    assert design.gain[2] == pytest.approx(math.sqrt(q[2] / 0.001), rel=1e-9)
     # Our convention: u = -K x with B = [0, -nL/I, 1] -> roll gains negative.
-    assert design.K[0] < 0 and design.K[1] < 0
-    np.testing.assert_allclose(design.K_thesis, design.K * np.array([-1, -1, 1]))
+    assert design.gain[0] < 0 and design.gain[1] < 0
+    np.testing.assert_allclose(design.thesis_gain, design.gain * np.array([-1, -1, 1]))
 
 
 def test_lqr_gains_for_table_6_4_row_5_have_the_thesis_magnitude():
@@ -74,10 +74,10 @@ def test_lqr_gains_for_table_6_4_row_5_have_the_thesis_magnitude():
     # because K3 = sqrt(Q33/R) is plant-independent: the thesis's 0.4082 = sqrt(1/6) implies
     # Q33 = 1.667e-4, i.e. the printed 0.0017 is a typo.
     for plant in (THEORETICAL, IDENTIFIED):
-        k = an.lqr_design(TABLE_6_4_Q[4], 0.001, plant).K_thesis
+        k = an.lqr_design(TABLE_6_4_Q[4], 0.001, plant).thesis_gain
         assert k[0] == pytest.approx(64.38, rel=0.20)
         assert k[1] == pytest.approx(8.89, rel=0.20)
-    k_fixed = an.lqr_design((5, 0.05, 1.0 / 6000.0), 0.001, THEORETICAL).K_thesis
+    k_fixed = an.lqr_design((5, 0.05, 1.0 / 6000.0), 0.001, THEORETICAL).thesis_gain
     assert k_fixed[2] == pytest.approx(0.4082, abs=5e-5)  # thesis prints 4 digits
 
 
@@ -132,13 +132,13 @@ def test_body_state_control_adds_n_l_k_damping():
 
 def test_lqr_closed_loop_state_space_matches_a_minus_bk():
     design = an.lqr_design(TABLE_6_4_Q[4], 0.001, IDENTIFIED)
-    cl = an.lqr_closed_loop(IDENTIFIED, design.K)
+    cl = an.lqr_closed_loop(IDENTIFIED, design.gain)
     np.testing.assert_allclose(
         np.sort_complex(ct.poles(cl)), np.sort_complex(design.closed_loop_poles), rtol=1e-9
     )
     # With a 13 ms first-order actuator and the 0.11 ms sensor lag the loop stays stable.
     lagged = an.lqr_closed_loop(
-        IDENTIFIED, design.K, actuator="first_order",
+        IDENTIFIED, design.gain, actuator="first_order",
         actuator_time_constant=0.013 / 1.005, actuator_gain=1 / 1.005,
         sensor_time_constant=1e-4 / 0.91,
     )
@@ -180,10 +180,28 @@ def test_table_6_4_from_the_data_sets():
         assert row["stable"]
 
 
-def test_lqr_design_agrees_with_the_controller_module():
-    from gyrostab import controller
+def test_one_lqr_design_serves_the_controller_block_and_the_tools():
+    from gyrostab import controller, parameters
 
-    k = controller.lqr_gain(1.82, 1.41, 48.85, L_1000, 1, TABLE_6_4_Q[4], 0.001)
-    # Two ARE solvers (control.lqr and scipy's solve_continuous_are): rounding-level.
-    np.testing.assert_allclose(an.lqr_design(TABLE_6_4_Q[4], 0.001, IDENTIFIED).K, k,
-                               rtol=1e-8)
+    # one function, one result type
+    assert an.lqr_design is controller.lqr_design and an.LQRDesign is controller.LQRDesign
+    p = parameters.thesis_case("lqr_1000").params.replace("controller", lqr_from_design=True)
+    q = (p.controller.q_roll, p.controller.q_roll_rate, p.controller.q_precession)
+    design = an.lqr_design(q, p.controller.r_rate, an.plant_from_params(p))
+    # the block's gain is the tools' design on the ship's plant, to the bit
+    assert controller.state_feedback_gain(p.controller) == tuple(float(k) for k in design.gain)
+    # an independent solver (python-control's lqr) agrees to rounding: entries O(1-60),
+    # 1e-8 relative is far above the ~1e-14 the two Schur solutions differ by
+    k_control, _, _ = ct.lqr(*an.lqr_plant(an.plant_from_params(p))[:2], np.diag(q),
+                             p.controller.r_rate)
+    np.testing.assert_allclose(design.gain, np.ravel(k_control), rtol=1e-8)
+
+
+def test_printed_structure_gives_the_gain_in_our_convention_too():
+    derived = an.lqr_design(TABLE_6_4_Q[4], 0.001, IDENTIFIED)
+    printed = an.lqr_design(TABLE_6_4_Q[4], 0.001, IDENTIFIED, structure="printed")
+    # one sign convention for .gain whatever the structure: the thesis's is .thesis_gain
+    for d in (derived, printed):
+        np.testing.assert_array_equal(d.thesis_gain, d.gain * np.array([-1.0, -1.0, 1.0]))
+    # K3 = sqrt(Q33/R) for both structures (third column of A zero); 1e-9 is rounding
+    assert printed.gain[2] == pytest.approx(derived.gain[2], rel=1e-9)

@@ -31,7 +31,8 @@ def thesis_controller() -> ControllerParams:
         k_roll=-64.38, k_roll_rate=-8.89, k_precession=0.4082, lqr_from_design=False,
         q_roll=5.0, q_roll_rate=0.05, q_precession=0.0017, r_rate=0.001,
         design_inertia=SHIP[0], design_damping=SHIP[1], design_stiffness=SHIP[2],
-        design_angular_momentum=L1000, design_n_gyros=1, **PVPI_FIG_6_1, k_body=0.0,
+        design_angular_momentum=L1000, design_n_gyros=1, design_plant_from_ship=True,
+        **PVPI_FIG_6_1, k_body=0.0,
         precession_damping_gain=0.0, precession_stiffness_gain=0.0, gimbal_inertia=0.0627,
         gimbal_damping=0.0, gimbal_stiffness=0.0, rate_limit=5.0,
         precession_limit=math.radians(65.0), integrator_limit=5.0,
@@ -62,10 +63,11 @@ def command(p, u, t=0.0, x=None):
 
 @pytest.mark.parametrize(("q", "r", "thesis_k"), TABLE_6_4)
 def test_lqr_riccati_residual_and_k3(q, r, thesis_k):
-    design = controller.lqr_design(*SHIP, L1000, 1, q, r)
-    a, b, p = design.a, design.b, design.riccati
+    design = controller.lqr_design(q, r, controller.ShipPlant(*SHIP, L1000, 1))
+    a, b, _ = controller.lqr_plant(controller.ShipPlant(*SHIP, L1000, 1))
+    p = design.riccati
     residual = a.T @ p + p @ a + np.diag(q) - p @ b @ b.T @ p / r
-    # eq 4.26 solved by control.lqr (scipy's Schur method) to rounding: entries of P are
+    # eq 4.26 solved by scipy's CARE (Schur method) to rounding: entries of P are
     # O(1-40), so 1e-9 leaves three orders of magnitude over the ~1e-12 observed
     assert np.max(np.abs(residual)) < 1e-9
     # closed form: alpha is a pure integrator of u with no feedback into roll in A, giving
@@ -76,7 +78,7 @@ def test_lqr_riccati_residual_and_k3(q, r, thesis_k):
 
 
 def test_default_lqr_gain_is_stable_and_the_thesis_sign_is_not(params):
-    a, b = controller.lqr_plant(*SHIP, L1000, 1)
+    a, b, _ = controller.lqr_plant(controller.ShipPlant(*SHIP, L1000, 1))
     k_ours = np.array([[params.k_roll, params.k_roll_rate, params.k_precession]])
     assert np.all(np.linalg.eigvals(a - b @ k_ours).real < 0.0)
     # the thesis's printed K used with our (physical) B is unstable: the sign matters
@@ -86,8 +88,8 @@ def test_default_lqr_gain_is_stable_and_the_thesis_sign_is_not(params):
 
 def test_lqr_from_design_uses_the_designed_gain(active):
     p = active.replace(mode="lqr", lqr_from_design=True)
-    k = controller.lqr_gain(*SHIP, L1000, 1, (p.q_roll, p.q_roll_rate, p.q_precession),
-                            p.r_rate)
+    k = controller.lqr_design((p.q_roll, p.q_roll_rate, p.q_precession), p.r_rate,
+                              controller.ShipPlant(*SHIP, L1000, 1)).gain
     u = np.array([0.01, -0.02, 0.3])
     assert command(p, u) == pytest.approx(-float(k @ u), rel=1e-12)
 

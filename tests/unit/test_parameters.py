@@ -303,3 +303,34 @@ def test_thesis_case_errors(data_dir):
     _append(data_dir / "thesis_cases.toml", '[k]\nbase = "lqr_1000"\nstoptime = 10.0')
     with pytest.raises(ParameterError, match=r"thesis_case\.k\.stoptime.*unknown thesis case key"):
         gp.thesis_case("k", data_dir=data_dir)
+
+
+def test_the_design_plant_follows_the_ship_unless_set_on_purpose():
+    from gyrostab import controller
+
+    case = gp.thesis_case("lqr_1500").params
+    c = case.controller
+    assert c.design_plant_from_ship
+    assert (c.design_inertia, c.design_damping, c.design_stiffness) == (
+        case.ship.inertia, case.ship.damping, case.ship.stiffness)
+    # L of the gyro after spin-up: 1500 rpm here, the controller set repeats no number
+    assert c.design_angular_momentum == case.gyro.spin_inertia * case.gyro.target_spin_speed
+    # a sweep of the ship's inertia moves the design plant, and so a designed gain, with it
+    swept = [case.with_overrides({"ship.inertia": i, "controller.lqr_from_design": True})
+             for i in (1.0, 1.82, 3.0)]
+    assert [p.controller.design_inertia for p in swept] == [1.0, 1.82, 3.0]
+    gains = [controller.state_feedback_gain(p.controller) for p in swept]
+    assert len(set(gains)) == 3
+    for p, gain in zip(swept, gains, strict=True):
+        plant = controller.ShipPlant(p.ship.inertia, p.ship.damping, p.ship.stiffness,
+                                     c.design_angular_momentum, 1)
+        q = (c.q_roll, c.q_roll_rate, c.q_precession)
+        assert gain == tuple(controller.lqr_design(q, c.r_rate, plant).gain)
+    # a design plant set on purpose (override or replace) stays where it was put
+    own = case.with_overrides({"ship.inertia": 3.0, "controller.design_inertia": 2.5})
+    assert own.controller.design_inertia == 2.5 and not own.controller.design_plant_from_ship
+    kept = case.replace("controller", design_damping=0.5).with_overrides({"ship.damping": 9.0})
+    assert kept.controller.design_damping == 0.5
+    # the FMU-level overrides that turn the case into the swept point include the plant
+    assert swept[2].differences(case) == {"ship.inertia": 3.0, "controller.design_inertia": 3.0,
+                                          "controller.lqr_from_design": True}

@@ -55,10 +55,11 @@ def _simulate_one(point: Mapping[str, Any], overrides: Mapping[str, Any], ssp: s
     case = parameters.thesis_case(set_name)
     stop = point["stop_time"] if point["stop_time"] is not None else case.stop_time
     started = _time.perf_counter()
+    # the point's parameters as assembled (the controller's design plant follows the ship)
+    params = case.params.with_overrides(dict(overrides))
     if fast:
         from gyrostab import reference
 
-        params = case.params.with_overrides(dict(overrides))
         try:
             result = reference.simulate(params, float(stop), engine="fast")
         except ImportError:  # the vectorised fast path is not installed: exact oracle
@@ -69,7 +70,9 @@ def _simulate_one(point: Mapping[str, Any], overrides: Mapping[str, Any], ssp: s
 
     if ssp is None:
         raise GridError("sweep: an SSP is required for co-simulation (or use --fast)")
-    run = simulate(ssp, parameter_set=set_name, params=dict(overrides), stop_time=float(stop),
+    # the FMUs see the point's overrides and what they move with them (the design plant)
+    fmu_overrides = {**overrides, **params.differences(case.params)}
+    run = simulate(ssp, parameter_set=set_name, params=fmu_overrides, stop_time=float(stop),
                    step_size=point.get("step_size"), record=_SIGNALS)
     return _Series(run.time, {n: run[n] for n in _SIGNALS}, run.wall_time, set_name)
 
@@ -92,6 +95,7 @@ def run_point(point: Mapping[str, Any], ssp: str | None = None, fast: bool = Fal
         Use the monolithic :mod:`gyrostab.reference` model instead of the FMUs.
     """
     from cosim.studies import summary
+    from gyrostab import parameters
 
     row: dict[str, Any] = {k: v for k, v in point.items()
                            if k not in ("base_set", "stop_time", "step_size", "window",
@@ -107,7 +111,7 @@ def run_point(point: Mapping[str, Any], ssp: str | None = None, fast: bool = Fal
             baseline = _simulate_one(point, {**overrides, "controller.mode": "off"}, ssp, fast)
         window = tuple(point["window"]) if point.get("window") else None
         s = summary.summarize(damped, baseline=baseline, window=window,
-                              thesis_case=point["base_set"])
+                              thesis_case=parameters.thesis_case(point["base_set"]))
     except Exception as exc:  # the row records it; the sweep goes on
         row.update(status="error", error=failure_text(exc),
                    wall_time=round(_time.perf_counter() - started, 3))

@@ -8,8 +8,9 @@ precession-rate set point of the motor's speed loop. Modes (``mode``):
     the physical sign, docs/ARCHITECTURE.md): ``A = [[0,1,0],[-C/I,-B/I,0],[0,0,0]]``,
     ``B = [0, -n L / I, 1]^T``. The thesis's experiment-5 gain ``[64.38, 8.89, 0.4082]`` is in
     its own convention (its printed B has +L); in ours it is ``[-64.38, -8.89, +0.4082]``.
-    With ``lqr_from_design`` the gain is computed by :func:`lqr_gain` from the ``q_*``,
-    ``r_rate`` and ``design_*`` fields instead of taken from ``k_*``.
+    With ``lqr_from_design`` the gain is computed by :func:`lqr_design` (the one LQR design,
+    :mod:`gyrostab.controller.design`) from the ``q_*``, ``r_rate`` and ``design_*`` fields
+    instead of taken from ``k_*``.
 ``pvpi``
     Eq 4.16 realised with discrete states: ``e = K_P phi + K_V phi'``,
     ``r = K_T e + K_I int(e)``, ``alpha'_cmd = r - K_E alpha - K_EI int(alpha)``. With an ideal
@@ -53,6 +54,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Sequence
+from typing import Any, cast
 
 import numpy as np
 
@@ -60,7 +62,9 @@ from ..block import DiscreteBlock, Sample, last_made
 from ..errors import InputError, ParameterError
 from ..schema import BlockParams, param
 from .design import (
+    LQRDesign,
     LqrDesign,
+    ShipPlant,
     lqr_design,
     lqr_gain,
     lqr_plant,
@@ -79,10 +83,15 @@ __all__ = [
     "outputs",
     "sample_period",
     "starter_gain",
+    "ShipPlant",
     "lqr_plant",
     "lqr_design",
     "lqr_gain",
+    "LQRDesign",
     "LqrDesign",
+    "DESIGN_FIELDS",
+    "design_plant",
+    "lqr_design_from_params",
     "state_feedback_gain",
     "pvpi_characteristic_polynomial",
     "thesis_eq_4_17_polynomial",
@@ -110,14 +119,21 @@ class ControllerParams(BlockParams):
         LQR gain K in u = -K x [rad/s per rad, rad/s per rad/s, rad/s per rad]; thesis exp 5
         in our sign: -64.38, -8.89, +0.4082.
     lqr_from_design : bool
-        Compute K with :func:`lqr_gain` instead of using ``k_*``.
+        Compute K with :func:`lqr_design` instead of using ``k_*``.
     q_roll, q_roll_rate, q_precession : float
         Diagonal of the LQR state weight Q (Table 6.4; exp 5: 5, 0.05, 0.0017).
     r_rate : float
         LQR input weight R (Table 6.4: 0.001).
+    design_plant_from_ship : bool
+        The design plant (the ``design_*`` fields) follows the ship's ``inertia``,
+        ``damping``, ``stiffness`` and the gyro's L = ``spin_inertia`` ``target_spin_speed``
+        and ``n_gyros`` wherever the system's parameters are assembled
+        (:class:`gyrostab.parameters.SystemParams`: thesis cases, overrides, sweeps, the SSP's
+        parameter sets). Setting a ``design_*`` field on purpose (``replace`` or an override)
+        turns it off for that record; the record alone (one block, one FMU) keeps its values.
     design_inertia, design_damping, design_stiffness : float
         Design ship I44 [kg.m2], B44 [N.m.s/rad], C44 [N.m/rad] (Table 5.5 experimental:
-        1.82, 1.41, 48.85).
+        1.82, 1.41, 48.85, the identified rig).
     design_angular_momentum : float
         Design L = J_spin Omega [N.m.s] (1000 rpm: 0.01834 * 104.72 = 1.9205). Also the L of
         the virtual gimbal (``precession_state``, ``passive``).
@@ -166,6 +182,9 @@ class ControllerParams(BlockParams):
     design_angular_momentum: float = param("N.m.s", "design angular momentum L (eq 4.14)",
                                            minimum=0.0)
     design_n_gyros: int = param("", "design number of gyros n", kind="integer", minimum=1)
+    design_plant_from_ship: bool = param(
+        "", "the design plant follows the ship's and the gyro's parameters when the system's "
+        "parameters are assembled", kind="boolean")
     kp: float = param("", "PV-PI K_P on roll (eq 4.16)")
     kv: float = param("s", "PV-PI K_V on roll rate (eq 4.16)")
     kt: float = param("1/s", "PV-PI K_T proportional on e (eq 4.16)")
@@ -187,6 +206,35 @@ class ControllerParams(BlockParams):
                                     exclusive_minimum=True)
     integrator_limit: float = param("rad/s", "largest integrator contribution (anti-windup)",
                                     minimum=0.0)
+
+    def following(self, ship: Any, gyro: Any) -> ControllerParams:
+        """This record with its design plant taken from ``ship`` and ``gyro`` when
+        ``design_plant_from_ship`` (the record itself when off or already equal).
+
+        The plant is I44 = ``ship.inertia``, B44 = ``ship.damping``, C44 = ``ship.stiffness``,
+        L = ``gyro.spin_inertia * gyro.target_spin_speed`` (the spin speed after spin-up) and
+        n = ``gyro.n_gyros``; :class:`gyrostab.parameters.SystemParams` calls this whenever a
+        system's parameters are assembled.
+        """
+        if not self.design_plant_from_ship:
+            return self
+        values = {
+            "design_inertia": float(ship.inertia),
+            "design_damping": float(ship.damping),
+            "design_stiffness": float(ship.stiffness),
+            "design_angular_momentum": float(gyro.spin_inertia) * float(gyro.target_spin_speed),
+            "design_n_gyros": int(gyro.n_gyros),
+        }
+        if all(getattr(self, k) == v for k, v in values.items()):
+            return self
+        return self.replace(design_plant_from_ship=True, **values)
+
+    def replace(self, **changes: object) -> ControllerParams:
+        """Copy with some fields changed; changing a ``design_*`` field without saying
+        ``design_plant_from_ship`` sets the design plant on purpose (the flag turns off)."""
+        if "design_plant_from_ship" not in changes and not DESIGN_FIELDS.isdisjoint(changes):
+            changes["design_plant_from_ship"] = False
+        return cast(ControllerParams, super().replace(**changes))
 
     def _check(self) -> None:
         if self.mode == "lqr" and self.lqr_from_design:
@@ -220,12 +268,21 @@ INPUT_NAMES = ("roll_meas", "roll_rate_meas", "precession_meas")
 OUTPUT_NAMES = ("rate_cmd",)
 
 
-def lqr_design_from_params(p: ControllerParams) -> LqrDesign:
-    """:func:`lqr_design` with the ``design_*``, ``q_*`` and ``r_rate`` fields of ``p``."""
-    return lqr_design(
-        p.design_inertia, p.design_damping, p.design_stiffness, p.design_angular_momentum,
-        p.design_n_gyros, (p.q_roll, p.q_roll_rate, p.q_precession), p.r_rate,
-    )
+#: The fields of the controller's design plant (:func:`design_plant`).
+DESIGN_FIELDS = frozenset(("design_inertia", "design_damping", "design_stiffness",
+                           "design_angular_momentum", "design_n_gyros"))
+
+
+def design_plant(p: ControllerParams) -> ShipPlant:
+    """The controller's design plant: its ``design_*`` fields as a :class:`ShipPlant`."""
+    return ShipPlant(p.design_inertia, p.design_damping, p.design_stiffness,
+                     p.design_angular_momentum, p.design_n_gyros)
+
+
+def lqr_design_from_params(p: ControllerParams) -> LQRDesign:
+    """:func:`lqr_design` with the ``q_*`` and ``r_rate`` fields of ``p`` on its
+    :func:`design_plant`."""
+    return lqr_design((p.q_roll, p.q_roll_rate, p.q_precession), p.r_rate, design_plant(p))
 
 
 #: id(p) -> (p, gain); keyed by identity so that a sample does not hash the whole record.

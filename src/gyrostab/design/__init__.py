@@ -18,7 +18,9 @@ Modules (each name is re-exported here as ``gyrostab.design.<name>``)
   state-space models :func:`lqr_plant`, :func:`thesis_printed_plant`, :func:`linear_plant`
   (optional first-order or DC-motor actuator, first-order sensor).
 * :mod:`~gyrostab.design.lqr` — :func:`controllability` (Kalman rank test; why the thesis's
-  "uncontrollable with B44 = 0" does *not* reproduce), :func:`lqr_design`, :func:`table_6_4`
+  "uncontrollable with B44 = 0" does *not* reproduce), :func:`lqr_design` and
+  :class:`LQRDesign` (the one LQR design, defined with the design plant in
+  :mod:`gyrostab.controller.design`, which the controller block uses too), :func:`table_6_4`
   (LQR gains per Table 6.4 row vs the thesis K), :func:`lqr_closed_loop`.
 * :mod:`~gyrostab.design.transfer` — closed-loop roll transfer functions :func:`eq_4_15`,
   :func:`pvpi_transfer_function` (our realisation of eq 4.16), :func:`eq_4_16_printed`,

@@ -2,76 +2,26 @@
 
 States x = [φ, φ', α] (roll [rad], roll rate [rad/s], precession [rad]), control input
 u = α' [rad/s], disturbance τ_wave [N·m], linearised with cos α ≈ 1 (see
-:mod:`gyrostab.design`). Bad coefficients raise :class:`~gyrostab.errors.ParameterError`
-naming the block ``"analysis"``.
+:mod:`gyrostab.design`). The design plant record :class:`ShipPlant` and its matrices
+(:func:`lqr_plant`, :func:`thesis_printed_plant`) are the controller's own
+(:mod:`gyrostab.controller.design`, where the one LQR design lives), re-exported here; this
+module adds :func:`plant_from_params` and the actuated, sensed :func:`linear_plant`. Bad
+coefficients raise :class:`~gyrostab.errors.ParameterError` naming the block ``"analysis"``.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from typing import Any
 
 import control as ct
 import numpy as np
 
+from ..controller.design import ShipPlant, lqr_plant, thesis_printed_plant
 from ..errors import ParameterError
 
 __all__ = ["ShipPlant", "plant_from_params", "lqr_plant", "thesis_printed_plant", "linear_plant"]
 
 _BLOCK = "analysis"
-
-
-# --------------------------------------------------------------------------- plant records
-@dataclasses.dataclass(frozen=True)
-class ShipPlant:
-    """Coefficients of the linear roll + gyro design model.
-
-    Attributes
-    ----------
-    inertia : float
-        I44 [kg·m²], roll inertia including added inertia (eq 4.11 / Table 5.5).
-    damping : float
-        B44 [N·m·s/rad] (eq 4.12: 0 in theory, 1.41 identified).
-    stiffness : float
-        C44 [N·m/rad] (eq 4.13).
-    angular_momentum : float
-        L = J_spin·Ω [N·m·s] of one gyro (eq 4.14 with J3₃₃).
-    n_gyros : int
-        Number of gyros n (eq 2.37).
-    """
-
-    inertia: float
-    damping: float
-    stiffness: float
-    angular_momentum: float
-    n_gyros: int = 1
-
-    def __post_init__(self) -> None:
-        for name in ("inertia", "stiffness"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ParameterError(_BLOCK, name, value, "must be finite and > 0")
-        for name in ("damping", "angular_momentum"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ParameterError(_BLOCK, name, value, "must be finite and >= 0")
-        if not (isinstance(self.n_gyros, int) and self.n_gyros >= 1):
-            raise ParameterError(_BLOCK, "n_gyros", self.n_gyros, "must be an integer >= 1")
-
-    @property
-    def natural_frequency(self) -> float:
-        """Undamped roll natural frequency ω₄₄ = √(C44/I44) [rad/s] (eq 2.19)."""
-        return math.sqrt(self.stiffness / self.inertia)
-
-    @property
-    def damping_ratio(self) -> float:
-        """Roll damping ratio B44 / (2√(C44·I44)) [-] (eq 2.21)."""
-        return self.damping / (2.0 * math.sqrt(self.stiffness * self.inertia))
-
-    def replace(self, **changes: Any) -> ShipPlant:
-        """Copy with some coefficients changed (e.g. ``angular_momentum`` for another rpm)."""
-        return dataclasses.replace(self, **changes)
 
 
 def plant_from_params(params: Any) -> ShipPlant:
@@ -88,45 +38,6 @@ def plant_from_params(params: Any) -> ShipPlant:
         angular_momentum=float(gyro.spin_inertia) * float(gyro.target_spin_speed),
         n_gyros=int(getattr(gyro, "n_gyros", 1)),
     )
-
-
-def lqr_plant(plant: ShipPlant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Design matrices of eqs 4.23–4.25 derived properly (our sign convention).
-
-    Parameters
-    ----------
-    plant : ShipPlant
-
-    Returns
-    -------
-    A : ndarray, shape (3, 3)
-        ``[[0, 1, 0], [−C/I, −B/I, 0], [0, 0, 0]]`` for x = [φ, φ', α].
-    B : ndarray, shape (3, 1)
-        ``[0, −n·L/I, 1]ᵀ`` for u = α' (τ_gyro = −n L α').
-    Bw : ndarray, shape (3, 1)
-        ``[0, 1/I, 0]ᵀ`` for the wave torque τ_wave.
-    """
-    from ..controller import lqr_plant as _controller_plant  # the one implementation
-
-    A, B = _controller_plant(plant.inertia, plant.damping, plant.stiffness,
-                             plant.angular_momentum, plant.n_gyros)
-    Bw = np.array([[0.0], [1.0 / plant.inertia], [0.0]])
-    return np.asarray(A, dtype=float), np.asarray(B, dtype=float), Bw
-
-
-def thesis_printed_plant(plant: ShipPlant) -> tuple[np.ndarray, np.ndarray]:
-    """The state-space matrices exactly as eq 4.25 prints them.
-
-    ``A = [[0, 1, 0], [−C44, −B44, 0], [0, I44, 0]]``, ``B = [0, L, 1]ᵀ`` (n·L with n gyros).
-    The printed form is not dimensionally consistent (no division by I44, and a row
-    α' = I44·φ' that contradicts u = α'); it is kept only to check what the thesis's own
-    matrices give (controllability, LQR gains).
-    """
-    i, b, c = plant.inertia, plant.damping, plant.stiffness
-    nl = plant.n_gyros * plant.angular_momentum
-    A = np.array([[0.0, 1.0, 0.0], [-c, -b, 0.0], [0.0, i, 0.0]])
-    B = np.array([[0.0], [nl], [1.0]])
-    return A, B
 
 
 def linear_plant(

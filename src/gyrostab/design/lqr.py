@@ -1,7 +1,10 @@
-"""Controllability and LQR design on the linear plant (thesis §4.4, eqs 4.26–4.27, Table 6.4).
+"""Controllability and the LQR on the linear plant (thesis §4.4, eqs 4.26–4.27, Table 6.4).
 
-Gains are for u = −K·[φ, φ', α] in our sign convention (τ_gyro = −n L α'); the thesis's
-convention flips the roll entries (:attr:`LQRDesign.K_thesis`). Bad weights raise
+The LQR design itself (:func:`lqr_design`, :class:`LQRDesign`, :func:`riccati_residual`) is
+the one of :mod:`gyrostab.controller.design`, re-exported here; this module adds the Kalman
+rank test, the Table 6.4 rows and the closed loop under a gain. Gains are for
+u = −K·[φ, φ', α] in our sign convention (τ_gyro = −n L α'); the thesis's convention flips
+the roll entries (:attr:`LQRDesign.thesis_gain`). Bad input raises
 :class:`~gyrostab.errors.ParameterError` naming the block ``"analysis"``.
 """
 
@@ -13,10 +16,10 @@ from typing import Any
 
 import control as ct
 import numpy as np
-import scipy.linalg
 
+from ..controller.design import THESIS_SIGN, LQRDesign, lqr_design, riccati_residual
 from ..errors import ParameterError
-from .linear_plant import ShipPlant, linear_plant, lqr_plant, thesis_printed_plant
+from .linear_plant import ShipPlant, linear_plant
 
 __all__ = [
     "Controllability",
@@ -111,101 +114,7 @@ def controllability(A: Any, B: Any = None) -> Controllability:
     return Controllability(rank=rank, n_states=n, singular_values=sv, determinant=det, tol=tol)
 
 
-# --------------------------------------------------------------------------- LQR
-@dataclasses.dataclass(frozen=True)
-class LQRDesign:
-    """An LQR design u = −K x for x = [φ, φ', α], u = α'.
-
-    Attributes
-    ----------
-    K : ndarray, shape (3,)
-        Gain in our sign convention.
-    K_thesis : ndarray, shape (3,)
-        The same gain in the thesis's sign convention (its printed B has +L): the roll and
-        roll-rate entries change sign, the precession entry does not.
-    P : ndarray, shape (3, 3)
-        Stabilising solution of the ARE (eq 4.26).
-    closed_loop_poles : ndarray
-        Eigenvalues of A − B K [rad/s].
-    residual : float
-        Relative Riccati residual, see :func:`riccati_residual`.
-    """
-
-    K: np.ndarray
-    K_thesis: np.ndarray
-    P: np.ndarray
-    closed_loop_poles: np.ndarray
-    residual: float
-
-
-def riccati_residual(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, P: np.ndarray
-                     ) -> float:
-    """Relative residual of eq 4.26, ‖AᵀP + PA + Q − PBR⁻¹BᵀP‖_F / max(1, ‖Q‖_F, ‖AᵀP‖_F)."""
-    R = np.atleast_2d(R)
-    res = A.T @ P + P @ A + Q - P @ B @ np.linalg.solve(R, B.T @ P)
-    scale = max(1.0, float(np.linalg.norm(Q)), float(np.linalg.norm(A.T @ P)))
-    return float(np.linalg.norm(res) / scale)
-
-
-def lqr_design(
-    Q: Any,
-    R: Any,
-    plant: ShipPlant,
-    *,
-    structure: str = "derived",
-) -> LQRDesign:
-    """Solve the continuous LQR of eqs 4.26–4.27 for the design plant.
-
-    Parameters
-    ----------
-    Q : array_like, shape (3,) or (3, 3)
-        State weight (diagonal entries for [φ, φ', α] or the full matrix).
-    R : float or array_like
-        Input weight on α'.
-    plant : ShipPlant
-    structure : {"derived", "printed"}
-        ``"derived"``: :func:`lqr_plant` (our convention, used by the controller);
-        ``"printed"``: :func:`thesis_printed_plant` (to compare with the thesis's numbers).
-
-    Returns
-    -------
-    LQRDesign
-
-    Notes
-    -----
-    The third column of A is zero for both structures, so **K3 = √(Q33/R) exactly**, for
-    any plant (what this says about Table 6.4: docs/report.md).
-    """
-    if structure == "derived":
-        A, B, _ = lqr_plant(plant)
-    elif structure == "printed":
-        A, B = thesis_printed_plant(plant)
-    else:
-        raise ParameterError(_BLOCK, "structure", structure, "must be 'derived' or 'printed'")
-    Q = np.asarray(Q, dtype=float)
-    if Q.ndim == 1:
-        Q = np.diag(Q)
-    R = np.atleast_2d(np.asarray(R, dtype=float))
-    if Q.shape != (3, 3) or np.any(np.linalg.eigvalsh(0.5 * (Q + Q.T)) < -1e-14):
-        raise ParameterError(_BLOCK, "Q", Q.tolist(), "must be a 3x3 positive semidefinite matrix")
-    if R.shape != (1, 1) or not R[0, 0] > 0:
-        raise ParameterError(_BLOCK, "R", R.tolist(), "must be a positive scalar")
-    P = scipy.linalg.solve_continuous_are(A, B, Q, R)
-    K = np.linalg.solve(R, B.T @ P).ravel()
-    poles = np.linalg.eigvals(A - B @ K[None, :])
-    if structure == "derived":
-        K_thesis = K * np.array([-1.0, -1.0, 1.0])
-    else:
-        K_thesis = K.copy()
-    return LQRDesign(
-        K=K,
-        K_thesis=K_thesis,
-        P=P,
-        closed_loop_poles=poles,
-        residual=riccati_residual(A, B, Q, R, P),
-    )
-
-
+# --------------------------------------------------------------------------- Table 6.4
 def table_6_4(plant: ShipPlant, *, structure: str = "derived") -> list[dict[str, Any]]:
     """Recompute every Table 6.4 row from the controller data sets ``lqr_exp1``…``lqr_exp5``.
 
@@ -216,7 +125,8 @@ def table_6_4(plant: ShipPlant, *, structure: str = "derived") -> list[dict[str,
     Returns
     -------
     list of dict
-        Keys ``set``, ``Q`` (3 diagonal entries), ``R``, ``K`` (ours), ``K_thesis_convention``,
+        Keys ``set``, ``Q`` (3 diagonal entries), ``R``, ``K`` (ours), ``K_thesis_convention``
+        (ours in the thesis's sign),
         ``K_thesis_printed`` (the thesis's numbers, its convention), ``residual``,
         ``stable`` (all closed-loop poles in the open left half plane).
     """
@@ -234,9 +144,9 @@ def table_6_4(plant: ShipPlant, *, structure: str = "derived") -> list[dict[str,
                 "set": name,
                 "Q": q,
                 "R": c.r_rate,
-                "K": design.K,
-                "K_thesis_convention": design.K_thesis,
-                "K_thesis_printed": thesis_ours * np.array([-1.0, -1.0, 1.0]),
+                "K": design.gain,
+                "K_thesis_convention": design.thesis_gain,
+                "K_thesis_printed": thesis_ours * THESIS_SIGN,
                 "residual": design.residual,
                 "stable": bool(np.all(design.closed_loop_poles.real < 0)),
             }

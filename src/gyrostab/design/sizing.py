@@ -83,15 +83,14 @@ def ship_from_size(length: float, beam: float, draft: float, displacement: float
 def apply_ship_size(params: Any, *, length: float, beam: float, draft: float,
                     displacement: float, gm: float, damping_ratio: float = 0.1) -> Any:
     """``params`` with the ship of :func:`ship_from_size`, the wave's ship mass and GM, and
-    the controller's LQR design plant set to it (the GZ area of the nonlinear model is
-    kept at GM θv²/3, the rig set's choice)."""
+    the controller's LQR design plant with it (it follows the ship,
+    ``controller.design_plant_from_ship``; the GZ area of the nonlinear model is kept at
+    GM θv²/3, the rig set's choice)."""
     c = ship_from_size(length, beam, draft, displacement, gm, damping_ratio)
     theta_v = float(params.ship.vanishing_angle)
     out = params.replace("ship", inertia=c["inertia"], damping=c["damping"],
                          stiffness=c["stiffness"], gm=gm, gz_area=gm * theta_v**2 / 3.0)
-    out = out.replace("wave", ship_mass=float(displacement), gm=float(gm))
-    return out.replace("controller", design_inertia=c["inertia"], design_damping=c["damping"],
-                       design_stiffness=c["stiffness"])
+    return out.replace("wave", ship_mass=float(displacement), gm=float(gm))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -124,8 +123,8 @@ def _body_state(params: Any, momentum: float, gain: float) -> Any:
     spin = params.gyro.target_spin_speed
     inertia = momentum / spin
     p = params.replace("gyro", spin_inertia=inertia)
-    return p.replace("controller", mode="body_state", k_body=gain,
-                     design_angular_momentum=momentum)
+    # the design plant's L follows the gyro (spin_inertia * target_spin_speed = momentum)
+    return p.replace("controller", mode="body_state", k_body=gain)
 
 
 def _loop(params: Any) -> spectral.ClosedLoop:

@@ -164,9 +164,8 @@ class Family:
 def _lqr_controller(x: np.ndarray, base: Any) -> Any:
     w = 10.0 ** np.asarray(x) * base.r_rate
     q = (float(w[0]), float(w[1]), float(w[2]))
-    k = controller_block.lqr_gain(base.design_inertia, base.design_damping,
-                                  base.design_stiffness, base.design_angular_momentum,
-                                  base.design_n_gyros, q, base.r_rate)
+    # the one LQR design on the controller's design plant (which follows the ship)
+    k = controller_block.lqr_design(q, base.r_rate, controller_block.design_plant(base)).gain
     return base.replace(mode="lqr", lqr_from_design=False, q_roll=q[0], q_roll_rate=q[1],
                         q_precession=q[2], k_roll=float(k[0]), k_roll_rate=float(k[1]),
                         k_precession=float(k[2]))
