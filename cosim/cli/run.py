@@ -127,6 +127,21 @@ class RunPlan:
         return Scenario(self.events, name=name) if self.events else None
 
 
+def _thesis_case_of_set(set_name: str | None) -> Any:
+    """The :class:`gyrostab.parameters.ThesisCase` an SSP parameter set's name names, or
+    ``None``: the project's SSP holds one set per thesis case under the case's name
+    (``build_fmus.py``), and a run of an SSP knows no more than the set's name."""
+    from gyrostab import parameters
+
+    name = set_name or DEFAULT_SET
+    try:
+        if name not in parameters.thesis_case_names():
+            return None
+        return parameters.thesis_case(name)
+    except Exception:  # a broken data file must not stop a run
+        return None
+
+
 def plan_run(args: argparse.Namespace) -> RunPlan:
     """Load the system and check every ``run`` argument against it.
 
@@ -157,7 +172,7 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         if not has_variable(system, event.target):
             raise UsageError(f"event at t = {event.time:g} s: no variable {event.target!r} in "
                              f"system {system.name!r}")
-    thesis_case = summary_mod.thesis_case_for(set_name) if (
+    thesis_case = _thesis_case_of_set(set_name) if (
         (set_name or DEFAULT_SET) in system.parameter_set_names) else None
     stop_time = args.stop_time
     if stop_time is None and thesis_case is not None:

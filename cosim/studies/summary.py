@@ -21,9 +21,9 @@ The maths (both ratios, the verdict, RMS/MAX in a window, roll reduction) is
 :mod:`gyrostab.design.metrics`; this module only picks the signals and the window and arranges the
 numbers.
 
-Window rule: an explicit ``window`` wins; otherwise the thesis case's operation window when the
-run's parameter set names a thesis case (:func:`gyrostab.parameters.thesis_case_names`);
-otherwise the last 60 % of the run.
+Window rule: an explicit ``window`` wins; otherwise the operation window of the thesis case
+the caller says the run is a run of (``thesis_case=``: the command that made the run knows it;
+nothing here looks a case up by a set's name); otherwise the last 60 % of the run.
 
 Thesis rule: the thesis's figures are comparable (``thesis_comparable``, the thesis column of
 :func:`format_summary`) only for a run of a thesis case over its whole window, without
@@ -54,7 +54,6 @@ __all__ = [
     "ENABLE_TIME",
     "summarize",
     "resolve_window",
-    "thesis_case_for",
     "write_summary",
     "format_summary",
 ]
@@ -96,25 +95,6 @@ def _finite_or_none(value: Any) -> float | None:
     except (TypeError, ValueError):
         return None
     return value if math.isfinite(value) else None
-
-
-def thesis_case_for(set_name: str | None) -> Any:
-    """The :class:`gyrostab.parameters.ThesisCase` a parameter-set name refers to, or ``None``.
-
-    Parameters
-    ----------
-    set_name : str or None
-        SSP parameter-set name of the run (``"lqr_1000"``); ``None``/``""`` is the default set.
-    """
-    from gyrostab import parameters
-
-    name = set_name or "default"
-    try:
-        if name not in parameters.thesis_case_names():
-            return None
-        return parameters.thesis_case(name)
-    except Exception:  # a broken data file must not stop a run summary
-        return None
 
 
 def resolve_window(
@@ -265,9 +245,11 @@ def summarize(
         Without it the area ratios and roll reduction are ``None``.
     window : (t0, t1), optional
         Operation window [s]; see :func:`resolve_window` for the default.
-    thesis_case : gyrostab.parameters.ThesisCase or str, optional
-        Thesis case (object or name) for the window and the thesis's figures; default
-        the thesis case named by ``result.meta["parameter_set"]`` if there is one.
+    thesis_case : gyrostab.parameters.ThesisCase, optional
+        The thesis case the run is a run of (its window and the thesis's figures); the
+        caller knows it (the command that made the run), this module never looks a case up
+        by a set's name. Without it there is no thesis column and the window is the
+        default rule's.
     goal : float, optional
         FFT-area-ratio goal (thesis §1.2: 0.15).
     enable_time : float, optional
@@ -308,10 +290,6 @@ def summarize(
     Roll reduction RR = 100 (1 − RMS_damped / RMS_undamped) [%]
     (:func:`gyrostab.design.metrics.roll_reduction`).
     """
-    if isinstance(thesis_case, str):
-        thesis_case = thesis_case_for(thesis_case)
-    elif thesis_case is None:
-        thesis_case = thesis_case_for(_meta(result).get("parameter_set"))
     (t0, t1), source = resolve_window(result, window, thesis_case)
     win = (t0, t1)
     meta = _meta(result)

@@ -20,12 +20,22 @@ from cosim.studies.summary import (
     GOAL_FFT_AREA_RATIO,
     format_summary,
     resolve_window,
-    summarize,
     write_summary,
 )
+from cosim.studies.summary import summarize as _summarize
+from gyrostab import parameters
 
 ROLL_FREQUENCY = 0.4  # [Hz], the rig's roll resonance (thesis §6.3)
 DT = 0.01  # [s]
+
+
+def summarize(result, **kwargs):
+    """The summary of a run of the thesis case its set names, as ``cosim run`` asks for it
+    (the command knows the case; :func:`cosim.studies.summary.summarize` never looks it up)."""
+    name = result.meta.get("parameter_set")
+    if "thesis_case" not in kwargs and name in parameters.thesis_case_names():
+        kwargs["thesis_case"] = parameters.thesis_case(name)
+    return _summarize(result, **kwargs)
 
 
 def make_result(
@@ -125,6 +135,12 @@ def test_window_comes_from_the_thesis_case_named_by_the_set():
     # The thesis's FFT-area ratio for LQR at 1000 rpm: 0.0389 / 0.3890.
     assert summary["thesis"]["fft_area_ratio"] == pytest.approx(0.1, rel=1e-9)  # one division
     assert summary["thesis_comparable"] is True
+
+
+def test_the_summary_never_finds_a_thesis_case_by_the_sets_name():
+    summary = _summarize(make_result(1.0, parameter_set="lqr_1000"))
+    assert summary["thesis_case"] is None and summary["thesis"] == {}
+    assert summary["window_source"] == "last 60 % of the run"
 
 
 def test_window_is_the_last_60_percent_without_a_thesis_case():

@@ -61,12 +61,12 @@ def write_report(out: Path, runs: Mapping[str, Run], quick: bool, wall: float,
     """Compute every section from ``runs`` and write ``out/report.md``; return its path."""
     out.mkdir(parents=True, exist_ok=True)
     rep = Report(out, quick)
-    theo, ident = section_ship(rep)
+    theo, ident = section_ship(rep, runs)
     sections = (
-        ("2. Precession motor", lambda: section_motor(rep)),
-        ("3. Controllability and LQR", lambda: section_lqr(rep, theo, ident)),
+        ("2. Precession motor", lambda: section_motor(rep, runs)),
+        ("3. Controllability and LQR", lambda: section_lqr(rep, theo, ident, runs)),
         ("4. Free decay", lambda: section_free_decay(rep, runs)),
-        ("5. Root locus", lambda: section_root_locus(rep, theo, ident)),
+        ("5. Root locus", lambda: section_root_locus(rep, theo, ident, runs)),
         ("6. System identification", lambda: section_sysid(rep, runs)),
         ("7. Wave disturbance", lambda: section_wave(rep, runs)),
         ("8. Performance", lambda: section_performance(rep, runs)),

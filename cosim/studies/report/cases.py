@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import functools
 import math
 import multiprocessing
 import sys
@@ -78,6 +79,9 @@ class Case:
         Communication step [s] (None: the SSP's base step, 1 ms).
     record : tuple of str
         Recorded variables.
+
+    The report reads a run's parameters from here (:attr:`thesis_case`,
+    :attr:`system_params`), never from a second copy of the data files.
     """
 
     name: str
@@ -86,6 +90,20 @@ class Case:
     stop_time: float
     step_size: float | None = None
     record: tuple[str, ...] = PERF_SIGNALS
+
+    @functools.cached_property
+    def thesis_case(self) -> Any:
+        """The :class:`gyrostab.parameters.ThesisCase` the run starts from (the SSP's
+        parameter set of the same name, written from it by the builder)."""
+        from gyrostab import parameters
+
+        return parameters.thesis_case(self.parameter_set)
+
+    @functools.cached_property
+    def system_params(self) -> Any:
+        """The run's parameters (:class:`gyrostab.parameters.SystemParams`): the thesis
+        case's with :attr:`params` applied, what the FMUs run."""
+        return self.thesis_case.params.with_overrides(dict(self.params))
 
 
 @dataclasses.dataclass

@@ -4,26 +4,40 @@
 motor's transfer function and Bode plot (Tab 4.1, eq 4.7/4.8, Fig 4.4); 3. controllability
 and the LQR gains of Table 6.4; 5. root locus over the flywheel momentum and closed-loop Bode
 (Figs 5.10, 5.11). Each adds its markdown, figures and summary rows to a :class:`Report`.
+The identified ship and the flywheel are those of the co-simulations the report runs
+(:attr:`Case.system_params` of the ``lqr_1000`` run); the theoretical ship (Tab 3.1/3.2 by
+eqs 4.11/4.13) is the data set ``rig_theoretical``, which no run uses.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from .cases import PVPI_GAINS, TABLE_5_5
+from .cases import PVPI_GAINS, TABLE_5_5, Run
 from .document import Report, cell, md_table, pyplot, rel_diff
 
-__all__ = ["section_ship", "section_motor", "section_lqr", "section_root_locus"]
+__all__ = ["section_ship", "section_motor", "section_lqr", "section_root_locus", "RIG_RUN"]
+
+#: The run whose ship and flywheel stand for the rig in the linear sections (1000 rpm LQR).
+RIG_RUN = "lqr_1000"
 
 
-def section_ship(rep: Report) -> tuple[Any, Any]:
+def _rig(runs: Mapping[str, Run]) -> Any:
+    """The parameters (SystemParams) of the run :data:`RIG_RUN` (failed or not: its case
+    says what it ran)."""
+    return runs[RIG_RUN].case.system_params
+
+
+def section_ship(rep: Report, runs: Mapping[str, Run]) -> tuple[Any, Any]:
     from gyrostab import design, parameters
 
-    theo = parameters.load("ship", "rig_theoretical")
-    ident = parameters.load("ship", "rig_identified")
+    theo = parameters.load("ship", "rig_theoretical")  # the eqs 4.11/4.13 row: no run uses it
+    ident = _rig(runs).ship
+    ships = {run.case.system_params.ship for run in runs.values()}
     rows = []
     for label, ours, ref in (("theoretical (eqs 4.11-4.13)", theo, TABLE_5_5["theoretical"]),
                              ("identified (Tab 5.5 exp.)", ident, TABLE_5_5["experimental"])):
@@ -38,8 +52,10 @@ def section_ship(rep: Report) -> tuple[Any, Any]:
             + "\n\nThe theoretical values are derived from the rig geometry of Tables 3.1/3.2 "
               "(`ship.rig_inertia`, `ship.rig_stiffness`, g = 9.80665 m/s²); small differences "
               "from 0.8615 / 30.94 come from rounding in the thesis. The identified set is "
-              "the thesis's weighted average of Table 5.1 and is used for every co-simulation "
-              "(the thesis's Simulink model uses it too).")
+              "the thesis's weighted average of Table 5.1 and the ship of "
+              + ("every co-simulation of this report" if ships == {ident} else
+                 f"the {RIG_RUN} run ({len(ships)} different ships among the runs)")
+              + " (the thesis's Simulink model uses it too).")
     rep.row("I44 theoretical [kg m²]", f"{theo.inertia:.4g}", "0.8615",
             rel_diff(theo.inertia, 0.8615))
     rep.row("C44 theoretical [N m/rad]", f"{theo.stiffness:.4g}", "30.94",
@@ -49,12 +65,12 @@ def section_ship(rep: Report) -> tuple[Any, Any]:
     return theo_plant, ident_plant
 
 
-def section_motor(rep: Report) -> None:
+def section_motor(rep: Report, runs: Mapping[str, Run]) -> None:
     import control
 
-    from gyrostab import motor, parameters
+    from gyrostab import motor
 
-    p = parameters.load("motor")
+    p = _rig(runs).motor
     tf = motor.transfer_function(p)
     num = np.ravel(tf.num[0][0])
     den = np.ravel(tf.den[0][0])
@@ -89,10 +105,10 @@ def section_motor(rep: Report) -> None:
     rep.row("motor corner frequency [rad/s]", f"{corner:.0f}", "≈ 200", "eq 4.8 typo fixed")
 
 
-def section_lqr(rep: Report, theo: Any, ident: Any) -> None:
-    from gyrostab import design, parameters
+def section_lqr(rep: Report, theo: Any, ident: Any, runs: Mapping[str, Run]) -> None:
+    from gyrostab import design
 
-    gyro = parameters.load("gyro", "rpm1000")
+    gyro = _rig(runs).gyro
     momentum = float(gyro.spin_inertia * gyro.target_spin_speed)
     rows = []
     for label, plant in (("theoretical, B44 = 0", theo), ("identified, B44 = 1.41", ident)):
@@ -142,12 +158,12 @@ def section_lqr(rep: Report, theo: Any, ident: Any) -> None:
 
 
 
-def section_root_locus(rep: Report, theo: Any, ident: Any) -> None:
+def section_root_locus(rep: Report, theo: Any, ident: Any, runs: Mapping[str, Run]) -> None:
     import control
 
-    from gyrostab import design, parameters
+    from gyrostab import design
 
-    gyro = parameters.load("gyro", "rpm1000")
+    gyro = _rig(runs).gyro
     j = float(gyro.spin_inertia)
     loop = design.pvpi_transfer_function(*PVPI_GAINS)
     momenta = j * np.linspace(0.0, 2.5 * 209.44, 300)

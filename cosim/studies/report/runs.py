@@ -4,7 +4,9 @@
 (Table 5.1 layout); 7. the wave disturbance, both readings of "T = 4 s"; 8. performance at
 1000/1500/2000 rpm (Tables 6.2/6.3/6.5/6.6, Figs 6.1–6.10). Each takes the :class:`Run` of its
 cases by name (a missing or failed run becomes a table row saying so) and adds its markdown,
-figures and summary rows to a :class:`Report`.
+figures and summary rows to a :class:`Report`. Every parameter a section uses (the ship of the
+closed-form decay, the sea of the spectra, the thesis case of a summary) is the run's own
+(:attr:`Case.thesis_case`, :attr:`Case.system_params`).
 """
 
 from __future__ import annotations
@@ -33,9 +35,8 @@ def settling_time(t: np.ndarray, y: np.ndarray, band: float) -> float | None:
 
 
 def section_free_decay(rep: Report, runs: Mapping[str, Run]) -> None:
-    from gyrostab import design, parameters
+    from gyrostab import design
 
-    ship = parameters.load("ship", "rig_identified")
     plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     rows = []
@@ -47,7 +48,7 @@ def section_free_decay(rep: Report, runs: Mapping[str, Run]) -> None:
             continue
         t, roll, prec = run.time, np.degrees(run["ship.roll"]), np.degrees(
             run["motor.precession"])
-        t_ref = t
+        t_ref, ship = t, run.case.system_params.ship  # the closed form on the run's own ship
         ax1.plot(t, roll, label=label)
         ax2.plot(t, prec, label=label)
         rows.append([label, cell(settling_time(t, roll, 2.0), ".2f"),
@@ -158,15 +159,21 @@ def section_wave(rep: Report, runs: Mapping[str, Run]) -> None:
     from gyrostab import parameters, wave
     from gyrostab.design import metrics
 
+    def sea_of(name: str) -> Any:
+        """The wave parameters of run ``name``, or of its thesis case when it was not run
+        (``--quick`` runs no ``undamped_tp``)."""
+        run = runs.get(name)
+        if run is not None:
+            return run.case.system_params.wave
+        return parameters.thesis_case(name).params.wave
+
     plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5.5))
     omega = np.linspace(0.2, 12.0, 2000)
     rows = []
-    for label, set_name, base, colour in (("T1 = 4 s (mean, default)", "tm1", "undamped_1000",
-                                           "tab:blue"),
-                                          ("Tp = 4 s (peak, *_tp)", "tp_reading", "undamped_tp",
-                                           "tab:red")):
-        p = parameters.load("wave", set_name)
+    for label, base, colour in (("T1 = 4 s (mean, default)", "undamped_1000", "tab:blue"),
+                                ("Tp = 4 s (peak, *_tp)", "undamped_tp", "tab:red")):
+        p = sea_of(base)
         s_eta = wave.elevation_spectrum(omega, p)
         hs = wave.significant_height(s_eta, omega)
         t1 = wave.mean_period(s_eta, omega)
@@ -195,7 +202,7 @@ def section_wave(rep: Report, runs: Mapping[str, Run]) -> None:
     ax2.set_ylabel("S_τ [(N m)² s/rad]")
     ax2.legend(fontsize=7)
     img = rep.save(fig, "wave.png")
-    sea = parameters.load("wave", "tm1")
+    sea = sea_of("undamped_1000")
     rep.add("## 7. Wave disturbance (§6: PM, H 0.5 m, T 4 s, m 17 kg, GM 0.15 m)\n\n"
             + md_table(["reading of T = 4 s", "spectrum", "Hs from m0 [m]", "T1 [s]", "Tp [s]",
                         "σ_τ analytic [N m]", "σ_τ of the FMU run [N m]"], rows)
@@ -210,11 +217,12 @@ def section_wave(rep: Report, runs: Mapping[str, Run]) -> None:
               "cases.\n\n" + img)
 
 
-def _summary(run: Run, base: Run | None, thesis_case: str,
-             window: tuple[float, float] | None) -> dict[str, Any]:
+def _summary(run: Run, base: Run | None, window: tuple[float, float] | None
+             ) -> dict[str, Any]:
     from cosim.studies import summary
 
-    return summary.summarize(run, baseline=base, thesis_case=thesis_case, window=window)
+    return summary.summarize(run, baseline=base, thesis_case=run.case.thesis_case,
+                             window=window)
 
 
 def _pair(s: Mapping[str, Any], th: Mapping[str, Any], key: str, spec: str) -> str:
@@ -226,7 +234,6 @@ def _pair(s: Mapping[str, Any], th: Mapping[str, Any], key: str, spec: str) -> s
 
 
 def section_performance(rep: Report, runs: Mapping[str, Run]) -> None:
-    from gyrostab import parameters
     from gyrostab.design import metrics
 
     plt = pyplot()
@@ -236,13 +243,12 @@ def section_performance(rep: Report, runs: Mapping[str, Run]) -> None:
     window_q = (8.0, 20.0) if rep.quick else None
     for name, base_name, label in rows:
         run, base = runs[name], runs.get(base_name)
-        sc = parameters.thesis_case(name)
-        th = dict(sc.thesis)
+        th = dict(run.case.thesis_case.thesis)
         if run.error:
             rows_sim.append([name, label, "run failed: " + run.error] + [""] * 5)
             continue
         base_ok = base if base is not None and not base.error else None
-        s = _summary(run, base_ok, name, window_q)
+        s = _summary(run, base_ok, window_q)
         stats[name] = s
         win = f"{s['window'][0]:g}–{s['window'][1]:g}"
 
@@ -295,7 +301,9 @@ def section_performance(rep: Report, runs: Mapping[str, Run]) -> None:
         rep.save(fig, f"perf_{name}.png")
     reading_rows = []
     for name in ("lqr_1000", "pvpi_1000"):
-        th = dict(parameters.thesis_case(name).thesis)
+        if name not in runs:
+            continue
+        th = dict(runs[name].case.thesis_case.thesis)
         for suffix, label in (("", "T1 = 4 s (default)"), ("_tp", "Tp = 4 s (*_tp)")):
             st = stats.get(name + suffix)
             if st is None:

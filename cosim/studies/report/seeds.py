@@ -135,14 +135,14 @@ def section_seeds(rep: Report, perf_rows: Sequence[tuple[str, str, str]]) -> Non
     labels = {case: label for case, _, label in perf_rows}
     cases = [c for c in labels if not quick or c in _QUICK_ROWS]
     rows: list[tuple[str, str, dict[str, Any]]] = [(c, c, dict(extra)) for c in cases]
-    default_sea = parameters.load("wave", "tm1")
-    same_as_default = {}  # band rows equal to the default sea reuse the 9.1 runs
+    same_as_default = {}  # band rows equal to the case's own sea reuse the 9.1 runs
     band_cases = _QUICK_ROWS[:1] if quick else _QUICK_ROWS
+    seas = {case: parameters.system(case).wave for case in band_cases}
     for band in BANDS_HZ:
         ov = sd.band_overrides(band)
         for case in band_cases:
-            if (math.isclose(ov["wave.omega_max"], default_sea.omega_max)
-                    and ov["wave.n_components"] == default_sea.n_components):
+            if (math.isclose(ov["wave.omega_max"], seas[case].omega_max)
+                    and ov["wave.n_components"] == seas[case].n_components):
                 same_as_default[f"{case}@{band:g}"] = case
             else:
                 rows.append((f"{case}@{band:g}", case, {**extra, **ov}))

@@ -64,8 +64,9 @@ def seed_statistics(rows: Sequence[Mapping[str, Any]], points: Sequence[Mapping[
     ``thesis_roll_rms_deg`` / ``thesis_fft_area_ratio`` and their distance from the mean in
     sd (``*_sd_distance``; ``None`` below :data:`cosim.studies.seeds.MIN_SD_COUNT` seeds).
     """
-    from cosim.studies import summary
     from cosim.studies.seeds import aggregate, sd_distance
+    from gyrostab import parameters
+    from gyrostab.errors import ParameterError
 
     axes = [k for k in csv_header(points) if k not in ("run", "seed", *METRIC_COLUMNS)]
     groups: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
@@ -78,7 +79,10 @@ def seed_statistics(rows: Sequence[Mapping[str, Any]], points: Sequence[Mapping[
         else:
             groups.setdefault(key, [])
     base_set = str(points[0].get("base_set", "lqr_1000")) if points else "lqr_1000"
-    case = summary.thesis_case_for(base_set)
+    try:  # the thesis case every run of the sweep starts from
+        case: Any = parameters.thesis_case(base_set)
+    except ParameterError:  # an unknown base set: every run failed, no thesis column
+        case = None
     thesis = dict(getattr(case, "thesis", {}) or {})
     same_run = bool(points) and case is not None and (
         points[0].get("stop_time") in (None, float(case.stop_time))) and (
