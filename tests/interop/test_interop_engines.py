@@ -17,6 +17,8 @@ Runs: ``interop_config.STOP_TIME`` s at ``STEP_SIZE`` s for every set in ``SETS`
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from interop_config import (
@@ -147,9 +149,9 @@ def test_fmpy_start_up_difference_is_the_missing_wave_impulse(runs, set_name):
     wave torque τ_w(0) (ship.roll_acc → sensor only matters once the controller runs). fmpy
     therefore misses an impulse τ_w(0)·h on the ship; the roll response of
     I·φ'' + B·φ' + C·φ to an impulse J is at most J / sqrt(I·C) (its energy J²/2I can at most
-    all become C·φ²/2). Measured: 4.3e-5 rad against this bound of 4.8e-5 rad for 5 s.
-    Checked until the controller starts (it changes the dynamics of the difference). Measured
-    over the whole 60 s: 4.33e-5 rad roll, 1.8e-8 rad precession, for both sets.
+    all become C·φ²/2). Checked until the controller starts (it changes the dynamics of the
+    difference). docs/interop.md §2 quotes τ_w(0), the bound and the measured difference: they
+    are checked here against these runs, so the page cannot go stale.
     """
     master = _ok(runs.get("master", set_name), "master")
     run = _ok(runs.get("fmpy", set_name), "fmpy")
@@ -164,6 +166,21 @@ def test_fmpy_start_up_difference_is_the_missing_wave_impulse(runs, set_name):
     # the undamped impulse bound, never larger; the margin covers rounding only.
     assert worst <= 1.02 * bound, f"fmpy - master = {worst:.3e} rad > bound {bound:.3e} rad"
     assert worst >= 0.5 * bound, f"fmpy - master = {worst:.3e} rad: start-up effect missing?"
+    page = (ROOT / "docs" / "interop.md").read_text()
+    quoted = {"wave torque": f"`wave.tau_wave` ({abs(master['wave.tau_wave'][0]):.3g} N·m",
+              "bound": f"= {_short(bound)} rad; measured {_short(worst)} rad until",
+              "table": f"| fmpy `simulate_ssp` | {_short(worst)} (up to"}
+    stale = {k: v for k, v in quoted.items() if v not in page}
+    assert not stale, f"docs/interop.md §2 no longer states what the runs give: {stale}"
+
+
+def _short(value: float) -> str:
+    """``2.1e-4``: two significant digits, as docs/interop.md writes them."""
+    mantissa, exponent = f"{value:.1e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 #: Extra steps fmpy takes for STOP_TIME at STEP_SIZE (float accumulation of its clock).

@@ -141,6 +141,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.dry_run:
         for line in _iter_lines(points):
             print(line)
+        seeds = len(grid["grid"].get("seed", [None]))
+        print(f"{len(points)} runs: {len(points) // seeds} grid points x {seeds} seeds",
+              file=sys.stderr)
         return 0
     ssp = args.ssp
     if not args.fast and ssp is None:
