@@ -98,7 +98,8 @@ class GyroParams(BlockParams):
         torque N * eta * K_t * I_max (about 4.9 N.m) with about 0.3 deg of penetration.
     stop_damping : float
         End-stop contact damping [N.m.s/rad] (faded in over ``STOP_DAMPING_RAMP``).
-        Suggested 10 (about 0.4 of critical with the 0.15 kg.m2 output-side inertia).
+        Suggested 10 (about 0.44 of critical with the output-side inertia
+        I_p + N^2 eta (J_m + J_g) = 0.07725 + 0.0525 = 0.130 kg.m2 of the rig's drive).
     """
 
     block = _NAME

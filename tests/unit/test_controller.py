@@ -33,7 +33,7 @@ def thesis_controller() -> ControllerParams:
         design_inertia=SHIP[0], design_damping=SHIP[1], design_stiffness=SHIP[2],
         design_angular_momentum=L1000, design_n_gyros=1, design_plant_from_ship=True,
         **PVPI_FIG_6_1, k_body=0.0,
-        precession_damping_gain=0.0, precession_stiffness_gain=0.0, gimbal_inertia=0.0627,
+        precession_damping_gain=0.0, precession_stiffness_gain=0.0, gimbal_inertia=0.07725,
         gimbal_damping=0.0, gimbal_stiffness=0.0, rate_limit=5.0,
         precession_limit=math.radians(65.0), integrator_limit=5.0,
     )

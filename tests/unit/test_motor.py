@@ -22,7 +22,7 @@ def thesis_motor() -> MotorParams:
         model="dc", resistance=0.196, inductance=3.44e-5, rotor_inertia=33.9e-7,
         gearbox_inertia=0.7e-7, back_emf_constant=0.0135, torque_constant=0.0103,
         viscous_friction=0.0, gear_ratio=159.0, gear_efficiency=0.6,
-        enclosure_inertia=0.05093 + 0.01177, speed_kp=0.0, speed_ki=0.0, voltage_limit=24.0,
+        enclosure_inertia=0.06548 + 0.01177, speed_kp=0.0, speed_ki=0.0, voltage_limit=24.0,
         current_limit=5.0, time_constant=0.013 / 1.005, dc_gain=1.0 / 1.005,
         initial_precession=0.0, max_substep=5e-5,
     )

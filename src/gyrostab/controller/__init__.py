@@ -148,7 +148,7 @@ class ControllerParams(BlockParams):
         K_b [N.m.s/rad], K_c [N.m/rad] of precession-state control (eq 2.41).
     gimbal_inertia, gimbal_damping, gimbal_stiffness : float
         Virtual gimbal I_g [kg.m2], B_g [N.m.s/rad], C_g [N.m/rad] (eq 2.42; the rig's
-        I_g = 0.0627, see the motor's ``enclosure_inertia``).
+        I_g = 0.07725, see the motor's ``enclosure_inertia``).
     rate_limit : float
         Largest |rate_cmd| [rad/s].
     precession_limit : float

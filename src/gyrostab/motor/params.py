@@ -59,11 +59,12 @@ class MotorParams(BlockParams):
         eta in (0, 1] (GP 32 C, 4 stages: about 0.6, maxon catalogue, unverified).
     enclosure_inertia : float
         I_p: gimbal inertia about the precession axis at the output shaft [kg.m2]; from
-        Table 3.1 the enclosure's J2_33 = 0.05093 plus the flywheel's transverse
-        J3_11 = 0.01177, i.e. 0.0627.
+        Table 3.1 the enclosure's J2_22 = 0.06548 plus the flywheel's transverse
+        J3_22 = 0.01177, i.e. 0.07725 (axis 2 of every Table 3.1 tensor is the precession
+        axis: docs/gyro-dynamics.md "The rig's inertia table").
     speed_kp : float
         ESCON speed-PI proportional gain on motor-shaft speed [V.s/rad]. See
-        :func:`speed_pi_gains`: 0.0111 gives a 13 ms closed-loop time constant.
+        :func:`speed_pi_gains`: 0.01252 gives a 13 ms closed-loop time constant.
     speed_ki : float
         ESCON speed-PI integral gain [V/rad] (1.04 with the above).
     voltage_limit : float
@@ -104,7 +105,7 @@ class MotorParams(BlockParams):
     gear_efficiency: float = param("", "gearbox efficiency eta", minimum=0.0,
                                    exclusive_minimum=True, maximum=1.0)
     enclosure_inertia: float = param(
-        "kg.m2", "gimbal inertia I_p about the precession axis (Table 3.1 J2_33 + J3_11)",
+        "kg.m2", "gimbal inertia I_p about the precession axis (Table 3.1 J2_22 + J3_22)",
         minimum=0.0)
     speed_kp: float = param("V.s/rad", "ESCON speed PI proportional gain (motor shaft)",
                             minimum=0.0)
