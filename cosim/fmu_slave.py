@@ -93,8 +93,9 @@ class FMUSlave(Slave):
 
     Notes
     -----
-    The FMU is unpacked into its own temporary directory, so two instances of the same FMU
-    load separate copies of the shared library. :meth:`close` calls ``fmi2Terminate`` (not
+    The FMU is unpacked once per process (:func:`cosim.ssp.archive.unpacked`, removed at
+    exit): the instances of one FMU, and the runs after the first, share that copy and load
+    the one shared library (``dlopen`` counts its users). :meth:`close` calls ``fmi2Terminate`` (not
     after an Error/Fatal status, which FMI forbids), then ``fmi2FreeInstance`` and unloads the
     library, each step guarded so that a failure in one never skips the next. After
     ``fmi2Fatal`` no further call is made (FMI 2.0 §2.1.3 forbids it, and pythonfmu 0.7.0
@@ -120,7 +121,6 @@ class FMUSlave(Slave):
         self._log_callback = log_callback
         self._fmu: Any = None
         self._c: Any = None
-        self._unzip: str | None = None
         self._phase = "new"  # new, instantiated, initializing, stepping, failed, closed
         self._worst = OK
         self._getters: list[tuple[Any, Any, int, Any, str]] = []
@@ -169,24 +169,22 @@ class FMUSlave(Slave):
             fmi2CallbackFunctions,
         )
 
+        from .ssp import archive
+
         comp = self._component
         path = pathlib.Path(comp.fmu_path)  # type: ignore[arg-type]
         try:
-            if path.is_dir():
-                unzip = str(path)
-            else:
-                from .ssp import archive  # untrusted archive: size-checked, removed at exit
-
-                self._unzip = str(archive.temp_dir("fmu"))
-                unzip = str(archive.extract(path, self._unzip))
+            # untrusted archive: size-checked, one copy per process shared by the instances
+            unzip = str(path) if path.is_dir() else str(archive.unpacked(path, "fmu"))
             self._fmu = FMU2Slave(
                 guid=comp.guid,
                 unzipDirectory=unzip,
                 modelIdentifier=comp.model_identifier,
                 instanceName=self.name,
             )
+        except archive.DiskFullError:
+            raise  # names the file; not the FMU's fault
         except Exception as exc:
-            self._cleanup_dir()
             raise FMUError(self.name, "fmi2Instantiate", None, FATAL, (),
                            f"cannot load {comp.source!r}: {exc}") from exc
         callbacks = fmi2CallbackFunctions()
@@ -276,7 +274,6 @@ class FMUSlave(Slave):
         if self._worst >= FATAL:
             self._c = None
             self._fmu = None
-            self._cleanup_dir()
             self._phase = "closed"
             return
         try:
@@ -306,14 +303,6 @@ class FMUSlave(Slave):
             pass
         finally:
             self._fmu = None
-            self._cleanup_dir()
-
-    def _cleanup_dir(self) -> None:
-        if self._unzip is not None:
-            from .ssp.archive import remove_temp_dir
-
-            remove_temp_dir(self._unzip)
-            self._unzip = None
 
     # ------------------------------------------------------------------ exchange
     def bind(self, get, set_) -> None:

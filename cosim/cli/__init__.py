@@ -92,6 +92,17 @@ def _default_signals() -> None:
         signal.raise_signal(signum)
 
 
+def _environment_problem() -> str | None:
+    """A bad setting in the environment that every command would trip over, or None."""
+    from ..ssp.archive import unpack_limit
+
+    try:
+        unpack_limit()
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
 def _delegate(name: str, argv: Sequence[str]) -> int:
     try:
         module = importlib.import_module(DELEGATED_MODULES[name])
@@ -123,6 +134,10 @@ def main(argv: Sequence[str] | None = None, *, out: TextIO | None = None) -> int
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     out = out if out is not None else sys.stdout
+    problem = _environment_problem()
+    if problem is not None:
+        print(f"usage error: {problem}", file=sys.stderr)
+        return EXIT_USAGE
     # Delegated commands take their own options: forward everything after the name.
     first = next((i for i, a in enumerate(argv) if not a.startswith("-")), None)
     if first is not None and argv[first] in DELEGATED_COMMANDS:
@@ -149,6 +164,7 @@ def main(argv: Sequence[str] | None = None, *, out: TextIO | None = None) -> int
         if debug:
             traceback.print_exc()
         code = EXIT_USAGE if is_usage_error(exc) else EXIT_SIMULATION_ERROR
-        kind = "usage error" if code == EXIT_USAGE else "simulation error"
+        kind = "usage error" if code == EXIT_USAGE else (
+            "error" if isinstance(exc, OSError) else "simulation error")
         print(f"{kind}: {one_line(exc)}", file=sys.stderr)
         return code

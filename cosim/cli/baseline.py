@@ -25,16 +25,21 @@ class BaselineError(RuntimeError):
     """The undamped baseline run failed (exit status 1); the message names the cause."""
 
 
-def _baseline_worker_init(tmp: str, parent: int) -> None:
+def _baseline_worker_init(tmp: str, parent: int, unpacked: dict[str, Any] | None = None
+                          ) -> None:
     """Child-process set-up: temporary files under the parent's ``tmp`` (the parent removes
-    it, even after killing the child), Ctrl-C ignored (the parent stops the child), and exit
-    when the parent is gone."""
+    it, even after killing the child), the parent's unpacked SSP and FMUs reused
+    (:func:`cosim.ssp.archive.adopt_unpacked`), Ctrl-C ignored (the parent stops the child),
+    and exit when the parent is gone."""
     import tempfile
     import threading
+
+    from cosim.ssp.archive import adopt_unpacked
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ["TMPDIR"] = tmp
     tempfile.tempdir = tmp
+    adopt_unpacked(unpacked)
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -58,10 +63,10 @@ def _baseline_worker(ssp: str, events: list[Any], kwargs: dict[str, Any]) -> tup
     return ("ok", result.time, list(result.names), result.data, result.meta, result.logs)
 
 
-def _baseline_main(reply_to: Any, tmp: str, parent: int, ssp: str, events: list[Any],
-                   kwargs: dict[str, Any]) -> None:
+def _baseline_main(reply_to: Any, tmp: str, parent: int, unpacked: dict[str, Any],
+                   ssp: str, events: list[Any], kwargs: dict[str, Any]) -> None:
     """Child-process entry of :class:`BaselineJob`: set up, simulate, send the reply, exit."""
-    _baseline_worker_init(tmp, parent)
+    _baseline_worker_init(tmp, parent, unpacked)
     reply_to.send(_baseline_worker(ssp, events, kwargs))
     reply_to.close()
 
@@ -95,11 +100,13 @@ class BaselineJob:
     def __init__(self, ssp: Path, *, events: Sequence[Any] = (), **kwargs: Any) -> None:
         import multiprocessing
 
-        from ..ssp.archive import temp_dir
+        from ..ssp.archive import shared_unpacked, temp_dir
 
         self._context = multiprocessing.get_context("spawn")
         self._tmp = temp_dir("baseline")
-        self._args = (str(self._tmp), os.getpid(), str(ssp), list(events), dict(kwargs))
+        # the child reuses this process's unpacked copies: the unpack limit bounds both
+        self._args = (str(self._tmp), os.getpid(), shared_unpacked(), str(ssp), list(events),
+                      dict(kwargs))
         self._process: Any = None
         self._reply: Any = None
         if (os.cpu_count() or 1) >= 2:

@@ -43,10 +43,11 @@ def one_line(exc: BaseException) -> str:
 
 def is_usage_error(exc: BaseException) -> bool:
     """Whether ``exc`` is the user's mistake (exit status 2): a usage error, an invalid system
-    or a bad scenario file."""
+    or a bad scenario file, an archive refused (too large, unsafe)."""
+    from ..ssp.archive import ArchiveError
     from ..ssp.system import SystemValidationError
 
-    if isinstance(exc, (UsageError, SystemValidationError)):
+    if isinstance(exc, (UsageError, SystemValidationError, ArchiveError)):
         return True
     try:
         from ..manipulators import ScenarioError

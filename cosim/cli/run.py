@@ -151,11 +151,12 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         Unknown set, parameter or event target, malformed values (exit status 2).
     """
     from ..manipulators import load_scenario, parse_event
-    from ..ssp.reader import load_system
+    from ..ssp.reader import load_system, unpack_fmus
     from ..studies import summary as summary_mod
 
     ssp = args.ssp if args.ssp is not None else ensure_default_system()
     system = load_system(ssp)
+    unpack_fmus(system)  # refused archives and the unpack limit: exit 2 before anything runs
     set_name = args.parameter_set
     if set_name is None and args.ssp is None:
         set_name = DEFAULT_SET
@@ -277,6 +278,7 @@ def _start_baseline(plan: RunPlan) -> BaselineJob | None:
     events = [e for e in plan.events if e.target != "controller.mode"]
     record = tuple(n for n in (summary_mod.ROLL, summary_mod.PRECESSION)
                    if has_variable(plan.system, n))
+    # the child reuses this process's unpacked copies (plan_run made them)
     return BaselineJob(plan.ssp, params=params, events=events, record=record,
                        **plan.simulate_options)
 

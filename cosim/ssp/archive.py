@@ -11,10 +11,18 @@ the member that would cross the line*, when
 * a member inflates to more bytes than it declared, or the running total of the bytes really
   written exceeds the limit.
 
+* the archive is not a regular file (a device, FIFO or socket: ``/dev/zero`` would be read
+  for ever).
+
 The limit is ``limit=`` when given, else ``$COSIM_UNPACK_LIMIT`` (bytes, or with a ``k``,
 ``M``, ``G`` suffix, binary multiples), else :data:`DEFAULT_LIMIT` (2 GiB). The error is an
 :class:`ArchiveError` naming the archive and the member. A refused extraction removes what it
-had written.
+had written; a full disk is a :class:`DiskFullError` naming the file being written.
+
+:func:`unpacked` is what the master uses: the one unpacked copy of an archive per process
+(SSPs and FMUs alike, shared by every instance of an FMU), with the limit bounding the total
+that the process has unpacked. :func:`shared_unpacked` / :func:`adopt_unpacked` hand the
+copies (and what they cost) to a child process, which then unpacks nothing it can reuse.
 
 :func:`temp_dir` makes the process's temporary directories (``cosim-<kind>-<pid>-*``) and
 removes them at interpreter exit; :func:`sweep_stale` removes those left by processes that
@@ -25,12 +33,14 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import errno
 import fcntl
 import os
 import pathlib
 import re
 import secrets
 import shutil
+import stat
 import tempfile
 import time
 import zipfile
@@ -38,6 +48,12 @@ import zlib
 
 __all__ = [
     "ArchiveError",
+    "DiskFullError",
+    "file_kind",
+    "unpacked",
+    "unpacked_bytes",
+    "shared_unpacked",
+    "adopt_unpacked",
     "DEFAULT_LIMIT",
     "DISK_RESERVE",
     "MAX_MEMBERS",
@@ -80,6 +96,45 @@ class ArchiveError(ValueError):
         super().__init__(f"{where}: {reason}")
 
 
+class DiskFullError(OSError):
+    """The file system filled up (or a quota was reached) while a file was being written.
+
+    ``filename`` is the file that could not be written; the message names it and, when
+    unpacking, the archive member.
+    """
+
+    def __init__(self, filename: str | os.PathLike[str], what: str = "",
+                 err: int = errno.ENOSPC) -> None:
+        text = f"{os.strerror(err)} while writing {os.fspath(filename)}"
+        super().__init__(err, text + (f" ({what})" if what else ""), os.fspath(filename))
+
+    def __str__(self) -> str:
+        return str(self.strerror)
+
+
+#: errno values of a full file system or an exhausted quota.
+DISK_FULL_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG})
+
+
+def file_kind(path: str | os.PathLike[str]) -> str:
+    """What ``path`` is (symbolic links followed): ``"regular file"``, ``"directory"``,
+    ``"character device"``, ``"block device"``, ``"FIFO"``, ``"socket"``, ``"missing"``.
+
+    Only regular files (and, where a caller allows it, directories) are read as systems or
+    archives: reading a device or a FIFO could take all memory or never end.
+    """
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return "missing"
+    for test, name in ((stat.S_ISREG, "regular file"), (stat.S_ISDIR, "directory"),
+                       (stat.S_ISCHR, "character device"), (stat.S_ISBLK, "block device"),
+                       (stat.S_ISFIFO, "FIFO"), (stat.S_ISSOCK, "socket")):
+        if test(mode):
+            return name
+    return "special file"  # pragma: no cover
+
+
 def unpack_limit(limit: int | None = None) -> int:
     """The uncompressed-size cap [bytes]: ``limit``, else ``$COSIM_UNPACK_LIMIT``, else 2 GiB.
 
@@ -96,7 +151,10 @@ def unpack_limit(limit: int | None = None) -> int:
     match = re.fullmatch(r"(\d+(?:\.\d+)?)\s*([kKmMgGtT]?)(?:i?[bB])?", text)
     if match is None:
         raise ValueError(f"${LIMIT_ENV} = {text!r}: expected a size in bytes such as 500M or 2G")
-    return int(float(match.group(1)) * _SUFFIXES[match.group(2).lower()])
+    value = int(float(match.group(1)) * _SUFFIXES[match.group(2).lower()])
+    if value < 1:
+        raise ValueError(f"${LIMIT_ENV} = {text!r}: the limit must be at least 1 byte")
+    return value
 
 
 def _unsafe_name(name: str) -> str | None:
@@ -118,7 +176,8 @@ def _size(n: float) -> str:
 
 
 def check(path: str | os.PathLike[str], *, limit: int | None = None,
-          target: str | os.PathLike[str] | None = None) -> list[zipfile.ZipInfo]:
+          target: str | os.PathLike[str] | None = None, already: int = 0
+          ) -> list[zipfile.ZipInfo]:
     """Check an archive's directory (names, member count, declared sizes) without unpacking.
 
     Parameters
@@ -130,6 +189,9 @@ def check(path: str | os.PathLike[str], *, limit: int | None = None,
     target : path, optional
         Directory that will receive the members: the declared total must also fit in its file
         system's free space.
+    already : int
+        Bytes the process has unpacked before [B]; the limit bounds ``already`` + this
+        archive (see :func:`unpacked`).
 
     Returns
     -------
@@ -139,10 +201,15 @@ def check(path: str | os.PathLike[str], *, limit: int | None = None,
     Raises
     ------
     ArchiveError
-        Unsafe name, too many members, declared total above the limit or the free space, or
+        Not a regular file, unsafe name, too many members, declared total above the limit, or
         not a readable ZIP archive.
+    DiskFullError
+        The declared total does not fit in the free space of ``target``'s file system.
     """
     cap = unpack_limit(limit)
+    kind = file_kind(path)
+    if kind != "regular file":
+        raise ArchiveError(path, None, f"is a {kind}, not a regular file")
     try:
         with zipfile.ZipFile(path) as archive:
             members = archive.infolist()
@@ -160,17 +227,26 @@ def check(path: str | os.PathLike[str], *, limit: int | None = None,
         if reason is not None:
             raise ArchiveError(path, info.filename, f"unsafe member name: it {reason}")
         total += info.file_size
-        if total > cap:
+        if already + total > cap:
             raise ArchiveError(
                 path, info.filename,
-                f"declares {_size(info.file_size)}; the archive would unpack to more than the "
-                f"limit of {_size(cap)} (set ${LIMIT_ENV} to raise it)")
+                f"declares {_size(info.file_size)}; {_beyond(cap, already)}")
         if free is not None and total > free:
-            raise ArchiveError(
-                path, info.filename,
-                f"declares {_size(info.file_size)}; unpacking would need {_size(total)} but "
-                f"only {_size(max(free, 0))} are free in {target}")
+            raise DiskFullError(
+                str(target), f"unpacking {os.fspath(path)} needs {_size(total)} up to member "
+                f"{info.filename!r}, only {_size(max(free, 0))} are free (less a reserve of "
+                f"{_size(DISK_RESERVE)})")
     return members
+
+
+def _beyond(cap: int, already: int) -> str:
+    """The end of the message of an archive that would pass the limit."""
+    if already:
+        return (f"with the {_size(already)} this command unpacked before, it would pass the "
+                f"limit of {_size(cap)} on everything a command unpacks (set ${LIMIT_ENV} to "
+                f"raise it)")
+    return (f"the archive would unpack to more than the limit of {_size(cap)} (set "
+            f"${LIMIT_ENV} to raise it)")
 
 
 def extract(path: str | os.PathLike[str], target: str | os.PathLike[str], *,
@@ -189,13 +265,21 @@ def extract(path: str | os.PathLike[str], target: str | os.PathLike[str], *,
     Raises
     ------
     ArchiveError
-        See :func:`check`; also a member inflating beyond its declared size, a CRC error, or
-        the disk filling up. What was written is removed (``target`` itself is kept).
+        See :func:`check`; also a member inflating beyond its declared size or a CRC error.
+        What was written is removed (``target`` itself is kept).
+    DiskFullError
+        The file system filled up; names the file and the member.
     """
-    target = pathlib.Path(target)
-    cap = unpack_limit(limit)
-    members = check(path, limit=cap, target=target)
+    _extract(path, pathlib.Path(target), unpack_limit(limit), 0)
+    return pathlib.Path(target)
+
+
+def _extract(path: str | os.PathLike[str], target: pathlib.Path, cap: int, already: int
+             ) -> int:
+    """:func:`extract` with ``already`` bytes counted against ``cap``; the bytes written."""
+    members = check(path, limit=cap, target=target, already=already)
     written = 0
+    dest = target
     try:
         with zipfile.ZipFile(path) as archive:
             for info in members:
@@ -222,17 +306,24 @@ def extract(path: str | os.PathLike[str], target: str | os.PathLike[str], *,
                             raise ArchiveError(path, info.filename,
                                                f"inflates beyond its declared "
                                                f"{_size(info.file_size)}")
-                        if written > cap:
+                        if already + written > cap:
                             raise ArchiveError(path, info.filename,
-                                               f"unpacking passed the limit of {_size(cap)}")
+                                               f"unpacking passed the limit of {_size(cap)}"
+                                               + (f" ({_size(already)} unpacked before)"
+                                                  if already else ""))
                         out.write(chunk)
     except ArchiveError:
         _empty(target)
         raise
-    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+    except OSError as exc:
+        _empty(target)
+        if exc.errno in DISK_FULL_ERRNOS:
+            raise DiskFullError(dest, f"unpacking {os.fspath(path)}", exc.errno) from None
+        raise ArchiveError(path, None, f"cannot unpack: {exc}") from None
+    except (zipfile.BadZipFile, EOFError) as exc:
         _empty(target)
         raise ArchiveError(path, None, f"cannot unpack: {exc}") from None
-    return target
+    return written
 
 
 def _empty(directory: pathlib.Path) -> None:
@@ -241,6 +332,74 @@ def _empty(directory: pathlib.Path) -> None:
             shutil.rmtree(child, ignore_errors=True)
         else:
             child.unlink(missing_ok=True)
+
+
+# --------------------------------------------------------------------------- unpacked copies
+#: The process's unpacked archives: (real path, mtime [ns], size [B]) -> directory.
+_UNPACKED: dict[tuple[str, int, int], str] = {}
+#: Bytes unpacked by this process (and, after :func:`adopt_unpacked`, by its parent).
+_spent = [0]
+
+
+def _archive_key(path: str | os.PathLike[str]) -> tuple[str, int, int]:
+    st = os.stat(path)
+    return (os.path.realpath(path), st.st_mtime_ns, st.st_size)
+
+
+def unpacked(path: str | os.PathLike[str], kind: str = "archive") -> pathlib.Path:
+    """The unpacked copy of the archive ``path`` in this process, made on first use.
+
+    One copy per archive (same real path, modification time and size) per process, shared by
+    every user (the instances of one FMU load one library); removed at exit. The limit
+    (:func:`unpack_limit`) bounds the total this process unpacks, counting the copies a parent
+    handed over (:func:`adopt_unpacked`).
+
+    Raises
+    ------
+    ArchiveError
+        See :func:`extract`; also when the total would pass the limit.
+    DiskFullError
+        The temporary file system filled up.
+    """
+    key = _archive_key(path)
+    known = _UNPACKED.get(key)
+    if known is not None and os.path.isdir(known):
+        return pathlib.Path(known)
+    cap = unpack_limit()
+    target = temp_dir(kind)
+    try:
+        _spent[0] += _extract(path, target, cap, _spent[0])
+    except BaseException:
+        remove_temp_dir(target)
+        raise
+    _UNPACKED[key] = str(target)
+    return target
+
+
+def unpacked_bytes() -> int:
+    """Bytes this process has unpacked so far [B] (with those of an adopted parent)."""
+    return _spent[0]
+
+
+def shared_unpacked() -> dict[str, object]:
+    """The process's unpacked copies and their cost, for :func:`adopt_unpacked` in a child
+    (plain data: it crosses a pipe). The copies live as long as this process."""
+    return {"copies": [[*key, path] for key, path in _UNPACKED.items()],
+            "spent": _spent[0]}
+
+
+def adopt_unpacked(shared: dict[str, object] | None) -> None:
+    """In a child process: reuse the parent's unpacked copies (never removed here: the parent
+    owns them) and count what they cost against the limit. Entries whose directory is gone
+    (a worker on another machine) are skipped: the child then unpacks its own."""
+    if not shared:
+        return
+    copies = shared.get("copies") or []
+    for entry in copies:  # type: ignore[attr-defined]
+        real, mtime, size, directory = entry
+        if isinstance(directory, str) and os.path.isdir(directory):
+            _UNPACKED[(str(real), int(mtime), int(size))] = directory
+    _spent[0] = max(_spent[0], int(shared.get("spent") or 0))  # type: ignore[call-overload]
 
 
 # --------------------------------------------------------------------------- temp dirs

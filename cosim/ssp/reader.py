@@ -45,7 +45,7 @@ from .system import (
     validate,
 )
 
-__all__ = ["NS", "TYPES", "load_system", "read_variables"]
+__all__ = ["NS", "TYPES", "load_system", "read_variables", "unpack_fmus"]
 
 #: Namespace URIs of SSP 1.0 and the OSP annotations.
 NS = {
@@ -79,10 +79,13 @@ def read_variables(
     """
     from fmpy import read_model_description
 
-    if pathlib.Path(fmu_path).is_file():  # untrusted: refuse a bomb before fmpy inflates it
-        from .archive import check
+    from .archive import ArchiveError, check, file_kind
 
+    if not pathlib.Path(fmu_path).is_dir():  # untrusted: refuse a bomb, a device, a FIFO
         check(fmu_path)
+    elif (kind := file_kind(pathlib.Path(fmu_path) / "modelDescription.xml")) not in (
+            "regular file", "missing"):
+        raise ArchiveError(fmu_path, "modelDescription.xml", f"is a {kind}, not a regular file")
     md = read_model_description(str(fmu_path), validate=False)
     variables: dict[str, Variable] = {}
     for mv in md.modelVariables:
@@ -114,34 +117,51 @@ def read_variables(
 
 
 # --------------------------------------------------------------------------- loading
-#: One unpacked copy per SSP archive per process: (path, mtime, size) -> directory.
-_UNPACKED: dict[tuple[str, int, int], pathlib.Path] = {}
-
-
 def _unpack_ssp(path: pathlib.Path) -> pathlib.Path:
-    """The unpacked copy of an ``.ssp`` (cached; removed at exit by :mod:`cosim.ssp.archive`)."""
+    """The unpacked copy of an ``.ssp`` (one per process: :func:`cosim.ssp.archive.unpacked`,
+    removed at exit)."""
     from . import archive
 
-    st = path.stat()
-    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
-    if key in _UNPACKED and _UNPACKED[key].is_dir():
-        return _UNPACKED[key]
-    target = archive.temp_dir("ssp")
     try:
-        archive.extract(path, target)
+        return archive.unpacked(path, "ssp")
     except archive.ArchiveError as exc:
-        archive.remove_temp_dir(target)
         raise SystemValidationError([str(exc)], str(path)) from None
-    _UNPACKED[key] = target
-    return target
+
+
+def _not_readable(path: pathlib.Path, allow_dir: bool) -> str | None:
+    """Why ``path`` must not be read (a device, FIFO or socket; a directory unless allowed),
+    or None."""
+    from .archive import file_kind
+
+    kind = file_kind(path)
+    if kind == "regular file" or (allow_dir and kind == "directory"):
+        return None
+    return f"is a {kind}, not a regular file" + (" or a directory" if allow_dir else "")
+
+
+def _inside(root: pathlib.Path, container: str, base: pathlib.Path, source: str, what: str,
+            where: str, problems: list[str]) -> pathlib.Path | None:
+    """``base / source`` resolved, if it lies inside ``root`` (the directory of the SSD, or
+    the unpacked archive, called ``container`` in messages); otherwise a problem naming the
+    path, and None."""
+    resolved = (base / source).resolve()
+    if not resolved.is_relative_to(root):
+        problems.append(f"{where}: {what} {source!r} resolves outside the {container} "
+                        f"(to {resolved}); refused")
+        return None
+    return resolved
 
 
 def _locate_ssd(path: pathlib.Path, given: pathlib.Path | None = None) -> pathlib.Path:
     if path.is_dir():
         ssd = path / "SystemStructure.ssd"
+        what = f"archive {given}" if given is not None else f"directory {path}"
         if not ssd.exists():
-            what = f"archive {given}" if given is not None else f"directory {path}"
             raise SystemValidationError([f"{what} has no SystemStructure.ssd"],
+                                        str(given or path))
+        reason = _not_readable(ssd, allow_dir=False)
+        if reason is not None:
+            raise SystemValidationError([f"{what}: SystemStructure.ssd {reason}"],
                                         str(given or path))
         return ssd
     if path.suffix.lower() == ".ssd":
@@ -198,7 +218,8 @@ def _parse_parameter_set(
 
 
 def _parse_bindings(
-    comp_el: etree._Element, base: pathlib.Path, where: str, problems: list[str]
+    comp_el: etree._Element, base: pathlib.Path, root_dir: pathlib.Path, container: str,
+    where: str, problems: list[str]
 ) -> tuple[ParameterSet, ...]:
     merged: dict[str, list[ParameterSet]] = {}
     for binding in comp_el.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
@@ -209,10 +230,17 @@ def _parse_bindings(
         sets: list[etree._Element] = []
         origin = "inline"
         if src:
-            ssv_path = (base / src).resolve()
             origin = src
+            ssv_path = _inside(root_dir, container, base, src, "parameter file", where,
+                               problems)
+            if ssv_path is None:
+                continue
             if not ssv_path.exists():
                 problems.append(f"{where}: parameter file {src!r} not found")
+                continue
+            reason = _not_readable(ssv_path, allow_dir=False)
+            if reason is not None:
+                problems.append(f"{where}: parameter file {src!r} {reason}")
                 continue
             try:
                 ssv_root = etree.parse(str(ssv_path)).getroot()
@@ -277,8 +305,14 @@ def load_system(path: str | pathlib.Path) -> System:
     path = pathlib.Path(path)
     if not path.exists():
         raise SystemValidationError([f"{path} does not exist"], str(path))
+    reason = _not_readable(path, allow_dir=True)
+    if reason is not None:
+        raise SystemValidationError([f"{path} {reason}"], str(path))
     ssd_path = _locate_ssd(path)
     base = ssd_path.parent
+    root_dir = base.resolve()  # every path the SSD or an SSV names must resolve inside it
+    container = (f"archive {path}" if path.is_file() and ssd_path != path
+                 else f"directory {root_dir}")
     problems: list[str] = []
     try:
         root = etree.parse(str(ssd_path)).getroot()
@@ -327,12 +361,15 @@ def load_system(path: str | pathlib.Path) -> System:
         if ctype != "application/x-fmu-sharedlibrary":
             problems.append(f"{where}: component type {ctype!r} is not an FMU")
         source = el.get("source") or ""
-        fmu_path = (base / source).resolve() if source else None
+        fmu_path = None
+        if source:
+            fmu_path = _inside(root_dir, container, base, source, "FMU path", where,
+                               problems)
         connectors = tuple(
             Connector(c.get("name") or "", c.get("kind") or "", _type_of(c))
             for c in el.iterfind("ssd:Connectors/ssd:Connector", NS)
         )
-        psets = _parse_bindings(el, base, where, problems)
+        psets = _parse_bindings(el, base, root_dir, container, where, problems)
         hint = None
         hint_el = _osp_annotation(el, "StepSizeHint")
         if hint_el is not None:
@@ -344,10 +381,14 @@ def load_system(path: str | pathlib.Path) -> System:
         feedthrough = None
         ident = guid = ""
         can_state = False
-        if fmu_path is None:
+        if not source:
             problems.append(f"{where}: no source attribute (FMU file)")
+        elif fmu_path is None:
+            pass  # outside the system's directory: the problem is listed
         elif not fmu_path.exists():
             problems.append(f"{where}: FMU file {source!r} not found")
+        elif (reason := _not_readable(fmu_path, allow_dir=True)) is not None:
+            problems.append(f"{where}: FMU file {source!r} {reason}")
         else:
             try:
                 variables, feedthrough, md = read_variables(fmu_path)
@@ -429,3 +470,21 @@ def load_system(path: str | pathlib.Path) -> System:
     return system
 
 
+
+
+def unpack_fmus(system: System) -> None:
+    """Unpack every component's FMU now (once per process, :func:`cosim.ssp.archive.unpacked`),
+    so that :func:`cosim.ssp.archive.shared_unpacked` can hand the copies to a child process
+    (the baseline run, a dask worker) that would otherwise unpack them again.
+
+    Raises
+    ------
+    ArchiveError, DiskFullError
+        As :func:`cosim.ssp.archive.unpacked`.
+    """
+    from . import archive
+
+    for component in system.components.values():
+        path = component.fmu_path
+        if path is not None and not pathlib.Path(path).is_dir():
+            archive.unpacked(path, "fmu")

@@ -38,7 +38,8 @@ def test_declared_bomb_is_refused_before_anything_is_written(tmp_path, private_t
     # nothing may be unpacked at all: the check reads only the central directory
     print(f"\n3 GiB bomb ({bomb.stat().st_size} B on disk), {command}: peak {probe.peak} B "
           f"in $TMPDIR")
-    assert probe.peak == 0, f"peak {probe.peak} B written to $TMPDIR"
+    # 4 B: tempfile.gettempdir() probes that $TMPDIR is writable with a 4-byte file ("blat")
+    assert probe.peak <= 4, f"peak {probe.peak} B written to $TMPDIR"
     assert list(private_tmp.iterdir()) == []
 
 
@@ -68,9 +69,21 @@ def test_limit_is_configurable(tmp_path, monkeypatch):
     archive.extract(bomb, target)
     assert (target / "resources" / "zeros.bin").stat().st_size == 64 * MiB
     assert archive.unpack_limit(10) == 10
-    monkeypatch.setenv(archive.LIMIT_ENV, "lots")
-    with pytest.raises(ValueError, match="COSIM_UNPACK_LIMIT"):
-        archive.unpack_limit()
+    for bad in ("lots", "0", "-5M"):
+        monkeypatch.setenv(archive.LIMIT_ENV, bad)
+        with pytest.raises(ValueError, match="COSIM_UNPACK_LIMIT"):
+            archive.unpack_limit()
+
+
+@pytest.mark.parametrize("command", ["info", "run", "sweep", "tune", "size", "report"])
+def test_a_bad_limit_is_a_usage_error_of_every_command(command, private_tmp):
+    # exit 1 with the same text before: the check ran only when an archive was opened
+    proc = cosim([command, str(SSP)] if command == "info" else [command], private_tmp,
+                 env={archive.LIMIT_ENV: "lots"})
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "usage error: $COSIM_UNPACK_LIMIT = 'lots': expected a size in bytes such as 500M "
+        "or 2G"]
 
 
 def test_free_disk_is_checked(tmp_path, monkeypatch):
@@ -78,8 +91,9 @@ def test_free_disk_is_checked(tmp_path, monkeypatch):
     usage = shutil.disk_usage(tmp_path)
     monkeypatch.setattr(archive.shutil, "disk_usage",
                         lambda _p: usage._replace(free=archive.DISK_RESERVE + 4 * MiB))
-    with pytest.raises(archive.ArchiveError, match="only 4.0 MiB are free"):
+    with pytest.raises(archive.DiskFullError, match="only 4.0 MiB are free") as err:
         archive.extract(bomb, tmp_path)
+    assert err.value.filename == str(tmp_path) and str(bomb) in str(err.value)
 
 
 @pytest.mark.parametrize("name", ["../evil.txt", "/etc/evil", "C:/evil", "a\\..\\b",
@@ -125,11 +139,10 @@ def test_a_zip_that_is_not_an_ssp_is_named_by_the_users_file(tmp_path):
 
 @needs_build
 def test_one_unpacked_copy_per_ssp_per_process():
-    from cosim.ssp import reader as ssp
-
     first = load_system(SSP)
     second = load_system(SSP)
-    copies = {p for k, p in ssp._UNPACKED.items() if k[0] == str(SSP.resolve())}
+    copies = {pathlib.Path(p) for k, p in archive._UNPACKED.items()
+              if k[0] == str(SSP.resolve())}
     assert len(copies) == 1
     fmu_dirs = {pathlib.Path(c.fmu_path).parents[1] for c in (*first.components.values(),
                                                                *second.components.values())}

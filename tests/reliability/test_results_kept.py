@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import ast
 import os
 import subprocess
 import sys
@@ -79,13 +80,17 @@ def test_simulate_in_a_loop_leaves_nothing_behind(tmp_path):
         for _ in range(3):
             cosim.simulate({str(SSP)!r}, stop_time=0.05)
             names = os.listdir({str(tmp)!r})
-            print(sorted(n.split("-")[1] for n in names if not n.endswith(".lock")))
+            print(sorted(n for n in names if not n.endswith(".lock")))
     """)
     proc = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True,
                           text=True, timeout=120, env={**os.environ, "TMPDIR": str(tmp)})
     assert proc.returncode == 0, proc.stderr
-    # during the process: one unpacked SSP (cached), no FMU copies; after it: nothing
-    assert proc.stdout.split("\n")[:3] == ["['ssp']"] * 3
+    # during the process: one unpacked SSP and one copy per FMU, made by the first run and
+    # reused by the next (no growth); after it: nothing
+    first, *later = proc.stdout.split("\n")[:3]
+    kinds = sorted(n.split("-")[1] for n in ast.literal_eval(first))
+    assert kinds == ["fmu"] * 6 + ["ssp"], first
+    assert later == [first] * 2
     assert list(tmp.iterdir()) == []
 
 
