@@ -31,6 +31,16 @@ ENGINE is one of
     ``fmpy.ssp.simulation.simulate_ssp`` with the set passed explicitly (fmpy ignores the SSD
     bindings). fmpy does no initial exchange (every connector starts at 0.0) and labels the
     values *after* the step from t with t; here they are moved to t + h.
+``cofmupy``
+    CoFmuPy 1.0.0 (``cofmupy.Coordinator``, ``cosim_method="jacobi"``) in its own interpreter
+    (``--kw python=PATH``, else ``$GYROSTAB_COFMUPY_PYTHON``, else this one if it has
+    cofmupy; ``cofmupy_child.py``). CoFmuPy steps each strongly connected group of its graph
+    in order and copies a group's outputs to the next groups at once: the wave (a group of its
+    own) reaches the ship in the same step, Gauss-Seidel. The harness feeds the wave's links
+    one step late instead (``delay_from``), which is our Jacobi, and sets the connected inputs
+    to our master's initial exchange before the first step (CoFmuPy exchanges nothing at
+    start). CoFmuPy sets Real values only (``fmi2SetReal``): a set that needs another type
+    (``controller.mode`` is a String) is refused here, naming the parameter.
 
 Output (``.npz``): ``time`` = k·h for k = 0..N (N = round(T/H)), one array per ``--var`` of
 length N + 1 holding the value at that communication point (NaN where the engine gives none),
@@ -53,7 +63,7 @@ import time
 
 import numpy as np
 
-ENGINES = ("master", "libcosim", "libcosim_osp", "ecospy", "ecos_cli", "fmpy")
+ENGINES = ("master", "libcosim", "libcosim_osp", "ecospy", "ecos_cli", "fmpy", "cofmupy")
 NANO = 1_000_000_000
 
 
@@ -440,11 +450,99 @@ def run_libcosim_osp(ssp: str, set_name: str, stop_time: float, step_size: float
     return values, meta
 
 
+def cofmupy_python(python: str | None = None) -> str | None:
+    """The interpreter that has CoFmuPy: ``python``, ``$GYROSTAB_COFMUPY_PYTHON``, or this one
+    if it can import cofmupy; ``None`` if none."""
+    import importlib.util
+
+    given = python or os.environ.get("GYROSTAB_COFMUPY_PYTHON")
+    if given:
+        return given
+    return sys.executable if importlib.util.find_spec("cofmupy") is not None else None
+
+
+def cofmupy_real_values(ssp: str, set_name: str) -> dict[str, dict[str, float]]:
+    """The set's parameter values as CoFmuPy can apply them: Real ones only.
+
+    Raises
+    ------
+    ValueError
+        The set gives a parameter of another type a value other than the FMU's start value
+        (CoFmuPy 1.0.0 writes every value with ``fmi2SetReal``).
+    """
+    from cosim.ssp.reader import load_system
+
+    system = load_system(ssp)
+    values: dict[str, dict[str, float]] = {}
+    for instance, params in system.parameter_values(set_name).items():
+        variables = system.components[instance].variables
+        for name, value in params.items():
+            var = variables[name]
+            if var.type == "Real":
+                values.setdefault(instance, {})[name] = float(value)
+            elif value != var.start:
+                raise ValueError(
+                    f"CoFmuPy sets Real values only: set {set_name!r} needs "
+                    f"{instance}.{name} = {value!r} ({var.type}, FMU start {var.start!r})")
+    return values
+
+
+def run_cofmupy(ssp: str, set_name: str, stop_time: float, step_size: float,
+                variables: list[str], python: str | None = None) -> tuple[dict, dict]:
+    """CoFmuPy in its own interpreter (``cofmupy_child.py``); see the module docstring."""
+    import cosim
+    from cosim.ssp.reader import load_system
+
+    real = cofmupy_real_values(ssp, set_name)  # first: a set CoFmuPy cannot apply is refused
+    interpreter = cofmupy_python(python)
+    if interpreter is None:
+        raise RuntimeError("no interpreter with cofmupy: pass --kw python=PATH or set "
+                           "GYROSTAB_COFMUPY_PYTHON")
+    n_steps, _ = _grid(stop_time, step_size)
+    system = load_system(ssp)
+    with cosim.Execution(system, parameter_set=set_name, step_size=step_size) as ex:
+        ex.initialize()  # our initial exchange: the connected inputs' values at t = 0
+        initial: dict[str, dict[str, list[float]]] = {}
+        for link in system.connections:
+            initial.setdefault(link.end_element, {})[link.end_connector] = [
+                float(ex.get(link.target))]
+    sources = {link.start_element for link in system.connections}
+    inputs = {link.end_element for link in system.connections}
+    config = {"fmus": [{"id": c.name, "path": str(c.fmu_path),
+                        "initialization": real.get(c.name, {})}
+                       for c in system.components.values()],
+              "connections": [[k.start_element, k.start_connector, k.end_element,
+                               k.end_connector] for k in system.connections],
+              # a source without inputs is a group of its own: CoFmuPy feeds it forward
+              "delay_from": sorted(sources - inputs),
+              "steps": n_steps, "step_size": step_size, "variables": variables,
+              "initial_inputs": initial}
+    with tempfile.TemporaryDirectory(prefix="cofmupy_") as work:
+        cfg, out = pathlib.Path(work) / "config.json", pathlib.Path(work) / "out.npz"
+        cfg.write_text(json.dumps(config))
+        child = pathlib.Path(__file__).resolve().parent / "cofmupy_child.py"
+        c0 = _cpu()
+        proc = subprocess.run([interpreter, str(child), str(cfg), str(out)], cwd=work,
+                              capture_output=True, text=True)
+        cpu = _cpu() - c0
+        meta: dict = {"returncode": proc.returncode, "stderr": proc.stderr[-4000:],
+                      "python": interpreter, "delay_from": config["delay_from"],
+                      "step_cpu": cpu}
+        values = {v: np.full(n_steps + 1, np.nan) for v in variables}
+        if proc.returncode == 0:
+            with np.load(out) as data:
+                meta.update(json.loads(str(data["meta"])))
+                for v in variables:
+                    values[v] = data[v]
+    return values, meta
+
+
 #: exit status of the harness when the engine it ran reported failure (its meta is still written)
 ENGINE_FAILED = 3
 
 RUNNERS = {"master": run_master, "libcosim": run_libcosim, "libcosim_osp": run_libcosim_osp,
-           "ecospy": run_ecospy, "ecos_cli": run_ecos_cli, "fmpy": run_fmpy}
+           "ecospy": run_ecospy, "ecos_cli": run_ecos_cli, "fmpy": run_fmpy,
+           "cofmupy": run_cofmupy}
 
 
 def run(engine: str, ssp: str | os.PathLike, set_name: str, stop_time: float,

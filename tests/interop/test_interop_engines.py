@@ -185,3 +185,39 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: Extra steps fmpy takes for STOP_TIME at STEP_SIZE (float accumulation of its clock).
 FMPY_EXTRA_STEPS = 1
+
+
+#: Why CoFmuPy is not installed by make (the test below runs it where it is installed).
+COFMUPY_NOT_INSTALLED = (
+    "CoFmuPy is not installed here: cofmupy 1.0.0 pins fmpy==0.3.20 and pythonfmu==0.6.3 "
+    "(the project pins 0.3.32 and 0.7.0) and brings ~90 packages (streamlit, scikit-learn, "
+    "kafka), so it cannot join the project's venv or its interop extra; set "
+    "GYROSTAB_COFMUPY_PYTHON to the python of a venv with cofmupy==1.0.0 and control "
+    "(docs/interop.md)")
+
+
+def test_cofmupy_applies_only_sets_of_real_values(ssp_path):
+    """CoFmuPy 1.0.0 writes every value with fmi2SetReal: the default set (LQR) differs from
+    the FMUs' start values only in Real parameters, the PV-PI set needs the String
+    controller.mode and is refused naming it."""
+    from engines import cofmupy_real_values
+
+    real = cofmupy_real_values(str(ssp_path), "default")
+    assert real["ship"]["inertia"] == 1.82  # the identified rig of Table 5.2
+    with pytest.raises(ValueError, match=r"Real values only.*controller\.mode = 'pvpi'"):
+        cofmupy_real_values(str(ssp_path), "pvpi_1000")
+
+
+@pytest.mark.slow  # 60 s of six FMUs in CoFmuPy's Python master: ~3 ms per step, ~3 min
+def test_cofmupy_matches_master_with_the_wave_link_delayed(runs):
+    """CoFmuPy = our Jacobi master once its Gauss-Seidel wave -> ship link is fed one step
+    late and the connected inputs start from our initial exchange (engines.py cofmupy)."""
+    from engines import cofmupy_python
+
+    if cofmupy_python() is None:
+        pytest.skip(COFMUPY_NOT_INSTALLED)
+    master = _ok(runs.get("master", "default"), "master")
+    run = runs.get("cofmupy", "default")
+    assert run["returncode"] == 0 and run["meta"]["returncode"] == 0, run.get("meta", run)
+    assert run["meta"]["delay_from"] == ["wave"]
+    _assert_close(run, master, SAME_SEMANTICS_TOL, "CoFmuPy")
