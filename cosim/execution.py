@@ -293,6 +293,8 @@ class Execution:
                     new.force_output(name, value)
         self.exchange = new
         self._bind_algorithm()
+        for o in self._observers:
+            o.exchange_rebuilt(self)
 
     def _bind_algorithm(self) -> None:
         assert self.exchange is not None, "the exchange is built before the algorithm binds"

@@ -47,6 +47,7 @@ class Observer:
     ``variables(observable)`` → names to read after every step (called before the exchange is
     built); ``start(observable)`` after initialisation (time ``t0``); ``step_complete(step,
     time)`` after base step ``step`` (the values now are those at ``time = t0 + step·h``);
+    ``exchange_rebuilt(observable)`` when the exchange vectors were replaced during the run;
     ``finish()`` when the run ends or fails. The execution is seen only as a
     :class:`~cosim.interfaces.Observable` (read access).
     """
@@ -66,6 +67,11 @@ class Observer:
         stepping core runs to it without calling Python, and calls it at its hand-backs);
         default ``step``: every step."""
         return step
+
+    def exchange_rebuilt(self, observable: Observable) -> None:
+        """Called when the execution rebuilt its exchange (an observer added, or an override
+        of a new variable, during the run): value views taken before read the old vectors
+        and must be taken again."""
 
     def finish(self) -> None:
         """Called once at the end (also after an error)."""
@@ -174,6 +180,11 @@ class Recorder(Observer):
     def step_complete(self, step: int, time: float) -> None:
         if step % self.every == 0:
             self._sample(step, time)
+
+    def exchange_rebuilt(self, observable: Observable) -> None:
+        """Take the value views of the new exchange (the old vectors are no longer read)."""
+        if getattr(self, "_plan", None) is not None:
+            self._plan = observable.value_views(self.names)
 
     def next_call_step(self, step: int) -> int:
         """The next multiple of ``every``."""

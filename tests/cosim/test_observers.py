@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fakes import adder, real
+from fakes import adder, clock, real
 
 from cosim import Execution, InMemorySlave, Recorder, in_memory_system, simulate
 from cosim.observers import select_variables
@@ -36,6 +36,24 @@ def test_record_every_keeps_the_grid_and_the_last_point():
     # steps 0, 3, 6, 9 and the final step 10 (recorded at the end of the run)
     np.testing.assert_array_equal(r.time, np.array([0, 3, 6, 9, 10]) * 0.1)  # t = n*h exactly
     np.testing.assert_array_equal(r["b.y"], [0, 3, 3, 3, 3])
+
+
+def test_a_recorder_keeps_recording_when_an_observer_joins_in_mid_run():
+    data = {}
+    for join in (False, True):
+        slaves = [clock("c"), adder("a")]
+        system = in_memory_system(slaves, [("c.y", "a.u")])
+        with Execution(system, slaves={s.name: s for s in slaves}, step_size=0.1,
+                       stop_time=2.0, core=False) as ex:
+            rec = ex.add_observer(Recorder(("*",)))
+            ex.initialize()
+            ex.step(7)
+            if join:  # the exchange is rebuilt: the recorder must read the new vectors
+                ex.add_observer(Recorder(("a.u",), every=2))
+            ex.simulate_until()
+            data[join] = rec.data.copy()
+    np.testing.assert_array_equal(data[True], data[False])
+    assert rec.names[1] == "c.y" and np.all(np.diff(data[True][:, 1]) > 0)  # the clock moves
 
 
 def test_recorder_grows_without_stop_time():
