@@ -8,6 +8,11 @@
  * buffers) belong to Python (numpy); the FMI functions are the ones fmpy loaded, so the
  * instances are shared with the Python path. Every FMI status is checked.
  *
+ * A slave's sampled reads (variables only recorders every > 1 steps need) are made after its
+ * other reads at the steps such a recorder samples, and for every slave at each hand-back
+ * (so Python always sees current values); the values recorded are those of a read after
+ * every step, bit for bit.
+ *
  * Hand-back (core_run returns): the end step, a failed call (slave, function id, status),
  * a full recorder buffer (any of them), or a nonzero *stop flag (checked after every step).
  *
@@ -56,6 +61,8 @@ typedef struct {
     int64_t n_get;
     const core_force *forces;
     int64_t n_forces;
+    const core_call *sampled; /* reads needed only where a recorder every > 1 steps samples */
+    int64_t n_sampled;
 } core_slave;
 
 typedef struct { /* connections of one base type: U[dst] = fac*Y[src] + off */
@@ -201,6 +208,34 @@ static void record_row(core_recorder *r, int64_t step, double time) {
 }
 
 /* Step n_start .. n_end-1 (or until a hand-back reason); fills *out. Returns out->reason. */
+/* Whether a recorder sampling every > 1 steps records after step n (sampled reads due). */
+static int sampled_due(const core_plan *p, int64_t n) {
+    for (int64_t k = 0; k < p->n_recorders; k++) {
+        const core_recorder *rec = &p->recorders[k];
+        if (rec->every > 1 && (n + 1) % rec->every == 0) return 1;
+    }
+    return 0;
+}
+
+/* Every slave's sampled reads (at a hand-back); nonzero status on failure. */
+static int read_sampled(const core_plan *p, core_outcome *out) {
+    for (int64_t i = 0; i < p->n_slaves; i++) {
+        const core_slave *s = &p->slaves[i];
+        int32_t function = -1;
+        if (!s->n_sampled) continue;
+        int st = call_all(s->sampled, s->n_sampled, s->component, &function);
+        if (st) {
+            out->reason = FAILED;
+            out->slave = i;
+            out->function = function;
+            out->status = st;
+            return st;
+        }
+        if (s->n_forces) apply_forces(s->forces, s->n_forces);
+    }
+    return 0;
+}
+
 static int recorder_full(const core_plan *p, int64_t n) {
     for (int64_t k = 0; k < p->n_recorders; k++) {
         const core_recorder *rec = &p->recorders[k];
@@ -222,6 +257,7 @@ EXPORT int64_t core_run(const core_plan *p, int64_t n_start, int64_t n_end, core
         double t = p->t0 + (double)n * p->h;
         const core_op *op = p->ops + p->phase_start[n % p->period];
         const core_op *op_end = p->ops + p->phase_start[n % p->period + 1];
+        int due = p->n_recorders && sampled_due(p, n);
         for (; op < op_end; op++) {
             const core_slave *s = op->op <= OP_GET ? &p->slaves[op->arg] : NULL;
             int st = 0;
@@ -238,6 +274,8 @@ EXPORT int64_t core_run(const core_plan *p, int64_t n_start, int64_t n_end, core
                 break;
             case OP_GET:
                 st = call_all(s->get, s->n_get, s->component, &function);
+                if (!st && due && s->n_sampled)
+                    st = call_all(s->sampled, s->n_sampled, s->component, &function);
                 if (!st && s->n_forces) apply_forces(s->forces, s->n_forces);
                 break;
             case OP_COPY:
@@ -267,11 +305,13 @@ EXPORT int64_t core_run(const core_plan *p, int64_t n_start, int64_t n_end, core
             n++;
             out->reason = STOPPED;
             out->steps = n;
-            return STOPPED;
+            if (read_sampled(p, out)) out->steps = n; /* the steps are done; the read failed */
+            return out->reason;
         }
     }
     if (n >= n_end) out->reason = DONE;
     out->steps = n;
+    read_sampled(p, out);
     return out->reason;
 }
 

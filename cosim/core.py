@@ -75,7 +75,7 @@ class _Force(ctypes.Structure):
 class _Slave(ctypes.Structure):
     _fields_ = [("component", _P), ("do_step", _P), ("step_size", ctypes.c_double),
                 ("set", _P), ("n_set", _I64), ("get", _P), ("n_get", _I64),
-                ("forces", _P), ("n_forces", _I64)]
+                ("forces", _P), ("n_forces", _I64), ("sampled", _P), ("n_sampled", _I64)]
 
 
 class _Copy(ctypes.Structure):
@@ -217,6 +217,25 @@ def _slave_calls(slave: Slave, keep: list[Any]) -> tuple[int, int, list[tuple], 
             [(_address(cb.get_fn), 0, 0, 0, "get_outputs")], cb)
 
 
+#: Bytes per value of each base type in the exchange buffers (fmi2Real, fmi2Integer/Boolean).
+_VALUE_BYTES = {"Real": 8, "Integer": 4, "Boolean": 4}
+
+
+def _split_sampled(getters: list[tuple], first: dict[str, int]) -> tuple[list[tuple], list[tuple]]:
+    """A slave's get calls split into those of every step and those of its sampled-only
+    variables (the tail of each base type's slice, from ``first[base_type]`` on:
+    :attr:`cosim.exchange.Exchange.sampled_from`), as ``(fn, vr, n, values, name)`` rows."""
+    every_step, sampled = [], []
+    for fn, vr, n, buf, name in getters:
+        k = min(n, first.get(name.removeprefix("fmi2Get"), n))
+        if k:
+            every_step.append((fn, vr, k, buf, name))
+        if k < n:
+            sampled.append((fn, vr + 4 * k, n - k,  # fmi2ValueReference: 4 bytes
+                            buf + _VALUE_BYTES[name.removeprefix("fmi2Get")] * k, name))
+    return every_step, sampled
+
+
 def _kind(arr: np.ndarray) -> int:
     if arr.dtype == np.float64:
         return KIND_REAL
@@ -277,8 +296,11 @@ class CorePlan:
         for i, s in enumerate(self.slaves):
             component, do_step, setters, getters, cb = _slave_calls(s, keep)
             self.callbacks.append(cb)
+            every_step, sampled = getters, list[tuple]()
+            if cb is None and round(algorithm.step_sizes[i] / h) == 1:  # read every step
+                every_step, sampled = _split_sampled(getters, ex.sampled_from[i])
             calls = []
-            for group in (setters, getters):
+            for group in (setters, every_step, sampled):
                 structs = []
                 for fn, vr, n, buf, name in group:
                     self.function_names.append(name)
@@ -286,7 +308,8 @@ class CorePlan:
                 calls.append(structs)
             rows.append(_Slave(component, do_step, float(algorithm.step_sizes[i]),
                                _struct_array(_Call, calls[0], keep), len(calls[0]),
-                               _struct_array(_Call, calls[1], keep), len(calls[1]), 0, 0))
+                               _struct_array(_Call, calls[1], keep), len(calls[1]), 0, 0,
+                               _struct_array(_Call, calls[2], keep), len(calls[2])))
         self._slave_structs = (_Slave * len(rows))(*rows)
         copies, copy_start = [], [0]
         for group in [ex._copies, *ex.copies_from]:

@@ -39,6 +39,12 @@ class Exchange:
         Extra variables to read after every step (for observers).
     settable : mapping instance -> iterable of variable names, optional
         Extra inputs to write before every step (manipulated, unconnected inputs).
+    sampled : mapping instance -> iterable of variable names, optional
+        Extra variables needed only at the steps a recorder samples them (recorders with
+        ``every > 1``). They are read like the observed ones (:meth:`read` reads every
+        variable); in each slave's slice of ``Y`` they come last, from
+        ``sampled_from[i][base_type]`` on, so the stepping core can read them at those steps
+        only (:mod:`cosim.core`). A name also connected or observed is read every step.
     """
 
     def __init__(
@@ -47,6 +53,7 @@ class Exchange:
         connections: Sequence[Connection],
         observed: Mapping[str, Sequence[str]] | None = None,
         settable: Mapping[str, Sequence[str]] | None = None,
+        sampled: Mapping[str, Sequence[str]] | None = None,
     ) -> None:
         self.slaves = list(slaves)
         self.index = {s.name: i for i, s in enumerate(self.slaves)}
@@ -74,6 +81,12 @@ class Exchange:
         for inst, names in settable.items():
             for n in names:
                 add(sets, inst, n)
+        #: per slave and base type: where its sampled-only variables start in its slice
+        self.sampled_from: list[dict[str, int]] = [{k: len(t[k]) for k in BASE_TYPES}
+                                                   for t in gets]
+        for inst, names in (sampled or {}).items():
+            for n in names:
+                add(gets, inst, n)
 
         #: ``(base_type, index)`` in ``Y`` / ``U`` of ``"instance.variable"``
         self.y_index: dict[str, tuple[str, int]] = {}

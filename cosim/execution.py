@@ -254,10 +254,14 @@ class Execution:
     def _build_exchange(self) -> Exchange:
         observed: dict[str, list[str]] = {k: list(v) for k, v in self._extra_observed.items()}
         settable: dict[str, list[str]] = {k: list(v) for k, v in self._extra_settable.items()}
+        sampled: dict[str, list[str]] = {}
         for o in self._observers:
+            # a plain recorder every k > 1 steps needs its variables at those steps only
+            table = sampled if isinstance(o, Recorder) and is_plain_recorder(o) and o.every > 1 \
+                else observed
             for name in o.variables(self):
                 inst, _, var = name.partition(".")
-                observed.setdefault(inst, []).append(var)
+                table.setdefault(inst, []).append(var)
         for m in self._manipulators:
             for name in m.targets(self):
                 inst, _, var = name.partition(".")
@@ -269,7 +273,7 @@ class Execution:
                     settable.setdefault(inst, []).append(var)
                 elif v.causality == "output":
                     observed.setdefault(inst, []).append(var)
-        return Exchange(self.slaves, self.system.connections, observed, settable)
+        return Exchange(self.slaves, self.system.connections, observed, settable, sampled)
 
     def _rebuild_exchange(self) -> None:
         old = self.exchange

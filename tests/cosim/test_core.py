@@ -280,6 +280,31 @@ def test_thesis_system_bit_identical(built_dir, test_fmus, algorithm):
     assert np.ptp(core["ship.roll"]) > 0 and math.isfinite(core["ship.roll"][-1])
 
 
+@pytest.mark.fmu
+def test_variables_only_a_thinned_recorder_needs_give_the_same_bits(built_dir, test_fmus):
+    # Recorded every 7 steps, the unconnected variables are read by the core only at those
+    # steps and at each hand-back: the rows (the off-grid last one recorded by Python at the
+    # end included), a recorder added in mid-run and the values read then are the Python
+    # path's, which reads every variable after every step.
+    runs = {}
+    for core in (False, True):
+        with Execution(built_dir / "GyroStabilizer.ssp", parameter_set="default",
+                       stop_time=0.5, core=core) as ex:
+            thin = ex.add_observer(Recorder(("*",), every=7))
+            ex.initialize()
+            ex.step(123)  # off the recorder's grid
+            if core:  # the unconnected variables are sampled reads of the core
+                assert sum(s.n_sampled > 0 for s in ex._core_plan._slave_structs) == 5  # not wave
+            late = ex.add_observer(Recorder(("motor.current", "ship.state.roll"), every=5))
+            ex.simulate_until()
+        runs[core] = (thin.time.copy(), thin.data.copy(), late.time.copy(), late.data.copy(),
+                      ex.meta["stepping"])  # after close(): the recorders' last rows are in
+    assert runs[False][4] == "python" and runs[True][4] == "core"
+    for a, b in zip(runs[False][:4], runs[True][:4], strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert len(runs[True][0]) == 500 // 7 + 2 and len(runs[True][2]) == 1 + -(-377 // 5)
+
+
 def test_failing_fmu_reported_like_python(plant_pd_dir):
     e_py, e_core = _fmu_pair(plant_pd_dir, params={"plant.fail_time": 0.05})
     assert isinstance(e_core, FMUError) and str(e_py) == str(e_core)
