@@ -248,6 +248,7 @@ def main(argv: list[str] | None = None) -> int:
     other = import_other(args.before) if args.before else None
     import bench_fmus  # noqa: E402 - after the other copy: it imports this checkout's fmus
 
+    import gyrostab
     from gyrostab import parameters
 
     print(f"bench_kernels: {time.strftime('%H:%M:%S')} {load_average()}, {args.steps} steps")
@@ -257,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
         compared, differing = replay_against(other, args.replay)
         print(f"  random replays, before array API vs fast paths: {compared} steps, "
               f"{differing} differing")
-    ours = {name: importlib.import_module(f"gyrostab.{name}") for name in BLOCKS}
+    ours = {name: gyrostab.block_module(name) for name in BLOCKS}
     variants: dict[str, tuple] = {}
     for name in BLOCKS:
         rows = recorded[name].tolist() if name in recorded else [[]] * args.steps

@@ -66,6 +66,7 @@ from gyrostab_variables import START_PARSERS, VariableInfo, feedthrough_matrix, 
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status, Fmi2Variability
 
+import gyrostab
 from gyrostab import signals
 from gyrostab.block import ContinuousBlock, DiscreteBlock, NormalStream, SourceBlock
 from gyrostab.errors import GyrostabError, InputError, ParameterError
@@ -146,8 +147,8 @@ class GyrostabSlave(Fmi2Slave):
     # ------------------------------------------------------------------ construction
     @classmethod
     def load_block(cls) -> ContinuousBlock | DiscreteBlock | SourceBlock:
-        """The block descriptor, ``gyrostab.<block_name>.BLOCK``."""
-        return importlib.import_module(f"gyrostab.{cls.block_name}").BLOCK
+        """The block descriptor, ``gyrostab.block_descriptor(block_name)``."""
+        return gyrostab.block_descriptor(cls.block_name)
 
     @classmethod
     def default_params(cls) -> BlockParams:

@@ -18,7 +18,6 @@ The slaves use pythonfmu's stock ``get_real``/``set_real``/``Real`` getters.
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 import tempfile
 import time
@@ -88,7 +87,9 @@ globals()[{model}.__name__] = {model}
 
 def block_signals(block_name: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """``(inputs, outputs)`` of one of our blocks, from its descriptor ``gyrostab.<b>.BLOCK``."""
-    block = importlib.import_module(f"gyrostab.{block_name}").BLOCK
+    import gyrostab
+
+    block = gyrostab.block_descriptor(block_name)
     return tuple(getattr(block, "input_names", ())), tuple(block.output_names)
 
 

@@ -43,6 +43,7 @@ import numpy as np
 
 from gyrostab.design import metrics
 from gyrostab.errors import ParameterError
+from gyrostab.recorded import RecordedRun
 
 __all__ = [
     "ROLL",
@@ -75,18 +76,17 @@ ENABLE_TIME = "controller.enable_time"
 
 
 # ----------------------------------------------------------------------------- helpers
-def _meta(result: Any) -> Mapping[str, Any]:
+def _meta(result: RecordedRun) -> Mapping[str, Any]:
     meta = getattr(result, "meta", None)
     return meta if isinstance(meta, Mapping) else {}
 
 
-def _time(result: Any) -> np.ndarray:
+def _time(result: RecordedRun) -> np.ndarray:
     return np.asarray(result.time, dtype=float)
 
 
-def _has(result: Any, name: str) -> bool:
-    names = result.names  # a sequence (SimulationResult) or a method (reference.Result)
-    return name in tuple(names() if callable(names) else names)
+def _has(result: RecordedRun, name: str) -> bool:
+    return name in result
 
 
 def _finite_or_none(value: Any) -> float | None:
@@ -98,13 +98,13 @@ def _finite_or_none(value: Any) -> float | None:
 
 
 def resolve_window(
-    result: Any, window: tuple[float, float] | None = None, thesis_case: Any = None
+    result: RecordedRun, window: tuple[float, float] | None = None, thesis_case: Any = None
 ) -> tuple[tuple[float, float], str]:
     """Pick the operation window of a run and say where it came from.
 
     Parameters
     ----------
-    result : SimulationResult-like
+    result : gyrostab.recorded.RecordedRun
         Provides ``.time`` [s].
     window : (t0, t1), optional
         Explicit window [s]; wins when given.
@@ -145,7 +145,8 @@ def resolve_window(
     return (t0, t_end), f"last {100 * DEFAULT_WINDOW_FRACTION:.0f} % of the run"
 
 
-def _angle_stats(result: Any, name: str, window: tuple[float, float]) -> dict[str, float | None]:
+def _angle_stats(result: RecordedRun, name: str, window: tuple[float, float]
+                 ) -> dict[str, float | None]:
     """RMS and MAX |·| of an angle in the window, in degrees (thesis Table 6.x columns)."""
     if not _has(result, name):
         return {"rms_deg": None, "max_deg": None}
@@ -164,7 +165,7 @@ def _event_text(event: Any) -> str:
     return f"{at}:{get('target')} {get('action') or 'set'} {get('value')!r}"
 
 
-def enable_time_of(result: Any) -> float | None:
+def enable_time_of(result: RecordedRun) -> float | None:
     """When the controller of a run switches on [s], from its metadata, or ``None``.
 
     An event on :data:`ENABLE_TIME` wins over a ``params`` override, which wins over the
@@ -201,7 +202,7 @@ def window_warnings(window: tuple[float, float], stop_time: float,
     return []
 
 
-def _run_info(result: Any) -> dict[str, Any]:
+def _run_info(result: RecordedRun) -> dict[str, Any]:
     meta = _meta(result)
     time = _time(result)
     simulated = float(time[-1] - time[0]) if time.size else 0.0
@@ -225,9 +226,9 @@ def _run_info(result: Any) -> dict[str, Any]:
 
 # ----------------------------------------------------------------------------- summary
 def summarize(
-    result: Any,
+    result: RecordedRun,
     *,
-    baseline: Any = None,
+    baseline: RecordedRun | None = None,
     window: tuple[float, float] | None = None,
     thesis_case: Any = None,
     goal: float = GOAL_FFT_AREA_RATIO,
@@ -237,10 +238,10 @@ def summarize(
 
     Parameters
     ----------
-    result : SimulationResult-like
+    result : gyrostab.recorded.RecordedRun
         ``.time`` [s], ``.names``, ``result[name]`` (SI, rad), and optionally ``.wall_time``
         [s], ``.steps`` and ``.meta`` (``parameter_set``, ``algorithm``, ``step_size``, ...).
-    baseline : SimulationResult-like, optional
+    baseline : gyrostab.recorded.RecordedRun, optional
         The undamped run of the *same sea* (same system and set, ``controller.mode = "off"``).
         Without it the area ratios and roll reduction are ``None``.
     window : (t0, t1), optional

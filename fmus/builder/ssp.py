@@ -9,7 +9,6 @@ on components sampled slower than the base step.
 
 from __future__ import annotations
 
-import importlib
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -30,7 +29,9 @@ OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 
 def sample_period(block_name: str, record) -> float | None:
     """Sample period [s] of block ``block_name`` with parameters ``record``; None if continuous."""
-    block = importlib.import_module(f"gyrostab.{block_name}").BLOCK
+    import gyrostab
+
+    block = gyrostab.block_descriptor(block_name)
     period = getattr(block, "sample_period", None)
     return float(period(record)) if period is not None else None
 

@@ -21,8 +21,9 @@ Conventions
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any, TypeVar
+from typing import Any, ParamSpec, TypeVar, cast
 
 import numpy as np
 
@@ -35,6 +36,7 @@ __all__ = [
 
 Array = np.ndarray
 T = TypeVar("T")
+P = ParamSpec("P")
 
 #: Scalar step of a continuous block: ``(t, x, u) -> (x(t + h), y(t + h))``, lists of floats.
 Advance = Callable[[float, Sequence[float], Sequence[float]], tuple[list[float], list[float]]]
@@ -42,20 +44,54 @@ Advance = Callable[[float, Sequence[float], Sequence[float]], tuple[list[float],
 Sample = Callable[[float, Sequence[float], Sequence[float], Any], tuple[list[float], list[float]]]
 
 
-def last_made(factory: Callable[..., T]) -> Callable[..., T]:
-    """``factory(p, *args)``, remembered for the last ``p`` (by identity) and ``args`` (by ==).
+def last_made(factory: Callable[P, T], size: int = 1) -> Callable[P, T]:
+    """``factory(p, *args)``, remembered for the last ``size`` calls: ``p`` by identity,
+    ``args`` by ``==``. The one cache of the blocks' made-once objects.
 
-    For the array API's wrappers of a block's fast path: a run uses one parameter record, so
-    one remembered closure serves every step without hashing the record.
+    For what a block makes once per parameter record (its fast path, a law, the constants of
+    a record): a run uses one record, so the remembered value serves every step without
+    hashing the frozen record (which would cost more than the step). Bounded: at most
+    ``size`` entries (and so ``size`` records) are held, the least recently made dropped
+    first; holding the record keeps its identity from being reused.
+
+    Parameters
+    ----------
+    factory : callable ``(p, *args) -> value``
+        Called with positional arguments only.
+    size : int
+        Entries kept (>= 1); 1 (the default) is the fastest test, several serve callers that
+        alternate between a few records (a batch of runs).
+
+    Returns
+    -------
+    callable
+        With the signature and the docstring of ``factory`` (usable as a decorator).
     """
-    last: list[Any] = [None, None, None]
+    if size < 1:
+        raise ValueError(f"last_made: size = {size} must be >= 1")
+    make: Callable[..., T] = factory  # called positionally: (p, *args)
+    if size == 1:
+        last: list[Any] = [None, None, None]
 
-    def made(p: Any, *args: Any) -> T:
-        if last[0] is not p or last[1] != args:
-            last[0], last[1], last[2] = p, args, factory(p, *args)
-        return last[2]
+        def made(p: Any, *args: Any) -> T:
+            if last[0] is not p or last[1] != args:
+                last[0], last[1], last[2] = p, args, make(p, *args)
+            return last[2]  # Any: no cast() here, a function call on every use
 
-    return made
+        return cast(Callable[P, T], functools.update_wrapper(made, factory))
+    entries: list[tuple[Any, tuple[Any, ...], T]] = []  # least recently made first
+
+    def made_of_several(p: Any, *args: Any) -> T:
+        for entry in reversed(entries):
+            if entry[0] is p and entry[1] == args:
+                return entry[2]
+        value = make(p, *args)
+        entries.append((p, args, value))
+        if len(entries) > size:
+            del entries[0]
+        return value
+
+    return cast(Callable[P, T], functools.update_wrapper(made_of_several, factory))
 
 
 @dataclasses.dataclass(frozen=True)

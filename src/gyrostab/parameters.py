@@ -20,9 +20,8 @@ Data files
   plus overrides (``"controller.enable_time" = 40.0``), stop time, RMS/MAX window and the
   thesis's own figures.
 
-Which class a block's set builds is found by importing ``gyrostab.<block>`` and taking
-``BLOCK.params``; a block whose module does not exist yet gives a clear
-:class:`~gyrostab.errors.ParameterError`, the others keep loading.
+Which class a block's set builds is the block's ``BLOCK.params`` (the block registry,
+:func:`gyrostab.block_descriptor`).
 
 Every error is a :class:`~gyrostab.errors.ParameterError` (a ``ValueError``) naming the block,
 the parameter (or the set / file) and the offending value.
@@ -32,13 +31,13 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import importlib
 import math
 import pathlib
 import tomllib
 from collections.abc import Iterator, Mapping
 from typing import TYPE_CHECKING, Any, Literal, overload
 
+from . import BLOCK_NAMES, block_descriptor, block_module
 from .errors import ParameterError
 from .schema import BlockParams, RigGeometry
 
@@ -65,8 +64,8 @@ __all__ = [
     "thesis_case_names",
 ]
 
-#: The six blocks, in signal-flow order (also the field order of :class:`SystemParams`).
-BLOCK_NAMES: tuple[str, ...] = ("wave", "ship", "gyro", "motor", "sensor", "controller")
+# BLOCK_NAMES (the six blocks in signal-flow order, the field order of SystemParams) is the
+# registry's, gyrostab.BLOCK_NAMES, re-exported here.
 #: Directory holding the packaged data files.
 DATA_DIR = pathlib.Path(__file__).resolve().with_name("data")
 
@@ -106,32 +105,19 @@ def _read_toml(filename: str, owner: str, data_dir: str | pathlib.Path | None) -
 
 # ---------------------------------------------------------------------------- block sets
 def params_class(block: str) -> type[BlockParams]:
-    """The :class:`BlockParams` subclass of ``block`` (``gyrostab.<block>.BLOCK.params``).
+    """The :class:`BlockParams` subclass of ``block`` (``gyrostab.block_descriptor(block).params``).
 
     Raises
     ------
     ParameterError
-        If ``block`` is not one of :data:`BLOCK_NAMES` or its module is not available.
+        If ``block`` is not one of :data:`BLOCK_NAMES`.
     """
     if block not in BLOCK_NAMES:
         raise ParameterError(
             "parameters", "block", block, f"unknown block; expected one of {', '.join(BLOCK_NAMES)}"
         )
-    module_name = f"gyrostab.{block}"
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        if exc.name == module_name:
-            raise ParameterError(
-                block, "block", block, f"module {module_name} is not available"
-            ) from None
-        raise
-    try:
-        return module.BLOCK.params
-    except AttributeError:
-        raise ParameterError(
-            block, "BLOCK", module_name, "module defines no BLOCK descriptor with .params"
-        ) from None
+    params: type[BlockParams] = block_descriptor(block).params
+    return params
 
 
 def _block_table(block: str, data_dir: str | pathlib.Path | None) -> dict[str, Any]:
@@ -213,7 +199,7 @@ def _derive_values(
                 block, key, value,
                 f"a table value must be {{ derive = \"<function>\" }} (set {set_name!r})",
             )
-        module = importlib.import_module(f"gyrostab.{block}")
+        module = block_module(block)
         function_name = value["derive"]
         if function_name not in getattr(module, "__all__", ()):
             raise ParameterError(

@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from .block import DiscreteBlock, Sample
+from .block import DiscreteBlock, Sample, last_made
 from .errors import InputError
 from .schema import BlockParams, param
 from .units import G
@@ -219,19 +219,9 @@ def update(t: float, x: np.ndarray, u: np.ndarray, p: SensorParams,
     InputError
         If an input is NaN or infinite.
     """
-    global _SAMPLER_LAST
-    if _SAMPLER_LAST[0] is p:
-        sample = _SAMPLER_LAST[1]
-    else:
-        sample = sampler(p)
-        _SAMPLER_LAST = (p, sample)
-    new, _ = sample(t, (float(x[0]), float(x[1]), float(x[2]), float(x[3])),
+    new, _ = _sampler(p)(t, (float(x[0]), float(x[1]), float(x[2]), float(x[3])),
                     (float(u[0]), float(u[1]), float(u[2]), float(u[3])), rng)
     return np.array(new)
-
-
-#: ``(p, sampler(p))`` of the last :func:`update` (identity-keyed, as :data:`_CONSTANTS_LAST`).
-_SAMPLER_LAST: tuple = (None, None)
 
 
 def sampler(p: SensorParams) -> Sample:
@@ -267,16 +257,17 @@ def sampler(p: SensorParams) -> Sample:
     return sample
 
 
+#: ``sampler(p)`` of the last :func:`update` (the record by identity).
+_sampler = last_made(sampler)
+
+
 #: Signature of the function :func:`measurement` returns.
 Measurement = Callable[
     [float, bool, float, float, float, float, "Sequence[float] | np.ndarray | None"],
     tuple[float, float, float],
 ]
 
-#: ``(p, measurement(p))`` of the last call (identity-keyed, as :data:`_CONSTANTS_LAST`).
-_MEASUREMENT_LAST: tuple = (None, None)
-
-
+@last_made  # the function of the last record (by identity: hashing it costs more)
 def measurement(p: SensorParams) -> Measurement:
     """The sample function of ``p``: eq 4.2 and the encoder on floats.
 
@@ -287,14 +278,10 @@ def measurement(p: SensorParams) -> Measurement:
     roll_rate_meas [rad/s], precession_meas [rad])``. The one implementation, used by
     :func:`update` and the fast reference; inputs are not checked here.
     """
-    global _MEASUREMENT_LAST
-    if _MEASUREMENT_LAST[0] is p:
-        return _MEASUREMENT_LAST[1]
     gyro_sigma, accel_sigma, encoder = _constants(p)
     measure = _law(p.lever_arm, p.gyro_bias, p.accel_bias, gyro_sigma, accel_sigma,
                    p.gyro_quantization, p.accel_quantization, encoder, p.comp_gain,
                    p.sample_period, _FLOAT_OPS)
-    _MEASUREMENT_LAST = (p, measure)
     return measure
 
 
@@ -386,19 +373,11 @@ def _law(lever: Any, gyro_bias: Any, accel_bias: Any, gyro_sigma: Any, accel_sig
     return measure
 
 
-#: ``(p, constants)`` of the last :func:`_constants` call (identity-keyed: hashing the
-#: frozen record every sample would cost more than the sample).
-_CONSTANTS_LAST: tuple = (None, None)
-
-
+@last_made  # the constants of the last record (by identity: hashing it costs more)
 def _constants(p: SensorParams) -> tuple[float, float, float]:
     """``(gyro noise sigma [rad/s], accelerometer sigma [m/s2], encoder step [rad])`` of p."""
-    global _CONSTANTS_LAST
-    if _CONSTANTS_LAST[0] is p:
-        return _CONSTANTS_LAST[1]
     constants = (p.gyro_noise_density * math.sqrt(p.gyro_bandwidth),
                  p.accel_noise_density * math.sqrt(p.accel_bandwidth), encoder_step(p))
-    _CONSTANTS_LAST = (p, constants)
     return constants
 
 

@@ -45,7 +45,7 @@ def test_free_decay_matches_the_analytic_oscillator(uncoupled_decay):
 
 def test_result_records_every_fmu_output_on_the_sample_grid(uncoupled_decay):
     p, result = uncoupled_decay
-    assert result.names() == reference.signal_names()
+    assert result.names == reference.signal_names()
     for name in ("ship.roll", "motor.precession", "controller.rate_cmd", "wave.tau_wave",
                  "gyro.tau_roll", "sensor.roll_meas"):
         assert result[name].shape == result.time.shape
@@ -58,7 +58,7 @@ def test_to_csv_uses_the_fmpy_layout(uncoupled_decay, tmp_path):
     result.to_csv(path)
     with open(path) as fh:
         rows = list(csv.reader(fh))
-    assert rows[0][0] == "time" and rows[0][1:] == list(result.names())
+    assert rows[0][0] == "time" and rows[0][1:] == list(result.names)
     assert len(rows) == result.time.size + 1
     assert float(rows[5][rows[0].index("ship.roll")]) == result["ship.roll"][4]
 

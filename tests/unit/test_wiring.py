@@ -2,19 +2,19 @@
 
 from __future__ import annotations
 
-import importlib
 import pathlib
 import re
 
 import pytest
 
+import gyrostab
 from gyrostab import parameters, wiring
 
 ARCHITECTURE = pathlib.Path(__file__).resolve().parents[2] / "docs" / "ARCHITECTURE.md"
 
 
 def _block(name: str):
-    return importlib.import_module(f"gyrostab.{name}").BLOCK
+    return gyrostab.block_descriptor(name)
 
 
 def test_every_connection_joins_an_output_to_an_input():

@@ -16,7 +16,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from gyrostab.recorded import RecordedRun
 
 from ..dask_client import dask_client
 from ..run_errors import failure_text
@@ -26,55 +26,35 @@ from .table import csv_cell, csv_header
 __all__ = ["run_point", "run_sweep"]
 
 
-class _Series:
-    """Minimal SimulationResult-like view used by :func:`cosim.studies.summary.summarize`."""
-
-    def __init__(self, time: np.ndarray, signals: Mapping[str, np.ndarray], wall: float,
-                 set_name: str) -> None:
-        self.time = np.asarray(time, dtype=float)
-        self._signals = dict(signals)
-        self.wall_time = float(wall)
-        self.meta = {"parameter_set": set_name, "wall_time": wall}
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        return tuple(self._signals)
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        return np.asarray(self._signals[name], dtype=float)
-
-
 _SIGNALS = ("ship.roll", "motor.precession")
 
 
 def _simulate_one(point: Mapping[str, Any], overrides: Mapping[str, Any], ssp: str | None,
-                  fast: bool) -> _Series:
+                  fast: bool) -> RecordedRun:
+    """One run of the point: the reference's :class:`~gyrostab.reference.Result` (``fast``)
+    or the master's :class:`~cosim.SimulationResult` of the two signals the row needs."""
     from gyrostab import parameters
 
     set_name = point["base_set"]
     case = parameters.thesis_case(set_name)
     stop = point["stop_time"] if point["stop_time"] is not None else case.stop_time
-    started = _time.perf_counter()
     # the point's parameters as assembled (the controller's design plant follows the ship)
     params = case.params.with_overrides(dict(overrides))
     if fast:
         from gyrostab import reference
 
         try:
-            result = reference.simulate(params, float(stop), engine="fast")
+            return reference.simulate(params, float(stop), engine="fast")
         except ImportError:  # the vectorised fast path is not installed: exact oracle
-            result = reference.simulate(params, float(stop), engine="oracle")
-        signals = {n: result[n] for n in _SIGNALS}
-        return _Series(result.time, signals, _time.perf_counter() - started, set_name)
+            return reference.simulate(params, float(stop), engine="oracle")
     from cosim.run import simulate
 
     if ssp is None:
         raise GridError("sweep: an SSP is required for co-simulation (or use --fast)")
     # the FMUs see the point's overrides and what they move with them (the design plant)
     fmu_overrides = {**overrides, **params.differences(case.params)}
-    run = simulate(ssp, parameter_set=set_name, params=fmu_overrides, stop_time=float(stop),
-                   step_size=point.get("step_size"), record=_SIGNALS)
-    return _Series(run.time, {n: run[n] for n in _SIGNALS}, run.wall_time, set_name)
+    return simulate(ssp, parameter_set=set_name, params=fmu_overrides, stop_time=float(stop),
+                    step_size=point.get("step_size"), record=_SIGNALS)
 
 
 

@@ -285,23 +285,21 @@ def lqr_design_from_params(p: ControllerParams) -> LQRDesign:
     return lqr_design((p.q_roll, p.q_roll_rate, p.q_precession), p.r_rate, design_plant(p))
 
 
-#: id(p) -> (p, gain); keyed by identity so that a sample does not hash the whole record.
-_GAINS: dict[int, tuple[ControllerParams, tuple[float, float, float]]] = {}
+def _designed_gain(p: ControllerParams) -> tuple[float, float, float]:
+    k = lqr_design_from_params(p).gain
+    return float(k[0]), float(k[1]), float(k[2])
+
+
+#: The designed gains of the last 32 records (a batch designs one per run, once).
+_gain_of = last_made(_designed_gain, size=32)
 
 
 def state_feedback_gain(p: ControllerParams) -> tuple[float, float, float]:
-    """The LQR gain the block uses: designed (``lqr_from_design``, cached) or ``k_*``."""
+    """The LQR gain the block uses: designed (``lqr_from_design``, remembered per record) or
+    ``k_*``."""
     if not p.lqr_from_design:
         return p.k_roll, p.k_roll_rate, p.k_precession
-    entry = _GAINS.get(id(p))
-    if entry is not None and entry[0] is p:
-        return entry[1]
-    if len(_GAINS) > 32:
-        _GAINS.clear()
-    k = lqr_design_from_params(p).gain
-    gain = (float(k[0]), float(k[1]), float(k[2]))
-    _GAINS[id(p)] = (p, gain)
-    return gain
+    return _gain_of(p)
 
 
 def starter_gain(t: float, p: ControllerParams) -> float:
@@ -387,10 +385,7 @@ def sampler(p: ControllerParams) -> Sample:
 #: Signature of the function :func:`command_law` returns.
 CommandLaw = Callable[[float, float, float, float, float, float, float], list[float]]
 
-#: ``(p, command_law(p))`` of the last call (identity-keyed: one record per run).
-_LAW_LAST: tuple = (None, None)
-
-
+@last_made  # the law of the last record (by identity: one record per run)
 def command_law(p: ControllerParams) -> CommandLaw:
     """The sample function of ``p``: the control law of ``p.mode`` on floats.
 
@@ -401,9 +396,6 @@ def command_law(p: ControllerParams) -> CommandLaw:
     virtual_precession_rate [rad/s]]``. The one implementation, used by :func:`update` and
     the fast reference; inputs are not checked here.
     """
-    global _LAW_LAST
-    if _LAW_LAST[0] is p:
-        return _LAW_LAST[1]
     dt, mode = p.sample_period, p.mode
     enable, ramp = p.enable_time, p.ramp_time
     limit, rate_limit = p.precession_limit, p.rate_limit
@@ -467,7 +459,6 @@ def command_law(p: ControllerParams) -> CommandLaw:
             command = -rate_limit
         return [command, error_integral, precession_integral, virtual_rate]
 
-    _LAW_LAST = (p, law)
     return law
 
 

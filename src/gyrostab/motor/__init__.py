@@ -51,7 +51,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..block import Advance, ContinuousBlock
+from ..block import Advance, ContinuousBlock, last_made
 from ..errors import InputError, ModelError
 from ..integrate import substeps
 from .params import (
@@ -395,8 +395,8 @@ def _first_order_stepper(p: MotorParams, h: float) -> Advance:
     return advance
 
 
-#: ``(p, h, stepper(p, h))`` of the last :func:`step` (identity-keyed, as ``_DISCRETISED``).
-_STEPPER_LAST: tuple = (None, None, None)
+#: ``stepper(p, h)`` of the last :func:`step` (the record by identity, as ``_DISCRETISED``).
+_stepper = last_made(stepper)
 
 
 def step(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams, h: float) -> np.ndarray:
@@ -433,14 +433,7 @@ def step(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams, h: float) -> np
     ModelError
         If the new state is not finite.
     """
-    global _STEPPER_LAST
-    last = _STEPPER_LAST
-    if last[0] is p and last[1] == h:
-        advance = last[2]
-    else:
-        advance = stepper(p, h)
-        _STEPPER_LAST = (p, h, advance)
-    new, _ = advance(t, np.asarray(x, dtype=float).tolist(), [float(u[0]), float(u[1])])
+    new, _ = _stepper(p, h)(t, np.asarray(x, dtype=float).tolist(), [float(u[0]), float(u[1])])
     return np.array(new)
 
 

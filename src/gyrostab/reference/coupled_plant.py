@@ -14,9 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from .. import wiring
+from .. import block_descriptor, wiring
 from ..errors import ModelError, ParameterError
-from .result import _NAME, TICK, Result, _block, signal_names
+from .result import _NAME, TICK, Result, signal_names
+
+
+def _block(name: str) -> Any:
+    """The descriptor of block ``name`` (the registry's; typed loosely for mixed use)."""
+    return block_descriptor(name)
 
 
 # --------------------------------------------------------------------------- time grid

@@ -9,30 +9,26 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import importlib
+import math
 import os
 from collections.abc import Iterator
-from typing import Any
 
 import numpy as np
 
 _NAME = "reference"
 CONTINUOUS_BLOCKS: tuple[str, ...] = ("ship", "gyro", "motor")
 DISCRETE_BLOCKS: tuple[str, ...] = ("sensor", "controller")
-_ALL_BLOCKS = ("wave", "ship", "gyro", "motor", "sensor", "controller")
 #: Integer time resolution [s] used to place sample and record instants exactly.
 TICK = 1e-9
 
 
-def _block(name: str) -> Any:
-    return importlib.import_module(f"gyrostab.{name}").BLOCK
-
-
 def signal_names() -> tuple[str, ...]:
     """All recorded signal names, ``"<block>.<output>"`` in signal-flow order."""
+    from .. import blocks
+
     names: list[str] = []
-    for name in _ALL_BLOCKS:
-        names.extend(f"{name}.{out}" for out in _block(name).output_names)
+    for name, descriptor in blocks().items():
+        names.extend(f"{name}.{out}" for out in descriptor.output_names)
     return tuple(names)
 
 
@@ -56,7 +52,7 @@ class _SignalLookup:
 
 @dataclasses.dataclass
 class Result(_SignalLookup):
-    """Time series of one simulation.
+    """Time series of one simulation (a :class:`gyrostab.recorded.RecordedRun`).
 
     Attributes
     ----------
@@ -86,9 +82,20 @@ class Result(_SignalLookup):
     def __iter__(self) -> Iterator[str]:
         return iter(self.signals)
 
+    @property
     def names(self) -> tuple[str, ...]:
         """Recorded signal names (without ``time``)."""
         return tuple(self.signals)
+
+    @property
+    def meta(self) -> dict[str, object]:
+        """``{"engine": ..., **stats}``: what made the run."""
+        return {"engine": self.engine, **self.stats}
+
+    @property
+    def wall_time(self) -> float:
+        """Wall-clock time of the run [s] (``stats["wall_time"]``, NaN if not measured)."""
+        return float(self.stats.get("wall_time", math.nan))
 
     def to_structured(self) -> np.ndarray:
         """The result as a numpy structured array (``time`` first), fmpy's result layout."""
