@@ -183,6 +183,7 @@ class Execution:
         self._manipulators: list[Manipulator] = []
         self._n = 0
         self._phase = "created"  # created, setup, initialized, closed, failed
+        self._observers_finished = False
         self._param_original: dict[str, Any] = {}
         self._extra_observed: dict[str, list[str]] = {}
         self._extra_settable: dict[str, list[str]] = {}
@@ -543,7 +544,6 @@ class Execution:
 
     def _run(self, n_end: int) -> None:
         clock = _time.perf_counter()
-        observers = self._observers
         try:
             if self._use_core():
                 self._run_core(n_end)
@@ -553,8 +553,10 @@ class Execution:
             self._run_time += _time.perf_counter() - clock
             self.meta["terminated_by"] = {"instance": exc.instance, "time": exc.time}
             self._phase = "terminated"
-            for o in observers:
-                o.finish()
+            write_errors = self._finish_observers()
+            if write_errors:  # the results file could not be written
+                self._fail(write_errors[0])
+                raise write_errors[0] from None
             return
         except BaseException as exc:
             self._run_time += _time.perf_counter() - clock
@@ -705,7 +707,23 @@ class Execution:
             units[name] = str(getattr(v, "unit", "") or "")
         return units
 
+    def _finish_observers(self) -> list[Exception]:
+        """Finish every observer once (a streaming writer closes its file); their errors."""
+        if self._observers_finished:
+            return []
+        self._observers_finished = True
+        errors: list[Exception] = []
+        for o in self._observers:
+            try:
+                o.finish()
+            except Exception as exc:  # keep finishing the others
+                errors.append(exc)
+        return errors
+
     def _fail(self, exc: BaseException) -> None:
+        """End the run after ``exc``: write what was recorded, free every FMU. A stop request
+        whose results could not be written becomes that write error (the run must not say
+        its rows were kept); after a failure the write errors are noted in ``meta``."""
         from .interrupt import StopRequested
 
         if not isinstance(exc, StopRequested):  # a stop request is recorded as "interrupted"
@@ -713,32 +731,37 @@ class Execution:
         if isinstance(exc, FMUError):
             self.meta["error_detail"] = {"instance": exc.instance, "function": exc.function,
                                          "time": exc.time, "status": exc.status}
+        write_errors: list[Exception] = []
         try:
-            for o in self._observers:
-                try:
-                    o.finish()
-                except Exception:  # pragma: no cover - never mask the original error
-                    pass
+            write_errors = self._finish_observers()
+            if write_errors:
+                self.meta["write_errors"] = [str(e) for e in write_errors]
             if self.out_dir is not None:
                 streamed = any(isinstance(o, RecorderStream) for o in self._observers)
                 try:
                     self.result().write(self.out_dir, csv=not streamed)
-                except Exception:  # pragma: no cover
-                    pass
+                except Exception as write_exc:  # never mask the original error
+                    write_errors.append(write_exc)
         finally:
             self.close()
             self._phase = "failed"
+        if write_errors and isinstance(exc, StopRequested):
+            raise write_errors[0] from exc
 
     def close(self) -> None:
-        """Finish observers, release FMU states, terminate and free every slave. Idempotent."""
+        """Finish observers, release FMU states, terminate and free every slave. Idempotent.
+
+        Raises
+        ------
+        OSError (WriteError)
+            An observer could not write its file (a full disk, a failed rename): raised
+            after every FMU is freed, naming the file.
+        """
         if self._phase in ("closed", "failed"):
             return
+        write_errors: list[Exception] = []
         if self._phase in ("initialized", "terminated"):
-            for o in self._observers:
-                try:
-                    o.finish()
-                except Exception:  # pragma: no cover
-                    pass
+            write_errors = self._finish_observers()
         try:
             if isinstance(self.algorithm, IterativeJacobiAlgorithm) and self.exchange:
                 self.algorithm.release()
@@ -752,6 +775,9 @@ class Execution:
             if errors:
                 self.meta["close_errors"] = errors
             self._phase = "closed"
+        if write_errors:
+            self.meta["write_errors"] = [str(e) for e in write_errors]
+            raise write_errors[0]
 
     def __enter__(self) -> Execution:
         return self

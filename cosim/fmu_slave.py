@@ -182,7 +182,7 @@ class FMUSlave(Slave):
                 modelIdentifier=comp.model_identifier,
                 instanceName=self.name,
             )
-        except archive.DiskFullError:
+        except archive.WriteError:
             raise  # names the file; not the FMU's fault
         except Exception as exc:
             raise FMUError(self.name, "fmi2Instantiate", None, FATAL, (),

@@ -36,6 +36,7 @@ from typing import IO
 import numpy as np
 
 from .csv_format import write_rows
+from .errors import WRITE_ERRNOS, WriteError
 
 __all__ = ["ResultsStream", "atomic_write_text", "atomic_target", "csv_header", "write_csv",
            "result_rows", "PARTIAL_SUFFIX", "DEFAULT_FLUSH_INTERVAL"]
@@ -65,16 +66,25 @@ def atomic_target(path: str | os.PathLike[str]) -> Iterator[pathlib.Path]:
     """Yield a temporary path next to ``path`` (same suffix); on success fsync it and
     rename it to ``path``; on failure remove it."""
     path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
     try:
-        yield tmp
-        with open(tmp, "rb+") as handle:
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            yield tmp
+        except OSError as exc:  # the body's write failed: a full disk, say
+            if exc.filename is None or exc.errno in WRITE_ERRNOS:
+                raise WriteError.wrap(exc, path) from exc
+            raise
+        try:
+            with open(tmp, "rb+") as handle:
+                os.fsync(handle.fileno())
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise WriteError.wrap(exc, path) from exc
         _fsync_dir(path.parent)
     finally:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> pathlib.Path:
@@ -113,6 +123,15 @@ class ResultsStream:
     ----------
     rows_written : int
         Rows on disk so far (complete lines).
+    error : WriteError or None
+        Why a write failed (then every later call raises it again: the file is never
+        reported as written). ``partial`` keeps the rows written before the failure.
+
+    Raises
+    ------
+    WriteError
+        From any method: a write, the fsync or the final rename failed (a full disk, say);
+        it names the file.
     """
 
     def __init__(self, path: str | os.PathLike[str], names: Sequence[str], *,
@@ -127,15 +146,35 @@ class ResultsStream:
         self.last_time: float | None = None
         self._pending: list[tuple[np.ndarray, np.ndarray]] = []
         self._flushed_at: float | None = None
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: IO[bytes] | None = open(self.partial, "wb")  # noqa: SIM115 - kept open
-        self._file.write((csv_header(self.names) + "\n").encode())
-        self._file.flush()
+        self.error: WriteError | None = None
+        self._file: IO[bytes] | None = None
+        with self._writing(self.partial):
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.partial, "wb")  # noqa: SIM115 - kept open
+            self._file.write((csv_header(self.names) + "\n").encode())
+            self._file.flush()
+
+    @contextlib.contextmanager
+    def _writing(self, target: pathlib.Path) -> Iterator[None]:
+        """Turn an ``OSError`` of the block into a :class:`WriteError` naming ``target``,
+        remembered in :attr:`error`; the open file is closed (the stream is then dead)."""
+        try:
+            yield
+        except OSError as exc:
+            self.error = WriteError(target, f"{self.rows_written} rows written to "
+                                    f"{self.partial} before", exc.errno)
+            if self._file is not None:
+                with contextlib.suppress(OSError):
+                    self._file.close()
+                self._file = None
+            raise self.error from exc
 
     def rows(self, t_now: float, time: np.ndarray, data: np.ndarray) -> None:
         """Take the rows recorded since the last call (``time`` [s], ``data`` of shape
         ``(len(time), len(names))``) and write everything once ``flush_interval`` simulated
         seconds have passed since the last write."""
+        if self.error is not None:
+            raise self.error
         if self._file is None:
             raise RuntimeError(f"ResultsStream {self.path} is closed")
         if len(time):
@@ -149,28 +188,36 @@ class ResultsStream:
 
     def flush(self) -> None:
         """Write the buffered rows now (whole lines; the OS has them when this returns)."""
+        if self.error is not None:
+            raise self.error
         if self._file is None or not self._pending:
             return
         time = np.concatenate([t for t, _ in self._pending])
         data = np.concatenate([d for _, d in self._pending])
         self._pending.clear()
         table = np.column_stack([time, data]) if self.names else time.reshape(-1, 1)
-        write_rows(self._file, table)
-        self._file.flush()
+        with self._writing(self.partial):
+            write_rows(self._file, table)
+            self._file.flush()
         self.rows_written += len(time)
         self.last_time = float(time[-1])
 
     def close(self) -> pathlib.Path:
         """Flush, fsync and rename ``.part`` to the final name (idempotent). Signals are held
-        off meanwhile, so the rename happens or not, never half."""
+        off meanwhile, so the rename happens or not, never half. A failure raises (and
+        re-raises on every later call) a :class:`WriteError`; ``.part`` is then kept."""
+        if self.error is not None:
+            raise self.error
         if self._file is None:
             return self.path
         with _signals_deferred():
             self.flush()
-            os.fsync(self._file.fileno())
-            self._file.close()
+            with self._writing(self.partial):
+                os.fsync(self._file.fileno())
+                self._file.close()
             self._file = None
-            os.replace(self.partial, self.path)
+            with self._writing(self.path):
+                os.replace(self.partial, self.path)
             _fsync_dir(self.path.parent)
         return self.path
 

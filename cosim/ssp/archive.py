@@ -17,7 +17,7 @@ the member that would cross the line*, when
 The limit is ``limit=`` when given, else ``$COSIM_UNPACK_LIMIT`` (bytes, or with a ``k``,
 ``M``, ``G`` suffix, binary multiples), else :data:`DEFAULT_LIMIT` (2 GiB). The error is an
 :class:`ArchiveError` naming the archive and the member. A refused extraction removes what it
-had written; a full disk is a :class:`DiskFullError` naming the file being written.
+had written; a full disk is a :class:`WriteError` naming the file being written.
 
 :func:`unpacked` is what the master uses: the one unpacked copy of an archive per process
 (SSPs and FMUs alike, shared by every instance of an FMU), with the limit bounding the total
@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import errno
 import fcntl
 import os
 import pathlib
@@ -46,9 +45,10 @@ import time
 import zipfile
 import zlib
 
+from ..errors import WRITE_ERRNOS, WriteError
+
 __all__ = [
     "ArchiveError",
-    "DiskFullError",
     "file_kind",
     "unpacked",
     "unpacked_bytes",
@@ -94,26 +94,6 @@ class ArchiveError(ValueError):
         self.member = member
         where = f"{self.archive}: member {member!r}" if member else self.archive
         super().__init__(f"{where}: {reason}")
-
-
-class DiskFullError(OSError):
-    """The file system filled up (or a quota was reached) while a file was being written.
-
-    ``filename`` is the file that could not be written; the message names it and, when
-    unpacking, the archive member.
-    """
-
-    def __init__(self, filename: str | os.PathLike[str], what: str = "",
-                 err: int = errno.ENOSPC) -> None:
-        text = f"{os.strerror(err)} while writing {os.fspath(filename)}"
-        super().__init__(err, text + (f" ({what})" if what else ""), os.fspath(filename))
-
-    def __str__(self) -> str:
-        return str(self.strerror)
-
-
-#: errno values of a full file system or an exhausted quota.
-DISK_FULL_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG})
 
 
 def file_kind(path: str | os.PathLike[str]) -> str:
@@ -203,7 +183,7 @@ def check(path: str | os.PathLike[str], *, limit: int | None = None,
     ArchiveError
         Not a regular file, unsafe name, too many members, declared total above the limit, or
         not a readable ZIP archive.
-    DiskFullError
+    WriteError
         The declared total does not fit in the free space of ``target``'s file system.
     """
     cap = unpack_limit(limit)
@@ -232,7 +212,7 @@ def check(path: str | os.PathLike[str], *, limit: int | None = None,
                 path, info.filename,
                 f"declares {_size(info.file_size)}; {_beyond(cap, already)}")
         if free is not None and total > free:
-            raise DiskFullError(
+            raise WriteError(
                 str(target), f"unpacking {os.fspath(path)} needs {_size(total)} up to member "
                 f"{info.filename!r}, only {_size(max(free, 0))} are free (less a reserve of "
                 f"{_size(DISK_RESERVE)})")
@@ -267,7 +247,7 @@ def extract(path: str | os.PathLike[str], target: str | os.PathLike[str], *,
     ArchiveError
         See :func:`check`; also a member inflating beyond its declared size or a CRC error.
         What was written is removed (``target`` itself is kept).
-    DiskFullError
+    WriteError
         The file system filled up; names the file and the member.
     """
     _extract(path, pathlib.Path(target), unpack_limit(limit), 0)
@@ -317,8 +297,8 @@ def _extract(path: str | os.PathLike[str], target: pathlib.Path, cap: int, alrea
         raise
     except OSError as exc:
         _empty(target)
-        if exc.errno in DISK_FULL_ERRNOS:
-            raise DiskFullError(dest, f"unpacking {os.fspath(path)}", exc.errno) from None
+        if exc.errno in WRITE_ERRNOS:
+            raise WriteError(dest, f"unpacking {os.fspath(path)}", exc.errno) from None
         raise ArchiveError(path, None, f"cannot unpack: {exc}") from None
     except (zipfile.BadZipFile, EOFError) as exc:
         _empty(target)
@@ -358,7 +338,7 @@ def unpacked(path: str | os.PathLike[str], kind: str = "archive") -> pathlib.Pat
     ------
     ArchiveError
         See :func:`extract`; also when the total would pass the limit.
-    DiskFullError
+    WriteError
         The temporary file system filled up.
     """
     key = _archive_key(path)

@@ -479,7 +479,7 @@ def unpack_fmus(system: System) -> None:
 
     Raises
     ------
-    ArchiveError, DiskFullError
+    ArchiveError, WriteError
         As :func:`cosim.ssp.archive.unpacked`.
     """
     from . import archive

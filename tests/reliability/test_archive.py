@@ -91,7 +91,7 @@ def test_free_disk_is_checked(tmp_path, monkeypatch):
     usage = shutil.disk_usage(tmp_path)
     monkeypatch.setattr(archive.shutil, "disk_usage",
                         lambda _p: usage._replace(free=archive.DISK_RESERVE + 4 * MiB))
-    with pytest.raises(archive.DiskFullError, match="only 4.0 MiB are free") as err:
+    with pytest.raises(archive.WriteError, match="only 4.0 MiB are free") as err:
         archive.extract(bomb, tmp_path)
     assert err.value.filename == str(tmp_path) and str(bomb) in str(err.value)
 
