@@ -132,6 +132,23 @@ class SimulationResult:
         """Write fmpy's CSV layout (``time`` then ``instance.variable`` columns)."""
         return write_csv(path, self.time, self.names, self.data)
 
+    def decimated(self, every: int) -> SimulationResult:
+        """The rows a ``Recorder(every=every)`` of the same run keeps: the first row, every
+        ``every``-th row after it and the last one (the same values, bit for bit).
+
+        For a result recorded at every base step (row ``i`` = step ``i``); ``every = 1``
+        returns ``self``.
+        """
+        if int(every) < 1:
+            raise ValueError(f"decimated: every must be >= 1, got {every!r}")
+        if every == 1 or len(self.time) == 0:
+            return self
+        rows = np.arange(0, len(self.time), int(every))
+        if rows[-1] != len(self.time) - 1:
+            rows = np.append(rows, len(self.time) - 1)
+        return SimulationResult(self.time[rows], self.names, self.data[rows], self.meta,
+                                self.logs)
+
     def summary(self) -> dict[str, dict[str, float]]:
         """Min, max, mean and RMS of every recorded variable."""
         return summary_stats(self.names, self.data)

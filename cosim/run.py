@@ -16,7 +16,7 @@ from .algorithms import Algorithm
 from .core import DEFAULT_MAX_STEPS
 from .execution import Execution
 from .manipulators import Event, Scenario, load_scenario, parse_event
-from .observers import Recorder
+from .observers import Observer, Recorder
 from .result import SimulationResult
 from .slave import Slave
 from .ssp.parameter_values import ParamValue
@@ -41,6 +41,7 @@ def simulate(
     out_dir: str | pathlib.Path | None = None,
     flush_interval: float = 1.0,
     real_time: float | None = None,
+    observers: Sequence[Observer] = (),
     tolerance: float = 1e-10,
     max_iterations: int = 20,
     init_tolerance: float = 1e-10,
@@ -90,6 +91,10 @@ def simulate(
         Pace the run to the wall clock at this many simulated seconds per wall second
         (:class:`cosim.pacing.RealTimePacer`; ``1.0`` = real time); the deadline misses and
         the worst lateness are in ``result.meta["real_time"]``. Default: as fast as possible.
+    observers : sequence of Observer
+        More observers, attached after the recorder (and its stream): e.g. a second
+        :class:`~cosim.observers.Recorder` of a few signals at every step while
+        ``record_every`` thins the result (the stepping core fills every plain recorder).
     tolerance, max_iterations, init_tolerance, init_max_iterations, strict_init, visibility,
     order, slaves, logging_on, log_callback, core, core_max_steps
         As for :class:`~cosim.execution.Execution` (the iterative algorithm's convergence
@@ -133,6 +138,8 @@ def simulate(
         execution.add_observer(recorder)
         if pacer is not None:
             execution.add_observer(pacer)
+        for observer in observers:
+            execution.add_observer(observer)
         if out_dir is not None:  # after the recorder: it streams the recorder's rows
             from .observers import RecorderStream
 

@@ -168,6 +168,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="pace the run to the wall clock, FACTOR simulated seconds per wall "
                           "second (default 1 = real time); the summary gives the deadline "
                           "misses and the worst lateness")
+    run.add_argument("--output-step", type=_positive_float, metavar="DT",
+                     help="interval of the rows of results.csv and baseline.csv [s], a whole "
+                          "number of steps (default 0.01 s: the whole number of steps "
+                          "nearest to it); the summary and the plots use every step")
     run.add_argument("--window", type=_window, metavar="T0,T1",
                      help="statistics window [s] (default: the scenario's operation window, "
                           "else the last 60 %% of the run)")

@@ -3,9 +3,12 @@
 :func:`plan_run` checks every argument against the loaded system before anything runs
 (usage errors: exit status 2). :func:`run_command` writes ``DIR/results.csv`` (streamed),
 ``meta.json``, ``baseline.csv``, ``summary.json`` and the PNG plots, each file whole or
-absent, and prints the summary. A stop request (SIGINT / SIGTERM) ends the run at a step
-boundary: the rows up to there are kept, ``summary.json`` says ``interrupted`` and the exit
-status is 130 / 143 (:func:`keep_interrupted_run`).
+absent, and prints the summary. The CSV files hold a row every ``--output-step`` (default
+:data:`DEFAULT_OUTPUT_STEP`); the summary's figures and the plots come from roll and
+precession recorded at every step (a second recorder, filled by the stepping core). A stop
+request (SIGINT / SIGTERM) ends the run at a step boundary: the rows up to there are kept,
+``summary.json`` says ``interrupted`` and the exit status is 130 / 143
+(:func:`keep_interrupted_run`).
 """
 
 from __future__ import annotations
@@ -24,9 +27,15 @@ from .baseline import BaselineJob
 from .default_system import DEFAULT_SET, ensure_default_system
 from .errors import EXIT_OK, UsageError, one_line
 
-__all__ = ["RunPlan", "plan_run", "run_command", "has_variable", "prepare_out_dir",
-           "simulate_both", "summary_of", "print_warnings", "write_summary",
+__all__ = ["DEFAULT_OUTPUT_STEP", "RunPlan", "plan_run", "run_command", "has_variable",
+           "prepare_out_dir", "simulate_both", "summary_of", "print_warnings", "write_summary",
            "keep_interrupted_run", "run_seeds", "RUN_OUTPUTS"]
+
+
+#: Interval of the rows of results.csv and baseline.csv without ``--output-step`` [s] (the
+#: whole number of steps nearest to it): 100 rows per simulated second, a 15 MB results.csv
+#: for the 180 s default case instead of 155 MB at every 1 ms step.
+DEFAULT_OUTPUT_STEP = 0.01
 
 
 def _enable_time(system: Any, set_name: str | None, params: Mapping[str, Any],
@@ -103,6 +112,10 @@ class RunPlan:
         ``--window``: the summary's statistics window [s] (default: the summary's rule).
     real_time : float or None
         ``--real-time``: pace the damped run (never the baseline) to the wall clock.
+    record_every : int
+        Base steps between two rows of the CSV files (``--output-step`` / step).
+    output_step : float or None
+        ``record_every`` times the step [s] (``None``: the step is not known before the run).
     """
 
     ssp: Path
@@ -118,6 +131,8 @@ class RunPlan:
     record: tuple[str, ...]
     window: tuple[float, float] | None = None
     real_time: float | None = None
+    record_every: int = 1
+    output_step: float | None = None
 
     def scenario(self, name: str = "run") -> Any:
         """A fresh :class:`cosim.Scenario` of the events (a scenario keeps state while it
@@ -185,8 +200,11 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         record += tuple(n for n in (summary_mod.ROLL, summary_mod.PRECESSION)
                         if has_variable(system, n) and n not in record)
     out_dir = args.out if args.out is not None else Path("results") / (set_name or "default")
+    step = args.step if args.step is not None else system.base_step_size
+    record_every = _record_every(step, getattr(args, "output_step", None),
+                                 system.default_experiment.start_time, stop_time)
     _check_run_edges(system, args.step, system.default_experiment.start_time, stop_time,
-                     events, record, out_dir)
+                     events, record, out_dir, record_every)
     window = getattr(args, "window", None)
     if window is not None and not (system.default_experiment.start_time <= window[0]
                                    < window[1] <= (stop_time or math.inf)):
@@ -202,7 +220,27 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         record=record,
         window=window,
         real_time=getattr(args, "real_time", None),
+        record_every=record_every,
+        output_step=None if step is None else record_every * float(step),
     )
+
+
+def _record_every(step: float | None, output_step: float | None, start: float,
+                  stop: float | None) -> int:
+    """Base steps between two CSV rows: ``--output-step`` (a whole number of steps, at most
+    the run) or :data:`DEFAULT_OUTPUT_STEP` rounded to whole steps."""
+    if step is None:  # the execution finds no step either and says so
+        return 1
+    if output_step is None:
+        return max(1, round(DEFAULT_OUTPUT_STEP / step))
+    ratio = output_step / step
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+        raise UsageError(f"--output-step {output_step:g}: not a whole number of steps of "
+                         f"{step:g} s ({ratio:.6g} steps)")
+    if stop is not None and output_step > stop - start + 1e-9 * step:
+        raise UsageError(f"--output-step {output_step:g}: longer than the run ({start:g} s to "
+                         f"{stop:g} s)")
+    return round(ratio)
 
 
 #: Largest share of the physical memory the recorder may preallocate before ``run`` refuses.
@@ -217,7 +255,8 @@ def _physical_memory() -> int | None:
 
 
 def _check_run_edges(system: Any, step: float | None, start: float, stop: float | None,
-                     events: Sequence[Any], record: Sequence[str], out_dir: Path) -> None:
+                     events: Sequence[Any], record: Sequence[str], out_dir: Path,
+                     record_every: int = 1) -> None:
     """Usage errors found before anything runs: step vs. run length, step count vs. memory,
     step vs. the FMUs' step-size hints, events outside the run, unmatched ``--record``
     patterns, an ``--out`` that is not a directory."""
@@ -245,7 +284,9 @@ def _check_run_edges(system: Any, step: float | None, start: float, stop: float 
                              f"{ratio:.6g} steps, not a whole number (it would end at "
                              f"{start + math.ceil(ratio) * h:g} s)")
         steps = round(ratio)
-        need = (steps + 2) * (len(names) + 1) * 8
+        need = (steps // record_every + 2) * (len(names) + 1) * 8
+        if record_every > 1:  # roll and precession at every step, for the summary
+            need += (steps + 2) * 3 * 8
         memory = _physical_memory()
         if memory is not None and need > _RECORD_MEMORY_SHARE * memory:
             raise UsageError(
@@ -283,10 +324,34 @@ def _start_baseline(plan: RunPlan) -> BaselineJob | None:
                        **plan.simulate_options)
 
 
-def simulate_both(plan: RunPlan, with_baseline: bool) -> tuple[Any, Any]:
-    """The damped run (in this process, with a progress bar) and the baseline (child)."""
-    from ..run import simulate
+def _every_step(recorder: Any, result: Any) -> Any:
+    """The every-step recorder's signals as a result with ``result``'s meta and logs."""
+    from ..result import SimulationResult
 
+    return SimulationResult(recorder.time.copy(), recorder.names, recorder.data.copy(),
+                            result.meta, result.logs)
+
+
+def simulate_both(plan: RunPlan, with_baseline: bool) -> tuple[Any, Any]:
+    """The damped run (in this process, with a progress bar) and the baseline (child).
+
+    Returns
+    -------
+    result, baseline : SimulationResult
+        Roll, precession and the motor current (those recorded) at every step (with
+        ``plan.record_every`` > 1: a second recorder beside the one of results.csv; its meta
+        and logs are the run's), and the baseline's
+        (``None`` without it). A stop request's ``partial_result`` is the same kind.
+    """
+    from ..observers import Recorder, select_variables
+    from ..run import simulate
+    from ..studies import summary as summary_mod
+
+    every_step = None
+    if plan.record_every > 1:  # the summary's and the plots' signals among those recorded
+        recorded = select_variables(list(plan.system.components.values()), plan.record)
+        every_step = Recorder(tuple(n for n in (summary_mod.ROLL, summary_mod.PRECESSION,
+                                                _PLOTTED_CURRENT) if n in recorded))
     baseline_job = _start_baseline(plan) if with_baseline else None
     try:
         bar = _progress_bar("run", plan.start_time, plan.stop_time)
@@ -294,12 +359,21 @@ def simulate_both(plan: RunPlan, with_baseline: bool) -> tuple[Any, Any]:
         try:
             # out_dir: the master writes results.csv + meta.json, partially even on failure.
             result = simulate(plan.system, params=plan.params, scenario=plan.scenario(),
-                              record=plan.record, out_dir=plan.out_dir, progress=bar,
-                              real_time=plan.real_time, **plan.simulate_options)
+                              record=plan.record, record_every=plan.record_every,
+                              observers=() if every_step is None else (every_step,),
+                              out_dir=plan.out_dir, progress=bar, real_time=plan.real_time,
+                              **plan.simulate_options)
             ok = True
+        except BaseException as exc:
+            partial = getattr(exc, "partial_result", None)
+            if every_step is not None and partial is not None:
+                exc.partial_result = _every_step(every_step, partial)  # type: ignore[attr-defined]
+            raise
         finally:
             if bar is not None:
                 bar.close(final_line=ok)
+        if every_step is not None:
+            result = _every_step(every_step, result)
         try:
             baseline = baseline_job.result() if baseline_job is not None else None
         except BaseException as exc:
@@ -314,6 +388,9 @@ def simulate_both(plan: RunPlan, with_baseline: bool) -> tuple[Any, Any]:
             baseline_job.close()
     return result, baseline
 
+
+#: cosim.studies.plots.CURRENT (that module is not imported before plotting: matplotlib).
+_PLOTTED_CURRENT = "motor.current"
 
 #: Files ``run`` writes into its output directory (stale ones are removed before a run).
 RUN_OUTPUTS = ("results.csv", "results.csv.part", "meta.json", "summary.json",
@@ -350,6 +427,7 @@ def summary_of(plan: RunPlan, result: Any, baseline: Any) -> dict[str, Any]:
     # every planned event (meta["events"] holds those applied, fewer after a stop)
     summary["events"] = [f"{e.time:g}:{e.target} {e.action} {e.value!r}" for e in plan.events]
     summary["interrupted"] = result.meta.get("interrupted")
+    summary["output_step"] = plan.output_step
     return summary
 
 
@@ -435,7 +513,8 @@ def run_command(args: argparse.Namespace, out: TextIO) -> int:
         # From here on signals only set the flag: every file below is written atomically.
         written = [plan.out_dir / "results.csv", plan.out_dir / "meta.json"]
         if baseline is not None:
-            written.append(baseline.to_csv(plan.out_dir / "baseline.csv"))
+            written.append(baseline.decimated(plan.record_every).to_csv(
+                plan.out_dir / "baseline.csv"))
         summary = summary_of(plan, result, baseline)
         written.append(write_summary(summary, plan.out_dir / "summary.json"))
         if not args.no_plot:
@@ -444,8 +523,11 @@ def run_command(args: argparse.Namespace, out: TextIO) -> int:
         print("wrote " + ", ".join(str(p) for p in written), file=out)
         signum = requested()
         if signum is not None:
+            from ..results_file import result_rows
+
             print(f"interrupted while writing the results; the run was complete and every "
-                  f"file is whole ({len(result.time)} rows in {written[0]})", file=sys.stderr)
+                  f"file is whole ({result_rows(written[0])} rows in {written[0]})",
+                  file=sys.stderr)
             return exit_status(signum)
     return EXIT_OK
 
@@ -481,7 +563,7 @@ def run_seeds(args: Any, out: Any) -> int:
             except StopRequested as stop:
                 return keep_interrupted_run(one, stop)
             if baseline is not None:
-                baseline.to_csv(one.out_dir / "baseline.csv")
+                baseline.decimated(one.record_every).to_csv(one.out_dir / "baseline.csv")
             s = summary_of(one, result, baseline)
             s["seed"] = seed
             s["engine"] = "co-simulation (FMUs)"

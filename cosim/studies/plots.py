@@ -13,6 +13,10 @@ parameter set and the overrides (``context``) so that it can be pasted into a re
   FFT-area and PSD-area ratios and the 0.15 goal (``figures``, a run summary).
 
 Signals are in SI units (radians) in the results and converted to degrees only here.
+Time series are drawn from their envelope (:func:`envelope`: the first and last sample, and
+the minimum and maximum of every bucket of samples, :data:`PLOT_BUCKETS` buckets, several
+per pixel column), the same picture as every sample at a fraction of the drawing time;
+spectra are drawn up to the plotted frequency only.
 The functions take any object with ``.time`` (1-D array [s]), ``.names`` and ``result[name]``,
 so :class:`cosim.SimulationResult` and simple test doubles both work.
 """
@@ -36,6 +40,8 @@ __all__ = [
     "CURRENT",
     "LIMIT_NAMES",
     "amplitude_spectrum",
+    "envelope",
+    "PLOT_BUCKETS",
     "plot_time_series",
     "plot_spectra",
     "plot_run",
@@ -55,6 +61,8 @@ LIMIT_NAMES = {"braking": "controller.precession_limit", "end_stop": "gyro.prece
 _DAMPED_COLOUR = "tab:blue"
 _BASELINE_COLOUR = "tab:gray"
 _MAX_PLOTTED_FREQUENCY = 3.0  # [Hz]; past the verdict band (0-2 Hz), so its edge shows
+#: Buckets of a time series' envelope: 3 per pixel column of the 10 in x 110 dpi figures.
+PLOT_BUCKETS = 3300
 
 
 def _has(result: Any, name: str) -> bool:
@@ -106,6 +114,40 @@ def amplitude_spectrum(
     if n % 2 == 0:
         spectrum[-1] /= 2.0  # the Nyquist bin has no mirror image
     return np.fft.rfftfreq(n, dt), spectrum
+
+
+def envelope(time: np.ndarray, signal: np.ndarray, buckets: int = PLOT_BUCKETS
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """The samples a line plot of ``signal`` against ``time`` shows at ``buckets`` columns.
+
+    Parameters
+    ----------
+    time, signal : ndarray
+        Samples in time order (same length).
+    buckets : int
+        Consecutive groups of equal sample count; a signal of at most ``2 * buckets``
+        samples is returned whole.
+
+    Returns
+    -------
+    time, signal : ndarray
+        The first and the last sample and, in each bucket, the samples of its minimum and of
+        its maximum, in time order (a subset of the input: no value is made up).
+    """
+    time = np.asarray(time, dtype=float)
+    signal = np.asarray(signal, dtype=float)
+    n = signal.size
+    if n <= 2 * buckets:
+        return time, signal
+    per = n // buckets
+    full = per * buckets
+    blocks = signal[:full].reshape(buckets, per)
+    low, high = blocks.argmin(axis=1), blocks.argmax(axis=1)
+    start = np.arange(buckets) * per
+    keep = np.concatenate([[0], start + np.minimum(low, high), start + np.maximum(low, high),
+                           np.arange(full, n), [n - 1]])
+    keep = np.unique(keep)  # sorted: time order; a flat bucket gives one sample
+    return time[keep], signal[keep]
 
 
 def _mark_operation(ax: Any, enable_time: float | None, window: tuple[float, float] | None) -> None:
@@ -164,10 +206,10 @@ def plot_time_series(
     fig, ax = plt.subplots(figsize=(10, 4), constrained_layout=True)
     try:
         if _has(baseline, name):
-            ax.plot(_time(baseline), to_display(baseline[name]), color=_BASELINE_COLOUR,
-                    linewidth=0.8, label="undamped (controller off)")
-        ax.plot(_time(result), to_display(result[name]), color=_DAMPED_COLOUR, linewidth=0.9,
-                label="gyrostabilized")
+            ax.plot(*envelope(_time(baseline), to_display(baseline[name])),
+                    color=_BASELINE_COLOUR, linewidth=0.8, label="undamped (controller off)")
+        ax.plot(*envelope(_time(result), to_display(result[name])), color=_DAMPED_COLOUR,
+                linewidth=0.9, label="gyrostabilized")
         _mark_operation(ax, enable_time, window)
         for value, label, colour in limits:
             ax.axhline(value, color=colour, linestyle=":", linewidth=1.0, label=label)
@@ -184,6 +226,12 @@ def plot_time_series(
     finally:
         plt.close(fig)
     return path
+
+
+def _plotted(frequency: np.ndarray, amplitude: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The spectrum up to the first line above the plotted frequency range."""
+    last = int(np.searchsorted(frequency, _MAX_PLOTTED_FREQUENCY, side="right")) + 1
+    return frequency[:last], amplitude[:last]
 
 
 def plot_spectra(
@@ -234,10 +282,11 @@ def plot_spectra(
         span = "" if window is None else f", {window[0]:g}-{window[1]:g} s"
         for ax, (name, label) in zip(axes[:, 0], present, strict=False):
             if name in baseline_names and _has(baseline, name):
-                f_b, a_b = amplitude_spectrum(_time(baseline), np.degrees(baseline[name]), window)
+                f_b, a_b = _plotted(*amplitude_spectrum(_time(baseline),
+                                                        np.degrees(baseline[name]), window))
                 ax.plot(f_b, a_b, color=_BASELINE_COLOUR, linewidth=0.9,
                         label="undamped (controller off)")
-            f, a = amplitude_spectrum(_time(result), np.degrees(result[name]), window)
+            f, a = _plotted(*amplitude_spectrum(_time(result), np.degrees(result[name]), window))
             ax.plot(f, a, color=_DAMPED_COLOUR, linewidth=0.9, label="gyrostabilized")
             ax.set_xlim(0.0, _MAX_PLOTTED_FREQUENCY)
             ax.set_xlabel("frequency [Hz]")

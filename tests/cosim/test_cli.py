@@ -23,7 +23,7 @@ from cosim import cli
 from cosim.cli import default_system
 from cosim.cli.progress import ProgressBar, format_duration
 from cosim.result import SimulationResult
-from cosim.studies.plots import amplitude_spectrum, plot_run
+from cosim.studies.plots import amplitude_spectrum, envelope, plot_run
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 RUN_TIMEOUT = 300  # [s] generous: the CI machine has 2 shared cores
@@ -220,6 +220,24 @@ def test_amplitude_spectrum_peak_equals_sine_amplitude():
     assert amp.max() == pytest.approx(3.0, rel=1e-9)  # on-bin sine: exact up to rounding
 
 
+def test_envelope_keeps_every_buckets_extremes_in_time_order():
+    rng = np.random.default_rng(5)
+    time = np.arange(100_003) * 1e-3
+    signal = np.cumsum(rng.standard_normal(time.size))
+    t, y = envelope(time, signal, buckets=1000)
+    keep = np.searchsorted(time, t)
+    assert np.array_equal(time[keep], t) and np.array_equal(signal[keep], y)  # a subset
+    assert np.all(np.diff(t) > 0) and t[0] == time[0] and t[-1] == time[-1]
+    assert len(t) <= 2 * 1000 + 2 + 100_003 % 1000  # 2 per bucket, the ends, the remainder
+    per = time.size // 1000
+    for k in (0, 1, 517, 999):  # each bucket's minimum and maximum are drawn
+        block = signal[k * per:(k + 1) * per]
+        assert block.min() in y and block.max() in y
+    assert y.min() == signal.min() and y.max() == signal.max()
+    short = np.arange(10.0)  # at most 2 samples per bucket: every sample
+    assert np.array_equal(envelope(short, short, buckets=5)[0], short)
+
+
 def test_plot_run_writes_four_annotated_pngs(tmp_path, monkeypatch):
     import matplotlib.figure
 
@@ -337,6 +355,14 @@ def test_run_with_unknown_parameter_or_set_is_one_usage_line(built_dir, tmp_path
     assert "lqr_9999" in err and "lqr_1000" in err  # names the available sets
     assert cli.main(["run", ssp, "--event", "5:ship.nothing=1", "--out", str(tmp_path)]) == 2
     assert "ship.nothing" in capsys.readouterr().err
+    assert cli.main(["run", ssp, "--output-step", "0.0015", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--output-step 0.0015: not a whole number of steps" in err[0]
+    assert cli.main(["run", ssp, "--output-step", "0.0005", "--out", str(tmp_path)]) == 2
+    assert "not a whole number of steps" in capsys.readouterr().err
+    assert cli.main(["run", ssp, "--stop-time", "2", "--output-step", "3",
+                     "--out", str(tmp_path)]) == 2
+    assert "--output-step 3: longer than the run" in capsys.readouterr().err
 
 
 @pytest.mark.fmu
@@ -358,7 +384,7 @@ def test_run_with_invalid_parameter_value_is_a_simulation_error(built_dir, tmp_p
 @pytest.mark.slow  # two 1 s runs of six FMUs in fresh interpreters: ~6 s idle, 15 s loaded
 def test_short_run_writes_results_summary_and_plots(built_dir, tmp_path):
     out = tmp_path / "run"
-    stop_time, step = 1.0, 1e-3
+    stop_time, step, output_step = 1.0, 1e-3, 0.01  # the default output step
     proc = run_cli("run", built_dir / "GyroStabilizer.ssp", "--set", "lqr_1000",
                    "--stop-time", stop_time, "--out", out, "--event",
                    "0.5:wave.gain=2.0")
@@ -366,11 +392,12 @@ def test_short_run_writes_results_summary_and_plots(built_dir, tmp_path):
     header = (out / "results.csv").read_text().splitlines()[0].split(",")
     assert header[0] == "time" and "ship.roll" in header and "motor.precession" in header
     rows = np.loadtxt(out / "results.csv", delimiter=",", skiprows=1)
-    assert rows.shape[0] == round(stop_time / step) + 1  # every step recorded, t0 included
+    assert rows.shape[0] == round(stop_time / output_step) + 1  # t0 included
     # The master's grid is t0 + n*h; the CSV keeps 17 significant digits: far below 1e-12 s.
-    np.testing.assert_allclose(rows[:, 0], np.arange(rows.shape[0]) * step, atol=1e-12)
+    np.testing.assert_allclose(rows[:, 0], np.arange(rows.shape[0]) * output_step, atol=1e-12)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == round(stop_time / step)
+    assert summary["output_step"] == pytest.approx(output_step, rel=1e-12)  # 10 x 1 ms
     assert summary["parameter_set"] == "lqr_1000" and summary["algorithm"] == "jacobi"
     assert summary["psd_area_ratio"] is not None  # the baseline ran
     # last 60 % of the run (it ends before the thesis window 70-180 s); float rounding only
@@ -387,4 +414,21 @@ def test_short_run_writes_results_summary_and_plots(built_dir, tmp_path):
     assert "FFT-area ratio" in proc.stdout and "roll RMS" in proc.stdout
     baseline = np.loadtxt(out / "baseline.csv", delimiter=",", skiprows=1)
     assert baseline.shape[0] == rows.shape[0]
+
+    # Every step in the CSV: the rows above are every 10th of these, the same text; the
+    # summary's figures are the same (both come from every step)
+    every = tmp_path / "every"
+    proc = run_cli("run", built_dir / "GyroStabilizer.ssp", "--set", "lqr_1000",
+                   "--stop-time", stop_time, "--out", every, "--event",
+                   "0.5:wave.gain=2.0", "--output-step", step)
+    assert proc.returncode == cli.EXIT_OK, proc.stderr
+    for name in ("results.csv", "baseline.csv"):
+        thin, full = ((d / name).read_text().splitlines() for d in (out, every))
+        assert len(full) == round(stop_time / step) + 2 and thin[0] == full[0]
+        assert thin[1:] == full[1::10]
+    again = json.loads((every / "summary.json").read_text())
+    timing = ("wall_time", "real_time_factor", "baseline_wall_time", "output_step")
+    assert {k: v for k, v in again.items() if k not in timing} == {
+        k: v for k, v in summary.items() if k not in timing}
     shutil.rmtree(out)
+    shutil.rmtree(every)

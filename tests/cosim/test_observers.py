@@ -38,6 +38,20 @@ def test_record_every_keeps_the_grid_and_the_last_point():
     np.testing.assert_array_equal(r["b.y"], [0, 3, 3, 3, 3])
 
 
+@pytest.mark.parametrize("every", [1, 3, 5, 10, 11])
+def test_decimated_result_is_what_a_decimated_recorder_keeps(every):
+    slaves, system = system3()
+    thin = Recorder(("*",), every=every)
+    full = simulate(system, slaves={s.name: s for s in slaves}, step_size=0.1, stop_time=1.0,
+                    observers=[thin])
+    kept = full.decimated(every)
+    np.testing.assert_array_equal(kept.time, thin.time)  # bit for bit: the same rows
+    np.testing.assert_array_equal(kept.data, thin.data)
+    assert kept.names == thin.names == full.names
+    with pytest.raises(ValueError, match="every must be >= 1"):
+        full.decimated(0)
+
+
 def test_a_recorder_keeps_recording_when_an_observer_joins_in_mid_run():
     data = {}
     for join in (False, True):

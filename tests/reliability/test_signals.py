@@ -5,7 +5,8 @@ with a private $TMPDIR and sends the signal at a random moment: during start-up 
 after the spawn) or while stepping (0.1-3 s after the results file appeared; the start-up
 itself takes 1-5 s on a loaded machine). Checked: the exit status
 (130 SIGINT, 143 SIGTERM), one line ``interrupted at t = T s; N rows kept in PATH`` and no
-traceback, a results.csv of N whole rows ending at T (every step is recorded: N = T/h + 1),
+traceback, a results.csv of N whole rows ending at T (a row every output step of 10 steps and
+the last step: N = floor(n/10) + 1, plus 1 if n = T/h is off that grid),
 summary.json saying when, no process of the run left, and an empty $TMPDIR. SIGKILL cannot be
 handled: the streamed ``results.csv.part`` must hold whole rows up to the last flush, the
 worker must exit by itself, and the next cosim command sweeps the dead run's directories.
@@ -32,6 +33,7 @@ pytestmark = [needs_build, pytest.mark.skipif(sys.platform == "win32", reason="P
 SEED = int(os.environ.get("RELIABILITY_SEED", time.time_ns() % 1_000_000))
 RNG = random.Random(SEED)
 H = 0.001  # base step of build/GyroStabilizer.ssp [s]
+EVERY = 10  # steps per results.csv row: cosim.cli.run.DEFAULT_OUTPUT_STEP / H
 FLUSH = 1.0  # cosim.results_file.DEFAULT_FLUSH_INTERVAL [simulated s]
 LINE = re.compile(r"^interrupted at t = (\S+) s; (\d+) rows kept in (.+)$")
 FIGURES: list[dict] = []  # rows kept per trial, printed at the end (pytest -s)
@@ -143,7 +145,8 @@ def test_stop_signal_keeps_the_results(tmp_path, private_tmp, name, how, phase):
     assert n == rows, where
     if rows:
         assert t_last == pytest.approx(t_stop, abs=1e-9), where
-        assert rows == round(t_stop / H) + 1, f"{where}: every step is recorded"
+        steps = round(t_stop / H)
+        assert rows == steps // EVERY + 1 + (steps % EVERY != 0), f"{where}: rows on the grid"
     assert not (out / "results.csv.part").exists()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"]["signal"] == name, where
@@ -166,8 +169,8 @@ def test_sigkill_keeps_the_rows_streamed_so_far(tmp_path, private_tmp):
     assert proc.returncode == -signal.SIGKILL
     partial = out / "results.csv.part"
     n, t_last = _check_csv(partial, whole_last_line=False)
-    if n:  # the rows on disk are whole and consecutive from t = 0
-        assert n == round(t_last / H) + 1, where
+    if n:  # the rows on disk are whole and consecutive from t = 0, every output step
+        assert n == round(t_last / (EVERY * H)) + 1, where
     assert _wait_gone(private_tmp, timeout=5.0) == [], f"{where}: the orphaned worker stays"
     # the killed run's directories stay behind until the next cosim command sweeps them
     cosim(["info", str(SSP)], private_tmp)
