@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
-from collections.abc import Iterable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
@@ -24,6 +22,7 @@ from fmus.builder import (  # noqa: E402
     FMUS,
     START_TIME,
     STOP_TIME,
+    build_all,
     build_fmu,
     build_fmus,
     model_description,
@@ -47,47 +46,7 @@ __all__ = [
 ]
 
 
-# ============================================================================ entry points
-def build_all(out: Path, *, verbose: bool = True, names: Iterable[str] | None = None) -> list[Path]:
-    """Build the six FMUs and ``GyroStabilizer.ssp`` into ``out``.
-
-    Parameters
-    ----------
-    out : Path
-        Destination directory (created if needed).
-    verbose : bool
-        Print one line per FMU and the total time.
-    names : iterable of str, optional
-        Build only these FMUs (no SSP unless all six are built).
-
-    Returns
-    -------
-    list of Path
-        The FMUs, then the SSP.
-    """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    wanted = [m for m, _ in FMUS if names is None or m in set(names)]
-    started = time.perf_counter()
-    files: dict[str, Path] = {}
-    for model, (path, note, spent) in build_fmus(wanted, out).items():
-        files[model] = path
-        if verbose:
-            size = path.stat().st_size / 1024
-            print(f"  {model + '.fmu':<16} {size:7.0f} kB  {spent:5.2f} s  {note}")
-    built = list(files.values())
-    if len(files) == len(FMUS):
-        t0 = time.perf_counter()
-        ssp = write_ssp(out, files)
-        built.append(ssp)
-        if verbose:
-            size = ssp.stat().st_size / 1024
-            print(f"  {ssp.name:<16} {size:7.0f} kB  {time.perf_counter() - t0:5.2f} s")
-    if verbose:
-        print(f"built {len(built)} files in {out} in {time.perf_counter() - started:.2f} s")
-    return built
-
-
+# ============================================================================ entry point
 def main(argv: list[str] | None = None) -> int:
     """Command line: ``python build_fmus.py [--out DIR] [--only Name ...]``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

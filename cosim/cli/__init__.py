@@ -33,7 +33,6 @@ command) with :mod:`cosim.cli.baseline` (its baseline run), :mod:`cosim.cli.info
 from __future__ import annotations
 
 import argparse
-import importlib
 import signal
 import sys
 import time as _time
@@ -103,21 +102,48 @@ def _environment_problem() -> str | None:
     return None
 
 
+#: Delegated commands that run the project's system when given no SSP (``default_ssp=``).
+_NEED_THE_DEFAULT_SYSTEM = frozenset({"report", "sweep", "tune"})
+
+
+def _delegated_main(name: str) -> Callable[..., int]:
+    """The ``main(argv)`` of the delegated command ``name`` (each import written out)."""
+    if name == "export":
+        from ..ssp.export import main as export_main
+
+        return export_main
+    if name == "report":
+        from ..studies.report import main as report_main
+
+        return report_main
+    if name == "sweep":
+        from ..studies.sweep import main as sweep_main
+
+        return sweep_main
+    if name == "tune":
+        from ..studies.tune import main as tune_main
+
+        return tune_main
+    if name == "size":
+        from ..studies.size import main as size_main
+
+        return size_main
+    raise KeyError(name)
+
+
 def _delegate(name: str, argv: Sequence[str]) -> int:
     try:
-        module = importlib.import_module(DELEGATED_MODULES[name])
+        entry = _delegated_main(name)
     except ModuleNotFoundError as exc:
         if exc.name == DELEGATED_MODULES[name]:
             print(f"error: the {name!r} command is not available (no module "
                   f"{DELEGATED_MODULES[name]})", file=sys.stderr)
             return EXIT_USAGE
         raise
-    entry = getattr(module, "main", None)
-    if entry is None:
-        print(f"error: cosim.{name} has no main(argv)", file=sys.stderr)
-        return EXIT_USAGE
+    # the study commands find or build the project's system through the command line's gate
+    kwargs = {"default_ssp": ensure_default_system} if name in _NEED_THE_DEFAULT_SYSTEM else {}
     try:
-        return int(entry(list(argv)) or 0)
+        return int(entry(list(argv), **kwargs) or 0)
     except SystemExit as exc:  # their argparse: --help or a usage error
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
 

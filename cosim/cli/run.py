@@ -74,7 +74,7 @@ def has_variable(system: Any, name: str) -> bool:
 
 
 def _progress_bar(label: str, start: float, stop: float | None) -> Any:
-    from .progress import ProgressBar
+    from ..progress import ProgressBar
 
     if stop is None or not stop > start:
         return None

@@ -1,10 +1,12 @@
 """The FMU builder behind ``python build_fmus.py``: six block FMUs and the SSP that wires them.
 
-Modules: :mod:`.settings` (paths, the six FMUs, base step and stop time), :mod:`.units` (SI
-exponents of unit strings), :mod:`.model_description` (``modelDescription.xml`` from an
-adapter's variable list), :mod:`.package` (pythonfmu build, requirements, C shim, zip) and
-:mod:`.ssp` (``SystemStructure.ssd`` and ``GyroStabilizer.ssp``). Their public names are
-re-exported here. The builder runs at build time only and is never bundled into an FMU.
+Modules: :mod:`.settings` (paths, the six FMUs, base step and stop time),
+:mod:`.unit_definitions` (SI exponents of unit strings), :mod:`.model_description`
+(``modelDescription.xml`` from an adapter's variable list), :mod:`.package` (pythonfmu build,
+requirements, C shim, zip), :mod:`.ssp` (``SystemStructure.ssd`` and ``GyroStabilizer.ssp``)
+and :mod:`.system` (build everything; :func:`default_system`, the project's SSP built when
+stale, which the command line calls). Their public names are re-exported here. The builder
+runs at build time only and is never bundled into an FMU.
 """
 
 from __future__ import annotations
@@ -35,11 +37,22 @@ from .ssp import (
     ssd_root,
     write_ssp,
 )
+from .system import (
+    DEFAULT_BUILD_DIR,
+    SOURCE_PATTERNS,
+    SSP_NAME,
+    BuildError,
+    build_all,
+    default_system,
+    sources_mtime,
+)
 from .unit_definitions import unit_element, unit_exponents
 
 __all__ = [
-    "ADAPTER", "BASE_STEP", "FMU_DIR", "FMUS", "OSP_NS", "PACKAGE_DIR", "ROOT",
-    "RUNTIME_REQUIREMENTS", "SSC_NS", "SSD_NS", "SSV_NS", "START_TIME", "STOP_TIME",
+    "ADAPTER", "BASE_STEP", "BuildError", "DEFAULT_BUILD_DIR", "FMU_DIR", "FMUS", "OSP_NS",
+    "PACKAGE_DIR", "ROOT",
+    "RUNTIME_REQUIREMENTS", "SOURCE_PATTERNS", "SSC_NS", "SSD_NS", "SSP_NAME", "SSV_NS",
+    "START_TIME", "STOP_TIME", "build_all", "default_system", "sources_mtime",
     "add_component", "add_connections", "add_default_experiment", "add_step_size_hint",
     "build_fmu", "build_fmus", "format_value", "install_shim", "model_description",
     "output_dependencies", "pythonfmu_build", "sample_period", "slave_class", "ssd_document",

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -21,7 +20,7 @@ import pytest
 
 from cosim import cli
 from cosim.cli import default_system
-from cosim.cli.progress import ProgressBar, format_duration
+from cosim.progress import ProgressBar, format_duration
 from cosim.result import SimulationResult
 from cosim.studies.plots import amplitude_spectrum, envelope, plot_run
 
@@ -83,22 +82,24 @@ def test_parse_param_rejects_malformed_text(text):
 
 
 def test_delegated_commands_forward_their_arguments(monkeypatch, capsys):
-    seen: list[list[str]] = []
+    seen: list[tuple[list[str], dict]] = []
 
-    class FakeModule:
-        @staticmethod
-        def main(argv):
-            seen.append(argv)
-            return 0
+    def fake_main(argv, **kwargs):
+        seen.append((argv, kwargs))
+        return 0
 
-    def fake_import(name):
-        if name == "cosim.studies.sweep":
-            return FakeModule
-        raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+    def fake_delegated_main(name):
+        if name in ("sweep", "size"):
+            return fake_main
+        module = cli.DELEGATED_MODULES[name]
+        raise ModuleNotFoundError(f"No module named {module!r}", name=module)
 
-    monkeypatch.setattr(cli.importlib, "import_module", fake_import)
+    monkeypatch.setattr(cli, "_delegated_main", fake_delegated_main)
     assert cli.main(["sweep", "grid.toml", "--workers", "2"]) == cli.EXIT_OK
-    assert seen == [["grid.toml", "--workers", "2"]]
+    assert cli.main(["size", "--sea", "ss3"]) == cli.EXIT_OK
+    # the sweep runs the FMUs: it gets the command line's way to the project's system
+    assert seen == [(["grid.toml", "--workers", "2"],
+                     {"default_ssp": cli.ensure_default_system}), (["--sea", "ss3"], {})]
     assert cli.main(["report", "--quick"]) == cli.EXIT_USAGE  # module missing here
     assert "not available" in capsys.readouterr().err
 
@@ -125,34 +126,25 @@ def test_errors_are_reported_on_one_line_naming_instance_and_variable():
 def test_repo_root_holds_the_builder_and_the_sources():
     root = default_system.REPO_ROOT
     assert (root / "build_fmus.py").is_file() and (root / "src" / "gyrostab").is_dir()
-    assert default_system._sources_mtime(root) > 0.0
+    assert (root / "fmus" / "builder" / "__init__.py").is_file()
 
 
-def test_default_system_is_built_only_when_missing_or_stale(tmp_path, monkeypatch):
-    calls: list[Path] = []
+def test_the_command_line_gets_the_default_system_from_the_builder(tmp_path, monkeypatch):
+    from fmus import builder
 
-    class FakeBuilder:
-        @staticmethod
-        def build_all(out: Path) -> list[Path]:
-            calls.append(out)
-            out.mkdir(parents=True, exist_ok=True)
-            (out / default_system.SSP_NAME).write_bytes(b"PK")
-            return [out / default_system.SSP_NAME]
+    asked: list[Path] = []
 
-    repo = default_system.REPO_ROOT
-    monkeypatch.setattr(default_system, "_load_builder", lambda root=repo: FakeBuilder)
-    sources_time = 1_000_000.0
-    monkeypatch.setattr(default_system, "_sources_mtime", lambda root=repo: sources_time)
-    log = io.StringIO()
-    ssp = default_system.ensure_default_system(tmp_path, stream=log)  # missing -> build
-    assert calls == [tmp_path] and ssp == tmp_path / default_system.SSP_NAME
-    assert "missing" in log.getvalue()
-    os.utime(ssp, (sources_time + 10, sources_time + 10))
-    default_system.ensure_default_system(tmp_path, stream=log)  # newer than the sources -> no build
-    assert len(calls) == 1
-    os.utime(ssp, (sources_time - 10, sources_time - 10))
-    default_system.ensure_default_system(tmp_path, stream=log)  # older -> rebuild
-    assert len(calls) == 2 and "older than its sources" in log.getvalue()
+    def fake_default_system(build_dir, *, stream=None):
+        asked.append(build_dir)
+        if build_dir.name == "broken":
+            raise builder.BuildError(f"the FMU build did not produce {build_dir}/x.ssp")
+        return build_dir / default_system.SSP_NAME
+
+    monkeypatch.setattr(builder, "default_system", fake_default_system)
+    assert default_system.ensure_default_system(tmp_path) == tmp_path / default_system.SSP_NAME
+    with pytest.raises(cli.UsageError, match="did not produce"):
+        default_system.ensure_default_system(tmp_path / "broken")
+    assert asked == [tmp_path, tmp_path / "broken"]
 
 
 # ----------------------------------------------------------------------------- progress

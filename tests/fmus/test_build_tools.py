@@ -96,3 +96,38 @@ def test_fmu_without_shim_still_runs_in_python_and_reports_errors(builder, tmp_p
     # stops at t = 0), and the named error still reaches the host's logger
     assert refused["time"].max() == 0.0  # never advanced
     assert [m[-1] for m in messages if m[2] == 3][0] == b"ship.inertia = -1.0: must be > 0"
+
+
+def test_default_system_is_built_only_when_missing_or_stale(builder, tmp_path, monkeypatch):
+    """fmus.builder.default_system: the project's SSP, (re)built when missing or older than
+    any of its sources (what a command given no SSP runs)."""
+    import io
+    import os
+
+    from fmus.builder import system
+
+    calls: list[Path] = []
+
+    def fake_build_all(out: Path) -> list[Path]:
+        calls.append(out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / system.SSP_NAME).write_bytes(b"PK")
+        return [out / system.SSP_NAME]
+
+    assert system.sources_mtime() > 0.0  # the repository's sources are found
+    sources_time = 1_000_000.0
+    monkeypatch.setattr(system, "build_all", fake_build_all)
+    monkeypatch.setattr(system, "sources_mtime", lambda root=system.ROOT: sources_time)
+    log = io.StringIO()
+    ssp = system.default_system(tmp_path, stream=log)  # missing -> build
+    assert calls == [tmp_path] and ssp == tmp_path / system.SSP_NAME
+    assert "missing" in log.getvalue()
+    os.utime(ssp, (sources_time + 10, sources_time + 10))
+    system.default_system(tmp_path, stream=log)  # newer than the sources -> no build
+    assert len(calls) == 1
+    os.utime(ssp, (sources_time - 10, sources_time - 10))
+    system.default_system(tmp_path, stream=log)  # older -> rebuild
+    assert len(calls) == 2 and "older than its sources" in log.getvalue()
+    monkeypatch.setattr(system, "build_all", lambda out: [])  # a build that makes nothing
+    with pytest.raises(system.BuildError, match="did not produce"):
+        system.default_system(tmp_path / "empty", stream=log)

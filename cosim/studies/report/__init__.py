@@ -45,6 +45,8 @@ import time as _time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from ...errors import UsageError
+from .. import DefaultSystem, system_to_run
 from ..run_errors import failure_text
 from .cases import PERF_ROWS, Case, Run, build_cases, load_run, run_cases, save_run
 from .document import Report, md_table
@@ -119,22 +121,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``python -m cosim report``; returns the exit status."""
+def main(argv: Sequence[str] | None = None, *, default_ssp: DefaultSystem | None = None
+         ) -> int:
+    """Entry point of ``python -m cosim report``; returns the exit status.
+
+    ``default_ssp`` finds the project's system when ``--ssp`` is not given (the command line
+    passes it; :func:`cosim.studies.system_to_run`).
+    """
     args = build_parser().parse_args(argv)
     if args.jobs < 1:
         print(f"error: --jobs {args.jobs}: must be >= 1", file=sys.stderr)
         return 2
     started = _time.perf_counter()
-    if args.ssp is None:
-        from cosim.cli import ensure_default_system
-
-        ssp = ensure_default_system()
-    else:
-        ssp = args.ssp
-        if not ssp.exists():
-            print(f"error: --ssp {ssp}: no such file", file=sys.stderr)
-            return 2
+    try:
+        ssp = system_to_run(args.ssp, default_ssp)
+    except UsageError as exc:
+        print(f"usage error: {exc}", file=sys.stderr)
+        return 2
+    if not ssp.exists():
+        print(f"error: --ssp {ssp}: no such file", file=sys.stderr)
+        return 2
     cases = build_cases(args.quick)
     args.out.mkdir(parents=True, exist_ok=True)
     print(f"report: {len(cases)} co-simulations on {args.jobs} process(es) ...",

@@ -50,6 +50,8 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ...errors import UsageError
+from .. import DefaultSystem, system_to_run
 from .grid import (
     GRID_AXES,
     GridError,
@@ -117,10 +119,13 @@ def _iter_lines(points: Sequence[Mapping[str, Any]]) -> Iterator[str]:
                           if k not in ("base_set", "step_size", "window", "baseline")})
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, *, default_ssp: DefaultSystem | None = None
+         ) -> int:
     """Entry point of ``python -m cosim sweep``; returns the exit status.
 
     0: every run succeeded; 1: some runs failed (their rows say why); 2: usage error.
+    ``default_ssp`` finds the project's system when neither ``--ssp`` nor ``--fast`` is given
+    (the command line passes it; :func:`cosim.studies.system_to_run`).
     """
     args = build_parser().parse_args(argv)
     try:
@@ -146,10 +151,12 @@ def main(argv: Sequence[str] | None = None) -> int:
               file=sys.stderr)
         return 0
     ssp = args.ssp
-    if not args.fast and ssp is None:
-        from cosim.cli import ensure_default_system
-
-        ssp = ensure_default_system()
+    if not args.fast:
+        try:
+            ssp = system_to_run(ssp, default_ssp)
+        except UsageError as exc:
+            print(f"usage error: {exc}", file=sys.stderr)
+            return 2
     out_csv = args.out / "sweep.csv"
     print(f"sweep: {len(points)} runs ({'reference fast' if args.fast else 'FMU co-simulation'})"
           f" on {args.scheduler or f'a LocalCluster of {args.workers} worker(s)'} -> {out_csv}",

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from ...errors import UsageError
+from .. import DefaultSystem, system_to_run
 
 __all__ = ["build_parser", "parse_sea", "main", "run_tune", "UsageError"]
 
@@ -203,10 +204,10 @@ def _param_overrides(texts: Sequence[str]) -> dict[str, Any]:
 
 
 class _Bar:
-    """Stage progress on :class:`cosim.cli.progress.ProgressBar` (count of ``total`` items)."""
+    """Stage progress on :class:`cosim.progress.ProgressBar` (count of ``total`` items)."""
 
     def __init__(self, label: str, total: int) -> None:
-        from cosim.cli.progress import ProgressBar
+        from cosim.progress import ProgressBar
 
         self.total = max(1, total)
         self.bar = ProgressBar(stop_time=float(self.total), label=label, min_duration=0.0)
@@ -214,12 +215,12 @@ class _Bar:
         self.bar.final_line = self._final  # type: ignore[method-assign]
 
     def _final(self) -> str:
-        from cosim.cli.progress import format_duration
+        from cosim.progress import format_duration
 
         return f"{self.bar.label}: {self.total} done in {format_duration(self.bar.elapsed)}"
 
     def _line(self) -> str:
-        from cosim.cli.progress import format_duration
+        from cosim.progress import format_duration
 
         b = self.bar
         filled = int(round(b.fraction * b.width))
@@ -234,7 +235,8 @@ class _Bar:
         self.bar.close(float(self.total))
 
 
-def run_tune(args: argparse.Namespace, stream: Any = None) -> dict[str, Any]:
+def run_tune(args: argparse.Namespace, stream: Any = None,
+             default_ssp: DefaultSystem | None = None) -> dict[str, Any]:
     """Run the three stages and write the outputs; returns the report dict.
 
     Raises
@@ -313,11 +315,7 @@ def run_tune(args: argparse.Namespace, stream: Any = None) -> dict[str, Any]:
         fmu = None
         if not args.no_fmu:
             started = _time.perf_counter()
-            ssp = args.ssp
-            if ssp is None:
-                from cosim.cli import ensure_default_system
-
-                ssp = ensure_default_system()
+            ssp = system_to_run(args.ssp, default_ssp)
             # every parameter of the run (ship size, --param and the sea included)
             ov = params.replace(wave=seas[0].wave, controller=controllers[best]).to_dict()
             f_d = client.submit(_fmu_task, str(Path(ssp).resolve()), set_name, ov, stop,
@@ -346,13 +344,18 @@ def run_tune(args: argparse.Namespace, stream: Any = None) -> dict[str, Any]:
 
 
 # =========================================================================== CLI
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``python -m cosim tune``: 0 ok, 2 bad input or infeasible limits."""
+def main(argv: Sequence[str] | None = None, *, default_ssp: DefaultSystem | None = None
+         ) -> int:
+    """Entry point of ``python -m cosim tune``: 0 ok, 2 bad input or infeasible limits.
+
+    ``default_ssp`` finds the project's system for the FMU stage when ``--ssp`` is not given
+    (the command line passes it; :func:`cosim.studies.system_to_run`).
+    """
     from gyrostab.errors import ParameterError
 
     args = build_parser().parse_args(argv)
     try:
-        report = run_tune(args)
+        report = run_tune(args, default_ssp=default_ssp)
     except (UsageError, ParameterError) as exc:
         print(f"usage error: {exc}", file=sys.stderr)
         return 2
