@@ -36,7 +36,6 @@ H = 0.001  # base step of build/GyroStabilizer.ssp [s]
 EVERY = 10  # steps per results.csv row: cosim.cli.run.DEFAULT_OUTPUT_STEP / H
 FLUSH = 1.0  # cosim.results_file.DEFAULT_FLUSH_INTERVAL [simulated s]
 LINE = re.compile(r"^interrupted at t = (\S+) s; (\d+) rows kept in (.+)$")
-FIGURES: list[dict] = []  # rows kept per trial, printed at the end (pytest -s)
 
 
 def _start(out: pathlib.Path, tmp: pathlib.Path) -> subprocess.Popen:
@@ -110,6 +109,14 @@ def _check_csv(path: pathlib.Path, whole_last_line: bool = True) -> tuple[int, f
     return len(rows), (times[-1] if times else None)
 
 
+def _figure(record_property, figure: dict) -> None:
+    """The trial's figure (when, rows kept), with the seed: in the test's report
+    (``record_property``, e.g. ``--junitxml``) and printed (``pytest -s``)."""
+    figure = {"seed": SEED, **figure}
+    record_property("signal_trial", json.dumps(figure))
+    print("signal trial " + json.dumps(figure))
+
+
 TRIALS = [("SIGINT", "process", "stepping"), ("SIGTERM", "process", "stepping"),
           ("SIGINT", "group", "stepping"), ("SIGTERM", "group", "stepping"),
           ("SIGINT", "twice", "stepping"), ("SIGTERM", "twice", "stepping"),
@@ -118,7 +125,8 @@ TRIALS = [("SIGINT", "process", "stepping"), ("SIGTERM", "process", "stepping"),
 
 @pytest.mark.parametrize(("name", "how", "phase"), TRIALS,
                          ids=[f"{n}-{h}-{p}" for n, h, p in TRIALS])
-def test_stop_signal_keeps_the_results(tmp_path, private_tmp, name, how, phase):
+def test_stop_signal_keeps_the_results(tmp_path, private_tmp, record_property, name, how,
+                                       phase):
     signum = getattr(signal, name)
     delay = RNG.uniform(0.1, 3.0) if phase == "stepping" else RNG.uniform(0.2, 1.5)
     where = f"seed {SEED}, {name} to the {how} {delay:.2f} s into {phase}"
@@ -153,11 +161,11 @@ def test_stop_signal_keeps_the_results(tmp_path, private_tmp, name, how, phase):
     assert summary["interrupted"]["time"] == pytest.approx(t_stop), where
     assert _wait_gone(private_tmp) == [], f"{where}: processes left"
     assert list(private_tmp.iterdir()) == [], f"{where}: temporary files left"
-    FIGURES.append({"trial": f"{name}-{how}-{phase}", "delay_s": round(delay, 2),
-                    "t_stop_s": t_stop, "rows_kept": rows})
+    _figure(record_property, {"trial": f"{name}-{how}-{phase}", "delay_s": round(delay, 2),
+                              "t_stop_s": t_stop, "rows_kept": rows})
 
 
-def test_sigkill_keeps_the_rows_streamed_so_far(tmp_path, private_tmp):
+def test_sigkill_keeps_the_rows_streamed_so_far(tmp_path, private_tmp, record_property):
     delay = RNG.uniform(1.5, 3.0)
     where = f"seed {SEED}, SIGKILL {delay:.2f} s into stepping"
     out = tmp_path / "out"
@@ -175,13 +183,5 @@ def test_sigkill_keeps_the_rows_streamed_so_far(tmp_path, private_tmp):
     # the killed run's directories stay behind until the next cosim command sweeps them
     cosim(["info", str(SSP)], private_tmp)
     assert list(private_tmp.iterdir()) == [], f"{where}: stale directories not swept"
-    FIGURES.append({"trial": "SIGKILL-process-stepping", "delay_s": round(delay, 2),
-                    "t_last_s": t_last, "rows_kept": n})
-
-
-def test_zz_report_figures():
-    """Print the rows kept per trial (visible with ``pytest -s``)."""
-    print(f"\nsignal trials (seed {SEED}):")
-    for fig in FIGURES:
-        print("  " + json.dumps(fig))
-    assert all(f["rows_kept"] >= 0 for f in FIGURES)
+    _figure(record_property, {"trial": "SIGKILL-process-stepping", "delay_s": round(delay, 2),
+                              "t_last_s": t_last, "rows_kept": n})
