@@ -207,6 +207,8 @@ class GyrostabSlave(Fmi2Slave):
         # (a master repeats the same request every step)
         self._get_vrs = [vr_of[name] for name in self.output_names]
         self._get_pick: Callable[[list[float]], list[float]] = list
+        self._signals_vrs: list[int] = []  # a second request (a recorder's, every k steps)
+        self._signals_pick: Callable[[list[float]], list[float]] = list
         self._input_vrs = [vr_of[name] for name in self.input_names]
         self._set_vrs = self._input_vrs
         self._set_pick: Callable[[list[float]], list[float]] = list
@@ -421,12 +423,19 @@ class GyrostabSlave(Fmi2Slave):
             self._refresh_outputs(self._time)
         if vrs == self._get_vrs:
             return self._get_pick(self._outputs)
+        if vrs == self._signals_vrs:  # a recorder's request: outputs, inputs and states
+            return self._signals_pick(self._outputs + self._inputs + self._state)
         index = self._output_index
         if all(vr in index for vr in vrs):  # outputs only: the request to serve from now on
             self._get_vrs = list(vrs)
             self._get_pick = _picker([index[vr] for vr in vrs], len(self.output_names))
             return self._get_pick(self._outputs)
-        table = self._real_get  # not only outputs: one getter per variable
+        signals = self._signal_index
+        if all(vr in signals for vr in vrs):  # the second request served from now on
+            self._signals_vrs = list(vrs)
+            self._signals_pick = _picker([signals[vr] for vr in vrs], len(signals))
+            return self._signals_pick(self._outputs + self._inputs + self._state)
+        table = self._real_get  # parameters among them: one getter per variable
         try:
             return [table[vr]() for vr in vrs]
         except KeyError as error:
@@ -530,6 +539,10 @@ class GyrostabSlave(Fmi2Slave):
         vr_of = {v.name: v.value_reference for v in self.variable_info}
         self._input_index = {vr_of[name]: i for i, name in enumerate(self.input_names)}
         self._output_index = {vr_of[name]: i for i, name in enumerate(self.output_names)}
+        # position in outputs + inputs + states (the list a signals request picks from)
+        picked = [*self.output_names, *self.input_names,
+                  *(f"state.{name}" for name in self.state_names)]
+        self._signal_index = {vr_of[name]: i for i, name in enumerate(picked)}
 
     # ------------------------------------------------------------------ registration
     _TYPES: ClassVar[dict[str, type]] = {

@@ -546,6 +546,29 @@ def test_requests_in_any_order_and_subsets_give_the_same_values():
         shuffled.set_real(ins, [0.0])
 
 
+@pytest.mark.parametrize("block", ["Ship", "Gyro", "Motor", "Sensor", "Controller"])
+def test_a_second_request_of_outputs_inputs_and_states_alternating_with_the_first(block):
+    # a master reading its connected outputs every step and, every k steps, every signal (a
+    # recorder): both requests served from their pickers give each variable's own getter
+    import importlib
+
+    cls = importlib.import_module(block).__dict__[block]
+    slave = start(cls)
+    ins = [vr(slave, n) for n in slave.input_names]
+    outs = [vr(slave, n) for n in slave.output_names]
+    states = [vr(slave, f"state.{n}") for n in slave.state_names]
+    every = [*outs[:1], *states[::-1], *ins, *outs[1:]]  # any order
+    rng = np.random.default_rng(11)
+    for k in range(40):
+        if ins:
+            slave.set_real(ins, rng.normal(size=len(ins)).tolist())
+        assert slave.do_step(k * 1e-3, 1e-3)
+        assert slave.get_real(outs) == [slave._real_get[v]() for v in outs]
+        if k % 3 == 0:
+            assert slave.get_real(every) == [slave._real_get[v]() for v in every]
+    assert slave._signals_vrs == every and slave._get_vrs == outs  # both kept
+
+
 def test_step_sizes_from_float_time_points_late_in_a_run_are_the_step_meant():
     # differences of float time points near t = 1000 s (libcosim's ns -> s) are off by up to
     # ~1e-13 s, 1e-10 of a 1 ms step: all are the 1 ms step, the stepper is made once
