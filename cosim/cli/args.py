@@ -15,6 +15,7 @@ from typing import Any
 
 from ..algorithms import ALGORITHMS
 from .errors import UsageError
+from .options import OneLineParser
 
 __all__ = ["DELEGATED_COMMANDS", "DELEGATED_MODULES", "build_parser", "parse_param"]
 
@@ -88,13 +89,17 @@ def _guess_value(raw: str) -> Any:
     return raw
 
 
-def _positive_int(text: str) -> int:
+#: Most seeds of one ``run --seeds`` (each is a whole co-simulation and its baseline).
+MAX_SEEDS = 10_000
+
+
+def _seed_count(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
+    if not 1 <= value <= MAX_SEEDS:
+        raise argparse.ArgumentTypeError(f"{text!r} must be from 1 to {MAX_SEEDS}")
     return value
 
 
@@ -121,10 +126,10 @@ def _window(text: str) -> tuple[float, float]:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``python -m cosim`` argument parser."""
-    common = argparse.ArgumentParser(add_help=False)
+    common = OneLineParser(add_help=False)
     common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                         help="show the Python traceback of an error")
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m cosim",
         description="Co-simulation master for the gyrostabilizer FMUs (SSP 1.0 systems).",
         epilog="Exit status: 0 ok, 1 simulation error, 2 usage error / invalid system.",
@@ -158,9 +163,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="glob of variables to record, e.g. 'ship.*' (repeatable; "
                           "default all signals)")
     run.add_argument("--out", type=Path, metavar="DIR",
-                     help="output directory (default results/<set>)")
+                     help="output directory (default results/<set>, results/<set>-<digest> "
+                          "when options change the results); locked while the run lasts, an "
+                          "earlier run's files moved to DIR/previous-<time>/")
     run.add_argument("--no-plot", action="store_true", help="do not write PNG plots")
-    run.add_argument("--seeds", type=_positive_int, default=1, metavar="N",
+    run.add_argument("--seeds", type=_seed_count, default=1, metavar="N",
                      help="run N seeds (wave.seed = sensor.seed = the set's seed, 1, 2, ...) "
                           "into DIR/seed_<s>/ and print mean ± sd (cosim.studies.seeds)")
     run.add_argument("--real-time", type=_positive_float, nargs="?", const=1.0, default=None,

@@ -14,6 +14,7 @@ request (SIGINT / SIGTERM) ends the run at a step boundary: the rows up to there
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import math
 import os
@@ -26,9 +27,12 @@ from .args import parse_param
 from .baseline import BaselineJob
 from .default_system import DEFAULT_SET, ensure_default_system
 from .errors import EXIT_OK, UsageError, one_line
+from .options import MEMORY_SHARE, physical_memory
+from .out_dir import default_out_dir
 
 __all__ = ["DEFAULT_OUTPUT_STEP", "RunPlan", "plan_run", "run_command", "has_variable",
-           "prepare_out_dir", "simulate_both", "summary_of", "print_warnings", "write_summary",
+           "prepare_out_dir", "run_settings", "simulate_both", "summary_of", "print_warnings",
+           "write_summary",
            "keep_interrupted_run", "run_seeds", "RUN_OUTPUTS"]
 
 
@@ -199,7 +203,8 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     if args.record:  # the summary and the plots need roll and precession whatever is asked
         record += tuple(n for n in (summary_mod.ROLL, summary_mod.PRECESSION)
                         if has_variable(system, n) and n not in record)
-    out_dir = args.out if args.out is not None else Path("results") / (set_name or "default")
+    out_dir = args.out if args.out is not None else default_out_dir(set_name or "default",
+                                                                     run_settings(args))
     step = args.step if args.step is not None else system.base_step_size
     record_every = _record_every(step, getattr(args, "output_step", None),
                                  system.default_experiment.start_time, stop_time)
@@ -243,15 +248,10 @@ def _record_every(step: float | None, output_step: float | None, start: float,
     return round(ratio)
 
 
+#: Most steps of one run: the step count stays an exact integer in a float (2**53).
+MAX_STEPS = 2**53
 #: Largest share of the physical memory the recorder may preallocate before ``run`` refuses.
-_RECORD_MEMORY_SHARE = 0.5
-
-
-def _physical_memory() -> int | None:
-    try:
-        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
-        return None
+_RECORD_MEMORY_SHARE = MEMORY_SHARE
 
 
 def _check_run_edges(system: Any, step: float | None, start: float, stop: float | None,
@@ -276,6 +276,11 @@ def _check_run_edges(system: Any, step: float | None, start: float, stop: float 
     if stop is not None and not stop > start:
         raise UsageError(f"--stop-time {stop:g}: must be after the start time {start:g} s")
     if h is not None and stop is not None:
+        ratio = (stop - start) / h
+        if not (math.isfinite(ratio) and ratio <= MAX_STEPS):
+            raise UsageError(f"--stop-time {stop:g}: {ratio:.3g} steps of {h:g} s from "
+                             f"{start:g} s; a run counts at most 2**53 steps (use a shorter "
+                             f"--stop-time or a larger --step)")
         if h > stop - start:
             raise UsageError(f"--step {h:g}: longer than the run ({start:g} s to {stop:g} s)")
         ratio = (stop - start) / h
@@ -287,7 +292,7 @@ def _check_run_edges(system: Any, step: float | None, start: float, stop: float 
         need = (steps // record_every + 2) * (len(names) + 1) * 8
         if record_every > 1:  # roll and precession at every step, for the summary
             need += (steps + 2) * 3 * 8
-        memory = _physical_memory()
+        memory = physical_memory()
         if memory is not None and need > _RECORD_MEMORY_SHARE * memory:
             raise UsageError(
                 f"--step {h:g}: {steps:.3g} steps from {start:g} s to {stop:g} s; recording "
@@ -392,19 +397,43 @@ def simulate_both(plan: RunPlan, with_baseline: bool) -> tuple[Any, Any]:
 #: cosim.studies.plots.CURRENT (that module is not imported before plotting: matplotlib).
 _PLOTTED_CURRENT = "motor.current"
 
-#: Files ``run`` writes into its output directory (stale ones are removed before a run).
+#: Files ``run`` writes into its output directory (an earlier run's are moved aside).
 RUN_OUTPUTS = ("results.csv", "results.csv.part", "meta.json", "summary.json",
                "baseline.csv", "roll.png", "precession.png", "current.png", "spectra.png")
+#: What ``run --seeds`` writes there.
+SEEDS_OUTPUTS = ("seeds.json", "seed_*")
+#: ``run`` options that do not change what a run computes (left out of its default --out).
+_NOT_SETTINGS = frozenset({"out", "no_plot", "debug", "command"})
 
 
-def prepare_out_dir(out_dir: Path) -> None:
-    """Create the output directory and remove the previous run's outputs from it."""
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"--out {out_dir}: {exc.strerror or exc}") from None
-    for name in RUN_OUTPUTS:
-        (out_dir / name).unlink(missing_ok=True)
+def run_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``run`` options that differ from their defaults and change the results (the
+    ``--scenario`` file by its content too): what names a default output directory apart."""
+    from .args import build_parser
+    from .out_dir import settings_digest
+
+    defaults = vars(build_parser().parse_args(["run"]))
+    settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()
+                if k not in _NOT_SETTINGS and v != defaults.get(k)}
+    if settings.get("parameter_set") and args.ssp is None:
+        settings.pop("parameter_set")  # the directory is named after it
+    scenario = getattr(args, "scenario", None)
+    if scenario is not None and Path(scenario).is_file():
+        try:
+            settings["scenario_text"] = settings_digest({"t": Path(scenario).read_text()})
+        except (OSError, UnicodeDecodeError):
+            pass
+    return settings
+
+
+def prepare_out_dir(out_dir: Path, outputs: Sequence[str] = RUN_OUTPUTS) -> Any:
+    """Claim the output directory for this run (:func:`cosim.cli.out_dir.claim_out_dir`:
+    locked, an earlier run's files moved aside and said so); returns the claim."""
+    from .out_dir import claim_out_dir
+
+    owned = claim_out_dir(out_dir, outputs, command="run")
+    owned.print_notes()
+    return owned
 
 
 def summary_of(plan: RunPlan, result: Any, baseline: Any) -> dict[str, Any]:
@@ -502,11 +531,11 @@ def run_command(args: argparse.Namespace, out: TextIO) -> int:
     if args.seeds > 1:
         return run_seeds(args, out)
 
-    with catch_signals():
+    with catch_signals(), contextlib.ExitStack() as owned:
         plan = plan_run(args)
+        owned.callback(prepare_out_dir(plan.out_dir).release)  # held until the run ends
         try:
             check(plan.start_time)
-            prepare_out_dir(plan.out_dir)
             result, baseline = simulate_both(plan, with_baseline=not args.no_baseline)
         except StopRequested as stop:
             return keep_interrupted_run(plan, stop)
@@ -545,11 +574,12 @@ def run_seeds(args: Any, out: Any) -> int:
     from ..interrupt import StopRequested, catch_signals, exit_status, requested
     from ..studies.seeds import aggregate, format_seed_table, seed_list, seeded_overrides
 
-    with catch_signals():
+    with catch_signals(), contextlib.ExitStack() as owned:
         plan = plan_run(args)
         for name in ("wave.seed", "sensor.seed"):
             if not has_variable(plan.system, name):
                 raise UsageError(f"--seeds: system {plan.system.name!r} has no {name}")
+        owned.callback(prepare_out_dir(plan.out_dir, SEEDS_OUTPUTS).release)
         first = plan.params.get("wave.seed")
         if first is None:
             first = plan.thesis_case.params.wave.seed if plan.thesis_case is not None else 2024
@@ -558,7 +588,7 @@ def run_seeds(args: Any, out: Any) -> int:
             one = dataclasses.replace(plan, params={**plan.params, **seeded_overrides(seed)},
                                       out_dir=plan.out_dir / f"seed_{seed}")
             try:
-                prepare_out_dir(one.out_dir)
+                one.out_dir.mkdir(parents=True, exist_ok=True)  # new: the parent is claimed
                 result, baseline = simulate_both(one, with_baseline=not args.no_baseline)
             except StopRequested as stop:
                 return keep_interrupted_run(one, stop)

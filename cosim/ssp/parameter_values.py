@@ -1,7 +1,8 @@
 """Values given by the user for a run, converted once to the variables' FMI types.
 
 ``convert_value`` turns a Python value into the variable's base type (Real: finite float;
-Integer: a whole number; Boolean: bool or ``"true"``/``"false"``/``"1"``/``"0"``; String);
+Integer: a whole number within FMI's 32 bits; Boolean: bool or ``"true"``/``"false"``/
+``"1"``/``"0"``; String);
 ``run_parameter_values`` merges a named SSP parameter set with ``"instance.variable"``
 overrides. Errors are :class:`gyrostab.errors.ParameterError` naming the instance and the
 variable.
@@ -10,12 +11,13 @@ variable.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping
 from typing import Any
 
 from gyrostab.errors import ParameterError
 
-from .system import System
+from .system import System, fmi_integer
 
 __all__ = ["ParamValue", "convert_value", "run_parameter_values"]
 
@@ -39,9 +41,19 @@ def convert_value(inst: str, var: str, base_type: str, value: Any) -> Any:
                 raise ParameterError(inst, var, value, "must be finite")
             return v
         if base_type == "Integer":
-            if isinstance(value, bool) or float(value) != int(float(value)):
+            if isinstance(value, bool):
                 raise TypeError
-            return int(float(value))
+            if isinstance(value, numbers.Integral):
+                whole = int(value)
+            else:  # "7", 7.0: exactly a whole number, or refused
+                real = float(value)
+                if not real.is_integer():
+                    raise TypeError
+                whole = int(real)
+            try:
+                return fmi_integer(whole)
+            except ValueError as exc:
+                raise ParameterError(inst, var, value, str(exc).partition(" is ")[2]) from None
         if base_type == "Boolean":
             if isinstance(value, str):
                 low = value.strip().lower()

@@ -329,6 +329,25 @@ class System:
 
 
 # --------------------------------------------------------------------------- values
+#: FMI 2.0's ``fmi2Integer`` is a C ``int``: 32 bits on every platform FMUs are built for.
+FMI_INTEGER_MIN, FMI_INTEGER_MAX = -(2**31), 2**31 - 1
+
+
+def fmi_integer(value: int) -> int:
+    """``value`` if it fits FMI's 32-bit ``fmi2Integer``.
+
+    Raises
+    ------
+    ValueError
+        Outside ``[-2147483648, 2147483647]`` (it would wrap modulo 2**32 in the FMU:
+        4294967301 would arrive as 5).
+    """
+    if not FMI_INTEGER_MIN <= value <= FMI_INTEGER_MAX:
+        raise ValueError(f"{value} is outside FMI's 32-bit Integer range "
+                         f"[{FMI_INTEGER_MIN}, {FMI_INTEGER_MAX}]")
+    return int(value)
+
+
 def parse_value(type_name: str, text: str) -> ParamScalar:
     """Convert an SSP/FMI literal to a Python value of the given type.
 
@@ -343,7 +362,7 @@ def parse_value(type_name: str, text: str) -> ParamScalar:
             raise ValueError(f"{text!r} is not a finite real")
         return value
     if type_name in ("Integer", "Enumeration"):
-        return int(text)
+        return fmi_integer(int(text))
     if type_name == "Boolean":
         low = text.strip().lower()
         if low in ("true", "1"):

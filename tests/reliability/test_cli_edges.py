@@ -31,6 +31,20 @@ CASES = {
     "event before the start": (["--event=-1:sensor.roll_meas=0"], "outside the run"),
     "missing scenario file": (["--scenario", "/no/such/scenario.toml"], "no such file"),
     "unmatched record pattern": (["--record", "nothing.*"], "no recordable variable matches"),
+    # exit 1 "cannot convert float infinity to integer" before
+    "stop time beyond any count": (["--stop-time", "1e308"], "at most 2**53 steps"),
+    "stop time beyond memory": (["--stop-time", "1e12"], "GiB of memory"),
+    # ran seed 5 before (4294967301 mod 2**32), while summary.json said 4294967301
+    "integer beyond FMI's 32 bits": (["--param", "wave.seed=4294967301"],
+                                     "outside FMI's 32-bit Integer range"),
+    "negative integer beyond 32 bits": (["--param", "wave.seed=-2147483649"],
+                                        "outside FMI's 32-bit Integer range"),
+    # grew without bound (and ignored SIGTERM) before
+    "seed count beyond the bound": (["--seeds", "100000000000000000000000"],
+                                    "must be from 1 to 10000"),
+    "seed count as a float": (["--seeds", "1e23"], "is not a whole number"),
+    "negative stop time": (["--stop-time", "-1"], "argument --stop-time"),
+    "unknown option": (["--bogus"], "unrecognized arguments: --bogus"),
 }
 
 
@@ -70,3 +84,17 @@ def test_not_an_ssp_is_named_by_the_users_file(tmp_path, private_tmp):
     assert str(path) in lines[0] and "SystemStructure.ssd" in lines[0]
     assert "cosim-ssp" not in lines[0], "the temporary directory must not be named"
     assert list(private_tmp.iterdir()) == []
+
+
+def test_integers_beyond_32_bits_are_refused_by_the_library_too():
+    from cosim.ssp.parameter_values import convert_value
+    from cosim.ssp.system import FMI_INTEGER_MAX, FMI_INTEGER_MIN, parse_value
+    from gyrostab.errors import ParameterError
+
+    assert convert_value("wave", "seed", "Integer", FMI_INTEGER_MAX) == 2**31 - 1
+    assert convert_value("wave", "seed", "Integer", "-2147483648") == FMI_INTEGER_MIN
+    for bad in (2**32 + 5, "4294967301", 2.0**40):
+        with pytest.raises(ParameterError, match=r"wave\.seed = .*outside FMI's 32-bit"):
+            convert_value("wave", "seed", "Integer", bad)
+    with pytest.raises(ValueError, match="outside FMI's 32-bit"):
+        parse_value("Integer", "4294967301")  # an SSV value
