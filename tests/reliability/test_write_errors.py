@@ -69,11 +69,11 @@ def _error_line(proc: subprocess.CompletedProcess) -> str:
 
 
 def test_a_disk_that_fills_while_streaming_names_the_file(tmp_path):
-    # 3 MiB hold the header and ~3000 rows of the 20 000 the run records
+    # 3 MiB hold the header and ~3000 rows of the 20 000 the run records (a row per step)
     mount = tmp_path / "disk"
     proc = _on_small_disk(mount, "3m", ["run", str(SSP), "--no-baseline", "--no-plot",
-                                        "--stop-time", "20", "--out", str(mount / "out")],
-                          tmpdir=tmp_path)
+                                        "--stop-time", "20", "--output-step", "0.001",
+                                        "--out", str(mount / "out")], tmpdir=tmp_path)
     assert proc.returncode == 1, proc.stderr
     line = _error_line(proc)
     assert line.startswith("error: No space left on device while writing ")
@@ -125,8 +125,8 @@ def test_run_whose_final_write_fails_exits_1_naming_the_file(target, tmp_path, m
     monkeypatch.setattr(os, "replace", _failing_replace(target))
     out = tmp_path / "out"
     extra = [] if target == "baseline.csv" else ["--no-baseline"]
-    code = cli.main(["run", str(SSP), "--stop-time", "0.5", "--no-plot", "--out", str(out),
-                     *extra])
+    code = cli.main(["run", str(SSP), "--stop-time", "0.5", "--output-step", "0.001",
+                     "--no-plot", "--out", str(out), *extra])
     captured = capsys.readouterr()
     lines = captured.err.strip().splitlines()
     assert code == 1, captured.err
@@ -151,8 +151,8 @@ def test_a_full_disk_while_streaming_by_injection(tmp_path, monkeypatch, capsys)
 
     monkeypatch.setattr(results_file, "write_rows", write_rows)
     out = tmp_path / "out"
-    code = cli.main(["run", str(SSP), "--stop-time", "3", "--no-plot", "--no-baseline",
-                     "--out", str(out)])
+    code = cli.main(["run", str(SSP), "--stop-time", "3", "--output-step", "0.001", "--no-plot",
+                     "--no-baseline", "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1
     assert err[-1] == (f"error: No space left on device while writing "
