@@ -46,7 +46,7 @@ def _wait_for(path: pathlib.Path, proc: subprocess.Popen, timeout: float = 120) 
 
 def test_a_second_run_into_a_directory_in_use_exits_2_naming_the_holder(tmp_path, private_tmp):
     out = tmp_path / "out"
-    first = _run(out, private_tmp, 30)
+    first = _run(out, private_tmp, 600)
     try:
         _wait_for(out / "results.csv.part", first)
         second = cosim(["run", str(SSP), "--no-plot", "--no-baseline", "--stop-time", "1",
@@ -55,11 +55,14 @@ def test_a_second_run_into_a_directory_in_use_exits_2_naming_the_holder(tmp_path
         assert second.returncode == 2, second.stderr
         assert len(lines) == 1 and lines[0].startswith(f"usage error: --out {out}: in use by "
                                                        f"pid {first.pid} on "), lines
-        assert "--stop-time 30" in lines[0]  # the holder's command line
+        assert "--stop-time 600" in lines[0]  # the holder's command line
+        assert first.poll() is None, "the first run was still running"
     finally:
-        _stdout, stderr = first.communicate(timeout=300)
-    assert first.returncode == 0, stderr
-    assert result_rows(out / "results.csv") == 30001  # every row of the first run
+        first.send_signal(signal.SIGINT)  # it keeps its rows
+        _stdout, stderr = first.communicate(timeout=120)
+    assert first.returncode == 130, stderr
+    rows = int(stderr.strip().splitlines()[-1].split("; ")[1].split()[0])
+    assert rows > 0 and result_rows(out / "results.csv") == rows  # all of the first's rows
     assert not list(out.glob("previous-*")), "the second run touched nothing"
 
 
@@ -113,7 +116,7 @@ def test_a_killed_runs_part_is_kept_and_named(tmp_path, private_tmp):
     assert (previous / "results.csv.part").read_bytes() == part  # kept, byte for byte
     assert (f"note: results.csv.part is what a run that did not finish (killed?) had written: "
             f"{rows} whole rows, kept as {previous / 'results.csv.part'}") in proc.stderr
-    assert result_rows(out / "results.csv") == 501
+    assert result_rows(out / "results.csv") == 51  # 0.5 s at the default 10 ms output step
 
 
 def test_a_stop_at_start_reports_its_own_rows_not_the_earlier_runs(tmp_path, private_tmp):
