@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ParamSpec, TypeVar, cast
 
@@ -31,7 +32,7 @@ from .schema import BlockParams
 
 __all__ = [
     "Advance", "ContinuousBlock", "DiscreteBlock", "NormalStream", "Sample", "SourceBlock",
-    "last_made",
+    "column", "last_made",
 ]
 
 Array = np.ndarray
@@ -92,6 +93,21 @@ def last_made(factory: Callable[P, T], size: int = 1) -> Callable[P, T]:
         return value
 
     return cast(Callable[P, T], functools.update_wrapper(made_of_several, factory))
+
+
+def column(values: Sequence[Any]) -> Any:
+    """Per-run constants of a block's law over a batch of runs (its ``*_over_runs`` form).
+
+    One Python float when every run has the same value (a float broadcasts against the
+    batch's arrays at no cost), else a float array of shape (runs,). Either gives the same
+    bits in the law's arithmetic as the scalar law of each run.
+    """
+    first = float(values[0])
+    floats = [float(v) for v in values]
+    if all(v == first and (v != 0.0 or math.copysign(1.0, v) == math.copysign(1.0, first))
+           for v in floats):
+        return first
+    return np.array(floats)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -31,10 +31,11 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
-from .block import Advance, ContinuousBlock, last_made
+from .block import Advance, ContinuousBlock, column, last_made
 from .errors import InputError, ParameterError
 from .schema import BlockParams, param
 
@@ -49,7 +50,10 @@ __all__ = [
     "output_law",
     "spin_after",
     "spin_law",
+    "spin_rate",
     "end_stop_torque",
+    "end_stop_over_runs",
+    "outputs_over_runs",
     "SPIN_SETTLE_TIME",
     "STOP_DAMPING_RAMP",
 ]
@@ -165,7 +169,7 @@ def initial_state(p: GyroParams) -> np.ndarray:
     return np.array([p.target_spin_speed if p.spin_acceleration == 0.0 else 0.0])
 
 
-def _spin_rate(spin_speed: float, p: GyroParams) -> float:
+def spin_rate(spin_speed: float, p: GyroParams) -> float:
     """Spin acceleration Omega' [rad/s2] of the ramp (see :data:`SPIN_SETTLE_TIME`)."""
     a = p.spin_acceleration
     if a == 0.0:
@@ -233,7 +237,7 @@ def derivatives(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams) -> np.nda
     -------
     ndarray, shape (1,)
     """
-    return np.array([_spin_rate(float(x[0]), p)])
+    return np.array([spin_rate(float(x[0]), p)])
 
 
 def output_law(p: GyroParams) -> Callable[[float, float, float, float], list[float]]:
@@ -258,6 +262,62 @@ def output_law(p: GyroParams) -> Callable[[float, float, float, float], list[flo
             minus_n * momentum * precession_rate * cos_alpha,
             momentum * roll_rate * cos_alpha - pendulum * sin(precession)
             - damping * precession_rate + stop,
+            spin_speed,
+            momentum,
+        ]
+
+    return gyro_outputs
+
+
+def end_stop_over_runs(runs: Sequence[GyroParams]
+                       ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """:func:`end_stop_torque` over a batch: ``torque(precession, precession_rate)`` on arrays.
+
+    The same arithmetic in the same order as :func:`end_stop_torque` of each run (equal bit
+    for bit; 0 inside the free range); arrays of shape (runs,).
+    """
+    limit = column([p.precession_limit for p in runs])
+    stiffness = column([p.stop_stiffness for p in runs])
+    damping = column([p.stop_damping for p in runs])
+
+    def torque(precession: np.ndarray, precession_rate: np.ndarray) -> np.ndarray:
+        penetration = np.abs(precession) - limit
+        contact = penetration > 0.0
+        if not contact.any():
+            return np.zeros(np.shape(precession))
+        side = np.where(precession > 0.0, 1.0, -1.0)
+        fade = np.minimum(penetration / STOP_DAMPING_RAMP, 1.0)
+        force = stiffness * penetration + damping * fade * (side * precession_rate)
+        return np.where(contact & (force > 0.0), -side * force, 0.0)
+
+    return torque
+
+
+def outputs_over_runs(runs: Sequence[GyroParams]) -> Callable[..., list[np.ndarray]]:
+    """:func:`output_law` over a batch: ``(spin_speed, roll_rate, precession,
+    precession_rate) -> [tau_roll, tau_precession, spin_speed, angular_momentum]`` on arrays.
+
+    Each argument an array of shape (runs,) or a float; the same arithmetic in the same order
+    as :func:`output_law` of each run, so equal bit for bit up to the sign of a zero (the
+    pendulum term is left out when no run has one; tests/unit/test_over_runs.py).
+    """
+    spin_inertia = column([p.spin_inertia for p in runs])
+    minus_n = column([-p.n_gyros for p in runs])
+    pendulum = column([p.pendulum_stiffness for p in runs])
+    damping = column([p.precession_damping for p in runs])
+    has_pendulum = bool(np.any(np.asarray(pendulum) != 0.0))
+    stop = end_stop_over_runs(runs)
+
+    def gyro_outputs(spin_speed: Any, roll_rate: np.ndarray, precession: np.ndarray,
+                     precession_rate: np.ndarray) -> list[np.ndarray]:
+        momentum = spin_inertia * spin_speed
+        cos_alpha = np.cos(precession)
+        gimbal = momentum * roll_rate * cos_alpha
+        if has_pendulum:
+            gimbal = gimbal - pendulum * np.sin(precession)
+        return [
+            minus_n * momentum * precession_rate * cos_alpha,
+            gimbal - damping * precession_rate + stop(precession, precession_rate),
             spin_speed,
             momentum,
         ]

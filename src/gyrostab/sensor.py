@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from .block import DiscreteBlock, Sample, last_made
+from .block import DiscreteBlock, Sample, column, last_made
 from .errors import InputError
 from .schema import BlockParams, param
 from .units import G
@@ -62,6 +62,8 @@ __all__ = [
     "sampler",
     "measurement",
     "measurement_over_runs",
+    "MeasurementOverRuns",
+    "uses_roll_acc",
     "outputs",
     "sample_period",
     "quantize",
@@ -281,64 +283,111 @@ def measurement(p: SensorParams) -> Measurement:
     gyro_sigma, accel_sigma, encoder = _constants(p)
     measure = _law(p.lever_arm, p.gyro_bias, p.accel_bias, gyro_sigma, accel_sigma,
                    p.gyro_quantization, p.accel_quantization, encoder, p.comp_gain,
-                   p.sample_period, _FLOAT_OPS)
+                   p.sample_period)
     return measure
 
 
-def measurement_over_runs(runs: Sequence[SensorParams]) -> Measurement:
-    """:func:`measurement` vectorised over parameter sets: every argument an array (runs,).
+class MeasurementOverRuns:
+    """:func:`measurement` over a batch of runs: arrays of shape (runs,), channels stacked.
 
-    ``measure(roll_meas, initialised, roll, roll_rate, roll_acc, precession, draws)`` with
-    arrays of shape ``(len(runs),)``, ``initialised`` one bool for all runs and ``draws`` of
-    shape ``(3, len(runs))`` (None if no run has noise; the draws of a run without noise are
-    ignored). Equal to :func:`measurement` of each run up to the sign of a zero (a run
-    without noise adds ``0.0``).
+    ``measure(roll_meas, initialised, roll, roll_rate, roll_acc, precession, noise)`` takes
+    the arguments of :func:`measurement`'s function as arrays (runs,), ``initialised`` one bool
+    for all runs and ``noise`` the sample's noise terms made by :meth:`noise` from its three
+    standard normals per run (None if no run has noise), and returns ``(roll_meas,
+    roll_rate_meas, precession_meas)`` as new arrays. ``roll_acc`` may be None when no run has
+    a lever arm (:attr:`uses_roll_acc`). The float law's operations in the same order, on the
+    gyro, accelerometer and encoder channels stacked into one (4, runs) array (one numpy call
+    quantises all four): equal to :func:`measurement` of each run up to the sign of a zero
+    (a run without noise adds ``0.0``; tests/unit/test_sensor.py).
+
+    Parameters
+    ----------
+    runs : sequence of SensorParams
     """
-    def column(values: Sequence[float]) -> np.ndarray:
-        return np.array([float(v) for v in values])
 
-    noise = column([bool(p.noise) for p in runs])
-    constants = [_constants(p) for p in runs]
-    return _law(column([p.lever_arm for p in runs]),
-                noise * column([p.gyro_bias for p in runs]),
-                noise * column([p.accel_bias for p in runs]),
-                noise * column([c[0] for c in constants]),
-                noise * column([c[1] for c in constants]),
-                column([p.gyro_quantization for p in runs]),
-                column([p.accel_quantization for p in runs]),
-                column([c[2] for c in constants]),
-                column([p.comp_gain for p in runs]),
-                column([p.sample_period for p in runs]), _ARRAY_OPS)
+    def __init__(self, runs: Sequence[SensorParams]) -> None:
+        count = len(runs)
+        on = np.array([float(bool(p.noise)) for p in runs])
+        constants = [_constants(p) for p in runs]
+        self.has_noise = bool(on.any())
+        self.lever = column([p.lever_arm for p in runs])
+        self.uses_roll_acc = uses_roll_acc(runs)
+        # noise terms (gyro, f_y, f_z) = bias + sigma * draw; a run without noise gets 0
+        self._bias = np.array([[p.gyro_bias for p in runs], [p.accel_bias for p in runs],
+                               [0.0] * count]) * on
+        self._sigma = np.array([[c[0] for c in constants], [c[1] for c in constants],
+                                [c[1] for c in constants]]) * on
+        # quantisation steps of the stacked channels [gyro, f_y, f_z, precession]
+        steps = np.array([[p.gyro_quantization for p in runs], [p.accel_quantization for p in runs],
+                          [p.accel_quantization for p in runs], [c[2] for c in constants]])
+        positive = steps > 0.0
+        self._all_rows = bool(positive.all())
+        self._steps = steps[:, :1] if self._all_rows and bool(
+            (steps == steps[:, :1]).all()) else steps
+        self._rows = [(i, bool(positive[i].all()), steps[i], np.where(positive[i], steps[i], 1.0))
+                      for i in range(4) if positive[i].any()]
+        self.k = column([p.comp_gain for p in runs])
+        self.dt = column([p.sample_period for p in runs])
+        self._stack = np.empty((4, count))
+        self._work = np.empty((4, count))
+
+    def noise(self, draws: np.ndarray) -> np.ndarray:
+        """Noise terms ``[b_g + s_g d0, b_a + s_a d1, s_a d2]`` of draws (..., 3, runs)."""
+        return self._bias + self._sigma * draws
+
+    def __call__(self, roll_meas: np.ndarray, initialised: bool, roll: np.ndarray,
+                 roll_rate: np.ndarray, roll_acc: np.ndarray | None, precession: np.ndarray,
+                 noise: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        f = self._stack
+        f[0] = roll_rate  # gyro
+        np.sin(roll, out=f[1])
+        np.multiply(f[1], G, out=f[1])  # f_y = g sin(phi) - r phi'' (specific_force)
+        np.cos(roll, out=f[2])
+        np.multiply(f[2], G, out=f[2])  # f_z = g cos(phi) - r phi'^2
+        if self.uses_roll_acc:
+            f[1] -= self.lever * roll_acc
+            f[2] -= self.lever * roll_rate * roll_rate
+        f[3] = precession  # encoder
+        if noise is not None:
+            f[:3] += noise
+        if self._all_rows:  # quantize every channel: step * floor(value / step + 0.5)
+            work = self._work
+            np.divide(f, self._steps, out=work)
+            work += 0.5
+            np.floor(work, out=work)
+            np.multiply(work, self._steps, out=f)
+        else:
+            for i, every, step, safe in self._rows:
+                if every:
+                    f[i] = step * np.floor(f[i] / step + 0.5)
+                else:
+                    f[i] = np.where(step > 0.0, step * np.floor(f[i] / safe + 0.5), f[i])
+        accel_roll = np.arctan2(f[1], f[2])
+        if initialised:
+            k = self.k
+            accel_roll = k * (roll_meas + f[0] * self.dt) + (1.0 - k) * accel_roll
+        return accel_roll, f[0].copy(), f[3].copy()
 
 
-#: ``(sin, cos, atan2, floor, where)`` of :func:`_law` on floats and on arrays.
-_FLOAT_OPS = (math.sin, math.cos, math.atan2, math.floor, None)
-_ARRAY_OPS = (np.sin, np.cos, np.arctan2, np.floor, np.where)
+def measurement_over_runs(runs: Sequence[SensorParams]) -> MeasurementOverRuns:
+    """:func:`measurement` vectorised over parameter sets (:class:`MeasurementOverRuns`)."""
+    return MeasurementOverRuns(runs)
 
 
-def _law(lever: Any, gyro_bias: Any, accel_bias: Any, gyro_sigma: Any, accel_sigma: Any,
-         q_gyro: Any, q_accel: Any, encoder: Any, k: Any, dt: Any,
-         ops: tuple[Any, ...]) -> Measurement:
-    """Eq 4.2 and the encoder with constants that are floats (``_FLOAT_OPS``) or arrays.
+def uses_roll_acc(runs: Sequence[SensorParams]) -> bool:
+    """Whether the measurement of these runs depends on ``roll_acc`` (a lever arm r != 0)."""
+    return any(p.lever_arm != 0.0 for p in runs)
 
-    A quantisation step of 0 means none; with arrays some steps may be 0 and others not.
+
+def _law(lever: float, gyro_bias: float, accel_bias: float, gyro_sigma: float,
+         accel_sigma: float, q_gyro: float, q_accel: float, encoder: float, k: float,
+         dt: float) -> Measurement:
+    """Eq 4.2 and the encoder on floats (a quantisation step of 0 means none).
+
+    :class:`MeasurementOverRuns` is its form over runs: the same operations in the same
+    order on stacked channels.
     """
-    sin, cos, atan2, floor, where = ops
-
-    def rounding(step: Any) -> tuple[int, Any]:
-        """(0: exact, 1: every step > 0, 2: some steps 0, the step with 1 in their place)."""
-        positive = np.asarray(step) > 0.0
-        if not positive.any():
-            return 0, step
-        if positive.all():
-            return 1, step
-        return 2, np.where(positive, step, 1.0)
-
-    (gyro_mode, gyro_safe), (accel_mode, accel_safe), (encoder_mode, encoder_safe) = (
-        rounding(q_gyro), rounding(q_accel), rounding(encoder))
-
-    def quantize_some(value: Any, step: Any, safe: Any) -> Any:
-        return where(step > 0.0, step * floor(value / safe + 0.5), value)
+    sin, cos, atan2, floor = math.sin, math.cos, math.atan2, math.floor
 
     def measure(roll_meas: Any, initialised: bool, roll: Any, roll_rate: Any, roll_acc: Any,
                 precession: Any, draws: Any) -> tuple[Any, Any, Any]:
@@ -349,25 +398,18 @@ def _law(lever: Any, gyro_bias: Any, accel_bias: Any, gyro_sigma: Any, accel_sig
             gyro = gyro + (gyro_bias + gyro_sigma * draws[0])
             f_y = f_y + (accel_bias + accel_sigma * draws[1])
             f_z = f_z + accel_sigma * draws[2]
-        if gyro_mode == 1:  # quantize
+        if q_gyro > 0.0:  # quantize
             gyro = q_gyro * floor(gyro / q_gyro + 0.5)
-        elif gyro_mode:
-            gyro = quantize_some(gyro, q_gyro, gyro_safe)
-        if accel_mode == 1:
+        if q_accel > 0.0:
             f_y = q_accel * floor(f_y / q_accel + 0.5)
             f_z = q_accel * floor(f_z / q_accel + 0.5)
-        elif accel_mode:
-            f_y = quantize_some(f_y, q_accel, accel_safe)
-            f_z = quantize_some(f_z, q_accel, accel_safe)
         accel_roll = atan2(f_y, f_z)
         if initialised:
             roll_meas = k * (roll_meas + gyro * dt) + (1.0 - k) * accel_roll
         else:
             roll_meas = accel_roll
-        if encoder_mode == 1:
+        if encoder > 0.0:
             precession = encoder * floor(precession / encoder + 0.5)
-        elif encoder_mode:
-            precession = quantize_some(precession, encoder, encoder_safe)
         return roll_meas, gyro, precession
 
     return measure

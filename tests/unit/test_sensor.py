@@ -238,7 +238,7 @@ def test_sampler_bad_input_raises_input_error_naming_block_variable_and_time(par
         sensor.BLOCK.sampler(params)(0.25, [0.0] * 4, u, np.random.default_rng(0))
 
 
-def test_measurement_over_runs_equals_each_runs_measurement(params):
+def test_measurement_over_runs_equals_each_runs_measurement(params, libm_numpy):
     """The vectorised law (the batch reference's) against the float law of each run, with
     noise on and off and quantisation on, off and mixed across the runs."""
     runs = [params, params.replace(noise=False), params.replace(gyro_quantization=0.0),
@@ -250,12 +250,15 @@ def test_measurement_over_runs_equals_each_runs_measurement(params):
     for n in range(500):
         u = rng.normal(0.0, 1.0, (4, len(runs))) * [[0.3], [0.5], [2.0], [0.4]]
         draws = rng.standard_normal((3, len(runs)))
-        got = measure(roll_meas, n > 0, *u, draws)
+        got = measure(roll_meas, n > 0, *u, measure.noise(draws))
         for r, p in enumerate(runs):
             want = singles[r](float(roll_meas[r]), n > 0, *(float(v) for v in u[:, r]),
                               draws[:, r].tolist() if p.noise else None)
             # same operations in the same order; numpy's sin/cos/arctan2 may differ from the
             # C library's by an ulp (~1e-16 here), which the contracting filter keeps at that
-            # size: 1e-14 is far below any real difference (one gyro LSB is 1.3e-4)
+            # size: 1e-14 is far below any real difference (one gyro LSB is 1.3e-4); equal
+            # bit for bit where they are the C library's
+            if libm_numpy:
+                assert [float(g[r]) for g in got] == list(want)
             np.testing.assert_allclose([float(g[r]) for g in got], want, rtol=0.0, atol=1e-14)
         roll_meas = got[0]

@@ -58,7 +58,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from ..block import DiscreteBlock, Sample, last_made
+from ..block import DiscreteBlock, Sample, column, last_made
 from ..errors import InputError, ParameterError
 from ..schema import BlockParams, param
 from .design import (
@@ -80,6 +80,7 @@ __all__ = [
     "update",
     "sampler",
     "command_law",
+    "command_over_runs",
     "outputs",
     "sample_period",
     "starter_gain",
@@ -405,14 +406,7 @@ def command_law(p: ControllerParams) -> CommandLaw:
     e_bound = p.integrator_limit / abs(ki) if ki != 0.0 else math.inf
     a_bound = p.integrator_limit / abs(kei) if kei != 0.0 else math.inf
     # virtual gimbal of eq 2.42 (precession_state / passive)
-    if mode == "precession_state":
-        damping = p.gimbal_damping + p.precession_damping_gain
-        stiffness = p.gimbal_stiffness + p.precession_stiffness_gain
-    else:
-        damping = p.gimbal_damping
-        stiffness = p.gimbal_stiffness
-    momentum, inertia = p.design_angular_momentum, p.gimbal_inertia
-    decay = math.exp(-damping * dt / inertia) if damping > 0.0 else 0.0
+    damping, stiffness, momentum, inertia, decay = _virtual_gimbal(p)
     cos = math.cos
 
     def law(t: float, roll: float, roll_rate: float, precession: float,
@@ -460,6 +454,128 @@ def command_law(p: ControllerParams) -> CommandLaw:
         return [command, error_integral, precession_integral, virtual_rate]
 
     return law
+
+
+#: Signature of the function :func:`command_over_runs` returns (arrays of shape (runs,)).
+CommandOverRuns = Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
+
+
+def command_over_runs(runs: Sequence[ControllerParams]) -> CommandOverRuns:
+    """:func:`command_law` over a batch of runs, every mode, on arrays of shape (runs,).
+
+    ``law(t, roll, roll_rate, precession, error_integral, precession_integral,
+    virtual_rate)`` with one sample time ``t`` [s] for all runs and the other arguments arrays
+    (runs,) returns ``(rate_cmd, error_integral, precession_integral, virtual_rate)``: for
+    each run the arithmetic of :func:`command_law` of its record in the same order (equal bit
+    for bit, tests/unit/test_over_runs.py). A run that is off (``mode = "off"`` or before
+    its ``enable_time``) commands 0 and keeps its states.
+    """
+    modes = [p.mode for p in runs]
+    present = set(modes)
+    dt = column([p.sample_period for p in runs])
+    enable = column([p.enable_time for p in runs])
+    ramp = column([p.ramp_time for p in runs])
+    limit = column([p.precession_limit for p in runs])
+    neg_limit = column([-p.precession_limit for p in runs])
+    rate_limit = column([p.rate_limit for p in runs])
+    neg_rate_limit = column([-p.rate_limit for p in runs])
+    gains = [state_feedback_gain(p) if p.mode == "lqr" else (0.0, 0.0, 0.0) for p in runs]
+    k1, k2, k3 = (column([g[i] for g in gains]) for i in range(3))
+    kp, kv, kt, ki, ke, kei, k_body = (column([getattr(p, name) for p in runs])
+                                       for name in ("kp", "kv", "kt", "ki", "ke", "kei",
+                                                    "k_body"))
+    bounds = [(p.integrator_limit / abs(p.ki) if p.ki != 0.0 else math.inf,
+               p.integrator_limit / abs(p.kei) if p.kei != 0.0 else math.inf) for p in runs]
+    e_bound, a_bound = column([b[0] for b in bounds]), column([b[1] for b in bounds])
+    neg_e_bound, neg_a_bound = column([-b[0] for b in bounds]), column([-b[1] for b in bounds])
+    gimbal = [_virtual_gimbal(p) for p in runs]
+    v_damping, v_stiffness, v_momentum, v_inertia, v_decay = (
+        column([g[i] for g in gimbal]) for i in range(5))
+    v_damped = np.array([g[0] > 0.0 for g in gimbal])
+    v_divisor = column([g[0] if g[0] > 0.0 else 1.0 for g in gimbal])
+    masks = {mode: np.array([m == mode for m in modes]) for mode in present}
+    virtual = np.array([m in ("precession_state", "passive") for m in modes])
+    any_virtual = bool(virtual.any())
+    off = masks.get("off")
+    single = next(iter(present)) if len(present) == 1 else None
+    enable_first, enable_last = float(np.min(enable)), float(np.max(enable))
+    ramps = bool(np.any(np.asarray(ramp) > 0.0))
+    shared_ramp = isinstance(enable, float) and isinstance(ramp, float)
+    ramp_safe = np.where(np.asarray(ramp) > 0.0, ramp, 1.0)
+    # from here on every run's starter gain is exactly 1 (margin for the rounding of t - enable)
+    ramp_end = float(np.max(np.asarray(enable) + np.asarray(ramp)))
+    ramp_end += 1e-9 * (1.0 + ramp_end)
+
+    def law(t: float, roll: np.ndarray, roll_rate: np.ndarray, precession: np.ndarray,
+            error_integral: np.ndarray, precession_integral: np.ndarray,
+            virtual_rate: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        if single == "off" or t < enable_first:
+            return (np.zeros(np.shape(roll)), error_integral, precession_integral,
+                    virtual_rate)
+        active: np.ndarray | None = None  # None: every run active
+        if t < enable_last or off is not None:
+            active = t >= np.asarray(enable)
+            if off is not None:
+                active = active & ~off
+        command: np.ndarray
+        if single == "lqr":
+            command = -(k1 * roll + k2 * roll_rate + k3 * precession)
+        else:
+            command = np.zeros(np.shape(roll))
+            if "lqr" in masks:
+                command = np.where(masks["lqr"], -(k1 * roll + k2 * roll_rate
+                                                   + k3 * precession), command)
+        if "pvpi" in masks:
+            error = kp * roll + kv * roll_rate
+            pvpi = kt * error + ki * error_integral - ke * precession - kei * precession_integral
+            new_error = np.minimum(np.maximum(error_integral + dt * error, neg_e_bound),
+                                   e_bound)
+            new_prec = np.minimum(np.maximum(precession_integral + dt * precession,
+                                             neg_a_bound), a_bound)
+            update = masks["pvpi"] if active is None else masks["pvpi"] & active
+            error_integral = np.where(update, new_error, error_integral)
+            precession_integral = np.where(update, new_prec, precession_integral)
+            command = pvpi if single == "pvpi" else np.where(masks["pvpi"], pvpi, command)
+        if "body_state" in masks:
+            command = np.where(masks["body_state"], k_body * roll_rate, command)
+        if any_virtual:
+            forcing = v_momentum * roll_rate * np.cos(precession) - v_stiffness * precession
+            new_rate = np.where(v_damped,
+                                virtual_rate * v_decay + (forcing / v_divisor) * (1.0 - v_decay),
+                                virtual_rate + dt * forcing / v_inertia)
+            update = virtual if active is None else virtual & active
+            virtual_rate = np.where(update, new_rate, virtual_rate)
+            command = np.where(virtual, new_rate, command)
+        if ramps and t < ramp_end:  # starter_gain: (t - enable) / ramp, at most 1
+            if shared_ramp:
+                gain = (t - enable) / ramp
+                command = command * (1.0 if gain > 1.0 else gain)
+            else:
+                command = command * np.where(np.asarray(ramp) > 0.0,
+                                             np.minimum((t - enable) / ramp_safe, 1.0), 1.0)
+        above, below = precession >= limit, precession <= neg_limit
+        if (above | below).any():  # braking: a command driving |alpha| further is cut to 0
+            cut = (above & (command > 0.0)) | (below & (command < 0.0))
+            command = np.where(cut, 0.0, command)
+        command = np.minimum(np.maximum(command, neg_rate_limit), rate_limit)
+        if active is not None:
+            command = np.where(active, command, 0.0)
+        return command, error_integral, precession_integral, virtual_rate
+
+    return law
+
+
+def _virtual_gimbal(p: ControllerParams) -> tuple[float, float, float, float, float]:
+    """``(damping, stiffness, momentum, inertia, decay)`` of eq 2.42's virtual gimbal of p."""
+    if p.mode == "precession_state":
+        damping = p.gimbal_damping + p.precession_damping_gain
+        stiffness = p.gimbal_stiffness + p.precession_stiffness_gain
+    else:
+        damping = p.gimbal_damping
+        stiffness = p.gimbal_stiffness
+    inertia = p.gimbal_inertia
+    decay = math.exp(-damping * p.sample_period / inertia) if damping > 0.0 else 0.0
+    return damping, stiffness, p.design_angular_momentum, inertia, decay
 
 
 def outputs(t: float, x: np.ndarray, p: ControllerParams) -> np.ndarray:

@@ -47,11 +47,11 @@ second order (tests/unit/test_motor.py).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from ..block import Advance, ContinuousBlock, last_made
+from ..block import Advance, ContinuousBlock, column, last_made
 from ..errors import InputError, ModelError
 from ..integrate import substeps
 from .params import (
@@ -76,6 +76,9 @@ from .regimes import (
     regime_matrices,
     tracking_gain,
     voltage_at,
+    voltage_over_runs,
+    window_law,
+    window_over_runs,
 )
 
 __all__ = [
@@ -83,6 +86,7 @@ __all__ = [
     "BLOCK",
     "initial_state",
     "derivatives",
+    "rates",
     "outputs",
     "step",
     "stepper",
@@ -93,6 +97,10 @@ __all__ = [
     "closed_loop_matrices",
     "regime_matrices",
     "tracking_gain",
+    "outputs_over_runs",
+    "window_law",
+    "window_over_runs",
+    "voltage_over_runs",
     "MODELS",
     "STATE_NAMES",
     "INPUT_NAMES",
@@ -144,18 +152,22 @@ def derivatives(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams) -> np.nd
         For ``"dc"`` the equations of the module docstring; for ``"first_order"``
         ``omega' = (N dc_gain rate_cmd - omega) / time_constant`` and ``i' = z' = 0``.
     """
-    rate_cmd = float(u[0])
+    return np.array(rates(float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(u[0]),
+                          float(u[1]), p))
+
+
+def rates(x0: float, x1: float, x2: float, x3: float, rate_cmd: float, load: float,
+          p: MotorParams) -> tuple[float, float, float, float]:
+    """:func:`derivatives` on floats (the one implementation of the state equations).
+
+    ``(alpha', omega', i', z')`` of the state ``x0 ... x3`` and the inputs ``rate_cmd``,
+    ``load`` [N.m]: :func:`_dc_rates` for ``"dc"``; for ``"first_order"``
+    ``(omega / N, (N dc_gain rate_cmd - omega) / time_constant, 0, 0)``.
+    """
     if p.model == "first_order":
-        speed = float(x[1])
-        return np.array([
-            speed / p.gear_ratio,
-            (p.gear_ratio * p.dc_gain * rate_cmd - speed) / p.time_constant,
-            0.0,
-            0.0,
-        ])
-    return np.array(
-        _dc_rates(float(x[0]), float(x[1]), float(x[2]), float(x[3]), rate_cmd, float(u[1]), p)
-    )
+        return (x1 / p.gear_ratio,
+                (p.gear_ratio * p.dc_gain * rate_cmd - x1) / p.time_constant, 0.0, 0.0)
+    return _dc_rates(x0, x1, x2, x3, rate_cmd, load, p)
 
 
 def outputs(t: float, x: np.ndarray, u: np.ndarray, p: MotorParams) -> np.ndarray:
@@ -198,6 +210,42 @@ def _output_values(x0: float, x1: float, x2: float, x3: float, rate_cmd: float, 
         current = x2
         voltage = voltage_at(x1, x3, rate_cmd, p)[1]
     return [x0, x1 / p.gear_ratio, current, voltage]
+
+
+def outputs_over_runs(runs: Sequence[MotorParams]) -> Callable[..., list[np.ndarray]]:
+    """:func:`outputs` over a batch: ``(x0, x1, x2, x3, rate_cmd, load) -> [precession,
+    precession_rate, current, voltage]`` on arrays of shape (runs,).
+
+    The arithmetic of :func:`_output_values` for each run's model (``"dc"`` and
+    ``"first_order"`` runs may be mixed), equal to it bit for bit
+    (tests/unit/test_over_runs.py).
+    """
+    dc = np.array([p.model == "dc" for p in runs])
+    any_dc, all_dc = bool(dc.any()), bool(dc.all())
+    ratio = column([p.gear_ratio for p in runs])
+    voltage = voltage_over_runs(runs)
+    speed_gain = column([p.gear_ratio * p.dc_gain for p in runs])
+    tau = column([p.time_constant for p in runs])
+    j_eff = column([effective_inertia(p) for p in runs])
+    friction = column([p.viscous_friction for p in runs])
+    load_ratio = column([p.gear_ratio * p.gear_efficiency for p in runs])
+    kt = column([p.torque_constant for p in runs])
+    resistance = column([p.resistance for p in runs])
+    kb = column([p.back_emf_constant for p in runs])
+
+    def motor_outputs(x0: np.ndarray, x1: np.ndarray, x2: np.ndarray, x3: np.ndarray,
+                      rate_cmd: np.ndarray, load: np.ndarray) -> list[np.ndarray]:
+        if all_dc:
+            return [x0, x1 / ratio, x2, voltage(x1, x3, rate_cmd)[1]]
+        accel = (speed_gain * rate_cmd - x1) / tau
+        current = (j_eff * accel + friction * x1 - load / load_ratio) / kt
+        volts = resistance * current + kb * x1
+        if any_dc:
+            current = np.where(dc, x2, current)
+            volts = np.where(dc, voltage(x1, x3, rate_cmd)[1], volts)
+        return [x0, x1 / ratio, current, volts]
+
+    return motor_outputs
 
 
 def _unsaturated(x: np.ndarray, rate_cmd: float, p: MotorParams) -> bool:

@@ -9,9 +9,12 @@ exact zero-order-hold step of one regime (matrix exponential cached per (p, h, r
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+
 import numpy as np
 import scipy.linalg
 
+from ..block import column
 from .params import MotorParams, effective_inertia
 
 __all__ = [
@@ -24,6 +27,9 @@ __all__ = [
     "discretised",
     "affine_row",
     "voltage_at",
+    "window_law",
+    "voltage_over_runs",
+    "window_over_runs",
 ]
 
 
@@ -183,3 +189,69 @@ def voltage_at(speed: float, integral: float, rate_cmd: float, p: MotorParams):
     if v > hi:
         v = hi
     return v_star, v, lo, hi
+
+
+def window_law(p: MotorParams) -> Callable[[float, float, float], bool]:
+    """``inside(speed, integral, rate_cmd)``: the PI voltage inside its window, on floats.
+
+    True when ``lo <= v* <= hi`` of :func:`voltage_at` (the unsaturated regime of
+    :func:`regime_at`), with ``p``'s coefficients unpacked once; the test the motor's
+    stepper makes at the start, middle and end of a step, and the fast reference at the
+    start and end of its steps. False for NaN.
+    """
+    kp, ki, ratio = p.speed_kp, p.speed_ki, p.gear_ratio
+    kb, reserve, v_max = p.back_emf_constant, p.resistance * p.current_limit, p.voltage_limit
+    neg_v_max = -v_max
+
+    def inside(speed: float, integral: float, rate_cmd: float) -> bool:
+        v_star = kp * (ratio * rate_cmd - speed) + ki * integral
+        emf = kb * speed
+        return emf - reserve <= v_star <= emf + reserve and neg_v_max <= v_star <= v_max
+
+    return inside
+
+
+def _window_constants(runs: Sequence[MotorParams]) -> tuple:
+    return (column([p.speed_kp for p in runs]), column([p.speed_ki for p in runs]),
+            column([p.gear_ratio for p in runs]), column([p.back_emf_constant for p in runs]),
+            column([p.resistance * p.current_limit for p in runs]),
+            column([p.voltage_limit for p in runs]))
+
+
+def voltage_over_runs(runs: Sequence[MotorParams]) -> Callable[..., tuple[np.ndarray, ...]]:
+    """:func:`voltage_at` over a batch: ``(speed, integral, rate_cmd) -> (v*, v, lo, hi)``.
+
+    Arrays of shape (runs,); the same arithmetic as :func:`voltage_at` of each run (equal bit
+    for bit, NaN kept as NaN).
+    """
+    kp, ki, ratio, kb, reserve, v_max = _window_constants(runs)
+    neg_v_max = -v_max
+
+    def voltages(speed: np.ndarray, integral: np.ndarray, rate_cmd: np.ndarray
+                 ) -> tuple[np.ndarray, ...]:
+        v_star = kp * (ratio * rate_cmd - speed) + ki * integral
+        emf = kb * speed
+        lo = np.maximum(emf - reserve, neg_v_max)
+        hi = np.minimum(emf + reserve, v_max)
+        return v_star, np.minimum(np.maximum(v_star, lo), hi), lo, hi
+
+    return voltages
+
+
+def window_over_runs(runs: Sequence[MotorParams]) -> Callable[..., np.ndarray]:
+    """:func:`window_law` over a batch: ``inside(speed, integral, rate_cmd)`` -> bool array.
+
+    Equal to :func:`window_law` of each run (the same products; ``lo <= v* <= hi`` with
+    ``lo = max(K_b w - R I_max, -V_max)`` and ``hi = min(K_b w + R I_max, V_max)`` is the
+    same test on the same floats).
+    """
+    kp, ki, ratio, kb, reserve, v_max = _window_constants(runs)
+    neg_v_max = -v_max
+
+    def inside(speed: np.ndarray, integral: np.ndarray, rate_cmd: np.ndarray) -> np.ndarray:
+        v_star = kp * (ratio * rate_cmd - speed) + ki * integral
+        emf = kb * speed
+        return ((np.maximum(emf - reserve, neg_v_max) <= v_star)
+                & (v_star <= np.minimum(emf + reserve, v_max)))
+
+    return inside

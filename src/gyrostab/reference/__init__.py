@@ -167,6 +167,7 @@ def simulate_batch(
     signals: Sequence[str] | None = None,
     engine: str = "loop",
     processes: int = 1,
+    threads: int | None = None,
 ) -> BatchResult:
     """The fast engine over a batch of parameter sets (sweeps, tuning).
 
@@ -181,16 +182,19 @@ def simulate_batch(
     signals : sequence of str, optional
         Signals to keep (default all of :func:`signal_names`).
     engine : {"loop", "vectorised"}
-        ``"loop"``: the single-run fast engine per run (the blocks' own sensor and controller
-        updates), optionally in ``processes`` worker processes. ``"vectorised"``: one time
-        loop over numpy arrays of shape (n_runs, ...) with an array replica of the sensor and
-        controller updates (modes lqr, pvpi, body_state, off); it agrees with ``"loop"`` to
-        rounding (tested). A run whose motor stays in one clipped regime over a step takes
-        that regime's exact step as a single run does; a step on which any run needs the
-        RK4 fallback (a regime switch, an end stop) is paid by the whole batch
+        ``"loop"``: the single-run fast engine per run, optionally in ``processes`` worker
+        processes. ``"vectorised"`` (:mod:`~gyrostab.reference.batch`): one time loop over
+        numpy arrays of shape (n_runs, ...) with the blocks' laws over runs; each run is its
+        single fast run bit for bit (every controller mode, both motor models, clipped
+        regimes, end stops; tests/unit/test_batch.py). A step that needs a clipped regime's
+        exact step or the RK4 fallback is taken run by run, for the runs that need it
         (docs/reference-model.md gives the measured costs).
     processes : int
         Worker processes for ``engine="loop"`` (2 on this machine's 2 cores).
+    threads : int, optional
+        ``engine="vectorised"``: threads stepping chunks of runs at once (numpy releases the
+        interpreter lock in its array loops); default the machine's cores, at most 2. A batch
+        of fewer than 512 runs is one chunk (one thread).
 
     Returns
     -------
@@ -201,7 +205,8 @@ def simulate_batch(
     if not params_list:
         raise ParameterError(_NAME, "params_list", params_list, "must not be empty")
     if engine == "vectorised":
-        return _simulate_fast(params_list, stop_time, record_step, signals, "same_instant")
+        return _simulate_fast(params_list, stop_time, record_step, signals, "same_instant",
+                              threads)
     if engine != "loop":
         raise ParameterError(_NAME, "engine", engine, "must be 'loop' or 'vectorised'")
     wall0 = _time.perf_counter()

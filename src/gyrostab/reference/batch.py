@@ -1,21 +1,49 @@
-"""The fast method vectorised over a batch of parameter sets (numpy arrays of shape (runs, ...)).
+"""The fast method over a batch of runs: the single run's loop, over arrays of shape (runs,).
 
-See :func:`gyrostab.reference.simulate_batch` (``engine="vectorised"``).
+See :func:`gyrostab.reference.simulate_batch` (``engine="vectorised"``). This module holds the
+loop and no equation: every quantity comes from a block's law over runs
+(:func:`gyrostab.ship.acceleration_over_runs`, :func:`gyrostab.gyro.outputs_over_runs`,
+:func:`gyrostab.motor.outputs_over_runs`, :func:`gyrostab.sensor.measurement_over_runs`,
+:func:`gyrostab.controller.command_over_runs`), the wave made ahead
+(:class:`gyrostab.wave.ahead.WaveAhead`), the spin ramp (:func:`gyrostab.gyro.spin_after`)
+or the fast method's step over runs (:class:`~gyrostab.reference.fast._StepOverRuns`: the
+exact step, its clipped-regime and RK4 fallbacks run by run). Each run's arithmetic is the
+single run's, in the same order, with the same wave and the same noise stream
+(``numpy.random.default_rng(sensor.seed)`` drawn in the same chunks), so a run of a batch is
+bit for bit the single run of its parameters (tests/unit/test_batch.py, every thesis-case
+family).
+
+The runs are stepped in chunks of at most :data:`CHUNK_RUNS` (memory: the wave and the noise
+of a chunk are made ahead in blocks of :data:`BLOCK_STEPS` steps), each chunk by its own
+thread when ``threads > 1`` (numpy releases the interpreter lock inside its array loops).
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import importlib
+import os
 import time as _time
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from ..block import column
 from ..errors import ModelError, ParameterError
+from ..wave.ahead import WaveAhead
 from .coupled_plant import TICK, _grid
-from .fast import _DRAW_CHUNK, _clipped_step, _fallback_substeps, _FastRun, _wave_on_grid
+from .fast import _DRAW_CHUNK, _FastRun, _StepOverRuns
 from .result import _NAME, BatchResult, signal_names
+
+#: Largest number of runs stepped together (one chunk).
+CHUNK_RUNS = 1024
+#: Fewest runs per chunk when a batch is split across threads (smaller chunks pay the
+#: per-step cost of numpy's calls more than the threads gain).
+THREAD_RUNS = 256
+#: Steps per block of the wave torque and sensor noise made ahead (the single run's noise
+#: chunk, so that every run draws its noise in the same chunks as a single run).
+BLOCK_STEPS = _DRAW_CHUNK
 
 
 def _spin_trajectory(p_gyro: Any, h: float, n_steps: int) -> list[float]:
@@ -39,15 +67,73 @@ def _spin_trajectory(p_gyro: Any, h: float, n_steps: int) -> list[float]:
     return out
 
 
-def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float | None,
-                   signals: Sequence[str] | None, discrete_chain: str) -> BatchResult:
-    wall0 = _time.perf_counter()
-    if not params_list:
-        raise ParameterError(_NAME, "params_list", params_list, "must not be empty")
-    gyro_mod = importlib.import_module("gyrostab.gyro")
-    sens_mod = importlib.import_module("gyrostab.sensor")
-    ctrl_mod = importlib.import_module("gyrostab.controller")
-    mot_mod = importlib.import_module("gyrostab.motor")
+class _SpinRamp:
+    """The flywheel speed of every run of a chunk at each step (the single run's sequence).
+
+    Runs follow the trajectory of their gyro parameters (:func:`_spin_trajectory`, shared)
+    until an RK4 fallback step hands back a different speed; from then on such a run's speed
+    is stepped on its own by :func:`gyrostab.gyro.spin_after`, as the single run does. Values
+    are one float while every run shares one speed, else arrays (runs,).
+    """
+
+    def __init__(self, params: list[Any], spins: dict[str, list[float]]) -> None:
+        self.params = params
+        self.spin_after = importlib.import_module("gyrostab.gyro").spin_after
+        trajectories = [spins[repr(p.gyro)] for p in params]
+        self.targets = np.array([p.gyro.target_spin_speed for p in params])
+        self.n_ramp = max(len(tr) for tr in trajectories)
+        self.shared = len({repr(p.gyro) for p in params}) == 1
+        self.rows = np.empty((self.n_ramp + 1, len(params)))
+        for k, (traj, target) in enumerate(zip(trajectories, self.targets, strict=True)):
+            self.rows[:len(traj), k] = traj
+            self.rows[len(traj):, k] = target
+        self.own: dict[int, float] = {}  # run -> its speed at the current step
+        self.pending: dict[int, float] = {}  # run -> its speed at the next step
+
+    def _shared_or_rows(self, k: int) -> Any:
+        row = self.rows[min(k, self.n_ramp)]
+        if self.shared and not self.own:
+            return float(row[0])
+        if not self.own:
+            return row
+        values = row.copy()
+        for r, value in self.own.items():
+            values[r] = value
+        return values
+
+    def at(self, k: int) -> Any:
+        """Ω [rad/s] of every run at step ``k``."""
+        return self._shared_or_rows(k)
+
+    def after(self, k: int, h: float) -> Any:
+        """Ω at step ``k + 1`` (runs on their own: :func:`~gyrostab.gyro.spin_after`)."""
+        self.pending = {}
+        for r, value in self.own.items():
+            pg = self.params[r].gyro
+            self.pending[r] = value if value == pg.target_spin_speed else self.spin_after(
+                value, h, pg)
+        row = self.rows[min(k + 1, self.n_ramp)]
+        if self.shared and not self.own:
+            return float(row[0])
+        values = row.copy()
+        for r, value in self.pending.items():
+            values[r] = value
+        return values
+
+    def set_after(self, r: int, value: float, scheduled: float) -> None:
+        """Run ``r``'s speed at step ``k + 1`` is ``value`` (an RK4 fallback's) instead of
+        ``scheduled``."""
+        if value != scheduled or r in self.own:
+            self.pending[r] = value
+
+    def advance(self) -> None:
+        """Step ``k + 1`` becomes the current one."""
+        self.own = self.pending
+        self.pending = {}
+
+
+def _check_batch(params_list: list[Any], stop_time: float, record_step: float | None) -> Any:
+    """The common time grid of the runs (ParameterError if they do not share one)."""
     grids = [_grid(p, stop_time, record_step) for p in params_list]
     g0 = grids[0]
     for gi in grids:
@@ -63,18 +149,33 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     if g0.record % g0.controller:
         raise ParameterError(_NAME, "record_step", g0.record * TICK,
                              "must be a multiple of the controller sample period (fast method)")
-    for p in params_list:
-        if p.controller.mode not in ("lqr", "pvpi", "body_state", "off"):
-            raise ParameterError(
-                _NAME, "controller.mode", p.controller.mode,
-                "the fast method supports lqr, pvpi, body_state and off",
-            )
-    h = g0.controller * TICK
-    n_fallback_sub = _fallback_substeps([p.motor for p in params_list], h)
-    n_steps = g0.stop // g0.controller
-    every = g0.record // g0.controller
-    # Runs that share the continuous-part parameters share one κ-table (a sweep over
-    # controller gains builds it once instead of n_runs times; 129 matrix exponentials each).
+    return g0
+
+
+def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float | None,
+                   signals: Sequence[str] | None, discrete_chain: str,
+                   threads: int | None = None) -> BatchResult:
+    wall0 = _time.perf_counter()
+    if not params_list:
+        raise ParameterError(_NAME, "params_list", params_list, "must not be empty")
+    grid = _check_batch(params_list, stop_time, record_step)
+    names = list(signal_names()) if signals is None else list(signals)
+    known = set(signal_names())
+    for name in names:
+        if name not in known:
+            raise ParameterError(_NAME, "signals", name, "unknown signal name")
+    h = grid.controller * TICK
+    n_steps = grid.stop // grid.controller
+    every = grid.record // grid.controller
+    n_rec = n_steps // every + 1
+    count = len(params_list)
+    if threads is None:
+        threads = min(os.cpu_count() or 1, 2)
+    n_chunks = max(-(-count // CHUNK_RUNS), min(int(threads), count // THREAD_RUNS), 1)
+    bounds = np.linspace(0, count, n_chunks + 1).round().astype(int).tolist()
+    rec = {name: np.empty((count, n_rec)) for name in names}
+    # runs that share the continuous-part parameters share one κ-table (129 matrix
+    # exponentials each)
     table_cache: dict[str, _FastRun] = {}
     runs = []
     for p in params_list:
@@ -82,357 +183,182 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
         if key not in table_cache:
             table_cache[key] = _FastRun(p, h)
         runs.append(table_cache[key])
-    R = len(runs)
-
-    def col(getter: Any) -> np.ndarray:
-        return np.array([float(getter(p)) for p in params_list])
-
-    # --- per-run constants as arrays
-    inertia = col(lambda p: p.ship.inertia)
-    damping = col(lambda p: p.ship.damping)
-    stiffness = col(lambda p: p.ship.stiffness)
-    n_gyro = col(lambda p: p.gyro.n_gyros)
-    j_spin = col(lambda p: p.gyro.spin_inertia)
-    spin_target = col(lambda p: p.gyro.target_spin_speed)
-    c_g = col(lambda p: p.gyro.pendulum_stiffness)
-    b_g = col(lambda p: p.gyro.precession_damping)
-    limit = col(lambda p: p.gyro.precession_limit)
-    gear = col(lambda p: p.motor.gear_ratio)
-    eta = col(lambda p: p.motor.gear_efficiency)
-    dc = np.array([r.dc for r in runs])
-    j_eff = np.array([r.j_eff for r in runs])
-    kt_m = col(lambda p: p.motor.torque_constant)
-    kb_m = col(lambda p: p.motor.back_emf_constant)
-    res = col(lambda p: p.motor.resistance)
-    ind = col(lambda p: p.motor.inductance)
-    visc = col(lambda p: p.motor.viscous_friction)
-    skp = col(lambda p: p.motor.speed_kp)
-    ski = col(lambda p: p.motor.speed_ki)
-    g_track = col(lambda p: mot_mod.tracking_gain(p.motor))  # back-calculation anti-windup
-    vmax = col(lambda p: p.motor.voltage_limit)
-    imax = col(lambda p: p.motor.current_limit)
-    tau_m = col(lambda p: p.motor.time_constant)
-    kdc = col(lambda p: p.motor.dc_gain)
-    tables = np.stack([r.table for r in runs])  # (R, K, 6, 10)
-    dkappa = np.array([r.dkappa for r in runs])
-    n_kappa = tables.shape[1]
-    ridx = np.arange(R)
-
-    # --- wave on the whole grid (exact values at the step ends; FOH in between)
-    wave_cache: dict[str, np.ndarray] = {}
+    spins: dict[str, list[float]] = {}
     for p in params_list:
-        if repr(p.wave) not in wave_cache:
-            wave_cache[repr(p.wave)] = _wave_on_grid(p.wave, n_steps + 1, h)
-    tau_w_all = np.ascontiguousarray(np.stack(
-        [wave_cache[repr(p.wave)] for p in params_list], axis=1))  # (n_steps + 1, R)
+        if repr(p.gyro) not in spins:
+            spins[repr(p.gyro)] = _spin_trajectory(p.gyro, h, n_steps)
 
-    # --- sensor: the block's own law vectorised over the runs (sensor.measurement_over_runs)
-    s_noise = np.array([bool(p.sensor.noise) for p in params_list])
-    rngs = [np.random.default_rng(p.sensor.seed) for p in params_list]
-    measure = sens_mod.measurement_over_runs([p.sensor for p in params_list])
+    def chunk(first: int, stop: int) -> dict[str, float]:
+        return _run_chunk(params_list[first:stop], runs[first:stop], spins, h, n_steps, every,
+                          {name: values[first:stop] for name, values in rec.items()},
+                          discrete_chain == "same_instant")
 
-    # --- controller constants
-    mode = [p.controller.mode for p in params_list]
-    is_lqr = np.array([m == "lqr" for m in mode])
-    is_pvpi = np.array([m == "pvpi" for m in mode])
-    is_off = np.array([m == "off" for m in mode])
-    gains = np.array([ctrl_mod.state_feedback_gain(p.controller) if m == "lqr" else (0, 0, 0)
-                      for p, m in zip(params_list, mode, strict=True)], dtype=float)
-    c_en = col(lambda p: p.controller.enable_time)
-    c_ramp = col(lambda p: p.controller.ramp_time)
-    kp, kv, ktt, ki, ke, kei = (col(lambda p, n=n: getattr(p.controller, n))
-                                for n in ("kp", "kv", "kt", "ki", "ke", "kei"))
-    k_body = col(lambda p: p.controller.k_body)
-    c_lim = col(lambda p: p.controller.precession_limit)
-    rate_lim = col(lambda p: p.controller.rate_limit)
-    int_lim = col(lambda p: p.controller.integrator_limit)
-    c_dt = col(lambda p: p.controller.sample_period)
-
-    def clamp_int(v: np.ndarray, gain: np.ndarray) -> np.ndarray:
-        bound = np.where(gain != 0.0, int_lim / np.where(gain != 0, np.abs(gain), 1.0), np.inf)
-        return np.clip(v, -bound, bound)
-
-    # --- states
-    z = np.zeros((R, 6))
-    z[:, 0] = col(lambda p: p.ship.initial_roll)
-    z[:, 1] = col(lambda p: p.ship.initial_roll_rate)
-    z[:, 2] = col(lambda p: p.motor.initial_precession)
-    # spin-up ramp per distinct gyro parameter set (exogenous: independent of the states)
-    spin_lists: dict[str, list[float]] = {}
-    for p in params_list:
-        if repr(p.gyro) not in spin_lists:
-            spin_lists[repr(p.gyro)] = _spin_trajectory(p.gyro, h, n_steps)
-    n_ramp = max(len(v) for v in spin_lists.values())
-    spin_rows: Any
-    if len(spin_lists) == 1:  # plain floats broadcast cheaper than arrays
-        spin_rows = next(iter(spin_lists.values()))
-        spin_final: Any = float(spin_target[0])
+    pieces = list(zip(bounds[:-1], bounds[1:], strict=True))
+    if threads > 1 and len(pieces) > 1:
+        with concurrent.futures.ThreadPoolExecutor(max_workers=int(threads)) as pool:
+            parts = list(pool.map(lambda b: chunk(*b), pieces))
     else:
-        spin_rows = np.empty((n_ramp, R))
-        for r, p in enumerate(params_list):
-            traj = spin_lists[repr(p.gyro)]
-            spin_rows[:len(traj), r] = traj
-            spin_rows[len(traj):, r] = spin_target[r]
-        spin_final = spin_target
-    spin = spin_rows[0] if n_ramp > 0 else spin_final
-    sens_state = np.zeros((R, 3))
-    c_rate = np.zeros(R)
-    c_eint = np.zeros(R)
-    c_pint = np.zeros(R)
+        parts = [chunk(*b) for b in pieces]
+    stats = {"wall_time": _time.perf_counter() - wall0, "n_intervals": float(n_steps),
+             "n_chunks": float(len(pieces))}
+    for key in ("n_fallback_steps", "n_clipped_exact_steps"):
+        stats[key] = float(sum(part[key] for part in parts))
+    return BatchResult(time=np.arange(n_rec) * every * h, signals=rec, stats=stats)
 
-    names = list(signal_names()) if signals is None else list(signals)
-    known = set(signal_names())
-    for name in names:
-        if name not in known:
-            raise ParameterError(_NAME, "signals", name, "unknown signal name")
-    n_rec = n_steps // every + 1
-    rec = {name: np.empty((R, n_rec)) for name in names}
-    rec_time = np.arange(n_rec) * every * h
-    n_fallback = 0
-    n_clipped = 0
-    ramp_fade = float(gyro_mod.STOP_DAMPING_RAMP)
-    stop_k = col(lambda p: p.gyro.stop_stiffness)
-    stop_c = col(lambda p: p.gyro.stop_damping)
 
-    def voltage(zz: np.ndarray, cmd: np.ndarray) -> tuple[np.ndarray, ...]:
-        v_star = skp * (gear * cmd - zz[:, 3]) + ski * zz[:, 5]
-        emf = kb_m * zz[:, 3]
-        lo = np.maximum(emf - res * imax, -vmax)
-        hi = np.minimum(emf + res * imax, vmax)
-        return v_star, np.clip(v_star, lo, hi), lo, hi
+def _run_chunk(params: list[Any], runs: list[_FastRun], spins: dict[str, list[float]], h: float,
+               n_steps: int, every: int, rec: dict[str, np.ndarray], same_instant: bool
+               ) -> dict[str, float]:
+    """Step one chunk of runs through the whole horizon, recording into ``rec``'s rows.
 
-    def stop_torque(alpha: np.ndarray, rate: np.ndarray) -> np.ndarray:
-        pen = np.abs(alpha) - limit
-        side = np.where(alpha > 0.0, 1.0, -1.0)
-        fade = np.minimum(1.0, np.maximum(pen, 0.0) / ramp_fade)
-        force = np.maximum(0.0, stop_k * pen + stop_c * fade * side * rate)
-        return np.where(pen > 0.0, -side * force, 0.0)
-
-    def nonlinear_rhs(zz: np.ndarray, mom: np.ndarray, cmd: np.ndarray, tw: np.ndarray
-                      ) -> np.ndarray:
-        alpha, omega = zz[:, 2], zz[:, 3]
-        arate = omega / gear
-        cosa = np.cos(alpha)
-        d = np.empty_like(zz)
-        d[:, 0] = zz[:, 1]
-        d[:, 1] = (tw - n_gyro * mom * arate * cosa - damping * zz[:, 1]
-                   - stiffness * zz[:, 0]) / inertia
-        d[:, 2] = arate
-        load = mom * zz[:, 1] * cosa - c_g * np.sin(alpha) - b_g * arate + stop_torque(
-            alpha, arate)
-        v_star, v, lo, hi = voltage(zz, cmd)
-        err = gear * cmd - omega
-        d_dc1 = (kt_m * zz[:, 4] - visc * omega + load / (gear * eta)) / j_eff
-        d[:, 3] = np.where(dc, d_dc1, (gear * kdc * cmd - omega) / tau_m)
-        d[:, 4] = np.where(dc, (v - res * zz[:, 4] - kb_m * omega) / ind, 0.0)
-        d[:, 5] = np.where(dc, err + (v - v_star) * g_track, 0.0)
-        return d
-
+    Returns ``{"n_fallback_steps", "n_clipped_exact_steps"}``: run-steps that took the RK4
+    fallback / a clipped regime's exact step (each run counts as in its single run).
+    """
+    gyro = importlib.import_module("gyrostab.gyro")
+    ship = importlib.import_module("gyrostab.ship")
+    motor = importlib.import_module("gyrostab.motor")
+    sensor = importlib.import_module("gyrostab.sensor")
+    controller = importlib.import_module("gyrostab.controller")
+    count = len(params)
+    step = _StepOverRuns(params, runs, h)
+    gyro_outputs = gyro.outputs_over_runs([p.gyro for p in params])
+    roll_acceleration = ship.acceleration_over_runs([p.ship for p in params])
+    motor_outputs = motor.outputs_over_runs([p.motor for p in params])
+    sensor_params = [p.sensor for p in params]
+    measure = sensor.measurement_over_runs(sensor_params)
+    needs_roll_acc = sensor.uses_roll_acc(sensor_params)
+    command = controller.command_over_runs([p.controller for p in params])
+    # --- exogenous inputs, made ahead block by block
+    waves: dict[str, WaveAhead] = {}
+    for p in params:
+        if repr(p.wave) not in waves:
+            waves[repr(p.wave)] = WaveAhead(p.wave, h, n_steps + 1)
+    wave_of = [waves[repr(p.wave)] for p in params]
+    noisy = [k for k, p in enumerate(params) if p.sensor.noise]
+    rngs = {k: np.random.default_rng(params[k].sensor.seed) for k in noisy}
+    ramp = _SpinRamp(params, spins)
+    j_spin = column([p.gyro.spin_inertia for p in params])
+    # --- states: both ends of a step as rows (2, 6, runs), z = [φ, φ', α, ω, i, z_int]
+    # (_FastRun's order), and u = [z, rate_cmd, τ_wave, slope, τ_held] per run for the step
+    states = np.zeros((2, 6, count))
+    states[0, 0] = [p.ship.initial_roll for p in params]
+    states[0, 1] = [p.ship.initial_roll_rate for p in params]
+    states[0, 2] = [p.motor.initial_precession for p in params]
+    z, z_next = states[0], states[1]
+    u = np.zeros((count, 10))
+    sensed = np.zeros((3, count))
+    e_int, p_int, v_rate = np.zeros(count), np.zeros(count), np.zeros(count)
+    rate_cmd = np.zeros(count)
+    names = list(rec)
     state_only = {"ship.roll": 0, "ship.roll_rate": 1, "motor.precession": 2}
     direct_only = all(n in state_only for n in names)
-
-    def record(k: int, tw: np.ndarray) -> None:
-        if direct_only:  # only state columns requested: skip the derived outputs
-            for name in names:
-                rec[name][:, k] = z[:, state_only[name]]
-            return
-        mom = j_spin * spin
-        alpha, arate = z[:, 2], z[:, 3] / gear
-        cosa = np.cos(alpha)
-        tau_roll = -n_gyro * mom * arate * cosa
-        tau_prec = (mom * z[:, 1] * cosa - c_g * np.sin(alpha) - b_g * arate
-                    + stop_torque(alpha, arate))
-        roll_acc = (tw + tau_roll - damping * z[:, 1] - stiffness * z[:, 0]) / inertia
-        current: np.ndarray | None
-        volt: np.ndarray | None
-        if any(n.startswith("motor.") for n in names):
-            _, v, _, _ = voltage(z, c_rate)
-            accel_fo = (gear * kdc * c_rate - z[:, 3]) / tau_m
-            cur_fo = (j_eff * accel_fo + visc * z[:, 3] - tau_prec / (gear * eta)) / kt_m
-            current = np.where(dc, z[:, 4], cur_fo)
-            volt = np.where(dc, v, res * cur_fo + kb_m * z[:, 3])
+    n_fallback = n_clipped = 0
+    tau = np.empty((0, count))
+    inputs = np.empty((0, count, 2))
+    noise = np.empty((0, 3, count))
+    contact_now = step.contact(z[2])
+    for k in range(n_steps + 1):
+        t = k * h
+        j = k % BLOCK_STEPS
+        if j == 0:  # the next block of wave torque (one step beyond it, for the slope) and noise
+            size = min(BLOCK_STEPS, n_steps + 1 - k)
+            tau = np.zeros((size + 1, count))
+            ahead = min(size + 1, n_steps + 1 - k)
+            for r, wave in enumerate(wave_of):
+                tau[:ahead, r] = wave.block(k, k + ahead)
+            inputs = np.empty((size, count, 2))  # [τ_wave, FOH slope] per step and run
+            inputs[:, :, 0] = tau[:-1]
+            inputs[:, :, 1] = (tau[1:] - tau[:-1]) / h
+            if noisy:
+                draws = np.zeros((size, 3, count))
+                for r in noisy:
+                    draws[:, :, r] = rngs[r].standard_normal((size, 3))
+                noise = measure.noise(draws)
+        tw = tau[j]
+        spin = ramp.at(k)
+        phi, rate, alpha = z[0], z[1], z[2]
+        recording = k % every == 0
+        roll_acc = None
+        if needs_roll_acc:
+            motor_y = motor_outputs(alpha, z[3], z[4], z[5], rate_cmd, 0.0)
+            gyro_y = gyro_outputs(spin, rate, alpha, motor_y[1])
+            roll_acc = roll_acceleration(phi, rate, tw + gyro_y[0])
+        # ---- sensor sample at t (the block's law over runs)
+        if same_instant:
+            sensed[0], sensed[1], sensed[2] = measure(sensed[0], k > 0, phi, rate, roll_acc,
+                                                      alpha, noise[j] if noisy else None)
+            seen = sensed
         else:
-            current = volt = None
-        values = {
-            "wave.tau_wave": tw, "ship.roll": z[:, 0], "ship.roll_rate": z[:, 1],
-            "ship.roll_acc": roll_acc, "gyro.tau_roll": tau_roll,
-            "gyro.tau_precession": tau_prec, "gyro.spin_speed": spin,
-            "gyro.angular_momentum": mom, "motor.precession": alpha,
-            "motor.precession_rate": arate, "motor.current": current, "motor.voltage": volt,
-            "sensor.roll_meas": sens_state[:, 0], "sensor.roll_rate_meas": sens_state[:, 1],
-            "sensor.precession_meas": sens_state[:, 2], "controller.rate_cmd": c_rate,
-        }
-        for name in names:
-            rec[name][:, k] = values[name]
-
-    # Per-step work is a fixed list of ufunc calls on length-R arrays (no loop over runs):
-    # the wave is precomputed (tau_w_all, shape (n_steps + 1, R)), the noise is drawn in
-    # chunks into an array of shape (chunk, 3, R), the κ-table pair (F_i, F_{i+1} − F_i) of
-    # every run is gathered with one flat index and applied with one batched matmul.
-    chunk = _DRAW_CHUNK
-    any_noise = bool(np.any(s_noise))
-    draws = np.zeros((0, 3, R))
-    same_instant = discrete_chain == "same_instant"
-    any_pvpi, any_lqr = bool(np.any(is_pvpi)), bool(np.any(is_lqr))
-    any_off_mode = bool(np.any(is_off))
-    all_off = bool(np.all(is_off))
-    all_lqr = bool(np.all(is_lqr))
-    all_on = any_off_mode  # some run never becomes active: keep the mask to the end
-    c_en_min, c_en_max = float(np.min(c_en)), float(np.max(c_en))
-    ramp_end = float(np.max(c_en + c_ramp))
-    zeros = np.zeros(R)
-    any_ramp = bool(np.any(c_ramp > 0.0))
-    c_ramp_safe = np.where(c_ramp > 0.0, c_ramp, 1.0)
-    eint_bound = np.where(ki != 0.0, int_lim / np.where(ki != 0, np.abs(ki), 1.0), np.inf)
-    pint_bound = np.where(kei != 0.0, int_lim / np.where(kei != 0, np.abs(kei), 1.0), np.inf)
-    k_cmd_body = np.where(is_lqr | is_pvpi, 0.0, k_body)
-    g1, g2, g3 = gains[:, 0].copy(), gains[:, 1].copy(), gains[:, 2].copy()
-    any_dc = bool(np.any(dc))
-    all_dc = bool(np.all(dc))
-    reserve = res * imax
-    inv_dkappa = 1.0 / dkappa
-    pair = np.concatenate([tables[:, :-1], np.diff(tables, axis=1)], axis=2)
-    pair = np.ascontiguousarray(pair.reshape(R * (n_kappa - 1), 12, 10))
-    row0 = ridx * (n_kappa - 1)
-    q_hi = n_kappa - 1 - 1e-9
-    u_all = np.zeros((R, 10))
-    any_pendulum = bool(np.any(c_g != 0.0))
-    half_h = 0.5 * h
-    contact_now = np.abs(z[:, 2]) > limit
-    for step_k in range(n_steps + 1):
-        t = step_k * h
-        tw = tau_w_all[step_k]
-        if step_k <= n_ramp:  # spin-dependent factors; constant once the ramp has settled
-            spin = spin_rows[step_k] if step_k < n_ramp else spin_final
-            spin_next = spin_rows[step_k + 1] if step_k + 1 < n_ramp else spin_final
-            mom = j_spin * spin
-            n_mom = n_gyro * mom
-            mom_mid = 0.5 * j_spin * (spin + spin_next)
-            kappa_scale = mom_mid * inv_dkappa
-        # ---- sensor sample at t (continuous outputs at t; the block's eq 4.2 and encoder)
-        alpha, rate = z[:, 2], z[:, 1]
-        arate = z[:, 3] / gear
-        cosa = np.cos(alpha)
-        roll_acc = (tw - n_mom * arate * cosa - damping * rate
-                    - stiffness * z[:, 0]) / inertia
-        sample = None
-        if any_noise:
-            j = step_k % chunk
-            if j == 0:
-                m = min(chunk, n_steps + 1 - step_k)
-                draws = np.zeros((m, 3, R))
-                for r in range(R):  # once per chunk: each run's own generator stream
-                    if s_noise[r]:
-                        draws[:, :, r] = rngs[r].standard_normal((m, 3))
-            sample = draws[j]
-        if not same_instant:
-            prev_sens = sens_state.copy()
-        sens_state[:, 0], sens_state[:, 1], sens_state[:, 2] = measure(
-            sens_state[:, 0], step_k > 0, z[:, 0], rate, roll_acc, alpha, sample)
-        seen = sens_state if same_instant else prev_sens
-        m_roll, m_rate, m_prec = seen[:, 0], seen[:, 1], seen[:, 2]
-        # ---- controller sample at t (controller.update)
-        if t < c_en_min or all_off:  # every run still off: rate_cmd = 0, integrators kept
-            c_rate = zeros
-        else:
-            if all_on or t < c_en_max:
-                active = t >= c_en
-                if any_off_mode:
-                    active &= ~is_off
-            else:
-                active = None  # every run active from here on
-            if all_lqr:
-                cmd = -(g1 * m_roll + g2 * m_rate + g3 * m_prec)
-            else:
-                cmd = k_cmd_body * m_rate
-                if any_lqr:
-                    cmd = np.where(is_lqr, -(g1 * m_roll + g2 * m_rate + g3 * m_prec), cmd)
-            if any_pvpi:
-                err = kp * m_roll + kv * m_rate
-                cmd_pv = ktt * err + ki * c_eint - ke * m_prec - kei * c_pint
-                upd = is_pvpi if active is None else active & is_pvpi
-                c_eint = np.where(upd, np.minimum(np.maximum(c_eint + c_dt * err, -eint_bound),
-                                                  eint_bound), c_eint)
-                c_pint = np.where(upd, np.minimum(np.maximum(c_pint + c_dt * m_prec,
-                                                             -pint_bound), pint_bound), c_pint)
-                cmd = np.where(is_pvpi, cmd_pv, cmd)
-            if any_ramp and t < ramp_end:
-                cmd = cmd * np.where(c_ramp > 0.0,
-                                     np.minimum(np.maximum((t - c_en) / c_ramp_safe, 0.0), 1.0),
-                                     1.0)
-            cut = ((m_prec >= c_lim) & (cmd > 0.0)) | ((m_prec <= -c_lim) & (cmd < 0.0))
-            cmd = np.minimum(np.maximum(np.where(cut, 0.0, cmd), -rate_lim), rate_lim)
-            c_rate = cmd if active is None else np.where(active, cmd, 0.0)
-        if step_k % every == 0:
-            record(step_k // every, tw)
-        if step_k == n_steps:
+            seen = sensed.copy()
+            sensed[0], sensed[1], sensed[2] = measure(sensed[0], k > 0, phi, rate, roll_acc,
+                                                      alpha, noise[j] if noisy else None)
+        # ---- controller sample at t (the block's law over runs)
+        rate_cmd, e_int, p_int, v_rate = command(t, seen[0], seen[1], seen[2], e_int, p_int,
+                                                 v_rate)
+        if recording:
+            _record(rec, k // every, names, state_only, direct_only, z, tw, spin, rate_cmd,
+                    sensed, gyro_outputs, roll_acceleration, motor_outputs)
+        if k == n_steps:
             break
-        # ---- continuous step t -> t + h
-        alpha_mid = alpha + half_h * arate
-        q = np.minimum(np.maximum(kappa_scale * np.cos(alpha_mid), 0.0), q_hi)
-        i0 = q.astype(np.intp)
-        w = q - i0
-        tw_next = tau_w_all[step_k + 1]
-        u_all[:, :6] = z
-        u_all[:, 6] = c_rate
-        u_all[:, 7] = tw
-        u_all[:, 8] = (tw_next - tw) / h
-        if any_pendulum:  # held pendulum torque −C_g sin α (a zero column otherwise)
-            u_all[:, 9] = -c_g * np.sin(alpha_mid)
-        r_pair = np.matmul(pair[row0 + i0], u_all[:, :, None])[:, :, 0]
-        z_new = r_pair[:, :6] + w[:, None] * r_pair[:, 6:]
-        # ---- nonlinear events on this step: redo with fine RK4 on the full RHS
-        contact_next = np.abs(z_new[:, 2]) > limit
-        bad = contact_next if contact_now is None else contact_now | contact_next
-        if any_dc:  # motor.voltage_at's window |v* − K_b ω| ≤ R i_max, |v*| ≤ v_max, both ends
-            target = gear * c_rate
-            for zz in (z, z_new):
-                omega_z = zz[:, 3]
-                emf = kb_m * omega_z
-                v_star = skp * (target - omega_z) + ski * zz[:, 5]
-                out = (np.abs(v_star - emf) > reserve) | (np.abs(v_star) > vmax)
-                bad = bad | (out if all_dc else dc & out)
-        needs_fallback = bool(bad.any())
-        if needs_fallback and any_dc:  # a motor held in one clipped regime: its exact step
-            for run_k in np.flatnonzero(bad & dc).tolist():
-                if abs(z[run_k, 2]) > limit[run_k]:
-                    continue
-                clipped = _clipped_step(
-                    runs[run_k], u_all[run_k].tolist(), int(i0[run_k]), float(w[run_k]),
-                    float(mom_mid[run_k]), float(inv_dkappa[run_k]), float(c_g[run_k]),
-                    float(limit[run_k]))
+        # ---- spin ramp t -> t + h
+        spin_next = ramp.after(k, h)
+        mom_mid = 0.5 * j_spin * (spin + spin_next)
+        # ---- exact step t -> t + h with κ frozen at mid-step
+        u[:, :6] = z.T
+        u[:, 6] = rate_cmd
+        u[:, 7:9] = inputs[j]
+        z_new, i0, w = step.advance(u, z, mom_mid)
+        z_next[:] = z_new.T
+        contact_next = step.contact(z_next[2])
+        bad = step.uncovered(states, rate_cmd, contact_now, contact_next)
+        if bad.any():
+            for r in np.flatnonzero(bad).tolist():
+                clipped = step.clipped(r, u, i0, w, mom_mid, not contact_now[r])
                 if clipped is not None:
-                    z_new[run_k] = clipped
-                    bad[run_k] = contact_next[run_k] = False
                     n_clipped += 1
-            needs_fallback = bool(bad.any())
-        if needs_fallback:
-            n_fallback += 1
-            n_sub = n_fallback_sub
-            hs = h / n_sub
-            zz = z.copy()
-            for i in range(n_sub):
-                frac0, frac1 = i / n_sub, (i + 0.5) / n_sub
-                tw0 = tw + (tw_next - tw) * frac0
-                twm = tw + (tw_next - tw) * frac1
-                tw1 = tw + (tw_next - tw) * (i + 1) / n_sub
-                k1 = nonlinear_rhs(zz, mom_mid, c_rate, tw0)
-                k2 = nonlinear_rhs(zz + 0.5 * hs * k1, mom_mid, c_rate, twm)
-                k3 = nonlinear_rhs(zz + 0.5 * hs * k2, mom_mid, c_rate, twm)
-                k4 = nonlinear_rhs(zz + hs * k3, mom_mid, c_rate, tw1)
-                zz = zz + (hs / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-            z_new = np.where(bad[:, None], zz, z_new)
-            contact_next = None  # the end state changed: test it afresh on the next step
-        z = z_new
+                    z_next[:, r] = clipped
+                else:
+                    n_fallback += 1
+                    spin_r = float(spin if np.ndim(spin) == 0 else spin[r])
+                    x = step.fallback(r, t, [z[0, r], z[1, r], spin_r, *z[2:, r].tolist()],
+                                      float(rate_cmd[r]), float(tw[r]), float(tau[j + 1, r]))
+                    z_next[:, r] = [x[0], x[1], *x[3:]]
+                    ramp.set_after(r, x[2], float(spin_next if np.ndim(spin_next) == 0
+                                                  else spin_next[r]))
+            contact_next = step.contact(z_next[2])
+        ramp.advance()
+        z, z_next = z_next, z
         contact_now = contact_next
-        if step_k % 64 == 0 and not np.isfinite(z).all():  # NaN/inf persist: found within 64
+        if k % 64 == 0 and not np.isfinite(z).all():  # NaN/inf persist: found within 64
             raise ModelError(f"reference: non-finite state in the fast method by t = {t:.6g} s")
     if not np.isfinite(z).all():
         raise ModelError("reference: non-finite state in the fast method at the stop time")
-    stats = {
-        "wall_time": _time.perf_counter() - wall0,
-        "n_intervals": float(n_steps),
-        "n_fallback_steps": float(n_fallback),
-        "n_clipped_exact_steps": float(n_clipped),
+    return {"n_fallback_steps": float(n_fallback), "n_clipped_exact_steps": float(n_clipped)}
+
+
+def _record(rec: dict[str, np.ndarray], column: int, names: list[str],
+            state_only: dict[str, int], direct_only: bool, z: np.ndarray, tw: np.ndarray,
+            spin: Any, rate_cmd: np.ndarray, sensed: np.ndarray, gyro_outputs: Any,
+            roll_acceleration: Any, motor_outputs: Any) -> None:
+    """Record the signals at this step (the single run's row, from the blocks' laws)."""
+    if direct_only:  # only state columns requested: skip the derived outputs
+        for name in names:
+            rec[name][:, column] = z[state_only[name]]
+        return
+    phi, rate, alpha = z[0], z[1], z[2]
+    motor_state = motor_outputs(alpha, z[3], z[4], z[5], rate_cmd, 0.0)
+    gyro_y = gyro_outputs(spin, rate, alpha, motor_state[1])
+    motor_y = motor_outputs(alpha, z[3], z[4], z[5], rate_cmd, gyro_y[1])
+    values = {
+        "wave.tau_wave": tw, "ship.roll": phi, "ship.roll_rate": rate,
+        "ship.roll_acc": roll_acceleration(phi, rate, tw + gyro_y[0]),
+        "gyro.tau_roll": gyro_y[0], "gyro.tau_precession": gyro_y[1],
+        "gyro.spin_speed": gyro_y[2], "gyro.angular_momentum": gyro_y[3],
+        "motor.precession": motor_y[0], "motor.precession_rate": motor_y[1],
+        "motor.current": motor_y[2], "motor.voltage": motor_y[3],
+        "sensor.roll_meas": sensed[0], "sensor.roll_rate_meas": sensed[1],
+        "sensor.precession_meas": sensed[2], "controller.rate_cmd": rate_cmd,
     }
-    return BatchResult(time=rec_time, signals=rec, stats=stats)
+    for name in names:
+        rec[name][:, column] = values[name]
+

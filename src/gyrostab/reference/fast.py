@@ -13,7 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from ..block import column
 from ..errors import ModelError, ParameterError
+from ..wave.ahead import WaveAhead
 from .coupled_plant import TICK, _block, _grid, _Plant
 from .result import _NAME, Result, signal_names
 
@@ -146,36 +148,6 @@ def _fallback_substeps(motors: Sequence[Any], h: float) -> int:
         if pm.model == "dc" and pm.inductance > 0.0:
             n = max(n, math.ceil(h * pm.resistance / pm.inductance / _FALLBACK_STIFF_STEP))
     return n
-#: Samples per block of the wave-torque matrix product (:func:`_wave_on_grid`).
-_WAVE_BLOCK = 1024
-
-
-def _wave_on_grid(p_wave: Any, n_samples: int, h: float) -> np.ndarray:
-    """τ_wave(k h), k = 0 … n_samples − 1 [N·m], for the whole run at once.
-
-    For the ``"spectrum"`` signal, τ(t) = Σ_i a_i cos(ω_i (t − t_0) + φ_i) (wave module,
-    eq 2.7 realisation) on the uniform grid t = (s B + b) h is evaluated as
-    Re(E @ C) with E[b, i] = exp(j ω_i b h) and C[i, s] = a_i exp(j (ω_i (s B h − t_0) + φ_i)):
-    one complex matrix product instead of n_samples × n_components cosines. The phases are
-    formed directly (no recursion), so the result equals :func:`gyrostab.wave.tau_wave` to
-    rounding (≈ 1e-15 relative). Other signals use :func:`gyrostab.wave.tau_wave` on the grid.
-    """
-    wave_mod = importlib.import_module("gyrostab.wave")
-    t_grid = np.arange(n_samples) * h
-    if p_wave.signal != "spectrum":
-        return np.asarray(wave_mod.tau_wave(t_grid, p_wave), dtype=float)
-    rel = wave_mod.realisation(p_wave)
-    omega = np.asarray(rel.frequencies, dtype=float)
-    block = min(_WAVE_BLOCK, n_samples)
-    n_blocks = -(-n_samples // block)
-    e = np.exp(1j * np.multiply.outer(np.arange(block) * h, omega))  # (B, n)
-    starts = np.arange(n_blocks) * (block * h) - p_wave.start_time
-    c = rel.amplitudes[:, None] * np.exp(1j * (np.multiply.outer(omega, starts)
-                                               + np.asarray(rel.phases)[:, None]))  # (n, S)
-    values = (e @ c).real.T.ravel()[:n_samples]
-    return np.where(t_grid - p_wave.start_time >= 0.0, values, 0.0)
-
-
 def _clipped_step(run: _FastRun, u: list[float], i0: int, w: float, mom_mid: float,
                   inv_dkappa: float, c_g: float, limit: float) -> list[float] | None:
     """``z(t + h)`` of a step the ``"dc"`` motor spends in one clipped regime, else None.
@@ -210,6 +182,21 @@ def _clipped_step(run: _FastRun, u: list[float], i0: int, w: float, mom_mid: flo
     return new
 
 
+def _fallback_step(plant: _Plant, t: float, h: float, x: list[float], rate_cmd: float,
+                   n_sub: int, tw: float, tw_next: float) -> list[float]:
+    """``[phi, phi', Omega, alpha, omega, i, z]`` at ``t + h`` by RK4 on the blocks' equations.
+
+    ``n_sub`` classical RK4 sub-steps of the composed right-hand side (:class:`_Plant`) from
+    ``x`` (the same order), the command held and the wave torque held to first order between
+    ``tw`` and ``tw_next`` [N·m], as the exact steps assume. ``i`` and ``z`` are 0 for the
+    ``"first_order"`` motor. The one fallback of the single run and of the batch.
+    """
+    new = plant.rk4_floats(t, t + h, x, rate_cmd, n_sub, (tw, tw_next))
+    if plant.p_motor.model != "dc":
+        new[5] = new[6] = 0.0
+    return new
+
+
 def _simulate_fast_single(params: Any, stop_time: float, record_step: float | None,
                           discrete_chain: str) -> Result:
     """Fast method for one run: a loop over plain Python floats.
@@ -227,10 +214,14 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
 
     The discrete blocks and the spin ramp are the blocks' own float kernels
     (:func:`gyrostab.sensor.measurement`, :func:`gyrostab.controller.command_law`,
-    :func:`gyrostab.gyro.spin_after`); the wave torque is evaluated once for the whole run and
-    the sensor noise drawn in chunks of ``_DRAW_CHUNK`` samples (the same stream as three
-    draws per sample); the only numpy call per step is one 12×10 matrix-vector product (the
-    κ-table row and its difference).
+    :func:`gyrostab.gyro.spin_after`); the wave torque is made ahead for the whole run
+    (:class:`gyrostab.wave.ahead.WaveAhead`) and the sensor noise drawn in chunks of
+    ``_DRAW_CHUNK`` samples (the same stream as three draws per sample); the only numpy call
+    per step is one 12×10 matrix-vector product (the κ-table row and its difference). The
+    continuous blocks' laws are the scalar ones (:func:`gyrostab.gyro.output_law`,
+    :func:`gyrostab.ship.acceleration_law`, :func:`gyrostab.motor.window_law`,
+    :func:`gyrostab.motor.regimes.voltage_at`); the batch (:mod:`.batch`) makes the same steps
+    with their laws over runs.
     """
     wall0 = _time.perf_counter()
     grid = _grid(params, stop_time, record_step)
@@ -264,21 +255,18 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     spin_target = pg.target_spin_speed
     gear = pm.gear_ratio
     dc = run.dc
-    kb, res, imax, vmax = pm.back_emf_constant, pm.resistance, pm.current_limit, \
-        pm.voltage_limit
-    skp, ski = pm.speed_kp, pm.speed_ki
-    reserve = res * imax
     noise = bool(pse.noise)
     sample: list[float] | None = None
     measure = sens_mod.measurement(pse)
     law = importlib.import_module("gyrostab.controller").command_law(pc)
     gyro_out = gyro_mod.output_law(pg)
     applied_voltage = run.motor_module.voltage_at
+    inside_window = run.motor_module.window_law(pm)
     roll_acc_of = importlib.import_module("gyrostab.ship").acceleration_law(ps)
     sin, cos = math.sin, math.cos
     isfinite = math.isfinite
     # --- whole-run inputs
-    tau_all = _wave_on_grid(p.wave, n_steps + 1, h).tolist()
+    tau_all = WaveAhead(p.wave, h, n_steps + 1).block(0, n_steps + 1).tolist()
     rng = np.random.default_rng(pse.seed)
     draws: list[list[float]] = []
     # --- states as floats
@@ -366,18 +354,9 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
         n_current = r[4] + w * r[10]
         n_int = r[5] + w * r[11]
         bad = abs(alpha) > limit or abs(n_alpha) > limit
-        if dc and not bad:  # the voltage window (motor.voltage_at) at both ends of the step
-            target = gear * rate_cmd
-            v_star = skp * (target - omega) + ski * speed_int
-            emf = kb * omega
-            if v_star < emf - reserve or v_star > emf + reserve or v_star < -vmax \
-                    or v_star > vmax:
-                bad = True
-            else:
-                v_star = skp * (target - n_omega) + ski * n_int
-                emf = kb * n_omega
-                bad = v_star < emf - reserve or v_star > emf + reserve or v_star < -vmax \
-                    or v_star > vmax
+        if dc and not bad:  # the motor's voltage window at both ends of the step
+            bad = not (inside_window(omega, speed_int, rate_cmd)
+                       and inside_window(n_omega, n_int, rate_cmd))
         if bad and dc and abs(alpha) <= limit:
             # the motor clipped at the start: that regime's exact step if the end is in it too
             clipped = _clipped_step(run, u.tolist(), i0, w, mom_mid, inv_dkappa, c_g, limit)
@@ -387,10 +366,9 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
                 n_phi, n_rate, n_alpha, n_omega, n_current, n_int = clipped
         if bad:
             n_fallback += 1
-            x = np.array([phi, rate, spin, alpha, omega, current, speed_int])
-            x = plant.rk4(t, t + h, x, rate_cmd, n_fallback_sub, (tw, tw_next)).tolist()
-            n_phi, n_rate, spin_next, n_alpha, n_omega = x[:5]
-            n_current, n_int = (x[5], x[6]) if dc else (0.0, 0.0)
+            n_phi, n_rate, spin_next, n_alpha, n_omega, n_current, n_int = _fallback_step(
+                plant, t, h, [phi, rate, spin, alpha, omega, current, speed_int], rate_cmd,
+                n_fallback_sub, tw, tw_next)
         phi, rate, alpha, omega, current, speed_int = n_phi, n_rate, n_alpha, n_omega, \
             n_current, n_int
         spin = spin_next
@@ -406,3 +384,119 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     time_axis = np.arange(n_rec) * every * h
     return Result(time=time_axis, signals={n: data[:, i].copy() for i, n in enumerate(names)},
                   engine="fast", stats=stats)
+
+
+class _StepOverRuns:
+    """The exact step of :func:`_simulate_fast_single` over a batch of runs (arrays (runs,)).
+
+    The same arithmetic as the single run, run by run: the predicted mid-step angle, κ's
+    position in its run's table, one batched matrix product of the κ-table rows (numpy's
+    ``matmul`` of a stack gives each run the bits of the single run's ``dot``), the test for
+    a step the exact discretisation does not cover (end-stop contact at either end, the
+    ``"dc"`` motor's voltage window left at either end: :func:`gyrostab.motor.window_over_runs`)
+    and, run by run, the clipped regime's exact step (:func:`_clipped_step`) and the RK4
+    fallback (:func:`_fallback_step`).
+
+    Parameters
+    ----------
+    params : list of SystemParams
+        The runs.
+    runs : list of _FastRun
+        Their κ-tables (runs sharing one object share its table).
+    h : float
+        Step [s].
+    """
+
+    def __init__(self, params: list[Any], runs: list[_FastRun], h: float) -> None:
+        motor = importlib.import_module("gyrostab.motor")
+        self.params = params
+        self.runs = runs
+        self.h = h
+        count = len(runs)
+        distinct: dict[int, int] = {}
+        for run in runs:
+            distinct.setdefault(id(run), len(distinct))
+        firsts = {id(run): run for run in runs}
+        pairs = [np.concatenate([r.table[:-1], np.diff(r.table, axis=0)], axis=1)
+                 for r in firsts.values()]
+        n_pair = pairs[0].shape[0]
+        self.pair = np.ascontiguousarray(np.concatenate(pairs, axis=0))
+        self.offset = None if len(pairs) == 1 else np.array(
+            [distinct[id(run)] * n_pair for run in runs], dtype=np.intp)
+        self.i_max = n_pair - 1
+        self.inv_dkappa = column([1.0 / run.dkappa for run in runs])
+        self.gear = column([p.motor.gear_ratio for p in params])
+        self.pendulum = column([-p.gyro.pendulum_stiffness for p in params])
+        self.has_pendulum = bool(np.any(np.asarray(self.pendulum) != 0.0))
+        self.limit = column([p.gyro.precession_limit for p in params])
+        self.dc = np.array([run.dc for run in runs])
+        self.any_dc, self.all_dc = bool(self.dc.any()), bool(self.dc.all())
+        self.inside_window = motor.window_over_runs([p.motor for p in params])
+        self.n_sub = [_fallback_substeps([p.motor], h) for p in params]
+        self._plants: dict[int, _Plant] = {}
+        # the κ-table rows of every run; a run's rows are gathered again only when its table
+        # position changes (most steps keep it)
+        self._position = np.full(count, -1, dtype=np.intp)
+        self._rows = np.empty((count, 12, 10))
+        self._product = np.empty((count, 12, 1))
+
+    def advance(self, u: np.ndarray, state: np.ndarray, mom_mid: Any
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(z(t + h) (runs, 6), i0, w)`` of the exact step from ``u`` (runs, 10).
+
+        ``u = [z, rate_cmd, τ_wave, slope, τ_held]`` per run (:class:`_FastRun`), ``state``
+        the same ``z`` as rows (6, runs); column 9 of ``u`` is filled here (the held
+        pendulum torque) when a run has a pendulum.
+        """
+        alpha_mid = state[2] + (0.5 * self.h) * (state[3] / self.gear)
+        q = mom_mid * np.cos(alpha_mid) * self.inv_dkappa
+        i0 = q.astype(np.intp)
+        np.minimum(np.maximum(i0, 0, out=i0), self.i_max, out=i0)
+        w = q - i0
+        if self.has_pendulum:
+            u[:, 9] = self.pendulum * np.sin(alpha_mid)
+        rows = i0 if self.offset is None else self.offset + i0
+        moved = np.flatnonzero(rows != self._position)
+        if moved.size:
+            self._rows[moved] = self.pair[rows[moved]]
+            self._position[moved] = rows[moved]
+        np.matmul(self._rows, u[:, :, None], out=self._product)
+        r = self._product[:, :, 0]
+        return r[:, :6] + w[:, None] * r[:, 6:], i0, w
+
+    def contact(self, alpha: np.ndarray) -> np.ndarray:
+        """Runs whose gimbal is in an end stop (``|α| > precession_limit``)."""
+        return np.abs(alpha) > self.limit
+
+    def uncovered(self, states: np.ndarray, rate_cmd: np.ndarray, contact_now: np.ndarray,
+                  contact_next: np.ndarray) -> np.ndarray:
+        """Runs whose step the exact linear discretisation does not cover (see the class).
+
+        ``states`` (2, 6, runs) holds the states at both ends of the step (either order).
+        """
+        bad = contact_now | contact_next
+        if self.any_dc:
+            inside = self.inside_window(states[:, 3], states[:, 5], rate_cmd)
+            outside = ~(inside[0] & inside[1])
+            bad |= outside if self.all_dc else self.dc & outside
+        return bad
+
+    def clipped(self, k: int, u: np.ndarray, i0: np.ndarray, w: np.ndarray, mom_mid: Any,
+                alpha_free: bool) -> list[float] | None:
+        """:func:`_clipped_step` of run ``k`` (None if it is not one clipped regime)."""
+        if not (self.dc[k] and alpha_free):
+            return None
+        p = self.params[k]
+        return _clipped_step(self.runs[k], u[k].tolist(), int(i0[k]), float(w[k]),
+                             float(mom_mid if np.ndim(mom_mid) == 0 else mom_mid[k]),
+                             float(self.inv_dkappa if np.ndim(self.inv_dkappa) == 0
+                                   else self.inv_dkappa[k]),
+                             p.gyro.pendulum_stiffness, p.gyro.precession_limit)
+
+    def fallback(self, k: int, t: float, x: list[float], rate_cmd: float, tw: float,
+                 tw_next: float) -> list[float]:
+        """:func:`_fallback_step` of run ``k`` (its own sub-step count and plant)."""
+        plant = self._plants.get(k)
+        if plant is None:
+            plant = self._plants[k] = _Plant(self.params[k])
+        return _fallback_step(plant, t, self.h, x, rate_cmd, self.n_sub[k], tw, tw_next)

@@ -49,12 +49,13 @@ import dataclasses
 import functools
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
 
-from ..block import Advance, ContinuousBlock, last_made
-from ..errors import InputError, ModelError
+from ..block import Advance, ContinuousBlock, column, last_made
+from ..errors import InputError, ModelError, ParameterError
 from ..integrate import substeps
 from ..schema import BlockParams, param
 from .estimates import estimate_from_size, rig_inertia, rig_stiffness
@@ -71,6 +72,9 @@ __all__ = [
     "restoring_moment",
     "acceleration_law",
     "restoring_law",
+    "acceleration_over_runs",
+    "restoring_over_runs",
+    "linear_matrices",
     "gz_coefficients",
     "rig_inertia",
     "rig_stiffness",
@@ -203,21 +207,29 @@ def _normalised_gz(p: ShipParams) -> tuple[float, float]:
 
 
 def restoring_law(p: ShipParams) -> Callable[[float], float]:
-    """``M(roll)``: the restoring moment of ``p.model`` [N·m] on floats (one implementation).
+    """``M(roll)``: the restoring moment of ``p.model`` [N·m] on floats.
 
     ``linear``: C44 φ (eq 2.16). ``nonlinear``: C44 GZ(φ)/GM (eqs 2.10, 2.12).
     ``rig``: C44 sin φ (eq 4.9 with the Table 3.2 geometry). It acts against the roll, so it
-    appears with a minus sign in :func:`acceleration_law`.
+    appears with a minus sign in :func:`acceleration_law`. :func:`_restoring` of ``p``'s
+    constants (the one implementation, shared with :func:`restoring_over_runs`).
     """
-    stiffness = p.stiffness
-    if p.model == "linear":
-        return lambda roll: stiffness * roll
-    if p.model == "rig":
-        sin = math.sin
-        return lambda roll: stiffness * sin(roll)
-    c3n, c5n = _normalised_gz(p)
+    c3n, c5n = _normalised_gz(p) if p.model == "nonlinear" else (0.0, 0.0)
+    return _restoring(p.model, p.stiffness, c3n, c5n, math.sin)
 
-    def quintic(roll: float) -> float:
+
+def _restoring(model: str, stiffness: Any, c3n: Any, c5n: Any, sin: Any) -> Callable:
+    """The restoring moment of ``model`` with constants that are floats or arrays (runs,).
+
+    ``sin`` is :func:`math.sin` for floats, :func:`numpy.sin` for arrays: the same
+    arithmetic in the same order either way (the scalar and the array law agree bit for bit).
+    """
+    if model == "linear":
+        return lambda roll: stiffness * roll
+    if model == "rig":
+        return lambda roll: stiffness * sin(roll)
+
+    def quintic(roll: Any) -> Any:
         r2 = roll * roll
         return stiffness * roll * (1.0 + r2 * (c3n + c5n * r2))
 
@@ -225,34 +237,101 @@ def restoring_law(p: ShipParams) -> Callable[[float], float]:
 
 
 def acceleration_law(p: ShipParams) -> Callable[[float, float, float], float]:
-    """``φ''(roll, roll_rate, torque)`` [rad/s²] of ``p.model`` on floats (one implementation).
+    """``φ''(roll, roll_rate, torque)`` [rad/s²] of ``p.model`` on floats.
 
     ``φ'' = (τ − B_L φ' − B_N φ'³ − M_restoring(φ)) / I44`` (eqs 2.10/2.16/4.9) for the total
-    external moment τ [N·m]; ``B_N`` is used by the nonlinear model only. The linear model's
-    restoring moment C44 φ (:func:`restoring_law`) is written inline, to spare a call per step.
+    external moment τ [N·m]; ``B_N`` is used by the nonlinear model only. :func:`_acceleration`
+    of ``p``'s constants: the one implementation, shared with :func:`acceleration_over_runs`.
     """
-    inertia, damping = p.inertia, p.damping
-    if p.model == "linear":
-        stiffness = p.stiffness
+    c3n, c5n = _normalised_gz(p) if p.model == "nonlinear" else (0.0, 0.0)
+    return _acceleration(p.model, p.inertia, p.damping, p.stiffness, p.damping_cubic,
+                         c3n, c5n, math.sin)
 
-        def linear(roll: float, roll_rate: float, torque: float) -> float:
+
+def _acceleration(model: str, inertia: Any, damping: Any, stiffness: Any, cubic: Any,
+                  c3n: Any, c5n: Any, sin: Any) -> Callable:
+    """φ'' of ``model`` with constants that are floats or arrays (runs,) (see
+    :func:`_restoring`). The linear model's restoring moment C44 φ is written inline, to spare
+    a call per step; it is the same product as :func:`_restoring`'s.
+    """
+    if model == "linear":
+
+        def linear(roll: Any, roll_rate: Any, torque: Any) -> Any:
             return (torque - damping * roll_rate - stiffness * roll) / inertia
 
         return linear
-    restoring = restoring_law(p)
-    if p.model == "rig":
+    restoring = _restoring(model, stiffness, c3n, c5n, sin)
+    if model == "rig":
 
-        def rig(roll: float, roll_rate: float, torque: float) -> float:
+        def rig(roll: Any, roll_rate: Any, torque: Any) -> Any:
             return (torque - damping * roll_rate - restoring(roll)) / inertia
 
         return rig
-    cubic = p.damping_cubic
 
-    def nonlinear(roll: float, roll_rate: float, torque: float) -> float:
+    def nonlinear(roll: Any, roll_rate: Any, torque: Any) -> Any:
         return (torque - (damping * roll_rate + cubic * roll_rate * roll_rate * roll_rate)
                 - restoring(roll)) / inertia
 
     return nonlinear
+
+
+def _runs_model(runs: Sequence[ShipParams]) -> tuple[str, Any, Any, Any]:
+    """``(model, C44, C3/GM, C5/GM)`` of a batch of runs (a batch shares one ship model)."""
+    models = {p.model for p in runs}
+    if len(models) != 1:
+        raise ParameterError("ship", "model", sorted(models),
+                             "every run of a batch needs the same ship model")
+    model = models.pop()
+    gz = [_normalised_gz(p) if model == "nonlinear" else (0.0, 0.0) for p in runs]
+    return (model, column([p.stiffness for p in runs]), column([g[0] for g in gz]),
+            column([g[1] for g in gz]))
+
+
+def restoring_over_runs(runs: Sequence[ShipParams]) -> Callable[[np.ndarray], np.ndarray]:
+    """:func:`restoring_law` over a batch of runs: ``M(roll)`` on arrays of shape (runs,).
+
+    Equal bit for bit to :func:`restoring_law` of each run (the same :func:`_restoring`).
+
+    Raises
+    ------
+    ParameterError
+        If the runs do not share one ship model.
+    """
+    model, stiffness, c3n, c5n = _runs_model(runs)
+    return _restoring(model, stiffness, c3n, c5n, np.sin)
+
+
+def acceleration_over_runs(runs: Sequence[ShipParams]
+                           ) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+    """:func:`acceleration_law` over a batch: ``φ''(roll, roll_rate, torque)`` on arrays (runs,).
+
+    Equal bit for bit to :func:`acceleration_law` of each run (the same
+    :func:`_acceleration`; tests/unit/test_over_runs.py replays both).
+
+    Raises
+    ------
+    ParameterError
+        If the runs do not share one ship model.
+    """
+    model, stiffness, c3n, c5n = _runs_model(runs)
+    return _acceleration(model, column([p.inertia for p in runs]),
+                         column([p.damping for p in runs]), stiffness,
+                         column([p.damping_cubic for p in runs]), c3n, c5n, np.sin)
+
+
+def linear_matrices(p: ShipParams) -> tuple[np.ndarray, np.ndarray]:
+    """``(A (2, 2), B (2, 1))`` of the linear model ``x' = A x + B τ``, ``x = [φ, φ']``.
+
+    ``A = [[0, 1], [−C44/I44, −B44/I44]]``, ``B = [0, 1/I44]ᵀ`` (eq 2.16); used by the exact
+    ZOH step (:func:`stepper`) and the fast reference's coupled step.
+    """
+    a = np.zeros((2, 2))
+    a[0, 1] = 1.0
+    a[1, 0] = -p.stiffness / p.inertia
+    a[1, 1] = -p.damping / p.inertia
+    b = np.zeros((2, 1))
+    b[1, 0] = 1.0 / p.inertia
+    return a, b
 
 
 _law = last_made(acceleration_law)
@@ -325,11 +404,10 @@ def _zoh_coefficients(p: ShipParams, h: float) -> tuple[float, ...]:
     Uses the augmented-matrix identity ``expm([[A, B], [0, 0]] h) = [[Ad, Bd], [0, 1]]``.
     Returns ``(a11, a12, a21, a22, b1, b2)`` as Python floats for scalar stepping.
     """
+    a, b = linear_matrices(p)
     aug = np.zeros((3, 3))
-    aug[0, 1] = 1.0
-    aug[1, 0] = -p.stiffness / p.inertia
-    aug[1, 1] = -p.damping / p.inertia
-    aug[1, 2] = 1.0 / p.inertia
+    aug[:2, :2] = a
+    aug[:2, 2:] = b
     phi = expm(aug * h)
     return (
         float(phi[0, 0]), float(phi[0, 1]), float(phi[1, 0]), float(phi[1, 1]),

@@ -1,0 +1,122 @@
+"""The vectorised batch against the single fast run of each of its runs, every case family.
+
+A run of ``simulate_batch(engine="vectorised")`` does the single run's arithmetic in the same
+order with the blocks' laws over runs (``*_over_runs``), the same wave made ahead and the same
+noise stream, so it is the single run bit for bit (all 16 signals, at every sample) wherever
+numpy's sin/cos are the C library's (the ``libm_numpy`` fixture, true on the project's
+machines); elsewhere each transcendental may differ by an ulp, which the stable closed loop
+keeps at rounding size (1e-9 of the signal allows for a regime decision taken one step apart).
+Short horizons with the controller enabled early keep each case to a fraction of a second.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gyrostab import parameters, reference
+from gyrostab.reference import batch as batch_module
+
+#: The controller on from 0.5 s at full spin (the thesis cases start it at 40 s after the
+#: spin-up): the closed loop is exercised within a short horizon.
+QUICK = {"controller.enable_time": 0.5, "controller.ramp_time": 0.5,
+         "gyro.spin_acceleration": 0.0}
+STOP = 2.0
+
+#: case family -> (thesis case, overrides)
+FAMILIES = {
+    "lqr": ("lqr_1000", QUICK),
+    "pvpi": ("pvpi_1000", QUICK),
+    "tm125": ("lqr_2000_tm125", QUICK),
+    "free_decay (end stops, clipped motor)": ("free_decay_lqr", {}),
+    "free_decay_pvpi": ("free_decay_pvpi", {}),
+    "chirp": ("chirp_identification", {}),
+    "undamped": ("undamped", {}),
+    "tp": ("pvpi_1000_tp", QUICK),
+    "yacht_15m": ("yacht_15m", QUICK),
+}
+
+
+def seeded(case: str, overrides: dict, seeds=(1, 2)) -> list:
+    base = parameters.thesis_case(case).params.with_overrides(dict(overrides))
+    return [base.with_overrides({"wave.seed": s, "sensor.seed": s}) for s in seeds]
+
+
+def assert_runs_equal(batch, singles, exact: bool) -> None:
+    for i, single in enumerate(singles):
+        np.testing.assert_array_equal(batch.time, single.time)
+        for name, values in single.signals.items():
+            if exact:
+                np.testing.assert_array_equal(batch[name][i], values, err_msg=name)
+            else:
+                scale = max(float(np.max(np.abs(values))), 1e-300)
+                np.testing.assert_allclose(batch[name][i], values, rtol=0, atol=1e-9 * scale,
+                                           err_msg=name)
+
+
+@pytest.mark.parametrize("family", list(FAMILIES))
+def test_batch_run_is_the_single_fast_run(family, libm_numpy):
+    case, overrides = FAMILIES[family]
+    runs = seeded(case, overrides)
+    singles = [reference.simulate(p, STOP, engine="fast") for p in runs]
+    batch = reference.simulate_batch(runs, STOP, engine="vectorised", threads=1)
+    assert_runs_equal(batch, singles, libm_numpy)
+    for key in ("n_fallback_steps", "n_clipped_exact_steps"):
+        assert batch.stats[key] == sum(s.stats[key] for s in singles)
+
+
+def test_free_decay_family_covers_the_end_stops_and_the_clipped_motor():
+    """The family above that replays the nonlinear steps really takes them."""
+    runs = seeded("free_decay_lqr", {})
+    single = reference.simulate(runs[0], STOP, engine="fast")
+    assert np.max(np.abs(single["motor.precession"])) > runs[0].gyro.precession_limit
+    assert single.stats["n_clipped_exact_steps"] > 100  # measured 345 (3 s)
+    assert single.stats["n_fallback_steps"] > 10  # measured 57
+
+
+def test_mixed_batch_in_chunks_and_threads_is_each_single_run(monkeypatch, libm_numpy):
+    """Modes, motor models, pendulum, lever arm and a fallback during the spin ramp in one
+    batch; two chunks of runs stepped by two threads change nothing."""
+    monkeypatch.setattr(batch_module, "CHUNK_RUNS", 3)
+    base = parameters.thesis_case("default").params.with_overrides(QUICK)
+    runs = [
+        base,
+        base.with_overrides({"controller.mode": "pvpi"}),
+        base.with_overrides({"controller.mode": "off", "wave.seed": 5}),
+        base.with_overrides({"controller.mode": "body_state", "controller.k_body": 2.0}),
+        base.with_overrides({"controller.mode": "precession_state",
+                             "controller.precession_damping_gain": 0.5}),
+        base.with_overrides({"motor.model": "first_order", "gyro.pendulum_stiffness": 0.3,
+                             "sensor.lever_arm": 0.2, "sensor.seed": 3}),
+        parameters.thesis_case("free_decay_lqr").params.with_overrides(
+            {"gyro.spin_acceleration": 5.0}),  # end stops while the flywheel spins up
+    ]
+    singles = [reference.simulate(p, 1.5, engine="fast") for p in runs]
+    assert singles[-1].stats["n_fallback_steps"] > 0
+    batch = reference.simulate_batch(runs, 1.5, engine="vectorised", threads=2)
+    assert batch.stats["n_chunks"] == 3
+    assert_runs_equal(batch, singles, libm_numpy)
+
+
+def test_batch_keeps_the_requested_signals_at_the_record_step(libm_numpy):
+    runs = seeded("lqr_1000", QUICK, seeds=(4, 5, 6))
+    batch = reference.simulate_batch(runs, 1.0, engine="vectorised", record_step=0.01,
+                                     signals=("ship.roll", "motor.current"), threads=1)
+    assert set(batch.signals) == {"ship.roll", "motor.current"}
+    assert batch["ship.roll"].shape == (3, 101)
+    single = reference.simulate(runs[1], 1.0, engine="fast", record_step=0.01)
+    np.testing.assert_array_equal(batch.time, single.time)
+    if libm_numpy:
+        np.testing.assert_array_equal(batch["motor.current"][1], single["motor.current"])
+
+
+def test_batch_rejects_runs_without_a_common_grid():
+    a = parameters.thesis_case("default").params
+    b = a.with_overrides({"sensor.sample_period": 0.002, "controller.sample_period": 0.002})
+    with pytest.raises(Exception, match="same sample periods"):
+        reference.simulate_batch([a, b], 0.1, engine="vectorised")
+    with pytest.raises(Exception, match="unknown signal"):
+        reference.simulate_batch([a], 0.1, engine="vectorised", signals=("ship.nope",))
+    assert math.isfinite(a.ship.inertia)
