@@ -124,6 +124,17 @@ def _window(text: str) -> tuple[float, float]:
     return window
 
 
+def _module_exists(name: str) -> bool:
+    """Whether module ``name`` (``cosim.studies.report``) is installed, without importing it
+    or its package (``cosim.studies`` imports the summary's numerics)."""
+    parent, _, leaf = name.rpartition(".")
+    spec = importlib.util.find_spec(parent)  # imports only the packages above ``parent``
+    if spec is None or not spec.submodule_search_locations:
+        return False
+    return any((Path(folder) / leaf).is_dir() or (Path(folder) / f"{leaf}.py").is_file()
+               for folder in spec.submodule_search_locations)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``python -m cosim`` argument parser."""
     common = OneLineParser(add_help=False)
@@ -192,6 +203,6 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("ssp", type=Path, metavar="SSP")
 
     for name, help_text in DELEGATED_COMMANDS.items():
-        if importlib.util.find_spec(DELEGATED_MODULES[name]) is not None:  # listed if present
+        if _module_exists(DELEGATED_MODULES[name]):  # listed if present
             sub.add_parser(name, help=help_text, add_help=False)
     return parser

@@ -1,9 +1,12 @@
 """The undamped baseline run of ``python -m cosim run`` (``controller.mode = "off"``, the same
-sea), in a child process so that it runs beside the damped one.
+sea), in a child process so that it runs beside the damped one; afterwards the same child
+makes what needs both runs (the summary's figures, the plots) while this process finishes.
 
 :meth:`BaselineJob.result` raises :class:`BaselineError` (exit status 1) naming the cause, and
-:class:`~cosim.interrupt.StopRequested` when a stop request ends the wait; :meth:`close`
-stops the child and removes its temporary files in every case.
+:class:`~cosim.interrupt.StopRequested` when a stop request ends the wait;
+:meth:`BaselineJob.call` runs a function of the baseline in the child, or here when the child
+cannot (the same result either way); :meth:`close` stops the child and removes its temporary
+files in every case.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ import os
 import signal
 import sys
 import time as _time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -63,12 +66,49 @@ def _baseline_worker(ssp: str, events: list[Any], kwargs: dict[str, Any]) -> tup
     return ("ok", result.time, list(result.names), result.data, result.meta, result.logs)
 
 
-def _baseline_main(reply_to: Any, tmp: str, parent: int, unpacked: dict[str, Any],
-                   ssp: str, events: list[Any], kwargs: dict[str, Any]) -> None:
-    """Child-process entry of :class:`BaselineJob`: set up, simulate, send the reply, exit."""
+def _baseline_main(reply_to: Any, requests: Any, tmp: str, parent: int,
+                   unpacked: dict[str, Any], preload: Callable[[], None] | None, ssp: str,
+                   events: list[Any], kwargs: dict[str, Any]) -> None:
+    """Child-process entry of :class:`BaselineJob`: set up, simulate, send the reply; then
+    call ``preload`` (its imports, while the parent still steps), say ``("ready",)`` and
+    serve the parent's call."""
     _baseline_worker_init(tmp, parent, unpacked)
-    reply_to.send(_baseline_worker(ssp, events, kwargs))
+    reply = _baseline_worker(ssp, events, kwargs)
+    reply_to.send(reply)
+    if reply[0] == "ok":
+        from cosim.result import SimulationResult
+
+        _serve(reply_to, requests, SimulationResult(*reply[1:]), preload)
     reply_to.close()
+    # Everything is sent and the FMUs are freed: end now, without the interpreter's
+    # finalisation (tenths of a second with matplotlib and the FMUs' modules loaded), for
+    # the parent's close() waits for this process.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
+def _serve(reply_to: Any, requests: Any, baseline: Any,
+           preload: Callable[[], None] | None) -> None:
+    """Answer the ``(function, args)`` request with ``("ok", function(baseline, *args))`` or
+    ``("error", text)``; return without one at ``None`` or the end of the parent's pipe."""
+    if preload is not None:
+        try:
+            preload()
+        except Exception:  # the call imports the same again and reports what fails
+            pass
+    reply_to.send(("ready",))
+    try:
+        request = requests.recv()
+    except (EOFError, OSError):
+        return
+    if request is not None:
+        function, args = request
+        try:
+            answer: tuple = ("ok", function(baseline, *args))
+        except Exception as exc:
+            answer = ("error", one_line(exc))
+        reply_to.send(answer)  # one call per job: the child ends here
 
 
 class BaselineJob:
@@ -79,10 +119,12 @@ class BaselineJob:
     interpreter also keeps the two runs' FMU instances (and pythonfmu's embedded-module
     state) apart. On a single core the child runs after the damped run.
 
-    The child is one ``spawn`` process that sends its reply through a one-way pipe and
-    exits; parent and child share no lock, so killing the child at any moment (a signal to
-    the process group) can neither hang :meth:`close` nor lose the reply silently: a child
-    that ends without a reply is a :class:`BaselineError`.
+    The child is one ``spawn`` process that sends its reply through a one-way pipe; parent
+    and child share no lock, so killing the child at any moment (a signal to the process
+    group) can neither hang :meth:`close` nor lose the reply silently: a child that ends
+    without a reply is a :class:`BaselineError`. After its reply the child imports
+    ``preload`` and waits for :meth:`call` requests on a second one-way pipe; :meth:`close`
+    ends it.
 
     Parameters
     ----------
@@ -90,14 +132,21 @@ class BaselineJob:
         The system file (the child loads it itself).
     events : list of Event
         Scenario events (the same as the damped run: the same sea).
+    preload : callable, optional
+        Called in the child after its run (importable by name): the imports of the function
+        :meth:`call` will send.
     **kwargs
         Passed to :func:`cosim.simulate` (``parameter_set``, ``params``, ``stop_time``, ...).
     """
 
     #: Seconds :meth:`close` waits for the child after SIGTERM before it sends SIGKILL.
     TERMINATE_GRACE = 5.0
+    #: Seconds :meth:`call` waits for the child (to be ready, then to answer) before it does
+    #: the work here instead.
+    CALL_TIMEOUT = 120.0
 
-    def __init__(self, ssp: Path, *, events: Sequence[Any] = (), **kwargs: Any) -> None:
+    def __init__(self, ssp: Path, *, events: Sequence[Any] = (),
+                 preload: Callable[[], None] | None = None, **kwargs: Any) -> None:
         import multiprocessing
 
         from ..ssp.archive import shared_unpacked, temp_dir
@@ -105,26 +154,31 @@ class BaselineJob:
         self._context = multiprocessing.get_context("spawn")
         self._tmp = temp_dir("baseline")
         # the child reuses this process's unpacked copies: the unpack limit bounds both
-        self._args = (str(self._tmp), os.getpid(), shared_unpacked(), str(ssp), list(events),
-                      dict(kwargs))
+        self._args = (str(self._tmp), os.getpid(), shared_unpacked(), preload, str(ssp),
+                      list(events), dict(kwargs))
         self._process: Any = None
         self._reply: Any = None
+        self._requests: Any = None
+        self._baseline: Any = None
         if (os.cpu_count() or 1) >= 2:
             self._start()
 
     def _start(self) -> None:
         receiver, sender = self._context.Pipe(duplex=False)
+        requests_in, requests_out = self._context.Pipe(duplex=False)
         # SIG_IGN survives exec: the child ignores a Ctrl-C sent to the whole process group
         # from its first instruction on (its Python then installs no KeyboardInterrupt).
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
-            process = self._context.Process(target=_baseline_main, args=(sender, *self._args),
+            process = self._context.Process(target=_baseline_main,
+                                            args=(sender, requests_in, *self._args),
                                             name="cosim-baseline", daemon=True)
             process.start()
         finally:
             signal.signal(signal.SIGINT, previous)
             sender.close()  # the child holds the only write end: end of file when it ends
-        self._process, self._reply = process, receiver
+            requests_in.close()
+        self._process, self._reply, self._requests = process, receiver, requests_out
 
     def result(self) -> Any:
         """Wait for the run and return its :class:`cosim.SimulationResult`.
@@ -155,7 +209,42 @@ class BaselineJob:
         if reply[0] == "error":
             raise BaselineError(f"baseline run (controller.mode = off): {reply[1]}")
         _, time, names, data, meta, logs = reply
-        return SimulationResult(time, names, data, meta, logs)
+        self._baseline = SimulationResult(time, names, data, meta, logs)
+        return self._baseline
+
+    def call(self, function: Callable[..., Any], *args: Any) -> Any:
+        """``function(baseline, *args)``, computed in the child (beside this process) when it
+        is ready within :data:`CALL_TIMEOUT` and answers, else here: the same value either
+        way (an error in the child is computed again here, so it is raised as it is).
+
+        One call per job (the child exits after its answer); ``function`` must be importable
+        by name (the child unpickles it); call :meth:`result` first. Stop requests do not end
+        the wait: the run is complete.
+        """
+        if self._baseline is None:
+            raise RuntimeError("BaselineJob.call: result() first")
+        answer = self._call_in_child(function, args)
+        if answer is not None and answer[0] == "ok":
+            return answer[1]
+        return function(self._baseline, *args)
+
+    def _call_in_child(self, function: Callable[..., Any], args: tuple) -> tuple | None:
+        deadline = _time.monotonic() + self.CALL_TIMEOUT
+        try:
+            ready = self._receive(deadline)
+            if ready is None or ready[0] != "ready":
+                return None
+            self._requests.send((function, args))
+            return self._receive(deadline)
+        except (EOFError, OSError):  # the child ended: the work is done here
+            return None
+
+    def _receive(self, deadline: float) -> tuple | None:
+        """The child's next message, or None once it is gone or the deadline passed."""
+        while not self._reply.poll(0.05):
+            if not self._process.is_alive() or _time.monotonic() > deadline:
+                return None
+        return self._reply.recv()
 
     def close(self) -> None:
         """Stop the child process (also when the damped run failed) and remove its files."""
@@ -163,6 +252,13 @@ class BaselineJob:
 
         try:
             process = self._process
+            if self._requests is not None:
+                try:  # the child ends by itself at the end of its request pipe
+                    self._requests.close()
+                except OSError:
+                    pass
+                if process is not None and process.is_alive():
+                    process.join(1.0)
             if process is not None:
                 if process.is_alive():
                     process.terminate()

@@ -16,10 +16,11 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import functools
 import math
 import os
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -310,8 +311,10 @@ def _check_run_edges(system: Any, step: float | None, start: float, stop: float 
                              f"run, which steps from {start:g} s to {stop:g} s")
 
 
-def _start_baseline(plan: RunPlan) -> BaselineJob | None:
-    """Start the undamped run of the same sea (same set, ``controller.mode = "off"``)."""
+def _start_baseline(plan: RunPlan, preload: Callable[[], None] | None = None
+                    ) -> BaselineJob | None:
+    """Start the undamped run of the same sea (same set, ``controller.mode = "off"``); its
+    process imports ``preload`` after the run (for :meth:`BaselineJob.call`)."""
     from ..studies import summary as summary_mod
 
     if not (has_variable(plan.system, "controller.mode")
@@ -326,7 +329,7 @@ def _start_baseline(plan: RunPlan) -> BaselineJob | None:
                    if has_variable(plan.system, n))
     # the child reuses this process's unpacked copies (plan_run made them)
     return BaselineJob(plan.ssp, params=params, events=events, record=record,
-                       **plan.simulate_options)
+                       preload=preload, **plan.simulate_options)
 
 
 def _every_step(recorder: Any, result: Any) -> Any:
@@ -348,16 +351,28 @@ def simulate_both(plan: RunPlan, with_baseline: bool) -> tuple[Any, Any]:
         and logs are the run's), and the baseline's
         (``None`` without it). A stop request's ``partial_result`` is the same kind.
     """
+    result, baseline, job = _simulate_keeping_job(plan, with_baseline)
+    if job is not None:
+        job.close()
+    return result, baseline
+
+
+def _simulate_keeping_job(plan: RunPlan, with_baseline: bool,
+                          preload: Callable[[], None] | None = None
+                          ) -> tuple[Any, Any, BaselineJob | None]:
+    """:func:`simulate_both` that leaves the baseline's job open for one
+    :meth:`BaselineJob.call` (the caller closes it; it is closed here on any exception)."""
     from ..observers import Recorder, select_variables
     from ..run import simulate
     from ..studies import summary as summary_mod
+    from ..studies.plots import CURRENT
 
     every_step = None
     if plan.record_every > 1:  # the summary's and the plots' signals among those recorded
         recorded = select_variables(list(plan.system.components.values()), plan.record)
         every_step = Recorder(tuple(n for n in (summary_mod.ROLL, summary_mod.PRECESSION,
-                                                _PLOTTED_CURRENT) if n in recorded))
-    baseline_job = _start_baseline(plan) if with_baseline else None
+                                                CURRENT) if n in recorded))
+    baseline_job = _start_baseline(plan, preload) if with_baseline else None
     try:
         bar = _progress_bar("run", plan.start_time, plan.stop_time)
         ok = False
@@ -388,14 +403,12 @@ def simulate_both(plan: RunPlan, with_baseline: bool) -> tuple[Any, Any]:
                 exc.time = result.time[-1] if len(result.time) else plan.start_time
                 exc.partial_result = result  # type: ignore[attr-defined]
             raise
-    finally:
+    except BaseException:
         if baseline_job is not None:
             baseline_job.close()
-    return result, baseline
+        raise
+    return result, baseline, baseline_job
 
-
-#: cosim.studies.plots.CURRENT (that module is not imported before plotting: matplotlib).
-_PLOTTED_CURRENT = "motor.current"
 
 #: Files ``run`` writes into its output directory (an earlier run's are moved aside).
 RUN_OUTPUTS = ("results.csv", "results.csv.part", "meta.json", "summary.json",
@@ -442,22 +455,67 @@ def summary_of(plan: RunPlan, result: Any, baseline: Any) -> dict[str, Any]:
     ``figures_error``) and the run's arguments."""
     from ..studies import summary as summary_mod
 
-    enable = _enable_time(plan.system, plan.set_name, plan.params, plan.events)
+    options, extras = _summary_inputs(plan, result)
     try:
-        summary = summary_mod.summarize(result, baseline=baseline, thesis_case=plan.thesis_case,
-                                        enable_time=enable, window=plan.window)
+        summary = summary_mod.summarize(result, baseline=baseline, **options)
     except Exception as exc:  # an interrupted run may be too short for the figures
         if result.meta.get("interrupted") is None:
             raise
         summary = {"completed": False, "figures_error": one_line(exc)}
-    summary["system"] = str(plan.ssp)
-    summary["parameter_set"] = plan.set_name or None
-    summary["params"] = dict(plan.params)
-    # every planned event (meta["events"] holds those applied, fewer after a stop)
-    summary["events"] = [f"{e.time:g}:{e.target} {e.action} {e.value!r}" for e in plan.events]
-    summary["interrupted"] = result.meta.get("interrupted")
-    summary["output_step"] = plan.output_step
+    summary.update(extras)
     return summary
+
+
+def _summary_inputs(plan: RunPlan, result: Any) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The options of :func:`cosim.studies.summary.summarize` and the run's arguments that
+    ``summary.json`` adds to its figures."""
+    options = dict(thesis_case=plan.thesis_case, window=plan.window,
+                   enable_time=_enable_time(plan.system, plan.set_name, plan.params,
+                                            plan.events))
+    extras = {
+        "system": str(plan.ssp),
+        "parameter_set": plan.set_name or None,
+        "params": dict(plan.params),
+        # every planned event (meta["events"] holds those applied, fewer after a stop)
+        "events": [f"{e.time:g}:{e.target} {e.action} {e.value!r}" for e in plan.events],
+        "interrupted": result.meta.get("interrupted"),
+        "output_step": plan.output_step,
+    }
+    return options, extras
+
+
+def _figures_and_plots(baseline: Any, result: Any, options: dict[str, Any],
+                       extras: dict[str, Any], plot_dir: str | None,
+                       limits: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """The summary (:func:`~cosim.studies.summary.summarize` of the two runs with
+    ``options``, then ``extras``) and, unless ``plot_dir`` is None, the PNG plots written
+    there; in the baseline's process when it can (:meth:`BaselineJob.call`), which has
+    imported the numerics and matplotlib while this one stepped."""
+    from ..studies import summary as summary_mod
+
+    summary = summary_mod.summarize(result, baseline=baseline, **options)
+    summary.update(extras)
+    if plot_dir is None:
+        return summary, []
+    from ..studies.plots import plot_run
+
+    window = tuple(summary["window"]) if summary.get("window") else None
+    made = plot_run(result, plot_dir, baseline=baseline, enable_time=options["enable_time"],
+                    window=window, limits=limits, figures=summary)
+    return summary, [str(path) for path in made]
+
+
+def _preload_figures(plots: bool) -> None:
+    """In the baseline's process after its run, while this one still steps: the imports of
+    :func:`_figures_and_plots` (the summary's numerics; matplotlib with ``plots``)."""
+    import scipy.signal  # noqa: F401 - power_area's Welch PSD
+
+    from ..studies import summary  # noqa: F401
+
+    if plots:
+        from ..studies import plots as run_plots
+
+        run_plots.preload()
 
 
 def print_warnings(summary: Mapping[str, Any]) -> None:
@@ -476,24 +534,35 @@ def write_summary(summary: dict[str, Any], path: Path) -> Path:
     return path
 
 
-def _write_plots(plan: RunPlan, result: Any, baseline: Any, summary: dict[str, Any]
-                 ) -> list[Path]:
+def _summary_and_plots(plan: RunPlan, result: Any, baseline: Any, job: BaselineJob | None,
+                       no_plot: bool) -> tuple[dict[str, Any], list[Path]]:
+    """The summary and the plots (moved into the output directory, each whole or absent), made
+    by the baseline's process while this one finishes when there is one."""
     import tempfile
 
-    from ..studies.plots import LIMIT_NAMES, plot_run
-
-    window = tuple(summary["window"]) if summary.get("window") else None
-    enable = _enable_time(plan.system, plan.set_name, plan.params, plan.events)
-    limits = {key: _run_value(plan.system, plan.set_name, plan.params, plan.events, name)
-              for key, name in LIMIT_NAMES.items() if has_variable(plan.system, name)}
+    options, extras = _summary_inputs(plan, result)
+    limits = {} if no_plot else _plot_limits(plan)
     with tempfile.TemporaryDirectory(dir=plan.out_dir, prefix=".plots-") as tmp:
-        made = plot_run(result, tmp, baseline=baseline, enable_time=enable, window=window,
-                        limits=limits, figures=summary)
+        plot_dir = None if no_plot else tmp
+        if job is not None:
+            summary, made = job.call(_figures_and_plots, result, options, extras, plot_dir,
+                                     limits)
+        else:
+            summary, made = _figures_and_plots(baseline, result, options, extras, plot_dir,
+                                               limits)
         final = []
         for path in made:  # each plot appears complete or not at all
             os.replace(path, plan.out_dir / Path(path).name)
             final.append(plan.out_dir / Path(path).name)
-    return final
+    return summary, final
+
+
+def _plot_limits(plan: RunPlan) -> dict[str, Any]:
+    """The limits the plots draw (:data:`cosim.studies.plots.LIMIT_NAMES`), SI."""
+    from ..studies.plots import LIMIT_NAMES
+
+    return {key: _run_value(plan.system, plan.set_name, plan.params, plan.events, name)
+            for key, name in LIMIT_NAMES.items() if has_variable(plan.system, name)}
 
 
 def keep_interrupted_run(plan: RunPlan, stop: Any) -> int:
@@ -534,20 +603,24 @@ def run_command(args: argparse.Namespace, out: TextIO) -> int:
     with catch_signals(), contextlib.ExitStack() as owned:
         plan = plan_run(args)
         owned.callback(prepare_out_dir(plan.out_dir).release)  # held until the run ends
+        preload = functools.partial(_preload_figures, not args.no_plot)
         try:
             check(plan.start_time)
-            result, baseline = simulate_both(plan, with_baseline=not args.no_baseline)
+            result, baseline, job = _simulate_keeping_job(plan, not args.no_baseline, preload)
         except StopRequested as stop:
             return keep_interrupted_run(plan, stop)
         # From here on signals only set the flag: every file below is written atomically.
-        written = [plan.out_dir / "results.csv", plan.out_dir / "meta.json"]
+        try:
+            written = [plan.out_dir / "results.csv", plan.out_dir / "meta.json"]
+            summary, plots = _summary_and_plots(plan, result, baseline, job, args.no_plot)
+        finally:
+            if job is not None:
+                job.close()
         if baseline is not None:
             written.append(baseline.decimated(plan.record_every).to_csv(
                 plan.out_dir / "baseline.csv"))
-        summary = summary_of(plan, result, baseline)
         written.append(write_summary(summary, plan.out_dir / "summary.json"))
-        if not args.no_plot:
-            written += _write_plots(plan, result, baseline, summary)
+        written += plots
         print(summary_mod.format_summary(summary), file=out)
         print("wrote " + ", ".join(str(p) for p in written), file=out)
         signum = requested()

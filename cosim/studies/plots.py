@@ -27,12 +27,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")  # never needs a display; must precede pyplot
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
 
 __all__ = [
     "ROLL",
@@ -41,6 +36,7 @@ __all__ = [
     "LIMIT_NAMES",
     "amplitude_spectrum",
     "envelope",
+    "preload",
     "PLOT_BUCKETS",
     "plot_time_series",
     "plot_spectra",
@@ -63,6 +59,22 @@ _BASELINE_COLOUR = "tab:gray"
 _MAX_PLOTTED_FREQUENCY = 3.0  # [Hz]; past the verdict band (0-2 Hz), so its edge shows
 #: Buckets of a time series' envelope: 3 per pixel column of the 10 in x 110 dpi figures.
 PLOT_BUCKETS = 3300
+
+
+def preload() -> None:
+    """Import matplotlib now (a process that will plot, while it waits)."""
+    _pyplot()
+
+
+def _pyplot() -> Any:
+    """``matplotlib.pyplot`` on the Agg backend (imported at the first plot: the names of this
+    module cost no matplotlib import)."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # never needs a display; must precede pyplot
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def _has(result: Any, name: str) -> bool:
@@ -203,6 +215,7 @@ def plot_time_series(
         The written file.
     """
     path = Path(path)
+    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(10, 4), constrained_layout=True)
     try:
         if _has(baseline, name):
@@ -276,6 +289,7 @@ def plot_spectra(
     """
     path = Path(path)
     present = [(n, label) for n, label in names if _has(result, n)]
+    plt = _pyplot()
     fig, axes = plt.subplots(max(len(present), 1), 1, figsize=(10, 3.2 * max(len(present), 1)),
                              constrained_layout=True, squeeze=False)
     try:

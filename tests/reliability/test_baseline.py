@@ -62,3 +62,38 @@ def test_a_killed_baseline_child_is_an_error_not_a_hang(signum):
         done, exc = _within(WAIT, job.close)
     assert done and exc is None, f"close() did not return within {WAIT:g} s: {exc!r}"
     assert not tmp.exists(), "the baseline's temporary directory is removed"
+
+
+def _where_and_rows(baseline, every):
+    """Run by BaselineJob.call: the process it ran in and the decimated baseline's rows."""
+    return os.getpid(), len(baseline.decimated(every).time)
+
+
+def _decimated(baseline, every):
+    return baseline.decimated(every)  # every = 0 raises ValueError
+
+
+@pytest.mark.slow  # three 0.5 s baselines in fresh child processes: ~8 s idle, 20 s loaded
+def test_call_runs_in_the_child_else_here_with_the_same_value_or_error():
+    values = {}
+    for case in ("child", "killed", "error"):
+        job = BaselineJob(SSP, parameter_set="default", stop_time=0.5,
+                          params={"controller.mode": "off"}, record=("ship.roll",),
+                          preload=os.getcwd)  # any importable callable
+        try:
+            baseline = job.result()
+            if case == "killed":  # gone before the call: the work is done here
+                os.kill(job._process.pid, signal.SIGKILL)
+                job._process.join(WAIT)
+            if case == "error":
+                with pytest.raises(ValueError, match="every must be >= 1"):
+                    job.call(_decimated, 0)  # raised in the child, raised again here
+                continue
+            done, exc = _within(WAIT, lambda: values.setdefault(
+                case, job.call(_where_and_rows, 7)))  # noqa: B023 - called at once
+            assert done and exc is None, f"{case}: call() {exc!r}"
+            assert len(baseline.time) == 501
+        finally:
+            job.close()
+    assert values["child"][0] != os.getpid() and values["killed"][0] == os.getpid()
+    assert values["child"][1] == values["killed"][1] == 500 // 7 + 2  # the same rows

@@ -45,7 +45,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import signal as sps
 
 from ..errors import ParameterError
 
@@ -199,6 +198,8 @@ def power_spectrum(
     psd : ndarray
         PSD [unit²/Hz]; ``∫ psd df`` = variance.
     """
+    from scipy import signal as sps  # here: importing it costs a run summary ~0.5 s
+
     times, values = select_window(t, y, window)
     fs = _sample_rate(times)
     if method == "welch":
