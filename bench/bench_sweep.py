@@ -1,61 +1,199 @@
-"""Benchmark: sweep speed-up on 2 local dask workers vs 1 (goal >= 1.8x).
+"""Benchmark: a sweep on a dask LocalCluster of 2 workers against 1 worker (goal >= 1.8x).
 
-Runs the same grid of independent co-simulations (FMUs loaded in the workers) on a
-LocalCluster of one worker and of two workers and prints the wall times and the speed-up.
-The speed-up is bounded by the machine: on two cores shared with other work it will be lower.
+Two paths, each the same tasks on a cluster of one worker and on a cluster of two:
+
+* **FMU path** — ``cosim.studies.sweep.run_sweep`` of ``--runs`` seeds of the thesis default
+  case, each task a co-simulation through the FMUs and its undamped baseline
+  (``--stop-time`` s each);
+* **batch path** — ``--tasks`` tasks, each ``gyrostab.reference.simulate_batch(...,
+  engine="vectorised")`` of ``--batch`` runs with their own wave and sensor seeds
+  (``--batch-stop-time`` s each).
+
+Tasks are sized so that start-up does not dominate, and start-up is not timed: each cluster is
+started and warmed first (every worker imports the modules and, on the FMU path, runs a 0.1 s
+co-simulation, which unpacks the SSP and loads the FMUs once per process), then the tasks are
+timed from submission to the last result. Workers are single-threaded and their BLAS too
+(``cosim.studies.dask_client`` sets ``OPENBLAS_NUM_THREADS`` = ``OMP_NUM_THREADS`` =
+``MKL_NUM_THREADS`` = 1 before the workers start; each worker reports what it has).
+
+Measurements alternate (1 worker, 2 workers, 1, 2, ... ``--repeats`` times) so that a change of
+load hits both alike; each speed-up is the 1-worker time over the 2-worker time of one pair,
+the median is printed beside the goal with the load average at every measurement. Two workers
+can be twice as fast only with both cores free: on a machine shared with other work (load
+average above ~0.5) the figure is lower, and says so.
 
 Usage::
 
-    .venv/bin/python bench/bench_sweep.py [--runs 4] [--stop-time 20] [--fast]
+    .venv/bin/python bench/bench_sweep.py [--path fmu|batch|both] [--repeats 2]
+        [--runs 8] [--stop-time 30] [--tasks 4] [--batch 32] [--batch-stop-time 120]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
+from typing import Any
 
-from cosim.cli import ensure_default_system
-from cosim.studies import sweep
+GOAL = 1.8  # wall time of 1 worker / wall time of 2 workers, same tasks
+PARAMETER_SET = "lqr_1000"  # the thesis default case
 
 
-def _points(runs: int, stop_time: float) -> list[dict]:
-    grid = sweep.normalise_grid({
-        "base_set": "lqr_1000", "stop_time": stop_time, "baseline": False,
-        "grid": {"seed": list(range(1, runs + 1))}})
-    return sweep.expand_grid(grid)
+def _load() -> float:
+    return os.getloadavg()[0]
+
+
+def _worker_report() -> dict[str, Any]:
+    """In a worker: its BLAS thread settings and the threads its process runs."""
+    import numpy as np
+
+    a = np.ones((300, 300))
+    _ = a @ a  # OpenBLAS starts its threads, if it may, at the first product
+    with open("/proc/self/status") as handle:
+        threads = next(int(line.split()[1]) for line in handle if line.startswith("Threads:"))
+    return {"pid": os.getpid(), "threads": threads,
+            **{k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                               "MKL_NUM_THREADS")}}
+
+
+def _warm_fmu(ssp: str) -> int:
+    """In a worker: unpack the SSP and load the FMUs once (a 0.1 s run)."""
+    from cosim.run import simulate
+
+    simulate(ssp, parameter_set=PARAMETER_SET, stop_time=0.1, record=("ship.roll",))
+    return os.getpid()
+
+
+def _warm_batch() -> int:
+    """In a worker: import the reference and run a tiny batch (its caches are made once)."""
+    _batch_task([1, 2], 0.5)
+    return os.getpid()
+
+
+def _batch_task(seeds: list[int], stop_time: float) -> float:
+    """In a worker: one vectorised batch of runs of the thesis default case, one wave and
+    sensor seed each; returns the batch's mean roll RMS [rad] (a figure, so the work is
+    done)."""
+    import numpy as np
+
+    from gyrostab import parameters, reference
+
+    case = parameters.thesis_case(PARAMETER_SET)
+    runs = [case.params.with_overrides({"wave.seed": s, "sensor.seed": s}) for s in seeds]
+    batch = reference.simulate_batch(runs, stop_time, engine="vectorised",
+                                     signals=("ship.roll",))
+    return float(np.sqrt(np.mean(batch.signals["ship.roll"] ** 2)))
+
+
+def _each_worker(client: Any, fn: Any, *args: Any) -> list[Any]:
+    """``fn(*args)`` once on every worker of the client's cluster."""
+    workers = list(client.scheduler_info()["workers"])
+    futures = [client.submit(fn, *args, workers=[w], pure=False, allow_other_workers=False)
+               for w in workers]
+    return client.gather(futures)
+
+
+def measure(path: str, workers: int, args: argparse.Namespace, ssp: str | None) -> dict:
+    """Start and warm a cluster of ``workers``, then time the path's tasks on it."""
+    from cosim.studies import sweep
+    from cosim.studies.dask_client import dask_client
+
+    with dask_client(workers) as client:
+        client.wait_for_workers(workers)
+        reports = _each_worker(client, _worker_report)
+        if path == "fmu":
+            _each_worker(client, _warm_fmu, ssp)
+        else:
+            _each_worker(client, _warm_batch)
+        load = _load()
+        address = client.scheduler.address
+        started = time.perf_counter()
+        if path == "fmu":
+            grid = sweep.normalise_grid({
+                "base_set": PARAMETER_SET, "stop_time": args.stop_time, "baseline": True,
+                "grid": {"seed": list(range(1, args.runs + 1))}})
+            with tempfile.TemporaryDirectory() as tmp:
+                rows = sweep.run_sweep(sweep.expand_grid(grid), Path(tmp) / "sweep.csv",
+                                       ssp=ssp, scheduler=address,
+                                       stream=open(os.devnull, "w"))
+            wall = time.perf_counter() - started
+            failed = [r.get("error") for r in rows if r.get("status") != "ok"]
+            if failed:
+                raise RuntimeError(f"sweep run failed: {failed[0]}")
+            task_time = sum(float(r["wall_time"]) + float(r["baseline_wall_time"] or 0.0)
+                            for r in rows)
+        else:
+            seeds = list(range(1, args.tasks * args.batch + 1))
+            chunks = [seeds[k::args.tasks] for k in range(args.tasks)]
+            futures = [client.submit(_batch_task, chunk, args.batch_stop_time, pure=False)
+                       for chunk in chunks]
+            client.gather(futures)
+            wall = time.perf_counter() - started
+            task_time = float("nan")
+    return {"wall": wall, "load": load, "load_after": _load(), "task_time": task_time,
+            "workers": reports}
+
+
+def run_path(path: str, args: argparse.Namespace, ssp: str | None) -> float:
+    """Alternate 1 and 2 workers ``--repeats`` times; print and return the median speed-up."""
+    if path == "fmu":
+        what = (f"{args.runs} co-simulations through the FMUs (+ baseline) of {args.stop_time:g}"
+                f" s, one task each")
+    else:
+        what = (f"{args.tasks} tasks of simulate_batch(engine='vectorised'), {args.batch} runs "
+                f"x {args.batch_stop_time:g} s each")
+    print(f"\n{path} path: {what}")
+    ratios = []
+    for repeat in range(args.repeats):
+        pair = {}
+        for workers in (1, 2):
+            pair[workers] = m = measure(path, workers, args, ssp)
+            blas = sorted({(r["OPENBLAS_NUM_THREADS"], r["OMP_NUM_THREADS"],
+                            r["MKL_NUM_THREADS"]) for r in m["workers"]})
+            threads = ", ".join(str(r["threads"]) for r in m["workers"])
+            summed = "" if m["task_time"] != m["task_time"] else (
+                f", {m['task_time']:.1f} s summed run time")
+            print(f"  [{repeat + 1}] {workers} worker(s): {m['wall']:7.2f} s wall{summed}; "
+                  f"load {m['load']:.2f} -> {m['load_after']:.2f}; worker BLAS threads "
+                  f"(OPENBLAS, OMP, MKL) {blas}, threads per worker {threads}")
+        ratios.append(pair[1]["wall"] / pair[2]["wall"])
+    ratio = statistics.median(ratios)
+    verdict = "meets" if ratio >= GOAL else "MISSES"
+    print(f"  speed-up 2 vs 1 worker: {ratio:.2f}x [{', '.join(f'{r:.2f}' for r in ratios)}] "
+          f"(goal >= {GOAL:g}x: {verdict} goal; load average now {_load():.2f})")
+    return ratio
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print the 1-worker and 2-worker wall times and the speed-up."""
+    """Print the 1-worker and 2-worker wall times and the speed-up of each path."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=4, help="independent runs (default 4)")
-    parser.add_argument("--stop-time", type=float, default=20.0, help="run length [s]")
-    parser.add_argument("--fast", action="store_true", help="monolithic model, not the FMUs")
+    parser.add_argument("--path", choices=("fmu", "batch", "both"), default="both")
+    parser.add_argument("--repeats", type=int, default=2, help="alternations (default 2)")
+    parser.add_argument("--runs", type=int, default=8, help="FMU path: runs (default 8)")
+    parser.add_argument("--stop-time", type=float, default=30.0,
+                        help="FMU path: run length [s] (default 30)")
+    parser.add_argument("--tasks", type=int, default=4, help="batch path: tasks (default 4)")
+    parser.add_argument("--batch", type=int, default=32,
+                        help="batch path: runs per task (default 32)")
+    parser.add_argument("--batch-stop-time", type=float, default=120.0,
+                        help="batch path: run length [s] (default 120)")
     args = parser.parse_args(argv)
-    ssp = None if args.fast else ensure_default_system()
-    points = _points(args.runs, args.stop_time)
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"bench_sweep: {args.runs} runs of {args.stop_time:g} s "
-          f"({'reference' if args.fast else 'FMU co-simulation'}), {os.cpu_count()} cores, "
-          f"load average {load:.1f}")
-    walls = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for workers in (1, 2):
-            started = time.perf_counter()
-            rows = sweep.run_sweep(points, Path(tmp) / f"w{workers}.csv", ssp=ssp,
-                                   fast=args.fast, workers=workers, stream=open(os.devnull, "w"))
-            walls[workers] = time.perf_counter() - started
-            ok = sum(r.get("status") == "ok" for r in rows)
-            task = sum(float(r.get("wall_time") or 0.0) for r in rows)
-            print(f"  {workers} worker(s): {walls[workers]:7.1f} s wall (incl. cluster start), "
-                  f"{task:7.1f} s summed task time, {ok}/{len(rows)} ok")
-    speedup = walls[1] / walls[2]
-    verdict = "meets" if speedup >= 1.8 else "below"
-    print(f"speed-up 2 vs 1 worker: {speedup:.2f}x ({verdict} the 1.8x goal)")
+    # the scheduler's HTTP server takes another port when 8787 is in use: not this figure's
+    warnings.filterwarnings("ignore", message="Port 8787 is already in use")
+    ssp = None
+    if args.path in ("fmu", "both"):
+        from cosim.cli import ensure_default_system
+
+        ssp = str(Path(ensure_default_system()).resolve())
+    print(f"bench_sweep: LocalCluster of 1 and 2 single-threaded workers, {os.cpu_count()} "
+          f"CPUs, load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    for path in ("fmu", "batch") if args.path == "both" else (args.path,):
+        run_path(path, args, ssp)
     return 0
 
 

@@ -5,9 +5,11 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 
 import pytest
 
+from cosim.studies import dask_client as dask_client_module
 from cosim.studies import sweep
 
 
@@ -106,6 +108,18 @@ controller = ["pvpi"]
         assert r["error"] == ""
         assert float(r["roll_rms_deg"]) >= 0.0 and float(r["wall_time"]) > 0.0
     assert len({r["worker"] for r in table}) >= 1
+
+
+def _blas_environ() -> dict:
+    return {k: os.environ.get(k) for k in dask_client_module.WORKER_ENVIRON}
+
+
+def test_local_workers_start_with_single_threaded_blas(monkeypatch):
+    for name in dask_client_module.WORKER_ENVIRON:  # whatever this process has
+        monkeypatch.setenv(name, "4")
+    with dask_client_module.dask_client(1) as client:
+        seen = client.submit(_blas_environ, pure=False).result()
+    assert seen == {k: "1" for k in dask_client_module.WORKER_ENVIRON}
 
 
 def test_seeds_key_adds_a_seed_axis_and_seed_sets_both_random_sources(tmp_path):
