@@ -53,6 +53,7 @@ from .errors import (
 )
 from .info import info_command, validate_command
 from .run import RunPlan, plan_run, run_command
+from .seeds import run_seeds
 
 # the public names of cosim.cli, wherever they live
 __all__ = [
@@ -71,8 +72,13 @@ __all__ = [
     "main",
 ]
 
+def _run(args: argparse.Namespace, out: TextIO) -> int:
+    """``run``: one run, or ``--seeds N`` (:mod:`cosim.cli.seeds`)."""
+    return run_seeds(args, out) if args.seeds > 1 else run_command(args, out)
+
+
 _COMMANDS: dict[str, Callable[[argparse.Namespace, TextIO], int]] = {
-    "run": run_command,
+    "run": _run,
     "info": info_command,
     "validate": validate_command,
 }

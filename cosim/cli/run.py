@@ -34,7 +34,7 @@ from .out_dir import default_out_dir
 __all__ = ["DEFAULT_OUTPUT_STEP", "RunPlan", "plan_run", "run_command", "has_variable",
            "prepare_out_dir", "run_settings", "simulate_both", "summary_of", "print_warnings",
            "write_summary",
-           "keep_interrupted_run", "run_seeds", "RUN_OUTPUTS"]
+           "keep_interrupted_run", "RUN_OUTPUTS"]
 
 
 #: Interval of the rows of results.csv and baseline.csv without ``--output-step`` [s] (the
@@ -597,9 +597,6 @@ def run_command(args: argparse.Namespace, out: TextIO) -> int:
     from ..interrupt import StopRequested, catch_signals, check, exit_status, requested
     from ..studies import summary as summary_mod
 
-    if args.seeds > 1:
-        return run_seeds(args, out)
-
     with catch_signals(), contextlib.ExitStack() as owned:
         plan = plan_run(args)
         owned.callback(prepare_out_dir(plan.out_dir).release)  # held until the run ends
@@ -630,62 +627,5 @@ def run_command(args: argparse.Namespace, out: TextIO) -> int:
             print(f"interrupted while writing the results; the run was complete and every "
                   f"file is whole ({result_rows(written[0])} rows in {written[0]})",
                   file=sys.stderr)
-            return exit_status(signum)
-    return EXIT_OK
-
-
-def run_seeds(args: Any, out: Any) -> int:
-    """``python -m cosim run --seeds N``: the co-simulation (and its baseline) per seed.
-
-    Seed ``s`` adds ``wave.seed = sensor.seed = s`` to the ``--param`` overrides; the first
-    seed is the ``--param wave.seed`` value, else the thesis case's, else 2024. Each seed
-    writes ``DIR/seed_<s>/`` (results.csv, baseline.csv, summary.json); ``DIR/seeds.json``
-    holds every summary and the mean ± sd, which are printed. Exit status as for ``run``.
-    """
-    import json
-
-    from ..interrupt import StopRequested, catch_signals, exit_status, requested
-    from ..studies.seeds import aggregate, format_seed_table, seed_list, seeded_overrides
-
-    with catch_signals(), contextlib.ExitStack() as owned:
-        plan = plan_run(args)
-        for name in ("wave.seed", "sensor.seed"):
-            if not has_variable(plan.system, name):
-                raise UsageError(f"--seeds: system {plan.system.name!r} has no {name}")
-        owned.callback(prepare_out_dir(plan.out_dir, SEEDS_OUTPUTS).release)
-        first = plan.params.get("wave.seed")
-        if first is None:
-            first = plan.thesis_case.params.wave.seed if plan.thesis_case is not None else 2024
-        summaries = []
-        for seed in seed_list(int(args.seeds), int(first)):
-            one = dataclasses.replace(plan, params={**plan.params, **seeded_overrides(seed)},
-                                      out_dir=plan.out_dir / f"seed_{seed}")
-            try:
-                one.out_dir.mkdir(parents=True, exist_ok=True)  # new: the parent is claimed
-                result, baseline = simulate_both(one, with_baseline=not args.no_baseline)
-            except StopRequested as stop:
-                return keep_interrupted_run(one, stop)
-            if baseline is not None:
-                baseline.decimated(one.record_every).to_csv(one.out_dir / "baseline.csv")
-            s = summary_of(one, result, baseline)
-            s["seed"] = seed
-            s["engine"] = "co-simulation (FMUs)"
-            write_summary(s, one.out_dir / "summary.json")
-            print_warnings(s)
-            summaries.append(s)
-            print(f"seed {seed}: roll RMS {s.get('roll_rms_deg') or float('nan'):.4f} deg, "
-                  f"FFT-area ratio {s.get('fft_area_ratio') or float('nan'):.4f}", file=out,
-                  flush=True)
-        stats = aggregate(summaries)
-        thesis = summaries[0].get("thesis") if summaries[0].get("thesis_comparable") else {}
-        path = plan.out_dir / "seeds.json"
-        text = json.dumps({"engine": "co-simulation (FMUs)", "stats": stats,
-                           "summaries": summaries}, indent=2, allow_nan=False)
-        path.write_text(text + "\n")
-        print(format_seed_table(stats, thesis, source=f"{len(summaries)} seeds, co-simulation "
-                                "through the FMUs:"), file=out)
-        print(f"wrote {path} and {len(summaries)} seed_<s>/ directories", file=out)
-        signum = requested()
-        if signum is not None:
             return exit_status(signum)
     return EXIT_OK

@@ -6,15 +6,14 @@ case spans ~0.11-0.15 over 11 seeds). A *seed set* is the case's own seed first 
 thesis cases) and then 1, 2, ... (:func:`seed_list`); seed ``s`` sets both ``wave.seed`` and
 ``sensor.seed`` to ``s``.
 
-Two paths produce the per-seed figures, and every table says which:
-
-* :func:`reference_seed_summaries` — the fast monolithic reference
-  (:func:`gyrostab.reference.simulate_batch`, vectorised engine; damped and undamped runs of
-  all seeds in one batch). Used by the report and the sweep, where FMU runs of 10+ seeds per
-  row would be too slow; it agrees with the co-simulation to ~0.1 % in roll RMS
-  (tests/cosim/test_vs_reference.py).
-* per-seed co-simulations through the FMUs (``python -m cosim run --seeds N``,
-  :func:`cosim.cli.run.run_seeds`; summaries from :func:`cosim.studies.summary.summarize`).
+The per-seed figures come from the fast monolithic reference: :func:`reference_seed_rows`
+(:func:`gyrostab.reference.simulate_batch`, vectorised engine; damped and undamped runs of all
+seeds in batches, each run bit for bit its single fast run). The report, the sweep
+(``--fast``) and ``python -m cosim run --seeds N`` (:func:`cosim.cli.seeds.run_seeds`) use
+it, where FMU runs of 10+ seeds per row would be too slow; it agrees with the co-simulation to
+~0.1 % in roll RMS (tests/cosim/test_vs_reference.py), and ``run --seeds`` runs its first seed
+through the FMUs as the check and reports the difference. Every table says which engine made
+its figures.
 
 :func:`aggregate` turns a list of summaries into mean, sample sd (ddof = 1) and n per figure,
 with no sd below :data:`MIN_SD_COUNT` values (two values give an sd of one degree of freedom,
@@ -130,9 +129,10 @@ def reference_seed_summaries(
     return rows[case]
 
 
-#: Largest number of runs simulated in one vectorised batch (memory: 2 signals x 180 001
-#: samples x 8 B = 2.9 MB per run and the same again for the precomputed wave torque).
-MAX_BATCH_RUNS = 48
+#: Largest number of runs simulated in one vectorised batch (memory: the two signals the
+#: summaries need at every 1 ms step, 180 001 samples x 8 B x 2 = 2.9 MB per 180 s run, 0.74 GB
+#: for a full batch; the engine's own working set per run is a few kB).
+MAX_BATCH_RUNS = 256
 
 
 def reference_seed_rows(
@@ -142,12 +142,14 @@ def reference_seed_rows(
     stop_time: float | None = None,
     window: tuple[float, float] | None = None,
     max_batch_runs: int = MAX_BATCH_RUNS,
+    baseline: bool = True,
 ) -> dict[str, list[dict[str, Any]]]:
     """Per-seed run summaries of several rows ``(label, thesis case, overrides)``.
 
     All damped runs and their undamped twins (``controller.mode = "off"``, same seed) go
     through :func:`gyrostab.reference.simulate_batch` (vectorised engine) in batches of at
-    most ``max_batch_runs`` runs with a common stop time.
+    most ``max_batch_runs`` runs with a common stop time and sample period. Each run is its
+    single fast run bit for bit (:func:`gyrostab.reference.simulate`, ``engine="fast"``).
 
     Parameters
     ----------
@@ -159,6 +161,10 @@ def reference_seed_rows(
         [s]; default each case's own.
     window : (t0, t1), optional
         Statistics window [s]; default each case's operation window.
+    max_batch_runs : int
+        Largest batch (memory: :data:`MAX_BATCH_RUNS`).
+    baseline : bool
+        Simulate the undamped twins (without them: no area ratios, no roll reduction).
 
     Returns
     -------
@@ -170,7 +176,7 @@ def reference_seed_rows(
 
     from . import summary
 
-    jobs: dict[float, list[tuple[str, int, Any, Any, Any]]] = {}
+    jobs: dict[tuple[float, float], list[tuple[str, int, Any, Any, Any]]] = {}
     for label, case, overrides in rows:
         thesis_case = parameters.thesis_case(case)
         stop = float(stop_time if stop_time is not None else thesis_case.stop_time)
@@ -178,19 +184,22 @@ def reference_seed_rows(
         for seed in seeds:
             damped = base.with_overrides(seeded_overrides(seed))
             undamped = damped.with_overrides({"controller.mode": "off"})
-            jobs.setdefault(stop, []).append((label, int(seed), thesis_case, damped, undamped))
+            # a batch shares its time grid: the stop time and the sample period
+            key = (stop, damped.controller.sample_period)
+            jobs.setdefault(key, []).append((label, int(seed), thesis_case, damped, undamped))
     out: dict[str, list[dict[str, Any]]] = {label: [] for label, _, _ in rows}
-    per_batch = max(1, max_batch_runs // 2)
-    for stop, items in jobs.items():
+    per_batch = max(1, max_batch_runs // 2 if baseline else max_batch_runs)
+    for (stop, _), items in jobs.items():
         for start in range(0, len(items), per_batch):
             chunk = items[start:start + per_batch]
-            params = [it[3] for it in chunk] + [it[4] for it in chunk]
+            params = [it[3] for it in chunk] + ([it[4] for it in chunk] if baseline else [])
             batch = reference.simulate_batch(params, stop, engine="vectorised",
                                              signals=(summary.ROLL, summary.PRECESSION))
             n = len(chunk)
             for i, (label, seed, thesis_case, _, _) in enumerate(chunk):
-                s = summary.summarize(batch.run(i), baseline=batch.run(n + i), window=window,
-                                      thesis_case=thesis_case)
+                s = summary.summarize(batch.run(i),
+                                      baseline=batch.run(n + i) if baseline else None,
+                                      window=window, thesis_case=thesis_case)
                 s["seed"] = seed
                 s["engine"] = "reference-fast (vectorised batch)"
                 out[label].append(s)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -56,22 +57,52 @@ def test_two_seeds_give_no_sd_and_no_distance():
 
 
 @pytest.mark.fmu
-@pytest.mark.slow  # four 1 s runs of six FMUs in fresh interpreters: ~15 s idle, 45 s loaded
-def test_run_with_seeds_runs_each_seed_and_summarises(built_dir, tmp_path):
+@pytest.mark.slow  # two 1 s runs of six FMUs in fresh interpreters and a batch: ~10 s idle
+def test_run_with_seeds_checks_the_first_seed_by_the_fmus_and_summarises_the_batch(
+        built_dir, tmp_path):
     out = tmp_path / "seeds"
     proc = subprocess.run(
         [sys.executable, "-m", "cosim", "run", str(built_dir / "GyroStabilizer.ssp"),
-         "--set", "lqr_1000", "--stop-time", "1.0", "--seeds", "2", "--no-plot",
+         "--set", "lqr_1000", "--stop-time", "1.0", "--seeds", "3", "--no-plot",
          "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     data = json.loads((out / "seeds.json").read_text())
-    assert [s["seed"] for s in data["summaries"]] == [2024, 1]
-    assert data["engine"] == "co-simulation (FMUs)"
-    for seed in (2024, 1):
-        assert (out / f"seed_{seed}" / "results.csv").is_file()
-        summary = json.loads((out / f"seed_{seed}" / "summary.json").read_text())
-        assert summary["params"]["wave.seed"] == seed
-    rms = [s["roll_rms_deg"] for s in data["summaries"]]
-    assert rms[0] != rms[1]  # another sea: another roll
-    assert data["stats"]["roll_rms_deg"]["n"] == 2.0
-    assert "mean ± sd" in proc.stdout and "co-simulation through the FMUs" in proc.stdout
+    assert [s["seed"] for s in data["summaries"]] == [2024, 1, 2]
+    assert data["engine"] == "reference-fast (vectorised batch)"
+    # the check: the first seed through the FMUs, written as a run writes it
+    assert (out / "seed_2024" / "results.csv").is_file()
+    assert not (out / "seed_1").exists()
+    fmu = json.loads((out / "seed_2024" / "summary.json").read_text())
+    assert fmu["params"]["wave.seed"] == 2024 and fmu["engine"] == "co-simulation (FMUs)"
+    check = data["check"]
+    assert check["seed"] == 2024 and check["summary"]["roll_rms_deg"] == fmu["roll_rms_deg"]
+    rms = check["figures"]["roll_rms_deg"]
+    assert rms["fmu"] == fmu["roll_rms_deg"]
+    assert rms["reference"] == data["summaries"][0]["roll_rms_deg"]
+    # co-simulation against the monolithic reference: ~0.1 % in roll RMS
+    # (tests/cosim/test_vs_reference.py); 1 % leaves room and still fails a wrong seed
+    assert abs(rms["difference"]) < 1e-2 * rms["reference"]
+    seeds_rms = [s["roll_rms_deg"] for s in data["summaries"]]
+    assert len(set(seeds_rms)) == 3  # another sea, another roll
+    assert data["stats"]["roll_rms_deg"]["n"] == 3.0
+    assert "mean ± sd" in proc.stdout and "vectorised batch" in proc.stdout
+    assert "check, seed 2024: FMUs vs the batch's run of the same seed: roll RMS" in proc.stdout
+
+
+def test_run_seeds_falls_back_to_the_fmus_where_the_reference_cannot_stand_for_the_system():
+    from cosim.cli.run import RunPlan
+    from cosim.cli.seeds import batch_unavailable, check_differences
+    from gyrostab import parameters
+
+    plan = RunPlan(ssp=None, system=None, set_name="lqr_1000", params={}, events=[],
+                   thesis_case=parameters.thesis_case("lqr_1000"), start_time=0.0,
+                   stop_time=1.0, out_dir=None, simulate_options={}, record=())
+    assert batch_unavailable(plan) is None
+    assert "no thesis case" in batch_unavailable(dataclasses.replace(plan, thesis_case=None))
+    assert "events" in batch_unavailable(dataclasses.replace(plan, events=["e"]))
+    assert "starts at 5" in batch_unavailable(dataclasses.replace(plan, start_time=5.0))
+    assert "override" in batch_unavailable(dataclasses.replace(plan,
+                                                               params={"ship.nope": 1.0}))
+    figures = check_differences({"roll_rms_deg": 0.5}, {"roll_rms_deg": 0.4})
+    assert figures["roll_rms_deg"]["difference"] == pytest.approx(0.1)
+    assert figures["fft_area_ratio"]["difference"] is None

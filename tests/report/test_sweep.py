@@ -208,3 +208,24 @@ def test_a_sweep_of_the_ship_inertia_moves_the_fmus_design_plant(monkeypatch):
     assert seen[0] == {"ship.inertia": 3.0, "controller.design_inertia": 3.0}
     assert seen[1] == {"ship.inertia": 3.0, "controller.design_inertia": 2.5,
                        "controller.design_plant_from_ship": False}
+
+
+def test_fast_points_in_one_batch_give_the_rows_of_one_point_at_a_time():
+    """run_points_fast (one vectorised batch) against run_point (single fast runs): the same
+    figures, a bad point its own error row, a point without baseline its own row."""
+    from cosim.studies.sweep import runner
+
+    points = sweep.expand_grid(sweep.normalise_grid(
+        {"base_set": "lqr_1000", "stop_time": 1.0, "grid": {"seed": [2024, 3]}}))
+    points.append({**points[0], "run": 2, "baseline": False})
+    points.append({**points[0], "run": 3, "rpm": "fast"})  # not a number: its own error
+    rows = runner.run_points_fast(points)
+    assert [r["status"] for r in rows] == ["error", "ok", "ok", "ok"]
+    assert rows[0]["run"] == 3 and "fast" in rows[0]["error"]
+    by_run = {r["run"]: r for r in rows[1:]}
+    for point in points[:3]:
+        one = runner.run_point(point, fast=True)
+        for key in ("roll_rms_deg", "roll_max_deg", "precession_rms_deg", "fft_area_ratio",
+                    "baseline_roll_rms_deg", "passed"):
+            assert by_run[point["run"]][key] == one[key], (point["run"], key)
+    assert by_run[2]["baseline_roll_rms_deg"] is None

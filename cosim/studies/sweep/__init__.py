@@ -17,12 +17,14 @@ GRID is a small TOML or JSON file of lists; their Cartesian product is the set o
     [params]                          # any "instance.variable", also lists, also in the product
     "ship.inertia" = [1.82]
 
-Each run is one dask task. By default the task runs a co-simulation through the six FMUs
-(loaded inside the worker process from ``--ssp``, default ``build/GyroStabilizer.ssp``); with
-``--fast`` it runs the monolithic model :func:`gyrostab.reference.simulate` instead (same
-parameters). Results go to ``DIR/sweep.csv``, one row per run, **appended as each run
-completes**; a failed run writes its row with the ``error`` column set and never stops the
-others. The default cluster is a :class:`distributed.LocalCluster` of ``--workers`` processes
+By default each run is one dask task, a co-simulation through the six FMUs (loaded inside
+the worker process from ``--ssp``, default ``build/GyroStabilizer.ssp``); with ``--fast`` a
+task holds up to ``runner.FAST_TASK_POINTS`` runs of the monolithic fast reference, simulated
+with their baselines as one vectorised batch (:func:`gyrostab.reference.simulate_batch`; each
+run is its single fast run :func:`gyrostab.reference.simulate` bit for bit, same parameters).
+Results go to ``DIR/sweep.csv``, one row per run, **appended as each task completes**; a
+failed run writes its row with the ``error`` column set and never stops the others. The
+default cluster is a :class:`distributed.LocalCluster` of ``--workers`` processes
 (one thread each); ``--scheduler ADDRESS`` uses a running scheduler instead (its workers must
 see the SSP path and have this package installed).
 

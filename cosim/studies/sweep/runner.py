@@ -1,8 +1,12 @@
-"""Running a sweep on dask: one task per grid point, each row appended to the CSV as it completes.
+"""Running a sweep on dask: tasks of grid points, each row appended to the CSV as it completes.
 
 :func:`run_point` runs one point (and its undamped baseline) through the FMUs or, with
 ``fast``, the monolithic reference, and never raises: a failure is a row with
-``status = "error"``. :func:`run_sweep` submits every point to a ``distributed`` cluster.
+``status = "error"``. :func:`run_points_fast` runs several points of the fast reference as one
+vectorised batch (:func:`gyrostab.reference.simulate_batch`, each run bit for bit its single
+fast run, so the rows are those of :func:`run_point`). :func:`run_sweep` submits the points to
+a ``distributed`` cluster: one task per point through the FMUs, tasks of up to
+:data:`FAST_TASK_POINTS` points with ``fast``.
 """
 
 from __future__ import annotations
@@ -23,7 +27,11 @@ from ..run_errors import failure_text
 from .grid import GridError, point_overrides
 from .table import csv_cell, csv_header
 
-__all__ = ["run_point", "run_sweep"]
+__all__ = ["FAST_TASK_POINTS", "run_point", "run_points_fast", "run_sweep"]
+
+#: Most grid points per task of a fast sweep (one batch of twice as many runs with their
+#: baselines); a short sweep is cut into smaller tasks so that every worker gets two.
+FAST_TASK_POINTS = 64
 
 
 _SIGNALS = ("ship.roll", "motor.precession")
@@ -58,6 +66,37 @@ def _simulate_one(point: Mapping[str, Any], overrides: Mapping[str, Any], ssp: s
 
 
 
+def _row_of(point: Mapping[str, Any], fast: bool) -> dict[str, Any]:
+    """The identifying columns of a point's row (axis values, engine, worker)."""
+    row: dict[str, Any] = {k: v for k, v in point.items()
+                           if k not in ("base_set", "stop_time", "step_size", "window",
+                                        "baseline")}
+    row["engine"] = "reference-fast" if fast else "fmu"
+    row["worker"] = f"{os.uname().nodename}:{os.getpid()}"
+    return row
+
+
+def _summarised(row: dict[str, Any], point: Mapping[str, Any], damped: Any, baseline: Any,
+                wall: float, baseline_wall: float | None) -> dict[str, Any]:
+    """``row`` with the summary figures of the point's runs (status ok)."""
+    from cosim.studies import summary
+    from gyrostab import parameters
+
+    window = tuple(point["window"]) if point.get("window") else None
+    s = summary.summarize(damped, baseline=baseline, window=window,
+                          thesis_case=parameters.thesis_case(point["base_set"]))
+    row.update(status="ok", error="")
+    for key in ("fft_area_ratio", "passed", "psd_area_ratio", "roll_rms_deg", "roll_max_deg",
+                "precession_rms_deg", "precession_max_deg", "baseline_roll_rms_deg",
+                "roll_reduction_percent", "baseline_wall_time"):
+        row[key] = s.get(key)
+    row["window"] = "{:g}-{:g}".format(*s["window"])
+    row["wall_time"] = round(wall, 3)
+    if baseline_wall is not None:
+        row["baseline_wall_time"] = round(baseline_wall, 3)
+    return row
+
+
 def run_point(point: Mapping[str, Any], ssp: str | None = None, fast: bool = False
               ) -> dict[str, Any]:
     """Run one grid point (and its undamped baseline) and return its CSV row.
@@ -74,14 +113,7 @@ def run_point(point: Mapping[str, Any], ssp: str | None = None, fast: bool = Fal
     fast : bool
         Use the monolithic :mod:`gyrostab.reference` model instead of the FMUs.
     """
-    from cosim.studies import summary
-    from gyrostab import parameters
-
-    row: dict[str, Any] = {k: v for k, v in point.items()
-                           if k not in ("base_set", "stop_time", "step_size", "window",
-                                        "baseline")}
-    row["engine"] = "reference-fast" if fast else "fmu"
-    row["worker"] = f"{os.uname().nodename}:{os.getpid()}"
+    row = _row_of(point, fast)
     started = _time.perf_counter()
     try:
         overrides = point_overrides(point)
@@ -89,24 +121,66 @@ def run_point(point: Mapping[str, Any], ssp: str | None = None, fast: bool = Fal
         baseline = None
         if point.get("baseline", True):
             baseline = _simulate_one(point, {**overrides, "controller.mode": "off"}, ssp, fast)
-        window = tuple(point["window"]) if point.get("window") else None
-        s = summary.summarize(damped, baseline=baseline, window=window,
-                              thesis_case=parameters.thesis_case(point["base_set"]))
+        return _summarised(row, point, damped, baseline, damped.wall_time,
+                           None if baseline is None else baseline.wall_time)
     except Exception as exc:  # the row records it; the sweep goes on
         row.update(status="error", error=failure_text(exc),
                    wall_time=round(_time.perf_counter() - started, 3))
         return row
-    row.update(status="ok", error="")
-    for key in ("fft_area_ratio", "passed", "psd_area_ratio", "roll_rms_deg", "roll_max_deg",
-                "precession_rms_deg", "precession_max_deg", "baseline_roll_rms_deg",
-                "roll_reduction_percent", "baseline_wall_time"):
-        row[key] = s.get(key)
-    row["window"] = "{:g}-{:g}".format(*s["window"])
-    row["wall_time"] = round(damped.wall_time, 3)
-    if baseline is not None:
-        row["baseline_wall_time"] = round(baseline.wall_time, 3)
-    return row
 
+
+def run_points_fast(points: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """The rows of several grid points by the fast reference, one vectorised batch per stop
+    time: the points' runs and their baselines together (rows as :func:`run_point`'s).
+
+    Never raises: a point whose parameters are bad gets its error row; a batch that fails (a
+    run's state became non-finite) is run again point by point, so that only the failing
+    points get error rows. ``wall_time`` and ``baseline_wall_time`` are the batch's wall time
+    shared equally among its runs.
+    """
+    from gyrostab import parameters, reference
+
+    rows: list[dict[str, Any]] = []
+    groups: dict[tuple[float, float], list[tuple[Mapping[str, Any], Any, Any]]] = {}
+    for point in points:
+        try:
+            overrides = point_overrides(point)
+            case = parameters.thesis_case(point["base_set"])
+            stop = float(point["stop_time"] if point["stop_time"] is not None
+                         else case.stop_time)
+            # the point's parameters as assembled (the design plant follows the ship)
+            damped = case.params.with_overrides(dict(overrides))
+            baseline = (case.params.with_overrides({**overrides, "controller.mode": "off"})
+                        if point.get("baseline", True) else None)
+        except Exception as exc:  # the row records it; the sweep goes on
+            rows.append({**_row_of(point, True), "status": "error", "error": failure_text(exc)})
+            continue
+        key = (stop, damped.controller.sample_period)
+        groups.setdefault(key, []).append((point, damped, baseline))
+    for (stop, _), jobs in groups.items():
+        runs = [d for _, d, _ in jobs] + [b for _, _, b in jobs if b is not None]
+        started = _time.perf_counter()
+        try:
+            batch = reference.simulate_batch(runs, stop, engine="vectorised", signals=_SIGNALS,
+                                             threads=1)
+        except Exception:  # one failing run fails the batch: run the points one by one
+            rows += [run_point(point, None, True) for point, _, _ in jobs]
+            continue
+        share = (_time.perf_counter() - started) / len(runs)
+        n_base = len(jobs)
+        for i, (point, _, baseline) in enumerate(jobs):
+            row = _row_of(point, True)
+            try:
+                base_run = None
+                if baseline is not None:
+                    base_run = batch.run(n_base)
+                    n_base += 1
+                rows.append(_summarised(row, point, batch.run(i), base_run, share,
+                                        None if baseline is None else share))
+            except Exception as exc:
+                row.update(status="error", error=failure_text(exc), wall_time=round(share, 3))
+                rows.append(row)
+    return rows
 
 
 def _progress(done: int, total: int, failed: int, started: float, stream: Any) -> None:
@@ -130,7 +204,11 @@ def run_sweep(
     scheduler: str | None = None,
     stream: Any = None,
 ) -> list[dict[str, Any]]:
-    """Run every point as one dask task; append each row to ``out_csv`` when it completes.
+    """Run the points as dask tasks; append each row to ``out_csv`` when its task completes.
+
+    Through the FMUs each point is one task (:func:`run_point`); with ``fast`` a task holds
+    up to :data:`FAST_TASK_POINTS` points, at least two tasks per worker when the sweep allows
+    it (:func:`run_points_fast`).
 
     Parameters
     ----------
@@ -166,10 +244,21 @@ def run_sweep(
     started = _time.perf_counter()
     with dask_client(workers, scheduler) as client:
         ssp_text = None if ssp is None else str(Path(ssp).resolve())
-        futures = [client.submit(run_point, dict(p), ssp_text, fast, pure=False,
-                                 key=f"sweep-run-{p['run']}-{os.getpid()}-{id(points)}")
-                   for p in points]
-        by_key = {f.key: p for f, p in zip(futures, points, strict=True)}
+        tag = f"{os.getpid()}-{id(points)}"
+        if fast:  # tasks of several points, each one vectorised batch
+            workers_now = max(1, len(client.scheduler_info().get("workers", {})) or workers)
+            size = max(1, min(FAST_TASK_POINTS, math.ceil(len(points) / (2 * workers_now))))
+            tasks = [[dict(p) for p in points[i:i + size]]
+                     for i in range(0, len(points), size)]
+            futures = [client.submit(run_points_fast, task, pure=False,
+                                     key=f"sweep-fast-{task[0]['run']}-{tag}")
+                       for task in tasks]
+            by_key = {f.key: task for f, task in zip(futures, tasks, strict=True)}
+        else:
+            futures = [client.submit(run_point, dict(p), ssp_text, fast, pure=False,
+                                     key=f"sweep-run-{p['run']}-{tag}")
+                       for p in points]
+            by_key = {f.key: [dict(p)] for f, p in zip(futures, points, strict=True)}
         with out_csv.open("w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=header, extrasaction="ignore")
             writer.writeheader()
@@ -178,14 +267,16 @@ def run_sweep(
             _progress(0, len(points), 0, started, stream)
             for fut in as_completed(futures):
                 try:
-                    row = fut.result()
+                    result = fut.result()
+                    done = result if isinstance(result, list) else [result]
                 except Exception as exc:  # the worker itself died / the task was lost
-                    point = by_key[fut.key]
-                    row = {k: v for k, v in point.items() if k in header}
-                    row.update(status="error", error=failure_text(exc))
-                failed += row.get("status") != "ok"
-                writer.writerow({k: csv_cell(row.get(k)) for k in header})
+                    done = [{**{k: v for k, v in point.items() if k in header},
+                             "status": "error", "error": failure_text(exc)}
+                            for point in by_key[fut.key]]
+                for row in done:
+                    failed += row.get("status") != "ok"
+                    writer.writerow({k: csv_cell(row.get(k)) for k in header})
+                    rows.append(row)
                 fh.flush()
-                rows.append(row)
                 _progress(len(rows), len(points), failed, started, stream)
     return rows
