@@ -5,9 +5,10 @@ Two paths, each the same tasks on a cluster of one worker and on a cluster of tw
 * **FMU path** — ``cosim.studies.sweep.run_sweep`` of ``--runs`` seeds of the thesis default
   case, each task a co-simulation through the FMUs and its undamped baseline
   (``--stop-time`` s each);
-* **batch path** — ``--tasks`` tasks, each ``gyrostab.reference.simulate_batch(...,
-  engine="vectorised")`` of ``--batch`` runs with their own wave and sensor seeds
-  (``--batch-stop-time`` s each).
+* **batch path** — ``run_sweep(..., fast=True)`` of ``--batch-runs`` seeds (``--batch-stop-time``
+  s each, with their baselines): the sweep cuts them into tasks of one
+  ``gyrostab.reference.simulate_batch(..., engine="vectorised")`` each, at least two tasks
+  per worker.
 
 Tasks are sized so that start-up does not dominate, and start-up is not timed: each cluster is
 started and warmed first (every worker imports the modules and, on the FMU path, runs a 0.1 s
@@ -25,7 +26,7 @@ average above ~0.5) the figure is lower, and says so.
 Usage::
 
     .venv/bin/python bench/bench_sweep.py [--path fmu|batch|both] [--repeats 2]
-        [--runs 8] [--stop-time 30] [--tasks 4] [--batch 32] [--batch-stop-time 120]
+        [--runs 8] [--stop-time 30] [--batch-runs 128] [--batch-stop-time 120]
 """
 
 from __future__ import annotations
@@ -77,8 +78,7 @@ def _warm_batch() -> int:
 
 def _batch_task(seeds: list[int], stop_time: float) -> float:
     """In a worker: one vectorised batch of runs of the thesis default case, one wave and
-    sensor seed each; returns the batch's mean roll RMS [rad] (a figure, so the work is
-    done)."""
+    sensor seed each (the warm-up); returns the mean roll RMS [rad]."""
     import numpy as np
 
     from gyrostab import parameters, reference
@@ -113,28 +113,22 @@ def measure(path: str, workers: int, args: argparse.Namespace, ssp: str | None) 
         load = _load()
         address = client.scheduler.address
         started = time.perf_counter()
-        if path == "fmu":
-            grid = sweep.normalise_grid({
-                "base_set": PARAMETER_SET, "stop_time": args.stop_time, "baseline": True,
-                "grid": {"seed": list(range(1, args.runs + 1))}})
-            with tempfile.TemporaryDirectory() as tmp:
-                rows = sweep.run_sweep(sweep.expand_grid(grid), Path(tmp) / "sweep.csv",
-                                       ssp=ssp, scheduler=address,
-                                       stream=open(os.devnull, "w"))
-            wall = time.perf_counter() - started
-            failed = [r.get("error") for r in rows if r.get("status") != "ok"]
-            if failed:
-                raise RuntimeError(f"sweep run failed: {failed[0]}")
-            task_time = sum(float(r["wall_time"]) + float(r["baseline_wall_time"] or 0.0)
-                            for r in rows)
-        else:
-            seeds = list(range(1, args.tasks * args.batch + 1))
-            chunks = [seeds[k::args.tasks] for k in range(args.tasks)]
-            futures = [client.submit(_batch_task, chunk, args.batch_stop_time, pure=False)
-                       for chunk in chunks]
-            client.gather(futures)
-            wall = time.perf_counter() - started
-            task_time = float("nan")
+        fast = path == "batch"
+        runs, stop = (args.batch_runs, args.batch_stop_time) if fast else (args.runs,
+                                                                           args.stop_time)
+        grid = sweep.normalise_grid({
+            "base_set": PARAMETER_SET, "stop_time": stop, "baseline": True,
+            "grid": {"seed": list(range(1, runs + 1))}})
+        with tempfile.TemporaryDirectory() as tmp:
+            rows = sweep.run_sweep(sweep.expand_grid(grid), Path(tmp) / "sweep.csv",
+                                   ssp=ssp, fast=fast, workers=workers, scheduler=address,
+                                   stream=open(os.devnull, "w"))
+        wall = time.perf_counter() - started
+        failed = [r.get("error") for r in rows if r.get("status") != "ok"]
+        if failed:
+            raise RuntimeError(f"sweep run failed: {failed[0]}")
+        task_time = float("nan") if fast else sum(
+            float(r["wall_time"]) + float(r["baseline_wall_time"] or 0.0) for r in rows)
     return {"wall": wall, "load": load, "load_after": _load(), "task_time": task_time,
             "workers": reports}
 
@@ -145,8 +139,8 @@ def run_path(path: str, args: argparse.Namespace, ssp: str | None) -> float:
         what = (f"{args.runs} co-simulations through the FMUs (+ baseline) of {args.stop_time:g}"
                 f" s, one task each")
     else:
-        what = (f"{args.tasks} tasks of simulate_batch(engine='vectorised'), {args.batch} runs "
-                f"x {args.batch_stop_time:g} s each")
+        what = (f"{args.batch_runs} runs of {args.batch_stop_time:g} s (+ baseline) through the "
+                f"vectorised batch, tasks of one batch each (run_sweep(fast=True))")
     print(f"\n{path} path: {what}")
     ratios = []
     for repeat in range(args.repeats):
@@ -177,9 +171,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=8, help="FMU path: runs (default 8)")
     parser.add_argument("--stop-time", type=float, default=30.0,
                         help="FMU path: run length [s] (default 30)")
-    parser.add_argument("--tasks", type=int, default=4, help="batch path: tasks (default 4)")
-    parser.add_argument("--batch", type=int, default=32,
-                        help="batch path: runs per task (default 32)")
+    parser.add_argument("--batch-runs", type=int, default=128,
+                        help="batch path: runs (default 128)")
     parser.add_argument("--batch-stop-time", type=float, default=120.0,
                         help="batch path: run length [s] (default 120)")
     args = parser.parse_args(argv)
