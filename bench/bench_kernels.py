@@ -172,18 +172,23 @@ def bits(table: list) -> np.ndarray:
     return np.asarray(table, dtype=float).view(np.uint64)
 
 
-def replay_against(other: dict[str, ModuleType], n: int) -> tuple[int, int]:
-    """(steps compared, steps differing): random replays, ``other``'s array API vs ours."""
+def as_other(module: ModuleType, p: Any) -> Any:
+    """``p`` as a record of ``module``'s (another revision's) class: the fields it knows."""
     import dataclasses
 
+    known = {f.name for f in dataclasses.fields(module.BLOCK.params)}
+    fields = {f.name: getattr(p, f.name) for f in dataclasses.fields(p) if f.name in known}
+    return module.BLOCK.params(**fields)
+
+
+def replay_against(other: dict[str, ModuleType], n: int) -> tuple[int, int]:
+    """(steps compared, steps differing): random replays, ``other``'s array API vs ours."""
     sys.path.insert(0, str(ROOT / "tests" / "unit"))
     import test_fast_paths as cases
 
     from gyrostab import controller, gyro, parameters, ship
 
-    def theirs(module: ModuleType, p: Any) -> Any:  # the same record in the other's class
-        fields = {f.name: getattr(p, f.name) for f in dataclasses.fields(p)}
-        return module.BLOCK.params(**fields)
+    theirs = as_other
 
     compared = differing = 0
 
@@ -197,15 +202,20 @@ def replay_against(other: dict[str, ModuleType], n: int) -> tuple[int, int]:
     def continuous(name: str, module: ModuleType, p: Any, h: float, inputs, jumps) -> None:
         old, po = other[name].BLOCK, theirs(other[name], p)
         advance = module.BLOCK.stepper(p, h)
+        # inputs and outputs a revision added (appended, 0 when absent) are left out
+        n_in = len(old.input_names)
+        n_new = len(module.BLOCK.input_names)
+        n_out = len(old.output_names)
         x_old = old.initial_state(po)
         x_new = x_old.tolist()
         for k, u in enumerate(inputs.tolist()):
             if k in jumps:
                 x_old, x_new = np.array(jumps[k]), list(jumps[k])
-            x_old = old.step(k * h, x_old, u, po, h)
-            y_old = old.outputs(k * h + h, x_old, u, po)
-            x_new, y_new = advance(k * h, x_new, u)
-            compare(x_old, y_old, x_new, y_new)
+            u_old = (u + [0.0] * n_in)[:n_in]
+            x_old = old.step(k * h, x_old, u_old, po, h)
+            y_old = old.outputs(k * h + h, x_old, u_old, po)
+            x_new, y_new = advance(k * h, x_new, (u + [0.0] * n_new)[:n_new])
+            compare(x_old, y_old[:n_out], x_new, y_new[:n_out])
 
     rng = np.random.default_rng(1)
     for set_name, h in (("default", 1e-3), ("default", 0.01), ("rig_pendulum", 1e-3),
@@ -265,10 +275,16 @@ def main(argv: list[str] | None = None) -> int:
         p = parameters.load(name)
         entry = {"array": (timed_array, ours[name], p), "fast": (timed_fast, ours[name], p)}
         if other is not None:
-            entry["before"] = (timed_array, other[name], other["parameters"].load(name))
-            old = array_loop(other[name], entry["before"][2], rows)
+            # ours in the other's class (its own data files resolve to ours in this process);
+            # inputs and outputs a revision appended are left out of the comparison
+            entry["before"] = (timed_array, other[name], as_other(other[name], p))
+            n_in = len(getattr(other[name].BLOCK, "input_names", ()))
+            old = array_loop(other[name], entry["before"][2], [r[:n_in] for r in rows])
             new = fast_loop(ours[name], p, rows)
-            same = all(np.array_equal(bits(a), bits(b)) for a, b in zip(old, new, strict=True))
+            n_out = len(other[name].BLOCK.output_names)
+            same = all(np.array_equal(bits([v[:n_out] for v in a] if i else a),
+                                      bits([v[:n_out] for v in b] if i else b))
+                       for i, (a, b) in enumerate(zip(old, new, strict=True)))
             verdict = "bit-identical" if same else "DIFFERENT"
             if name == "wave" and not same:  # its contract is accuracy, not bit-identity
                 rms = math.sqrt(ours[name].realisation(p).variance)

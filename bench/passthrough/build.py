@@ -2,7 +2,7 @@
 
 Six pythonfmu FMUs ``PassWave`` ... ``PassController`` with exactly the inputs and outputs
 (Real, same names) of our six block FMUs and a ``do_step`` that only returns True, plus
-``PassThrough.ssp`` wiring them with the 14 connections of ``gyrostab.wiring.CONNECTIONS``
+``PassThrough.ssp`` wiring them with the 16 connections of ``gyrostab.wiring.CONNECTIONS``
 under the same instance names (``wave``, ``ship``, ...) and the same OSP annotations
 (``osp:FixedStepAlgorithm`` base step 1 ms, inline; ``osp:StepSizeHint`` where our SSP has
 one). Every component has an empty parameter set ``default`` so harnesses that pass

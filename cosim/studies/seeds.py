@@ -143,13 +143,17 @@ def reference_seed_rows(
     window: tuple[float, float] | None = None,
     max_batch_runs: int = MAX_BATCH_RUNS,
     baseline: bool = True,
+    engine: str = "vectorised",
+    processes: int = 1,
 ) -> dict[str, list[dict[str, Any]]]:
     """Per-seed run summaries of several rows ``(label, thesis case, overrides)``.
 
     All damped runs and their undamped twins (``controller.mode = "off"``, same seed) go
-    through :func:`gyrostab.reference.simulate_batch` (vectorised engine) in batches of at
-    most ``max_batch_runs`` runs with a common stop time and sample period. Each run is its
-    single fast run bit for bit (:func:`gyrostab.reference.simulate`, ``engine="fast"``).
+    through :func:`gyrostab.reference.simulate_batch` (``engine``: the vectorised one by
+    default; ``"loop"`` with ``processes`` for runs it does not carry, e.g. the rigid-body
+    gyro) in batches of at most ``max_batch_runs`` runs with a common stop time and sample
+    period. Each run is its single fast run bit for bit (:func:`gyrostab.reference.simulate`,
+    ``engine="fast"``).
 
     Parameters
     ----------
@@ -165,6 +169,10 @@ def reference_seed_rows(
         Largest batch (memory: :data:`MAX_BATCH_RUNS`).
     baseline : bool
         Simulate the undamped twins (without them: no area ratios, no roll reduction).
+    engine : {"vectorised", "loop"}
+        :func:`gyrostab.reference.simulate_batch`'s engine.
+    processes : int
+        Worker processes of the ``"loop"`` engine.
 
     Returns
     -------
@@ -193,7 +201,8 @@ def reference_seed_rows(
         for start in range(0, len(items), per_batch):
             chunk = items[start:start + per_batch]
             params = [it[3] for it in chunk] + ([it[4] for it in chunk] if baseline else [])
-            batch = reference.simulate_batch(params, stop, engine="vectorised",
+            batch = reference.simulate_batch(params, stop, engine=engine,
+                                             processes=processes,
                                              signals=(summary.ROLL, summary.PRECESSION))
             n = len(chunk)
             for i, (label, seed, thesis_case, _, _) in enumerate(chunk):
@@ -201,7 +210,8 @@ def reference_seed_rows(
                                       baseline=batch.run(n + i) if baseline else None,
                                       window=window, thesis_case=thesis_case)
                 s["seed"] = seed
-                s["engine"] = "reference-fast (vectorised batch)"
+                s["engine"] = ("reference-fast (vectorised batch)" if engine == "vectorised"
+                               else "reference-fast (one run at a time)")
                 out[label].append(s)
     return out
 

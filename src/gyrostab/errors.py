@@ -49,14 +49,17 @@ class InputError(GyrostabError, ValueError):
         The offending value.
     time : float
         Simulation time [s] at which it was seen.
+    reason : str
+        What is wrong with it (default: not finite).
     """
 
-    def __init__(self, block: str, name: str, value: float, time: float) -> None:
+    def __init__(self, block: str, name: str, value: float, time: float,
+                 reason: str = "input must be finite") -> None:
         self.block = block
         self.name = name
         self.value = value
         self.time = time
-        super().__init__(f"{block}.{name} = {value!r} at t = {time:.6g} s: input must be finite")
+        super().__init__(f"{block}.{name} = {value!r} at t = {time:.6g} s: {reason}")
 
 
 class ModelError(GyrostabError, RuntimeError):

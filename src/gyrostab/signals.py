@@ -27,6 +27,9 @@ SIGNAL_UNITS: dict[str, str] = {
     "spin_speed": "rad/s",
     "roll_acc": "rad/s2",
     "angular_momentum": "N.m.s",
+    "added_inertia": "kg.m2",
+    "added_roll_inertia": "kg.m2",
+    "spin_torque": "N.m",
     "current": "A",
     "voltage": "V",
     # block states (locals state.<name>)
@@ -40,9 +43,15 @@ SIGNAL_UNITS: dict[str, str] = {
 SIGNAL_DESCRIPTIONS: dict[str, str] = {
     "tau_wave": "wave roll-excitation moment on the ship (eq 2.36), + rolls starboard down",
     "tau_gyro": "gyro reaction moment on the ship, = gyro.tau_roll",
-    "tau_roll": "gyro moment on the ship tau_gyro = -n L alpha' cos(alpha) (eq 2.37)",
-    "tau_precession": "gimbal torque L phi' cos(alpha) - C_g sin(alpha) - B_g alpha' + end "
-    "stop (eq 2.38 without the motor torque)",
+    "tau_roll": "gyro moment on the ship tau_gyro = -n s L alpha' cos(alpha) (eq 2.37; "
+    "rigid_body model: + Coriolis and spin-up terms)",
+    "tau_precession": "gimbal torque s L phi' cos(alpha) - C_g sin(alpha) - B_g alpha' + end "
+    "stop (eq 2.38 without the motor torque; rigid_body model: + centrifugal term)",
+    "added_inertia": "roll inertia the gyros add at their precession, = gyro.added_roll_inertia",
+    "added_roll_inertia": "roll inertia the gyros add, n (G_z + C - G_x - A) sin^2(alpha) "
+    "(rigid_body model; 0 for eqs 2.37/2.38)",
+    "spin_torque": "spin drive torque on one flywheel that holds Omega, about its direction of "
+    "spin",
     "load_torque": "load torque on the motor output shaft, = gyro.tau_precession",
     "roll": "roll angle phi (rig theta1), positive starboard down",
     "roll_rate": "roll rate phi'",

@@ -17,6 +17,7 @@ CONNECTIONS: tuple[tuple[str, str, str, str], ...] = (
     ("ship", "roll_rate", "sensor", "roll_rate"),
     ("ship", "roll_acc", "sensor", "roll_acc"),
     ("ship", "roll_rate", "gyro", "roll_rate"),
+    ("ship", "roll_acc", "gyro", "roll_acc"),
     ("sensor", "roll_meas", "controller", "roll_meas"),
     ("sensor", "roll_rate_meas", "controller", "roll_rate_meas"),
     ("sensor", "precession_meas", "controller", "precession_meas"),
@@ -25,6 +26,7 @@ CONNECTIONS: tuple[tuple[str, str, str, str], ...] = (
     ("motor", "precession_rate", "gyro", "precession_rate"),
     ("motor", "precession", "sensor", "precession"),
     ("gyro", "tau_roll", "ship", "tau_gyro"),
+    ("gyro", "added_roll_inertia", "ship", "added_inertia"),
     ("gyro", "tau_precession", "motor", "load_torque"),
 )
 

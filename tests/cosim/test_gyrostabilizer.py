@@ -25,7 +25,7 @@ def gyro_system(built_dir):
 def test_loads_and_validates(gyro_system):
     s = gyro_system
     assert list(s.components) == INSTANCES
-    assert len(s.connections) == 14  # the 14 links of docs/ARCHITECTURE.md "Signal flow"
+    assert len(s.connections) == 16  # the 16 links of docs/ARCHITECTURE.md "Signal flow"
     assert {c.target for c in s.connections} >= {"ship.tau_gyro", "motor.load_torque",
                                                  "controller.roll_meas", "gyro.precession"}
     assert set(SCENARIOS) <= set(s.parameter_set_names)

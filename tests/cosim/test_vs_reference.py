@@ -219,10 +219,10 @@ def test_ideal_loop_error_has_a_part_that_does_not_scale(cosim_runs, references)
 
 # ---------------------------------------------------------------- 3. Gauss-Seidel vs Jacobi
 def test_gauss_seidel_is_at_least_as_accurate_as_jacobi(cosim_runs, references):
-    # Gauss-Seidel (order wave, motor, sensor, controller, ship, gyro) passes outputs on
+    # Gauss-Seidel (order wave, motor, sensor, controller, gyro, ship) passes outputs on
     # within the step, so sensor -> controller and motor -> gyro -> ship carry no delay;
-    # compared with the ideal loop, measured roll 1.28e-4 vs 2.06e-4 rad and precession
-    # 5.9e-4 vs 9.4e-4 rad. No margin factor: the claim is an inequality.
+    # compared with the ideal loop, measured roll 1.01e-4 vs 2.71e-4 rad and precession
+    # 2.4e-4 vs 1.67e-3 rad. No margin factor: the claim is an inequality.
     ref = references["same_instant"]
     for name in SIGNALS:
         e_gs = _error_rms(cosim_runs[("gauss-seidel", 1e-3)], ref, name)

@@ -363,17 +363,20 @@ CONTRACT = {
     "Wave": ("wave", {}, {"tau_wave": "N.m"}),
     "Ship": (
         "ship",
-        {"tau_wave": "N.m", "tau_gyro": "N.m"},
+        {"tau_wave": "N.m", "tau_gyro": "N.m", "added_inertia": "kg.m2"},
         {"roll": "rad", "roll_rate": "rad/s", "roll_acc": "rad/s2"},
     ),
     "Gyro": (
         "gyro",
-        {"roll_rate": "rad/s", "precession": "rad", "precession_rate": "rad/s"},
+        {"roll_rate": "rad/s", "precession": "rad", "precession_rate": "rad/s",
+         "roll_acc": "rad/s2"},
         {
             "tau_roll": "N.m",
             "tau_precession": "N.m",
             "spin_speed": "rad/s",
             "angular_momentum": "N.m.s",
+            "added_roll_inertia": "kg.m2",
+            "spin_torque": "N.m",
         },
     ),
     "Motor": (
@@ -502,7 +505,9 @@ def test_real_slaves_fast_path_equals_array_path_bit_for_bit(model):
     in_vrs = [vr(fast, n) for n in fast.input_names]
     out_vrs = [v.value_reference for v in fast.variable_info
                if v.causality in ("output", "local")]
-    scale = np.array([10.0 if n == "rate_cmd" else 2.0 for n in fast.input_names])
+    # (the added roll inertia within +-0.5 kg.m2: the ship's 1.82 kg.m2 stays positive)
+    scale = np.array([10.0 if n == "rate_cmd" else 0.1 if n == "added_inertia" else 2.0
+                      for n in fast.input_names])
     for k in range(400):
         u = (rng.normal(size=len(in_vrs)) * scale).tolist()
         for slave in (fast, slow):

@@ -125,9 +125,14 @@ def test_model_description_units_and_structure(built_dir, name):
     }
     if name == "Ship":  # roll and roll_rate are states; roll_acc has feedthrough
         assert outputs["roll"].dependencies == []
-        assert {d.name for d in outputs["roll_acc"].dependencies} == {"tau_wave", "tau_gyro"}
+        assert {d.name for d in outputs["roll_acc"].dependencies} == {
+            "tau_wave", "tau_gyro", "added_inertia"}
     if name == "Gyro":
         assert {d.name for d in outputs["tau_roll"].dependencies} >= {"precession_rate"}
+        # roll_acc enters the spin torque only (the rigid_body set), never the torques
+        assert "roll_acc" in {d.name for d in outputs["spin_torque"].dependencies}
+        assert all("roll_acc" not in {d.name for d in outputs[n].dependencies}
+                   for n in ("tau_roll", "tau_precession", "added_roll_inertia"))
     if name in ("Sensor", "Controller", "Wave"):
         assert all(u.dependencies == [] for u in md.outputs)
 
@@ -389,7 +394,7 @@ def test_ssp_validates_and_lists_every_thesis_case(built_dir):
     }
     assert ("gyro", "tau_roll", "ship", "tau_gyro") in connections
     assert ("gyro", "tau_precession", "motor", "load_torque") in connections
-    assert len(connections) == 14
+    assert len(connections) == 16
 
 
 def test_ssp_layout_and_osp_annotations(built_dir):

@@ -47,7 +47,7 @@ def test_same_signals_connections_and_annotations(passthrough_ssp, built_dir):
     assert list(floor.components) == list(ours.components)
     assert _signals(floor) == _signals(ours)
     assert set(floor.connections) == set(ours.connections)
-    assert len(floor.connections) == 14
+    assert len(floor.connections) == 16
     assert floor.base_step_size == ours.base_step_size
     for name, comp in ours.components.items():
         assert floor.components[name].step_size_hint == comp.step_size_hint

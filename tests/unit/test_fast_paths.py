@@ -52,12 +52,15 @@ def test_ship_stepper_equals_step_and_outputs(set_name, h):
     p = gp.load("ship", set_name)
     rng = np.random.default_rng(1)
     n = 3000
-    inputs = rng.normal(0.0, 4.0, (n, 2))  # N.m: heel angles up to ~0.5 rad and beyond
+    inputs = rng.normal(0.0, 4.0, (n, 3))  # N.m: heel angles up to ~0.5 rad and beyond
+    # added roll inertia (the rigid-body gyro's): 0 on half the steps (the cached exact step),
+    # up to +-0.1 kg.m2 on the others (the closed-form step of the linear model)
+    inputs[:, 2] = np.where(rng.uniform(size=n) < 0.5, 0.0, rng.uniform(-0.1, 0.1, n))
     jumps = {k: [rng.uniform(-0.9, 0.9), rng.normal(0.0, 1.0)] for k in range(0, n, 100)}
     replay_continuous(ship, p, h, inputs, jumps)
 
 
-@pytest.mark.parametrize("set_name", ["default", "rpm1000_at_speed", "rpm2000"])
+@pytest.mark.parametrize("set_name", ["default", "rpm1000_at_speed", "rpm2000", "rigid_body"])
 def test_gyro_stepper_equals_step_and_outputs(set_name):
     p = gp.load("gyro", set_name)
     rng = np.random.default_rng(2)
@@ -67,6 +70,7 @@ def test_gyro_stepper_equals_step_and_outputs(set_name):
         rng.normal(0.0, 1.0, n),                      # roll rate [rad/s]
         rng.uniform(-limit - 0.03, limit + 0.03, n),  # precession: about 5 % in the stops
         rng.normal(0.0, 3.0, n),                      # precession rate [rad/s]
+        rng.normal(0.0, 5.0, n),                      # roll acceleration [rad/s2]
     ])
     target = p.target_spin_speed
     # the ramp from rest, at the target, past it (a target change starts a new ramp)
@@ -78,7 +82,7 @@ def test_gyro_stepper_follows_a_new_target():
     p = gp.load("gyro")
     lower = p.replace(target_spin_speed=0.5 * p.target_spin_speed)
     x = [p.target_spin_speed]
-    u = [0.1, 0.2, 0.3]
+    u = [0.1, 0.2, 0.3, 0.4]
     advance = gyro.stepper(lower, 1e-3)
     x_array = np.array(x)
     for k in range(2000):
@@ -133,8 +137,9 @@ def test_controller_sampler_equals_update_and_outputs(name):
 
 
 @pytest.mark.parametrize("module, p, x, u, names", [
-    (ship, gp.load("ship"), [0.1, 0.0], [1.0, 2.0], ship.BLOCK.input_names),
-    (gyro, gp.load("gyro"), [10.0], [0.1, 0.2, 0.3], gyro.BLOCK.input_names),
+    (ship, gp.load("ship"), [0.1, 0.0], [1.0, 2.0, 0.0], ship.BLOCK.input_names),
+    (ship, gp.load("ship"), [0.1, 0.0], [1.0, 2.0, -0.04], ship.BLOCK.input_names),
+    (gyro, gp.load("gyro"), [10.0], [0.1, 0.2, 0.3, 0.4], gyro.BLOCK.input_names),
 ])
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_stepper_errors_name_the_variable(module, p, x, u, names, bad):
@@ -148,6 +153,17 @@ def test_stepper_errors_name_the_variable(module, p, x, u, names, bad):
             module.BLOCK.step(2.5, np.array(x), np.array(v), p, 1e-3)
         assert fast.value.name == name and str(fast.value) == str(array.value)
         assert f"{module.BLOCK.name}.{name}" in str(fast.value) and "t = 2.5 s" in str(fast.value)
+
+
+def test_ship_rejects_an_added_inertia_that_leaves_no_positive_roll_inertia():
+    p = gp.load("ship")
+    advance = ship.stepper(p, 1e-3)
+    for u in ([0.0, 0.0, -p.inertia], [0.0, 0.0, -2.0 * p.inertia]):
+        with pytest.raises(InputError, match=r"ship\.added_inertia .* must be > 0") as fast:
+            advance(3.0, [0.1, 0.0], u)
+        with pytest.raises(InputError) as array:
+            ship.step(3.0, np.array([0.1, 0.0]), np.array(u), p, 1e-3)
+        assert str(fast.value) == str(array.value)
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf])
@@ -169,7 +185,7 @@ def test_ship_stepper_raises_model_error_when_the_state_diverges():
     p = gp.load("ship", "rig_nonlinear")
     advance = ship.stepper(p, 1e-3)
     with pytest.raises(ModelError, match=r"ship: state became non-finite at t = 1\.001 s"):
-        advance(1.0, [1e200, 0.0], [0.0, 0.0])
+        advance(1.0, [1e200, 0.0], [0.0, 0.0, 0.0])
     with pytest.raises(ModelError, match=r"at t = 1\.001 s"):
         ship.step(1.0, np.array([1e200, 0.0]), np.zeros(2), p, 1e-3)
 
@@ -177,7 +193,7 @@ def test_ship_stepper_raises_model_error_when_the_state_diverges():
 def test_finite_inputs_whose_sum_overflows_are_not_input_errors():
     # the one-test-per-step check sums the inputs; a finite overflow must not be blamed
     p = gp.load("gyro")
-    u = [1e308, 1e308, 0.0]
+    u = [1e308, 1e308, 0.0, 0.0]
     _, y = gyro.stepper(p, 1e-3)(0.0, [10.0], u)
     assert bits(y) == bits(gyro.outputs(1e-3, gyro.step(0.0, np.array([10.0]), u, p, 1e-3), u, p))
     sample = controller.sampler(gp.load("controller"))

@@ -26,6 +26,11 @@ def thesis_gyro() -> GyroParams:
         precession_limit=math.radians(70.0),
         stop_stiffness=1000.0,
         stop_damping=10.0,
+        model="thesis",
+        spin_direction=1,
+        gimbal_inertia_x=0.10932,
+        gimbal_inertia_z=0.05093,
+        flywheel_transverse_inertia=0.01177,
     )
 
 
@@ -68,13 +73,15 @@ def test_torques_match_hand_formulas_and_signs():
         roll_rate = rng.uniform(-1.0, 1.0)
         alpha = rng.uniform(-1.2, 1.2)  # inside the 70 deg stops: no contact torque
         alpha_rate = rng.uniform(-3.0, 3.0)
-        y = gyro.outputs(0.0, np.array([spin]), np.array([roll_rate, alpha, alpha_rate]), p)
+        y = gyro.outputs(0.0, np.array([spin]), np.array([roll_rate, alpha, alpha_rate, 0.3]),
+                         p)
         momentum = 0.01834 * spin
         expected_roll = -2 * momentum * alpha_rate * math.cos(alpha)
         expected_prec = (momentum * roll_rate * math.cos(alpha) - 3.0 * math.sin(alpha)
                          - 0.4 * alpha_rate)
         # identical arithmetic up to operation order: a few ulps
-        np.testing.assert_allclose(y, [expected_roll, expected_prec, spin, momentum],
+        np.testing.assert_allclose(y, [expected_roll, expected_prec, spin, momentum, 0.0,
+                                       0.01834 * gyro.spin_rate(spin, p)],
                                    rtol=1e-12, atol=1e-12)
 
 
@@ -82,10 +89,10 @@ def test_sign_conventions_at_zero_precession():
     p = thesis_gyro()
     x = np.array([p.target_spin_speed])
     # positive precession rate -> roll torque opposes positive roll (eq 2.37: -n L alpha')
-    tau_roll, _, _, momentum = gyro.outputs(0.0, x, np.array([0.0, 0.0, 1.0]), p)
+    tau_roll, _, _, momentum, _, _ = gyro.outputs(0.0, x, np.array([0.0, 0.0, 1.0, 0.0]), p)
     assert tau_roll == pytest.approx(-momentum)
     # positive roll rate drives the gimbal positive (eq 2.38: +L phi' cos alpha)
-    _, tau_prec, _, _ = gyro.outputs(0.0, x, np.array([1.0, 0.0, 0.0]), p)
+    _, tau_prec, *_ = gyro.outputs(0.0, x, np.array([1.0, 0.0, 0.0, 0.0]), p)
     assert tau_prec == pytest.approx(momentum)
     # 1000 rpm: L = 0.01834 * 104.7198 = 1.92056 N.m.s (hand value to 6 digits)
     assert momentum == pytest.approx(1.92056, abs=5e-6)
@@ -96,7 +103,7 @@ def test_spin_up_reaches_target_after_speed_over_acceleration():
     h = 1e-3
     x = gyro.initial_state(p)
     assert x[0] == 0.0
-    u = np.zeros(3)
+    u = np.zeros(4)
     target = p.target_spin_speed
     reach_step = None
     for k in range(45_000):
@@ -115,7 +122,7 @@ def test_spin_ramp_step_agrees_with_rk4_of_derivatives():
     x_rk4 = x_exact.copy()
     from gyrostab.integrate import rk4_step
 
-    u = np.zeros(3)
+    u = np.zeros(4)
     for _ in range(5):
         x_exact = gyro.step(0.0, x_exact, u, p, 1e-3)
         x_rk4 = rk4_step(gyro.derivatives, 0.0, x_rk4, u, p, 1e-3, n=100)
@@ -130,11 +137,11 @@ def test_flywheel_speed_step_during_run_ramps_to_new_target():
     p2 = thesis_gyro().replace(target_spin_speed=2000.0 * RPM)
     h = 1e-3
     for k in range(20_000):  # 20 s at 25 rpm/s: +500 rpm
-        x = gyro.step(k * h, x, np.zeros(3), p2, h)
+        x = gyro.step(k * h, x, np.zeros(4), p2, h)
     # constant acceleration, exact up to rounding accumulated over 20 000 additions
     assert x[0] == pytest.approx(1500.0 * RPM, rel=1e-9)
     # and a step down ramps down
-    x = gyro.step(0.0, x, np.zeros(3), thesis_gyro(), 1.0)
+    x = gyro.step(0.0, x, np.zeros(4), thesis_gyro(), 1.0)
     assert x[0] == pytest.approx(1475.0 * RPM, rel=1e-12)
 
 
@@ -161,16 +168,16 @@ def test_end_stop_holds_maximum_motor_torque_without_tunnelling():
     xm = motor.initial_state(pm)
     rate_cmd = 3.0  # rad/s, far beyond what the stop allows: the drive saturates
     ym = motor.outputs(0.0, xm, np.array([rate_cmd, 0.0]), pm)
-    yg = gyro.outputs(0.0, xg, np.array([0.0, ym[0], ym[1]]), pg)
+    yg = gyro.outputs(0.0, xg, np.array([0.0, ym[0], ym[1], 0.0]), pg)
     peak = -math.inf
     for k in range(3000):
         t = k * h
-        ug = np.array([0.0, ym[0], ym[1]])
+        ug = np.array([0.0, ym[0], ym[1], 0.0])
         um = np.array([rate_cmd, yg[1]])
         xg = gyro.step(t, xg, ug, pg, h)
         xm = motor.step(t, xm, um, pm, h)
         ym = motor.outputs(t + h, xm, um, pm)
-        yg = gyro.outputs(t + h, xg, np.array([0.0, ym[0], ym[1]]), pg)
+        yg = gyro.outputs(t + h, xg, np.array([0.0, ym[0], ym[1], 0.0]), pg)
         assert np.all(np.isfinite(ym)) and np.all(np.isfinite(yg))
         peak = max(peak, ym[0])
     max_torque = motor.max_output_torque(pm)  # 159 * 0.6 * 0.0103 * 5 = 4.91 N.m
@@ -186,13 +193,15 @@ def test_end_stop_holds_maximum_motor_torque_without_tunnelling():
 def test_nan_input_raises_input_error_naming_the_input():
     p = thesis_gyro()
     with pytest.raises(InputError, match=r"gyro\.precession_rate"):
-        gyro.step(1.0, np.array([1.0]), np.array([0.0, 0.0, math.nan]), p, 1e-3)
+        gyro.step(1.0, np.array([1.0]), np.array([0.0, 0.0, math.nan, 0.0]), p, 1e-3)
 
 
 @pytest.mark.parametrize(
     ("field", "value"),
     [("spin_inertia", -0.01834), ("n_gyros", 0), ("precession_limit", math.pi / 2),
-     ("spin_acceleration", -1.0), ("stop_stiffness", 0.0), ("n_gyros", 1.5)],
+     ("spin_acceleration", -1.0), ("stop_stiffness", 0.0), ("n_gyros", 1.5),
+     ("spin_direction", 0), ("spin_direction", 2), ("model", "rigid"),
+     ("gimbal_inertia_x", -0.1)],
 )
 def test_bad_parameters_raise_parameter_error_naming_the_field(field, value):
     with pytest.raises(ParameterError, match=rf"gyro\.{field}"):

@@ -54,17 +54,21 @@ def test_ship_runs_of_a_batch_share_one_model():
 def test_gyro_outputs_over_runs_with_end_stops_and_a_pendulum(assert_same):
     base = parameters.load("gyro")
     runs = [base, base.replace(pendulum_stiffness=0.7, precession_damping=0.05),
-            base.replace(precession_limit=0.5, stop_damping=0.0), base.replace(n_gyros=3)]
+            base.replace(precession_limit=0.5, stop_damping=0.0), base.replace(n_gyros=3),
+            base.replace(model="rigid_body"), base.replace(model="rigid_body", n_gyros=2,
+                                                           spin_direction=-1),
+            base.replace(spin_direction=-1, spin_acceleration=0.0)]
     law = gyro.outputs_over_runs(runs)
     rng = np.random.default_rng(2)
     for _ in range(400):
         spin = rng.uniform(0.0, 120.0, len(runs))
-        rate, prec_rate = rng.normal(0.0, 1.0, (2, len(runs)))
+        spin[rng.uniform(size=len(runs)) < 0.2] = base.target_spin_speed  # at the target
+        rate, prec_rate, acc = rng.normal(0.0, 1.0, (3, len(runs)))
         prec = rng.uniform(-1.6, 1.6, len(runs))  # inside and beyond both end stops
-        got = law(spin, rate, prec, prec_rate)
+        got = law(spin, rate, prec, prec_rate, acc)
         for r, p in enumerate(runs):
             want = gyro.output_law(p)(float(spin[r]), float(rate[r]), float(prec[r]),
-                                      float(prec_rate[r]))
+                                      float(prec_rate[r]), float(acc[r]))
             assert_same([g[r] for g in got], want)
 
 
@@ -72,7 +76,7 @@ def test_gyro_outputs_over_runs_take_one_spin_for_all_runs(assert_same):
     runs = [parameters.load("gyro")] * 3
     prec = np.array([0.1, 1.3, -1.4])
     got = gyro.outputs_over_runs(runs)(100.0, np.ones(3), prec, np.full(3, 0.2))
-    want = [gyro.output_law(runs[0])(100.0, 1.0, float(a), 0.2)[:2] for a in prec]
+    want = [gyro.output_law(runs[0])(100.0, 1.0, float(a), 0.2, 0.0)[:2] for a in prec]
     assert_same(np.array(got[:2]).T, want)
 
 

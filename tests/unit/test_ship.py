@@ -150,7 +150,11 @@ def test_outputs_are_roll_rate_and_acceleration_with_feedthrough():
     np.testing.assert_allclose(y, [0.05, -0.2, acc], rtol=1e-15)
     np.testing.assert_allclose(ship.derivatives(0.0, x, u, p), [-0.2, acc], rtol=1e-15)
     assert ship.BLOCK.output_names == ("roll", "roll_rate", "roll_acc")
-    assert ship.BLOCK.input_names == ("tau_wave", "tau_gyro")
+    assert ship.BLOCK.input_names == ("tau_wave", "tau_gyro", "added_inertia")
+    # the gyros' added roll inertia (gyro.added_roll_inertia) adds to I44
+    y = ship.outputs(0.0, x, np.array([0.4, -0.15, -0.05]), p)
+    assert y[2] == pytest.approx((0.25 - p.damping * -0.2 - p.stiffness * 0.05)
+                                 / (p.inertia - 0.05), rel=1e-15)
 
 
 def test_rig_inertia_and_stiffness_eqs_4_11_4_13():

@@ -26,7 +26,9 @@ Sections (thesis numbering in brackets)
    areas, the PSD-area ratio as a second figure;
 9. seed statistics (mean ± sd over 11 seeds and the thesis's distance in sd), the wave-band
    sensitivity (1 / 2 / 3 Hz) and the PV-PI readings tried, all by the fast monolithic
-   reference (:mod:`cosim.studies.report.seeds`), and a list of what is reproduced and what is not.
+   reference (:mod:`cosim.studies.report.seeds`), and a list of what is reproduced and what is not;
+10. the thesis cases under the rigid-body gimbal (``gyro.model = "rigid_body"``) against the
+    thesis's equations, 11 seeds, fast reference (:mod:`cosim.studies.report.rigid_body`).
 
 Independent co-simulations run in parallel processes (``--jobs``, default the number of
 cores, at most 2 on the project machine); each process loads the FMUs itself.
@@ -51,6 +53,7 @@ from ..run_errors import failure_text
 from .cases import PERF_ROWS, Case, Run, build_cases, load_run, run_cases, save_run
 from .document import Report, md_table
 from .linear import section_lqr, section_motor, section_root_locus, section_ship
+from .rigid_body import section_rigid_body
 from .runs import section_free_decay, section_performance, section_sysid, section_wave
 from .seeds import section_seeds
 
@@ -73,6 +76,7 @@ def write_report(out: Path, runs: Mapping[str, Run], quick: bool, wall: float,
         ("7. Wave disturbance", lambda: section_wave(rep, runs)),
         ("8. Performance", lambda: section_performance(rep, runs)),
         ("9. Seed statistics", lambda: section_seeds(rep, PERF_ROWS)),
+        ("10. Rigid-body gimbal", lambda: section_rigid_body(rep)),
     )
     for title, make in sections:
         try:

@@ -180,8 +180,9 @@ class ControllerParams(BlockParams):
                                   minimum=0.0)
     design_stiffness: float = param("N.m/rad", "design ship stiffness C44 (Table 5.5)",
                                     minimum=0.0)
-    design_angular_momentum: float = param("N.m.s", "design angular momentum L (eq 4.14)",
-                                           minimum=0.0)
+    design_angular_momentum: float = param(
+        "N.m.s", "design angular momentum s L along the gimbal's z axis (eq 4.14; s = "
+        "gyro.spin_direction)")
     design_n_gyros: int = param("", "design number of gyros n", kind="integer", minimum=1)
     design_plant_from_ship: bool = param(
         "", "the design plant follows the ship's and the gyro's parameters when the system's "
@@ -213,9 +214,11 @@ class ControllerParams(BlockParams):
         ``design_plant_from_ship`` (the record itself when off or already equal).
 
         The plant is I44 = ``ship.inertia``, B44 = ``ship.damping``, C44 = ``ship.stiffness``,
-        L = ``gyro.spin_inertia * gyro.target_spin_speed`` (the spin speed after spin-up) and
-        n = ``gyro.n_gyros``; :class:`gyrostab.parameters.SystemParams` calls this whenever a
-        system's parameters are assembled.
+        s L = ``gyro.spin_direction * gyro.spin_inertia * gyro.target_spin_speed`` (the spin
+        speed after spin-up; an LQR designed on it flips its roll gains with the spin, as the
+        mirrored precession requires) and n = ``gyro.n_gyros``;
+        :class:`gyrostab.parameters.SystemParams` calls this whenever a system's parameters
+        are assembled.
         """
         if not self.design_plant_from_ship:
             return self
@@ -223,7 +226,8 @@ class ControllerParams(BlockParams):
             "design_inertia": float(ship.inertia),
             "design_damping": float(ship.damping),
             "design_stiffness": float(ship.stiffness),
-            "design_angular_momentum": float(gyro.spin_inertia) * float(gyro.target_spin_speed),
+            "design_angular_momentum": float(gyro.spin_direction) * (
+                float(gyro.spin_inertia) * float(gyro.target_spin_speed)),
             "design_n_gyros": int(gyro.n_gyros),
         }
         if all(getattr(self, k) == v for k, v in values.items()):

@@ -55,7 +55,8 @@ class ShipPlant:
     stiffness : float
         C44 [N·m/rad] (eq 4.13).
     angular_momentum : float
-        L = J_spin·Ω [N·m·s] of one gyro (eq 4.14 with J3₃₃).
+        s L = s J_spin·Ω [N·m·s] of one gyro (eq 4.14 with J3₃₃): L along the gimbal's z axis,
+        negative for ``gyro.spin_direction`` s = −1.
     n_gyros : int
         Number of gyros n (eq 2.37).
     """
@@ -71,10 +72,11 @@ class ShipPlant:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ParameterError(_BLOCK, name, value, "must be finite and > 0")
-        for name in ("damping", "angular_momentum"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ParameterError(_BLOCK, name, value, "must be finite and >= 0")
+        if not (math.isfinite(self.damping) and self.damping >= 0):
+            raise ParameterError(_BLOCK, "damping", self.damping, "must be finite and >= 0")
+        if not math.isfinite(self.angular_momentum):
+            raise ParameterError(_BLOCK, "angular_momentum", self.angular_momentum,
+                                 "must be finite")
         if not (isinstance(self.n_gyros, int) and self.n_gyros >= 1):
             raise ParameterError(_BLOCK, "n_gyros", self.n_gyros, "must be an integer >= 1")
 

@@ -27,15 +27,21 @@ _BLOCK = "analysis"
 def plant_from_params(params: Any) -> ShipPlant:
     """Build the design model from a :class:`~gyrostab.parameters.SystemParams`.
 
-    Uses ``ship.inertia/damping/stiffness`` and ``gyro.spin_inertia·gyro.target_spin_speed`` (the
-    target spin speed, i.e. after spin-up) and ``gyro.n_gyros``.
+    Uses ``ship.inertia/damping/stiffness``, the gyros' roll inertia at α = 0
+    (:func:`gyrostab.gyro.roll_inertia_change`: 0 for both gyro models; every rigid-body term
+    vanishes to first order there), ``gyro.spin_direction·gyro.spin_inertia·
+    gyro.target_spin_speed`` (s L at the target spin speed, i.e. after spin-up) and
+    ``gyro.n_gyros``.
     """
+    from .. import gyro as gyro_block
+
     ship, gyro = params.ship, params.gyro
     return ShipPlant(
-        inertia=float(ship.inertia),
+        inertia=float(ship.inertia) + gyro_block.roll_inertia_change(0.0, gyro),
         damping=float(ship.damping),
         stiffness=float(ship.stiffness),
-        angular_momentum=float(gyro.spin_inertia) * float(gyro.target_spin_speed),
+        angular_momentum=float(gyro.spin_direction) * (
+            float(gyro.spin_inertia) * float(gyro.target_spin_speed)),
         n_gyros=int(getattr(gyro, "n_gyros", 1)),
     )
 

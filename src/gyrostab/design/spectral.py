@@ -103,8 +103,11 @@ def plant_model(params: Any) -> PlantModel:
     xm0 = np.zeros(4)  # the upright, centred, resting operating point
     # ship: d[roll, roll_rate]/dt over [x_s, tau_wave, tau_gyro]
     js = _jacobian(lambda v: ship_block.derivatives(0.0, v[:2], v[2:], ship_p), np.zeros(4))
-    # gyro: [tau_roll, tau_precession] over [roll_rate, precession, precession_rate]
-    jg = _jacobian(lambda v: gyro_block.outputs(0.0, spin, v, gyro_p)[:2], np.zeros(3))
+    # gyro: [tau_roll, tau_precession] over [roll_rate, precession, precession_rate] (its
+    # input roll_acc enters the spin torque only; the rigid-body terms vanish to first order
+    # at alpha = 0, as does the added roll inertia the ship's derivatives take as 0 here)
+    jg = _jacobian(lambda v: gyro_block.outputs(0.0, spin, np.append(v, 0.0), gyro_p)[:2],
+                   np.zeros(3))
     # motor: derivatives and outputs over [x_m (4), rate_cmd, load_torque]
     jm = _jacobian(lambda v: motor_block.derivatives(0.0, v[:4], v[4:], motor_p),
                    np.concatenate([xm0, np.zeros(2)]))

@@ -41,7 +41,11 @@ Two engines of one run
     first-order-hold wave torque instead. Sensor, controller
     and spin ramp are the blocks' own float kernels (single run) or, in a batch, the
     sensor's law over arrays and an array replica of the controller (:func:`simulate_batch`).
-    Supported: linear ship model, both motor models, every controller mode and sensor option.
+    The rigid-body gyro's terms (:func:`gyrostab.gyro.rigid_body_law`, the added roll inertia
+    as −δ φ'') are torques held over each step at the mean of their start and predicted end
+    values. Supported: linear ship model, both motor models, both gyro models and spin
+    directions (the vectorised batch: the thesis's gyro model with spin_direction = +1), every
+    controller mode and sensor option.
 
 Recorded signals
 ----------------

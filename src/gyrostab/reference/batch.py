@@ -149,6 +149,13 @@ def _check_batch(params_list: list[Any], stop_time: float, record_step: float | 
     if g0.record % g0.controller:
         raise ParameterError(_NAME, "record_step", g0.record * TICK,
                              "must be a multiple of the controller sample period (fast method)")
+    for p in params_list:
+        if p.gyro.model != "thesis" or p.gyro.spin_direction != 1:
+            raise ParameterError(
+                _NAME, "gyro.model", p.gyro.model,
+                "the vectorised engine steps the thesis's gyro equations with spin_direction "
+                "= +1 only; use engine='loop' (the single fast run of each)",
+            )
     return g0
 
 
@@ -282,7 +289,7 @@ def _run_chunk(params: list[Any], runs: list[_FastRun], spins: dict[str, list[fl
         if needs_roll_acc:
             motor_y = motor_outputs(alpha, z[3], z[4], z[5], rate_cmd, 0.0)
             gyro_y = gyro_outputs(spin, rate, alpha, motor_y[1])
-            roll_acc = roll_acceleration(phi, rate, tw + gyro_y[0])
+            roll_acc = roll_acceleration(phi, rate, tw + gyro_y[0], gyro_y[4])
         # ---- sensor sample at t (the block's law over runs)
         if same_instant:
             sensed[0], sensed[1], sensed[2] = measure(sensed[0], k > 0, phi, rate, roll_acc,
@@ -349,11 +356,14 @@ def _record(rec: dict[str, np.ndarray], column: int, names: list[str],
     motor_state = motor_outputs(alpha, z[3], z[4], z[5], rate_cmd, 0.0)
     gyro_y = gyro_outputs(spin, rate, alpha, motor_state[1])
     motor_y = motor_outputs(alpha, z[3], z[4], z[5], rate_cmd, gyro_y[1])
+    roll_acc = roll_acceleration(phi, rate, tw + gyro_y[0], gyro_y[4])
     values = {
         "wave.tau_wave": tw, "ship.roll": phi, "ship.roll_rate": rate,
-        "ship.roll_acc": roll_acceleration(phi, rate, tw + gyro_y[0]),
+        "ship.roll_acc": roll_acc,
         "gyro.tau_roll": gyro_y[0], "gyro.tau_precession": gyro_y[1],
         "gyro.spin_speed": gyro_y[2], "gyro.angular_momentum": gyro_y[3],
+        "gyro.added_roll_inertia": gyro_y[4],
+        "gyro.spin_torque": gyro_outputs(spin, rate, alpha, motor_state[1], roll_acc)[5],
         "motor.precession": motor_y[0], "motor.precession_rate": motor_y[1],
         "motor.current": motor_y[2], "motor.voltage": motor_y[3],
         "sensor.roll_meas": sensed[0], "sensor.roll_rate_meas": sensed[1],

@@ -63,8 +63,8 @@ def _grid(params: Any, stop_time: float, record_step: float | None) -> _Grid:
 #: Which block feeds each input of each block (in input order): the coupling the plant and the
 #: sample events below integrate; checked against :data:`gyrostab.wiring.CONNECTIONS`.
 _COUPLING: dict[str, tuple[str, ...]] = {
-    "ship": ("wave", "gyro"),
-    "gyro": ("ship", "motor", "motor"),
+    "ship": ("wave", "gyro", "gyro"),
+    "gyro": ("ship", "motor", "motor", "ship"),
     "motor": ("controller", "gyro"),
     "sensor": ("ship", "ship", "ship", "motor"),
     "controller": ("sensor", "sensor", "sensor"),
@@ -102,11 +102,13 @@ class _Plant:
             )
             for name in ("ship", "gyro", "motor", "sensor", "controller")
         }
-        self._check_no_feedthrough()
         # output indices of the continuous coupling, read from the plan (hot path of rhs)
-        (_, self.i_roll_rate), (_, self.i_prec), (_, self.i_prec_rate) = self.plan["gyro"]
+        (_, self.i_roll_rate), (_, self.i_prec), (_, self.i_prec_rate), (_, self.i_roll_acc) = \
+            self.plan["gyro"]
         self.i_tau_roll = self.plan["ship"][1][1]
+        self.i_added_inertia = self.plan["ship"][2][1]
         self.i_tau_prec = self.plan["motor"][1][1]
+        self._check_no_feedthrough()
 
     def initial_state(self) -> np.ndarray:
         return np.concatenate(
@@ -122,9 +124,11 @@ class _Plant:
         return np.array([outputs[src][i] for src, i in self.plan[block]], dtype=float)
 
     def _check_no_feedthrough(self) -> None:
-        """Verify that the wiring table has the shape integrated here (:data:`_COUPLING`) and
-        that the ship and motor outputs feeding the gyro depend on states only (the
-        evaluation order below; else the coupling would be an algebraic loop)."""
+        """Verify that the wiring table has the shape integrated here (:data:`_COUPLING`),
+        that the ship and motor outputs feeding the gyro's ``roll_rate``, ``precession`` and
+        ``precession_rate`` depend on states only, and that the gyro outputs feeding the ship
+        and the motor do not depend on its ``roll_acc`` (which enters ``spin_torque`` only):
+        the evaluation order below; else the coupling would be an algebraic loop."""
         shape = {name: tuple(src for src, _ in plan) for name, plan in self.plan.items()}
         if shape != _COUPLING:
             raise ModelError(
@@ -132,16 +136,24 @@ class _Plant:
                 f"integrates the coupling {_COUPLING}"
             )
         x = self.initial_state() + 0.01
-        xs, xm = x[self.sl_ship], x[self.sl_motor]
-        a = self.ship.outputs(0.0, xs, np.array([0.0, 0.0]), self.p_ship)
-        b = self.ship.outputs(0.0, xs, np.array([1.0, -2.0]), self.p_ship)
+        xs, xg, xm = x[self.sl_ship], x[self.sl_gyro], x[self.sl_motor]
+        a = self.ship.outputs(0.0, xs, np.array([0.0, 0.0, 0.0]), self.p_ship)
+        b = self.ship.outputs(0.0, xs, np.array([1.0, -2.0, 0.01]), self.p_ship)
         c = self.motor.outputs(0.0, xm, np.array([0.0, 0.0]), self.p_motor)
         d = self.motor.outputs(0.0, xm, np.array([0.3, 0.7]), self.p_motor)
         outs = {"ship": (a, b), "motor": (c, d)}
-        if any(outs[src][0][i] != outs[src][1][i] for src, i in self.plan["gyro"]):
+        if any(outs[src][0][i] != outs[src][1][i] for src, i in self.plan["gyro"][:3]):
             raise ModelError(
                 "reference: ship/motor outputs that feed the gyro depend on their inputs; the "
                 "ship-gyro-motor coupling would be an algebraic loop"
+            )
+        u = np.array([0.3, 0.4, -0.7, 0.0])
+        e = self.gyro.outputs(0.0, xg + 100.0, u, self.p_gyro)
+        f = self.gyro.outputs(0.0, xg + 100.0, u + np.array([0.0, 0.0, 0.0, 5.0]), self.p_gyro)
+        if any(e[i] != f[i] for i in (self.i_tau_roll, self.i_added_inertia, self.i_tau_prec)):
+            raise ModelError(
+                "reference: gyro torques depend on the roll acceleration; the ship-gyro "
+                "coupling would be an algebraic loop"
             )
 
     def tau_wave(self, t: float) -> float:
@@ -158,16 +170,19 @@ class _Plant:
         tau_w = self.tau_wave(t)
         # 1) state-only outputs: motor angle/rate and ship roll rate (no feedthrough).
         motor_y0 = self.motor.outputs(t, xm, np.array([rate_cmd, 0.0]), self.p_motor)
-        ship_y0 = self.ship.outputs(t, xs, np.array([tau_w, 0.0]), self.p_ship)
-        # 2) gyro torques from them.
+        ship_y0 = self.ship.outputs(t, xs, np.array([tau_w, 0.0, 0.0]), self.p_ship)
+        # 2) gyro torques from them (independent of roll_acc, checked at construction).
         gyro_u = np.array([ship_y0[self.i_roll_rate], motor_y0[self.i_prec],
-                           motor_y0[self.i_prec_rate]])
+                           motor_y0[self.i_prec_rate], 0.0])
         gyro_y = self.gyro.outputs(t, xg, gyro_u, self.p_gyro)
         # 3) inputs of ship and motor, then their complete outputs.
-        ship_u = np.array([tau_w, gyro_y[self.i_tau_roll]])
+        ship_u = np.array([tau_w, gyro_y[self.i_tau_roll], gyro_y[self.i_added_inertia]])
         motor_u = np.array([rate_cmd, gyro_y[self.i_tau_prec]])
         ship_y = self.ship.outputs(t, xs, ship_u, self.p_ship)
         motor_y = self.motor.outputs(t, xm, motor_u, self.p_motor)
+        # 4) the gyro's outputs with the roll acceleration (spin_torque)
+        gyro_u[3] = ship_y[self.i_roll_acc]
+        gyro_y = self.gyro.outputs(t, xg, gyro_u, self.p_gyro)
         return tau_w, ship_y, gyro_y, motor_y, ship_u, gyro_u, motor_u
 
     def rhs(self, t: float, x: np.ndarray, rate_cmd: float,
@@ -176,7 +191,8 @@ class _Plant:
 
         Only the outputs the coupling needs are evaluated: ship.roll_rate and
         motor.precession/precession_rate (state-only, checked at construction) feed the gyro,
-        whose torques are the ship's ``tau_gyro`` and the motor's ``load_torque``.
+        whose torques are the ship's ``tau_gyro`` and the motor's ``load_torque`` and whose
+        added roll inertia is the ship's ``added_inertia`` (``roll_acc`` does not enter them).
         ``tau_w`` [N·m], when given, replaces the wave block's torque at ``t``.
         """
         self.n_rhs += 1
@@ -185,13 +201,15 @@ class _Plant:
         xs, xg, xm = x[self.sl_ship], x[self.sl_gyro], x[self.sl_motor]
         if tau_w is None:
             tau_w = self.tau_wave(t)
-        roll_rate = self.ship.outputs(t, xs, np.array([tau_w, 0.0]), self.p_ship)[self.i_roll_rate]
+        roll_rate = self.ship.outputs(t, xs, np.array([tau_w, 0.0, 0.0]),
+                                      self.p_ship)[self.i_roll_rate]
         motor_y0 = self.motor.outputs(t, xm, np.array([rate_cmd, 0.0]), self.p_motor)
-        gyro_u = np.array([roll_rate, motor_y0[self.i_prec], motor_y0[self.i_prec_rate]])
+        gyro_u = np.array([roll_rate, motor_y0[self.i_prec], motor_y0[self.i_prec_rate], 0.0])
         gyro_y = self.gyro.outputs(t, xg, gyro_u, self.p_gyro)
         out = np.empty(self.n_states)
         out[self.sl_ship] = self.ship.derivatives(
-            t, xs, np.array([tau_w, gyro_y[self.i_tau_roll]]), self.p_ship
+            t, xs, np.array([tau_w, gyro_y[self.i_tau_roll], gyro_y[self.i_added_inertia]]),
+            self.p_ship
         )
         out[self.sl_gyro] = self.gyro.derivatives(t, xg, gyro_u, self.p_gyro)
         out[self.sl_motor] = self.motor.derivatives(
@@ -247,8 +265,10 @@ class _Plant:
 
         def rhs(state: list[float], tau_w: float) -> list[float]:
             roll, roll_rate, spin, precession, speed, current, integral = state
-            tau_roll, tau_prec, _, _ = torques(spin, roll_rate, precession, speed / gear)
-            return [roll_rate, acceleration(roll, roll_rate, tau_w + tau_roll),
+            # the torques and the added roll inertia do not depend on roll_acc
+            tau_roll, tau_prec, _, _, added, _ = torques(spin, roll_rate, precession,
+                                                         speed / gear, 0.0)
+            return [roll_rate, acceleration(roll, roll_rate, tau_w + tau_roll, added),
                     spin_rate(spin, p_gyro),
                     *rates(precession, speed, current, integral, rate_cmd, tau_prec, p_motor)]
 

@@ -51,7 +51,10 @@ class _FastRun:
         self.motor_module = importlib.import_module("gyrostab.motor")
         self.j_eff = self.motor_module.effective_inertia(motor)
         self.kappa_max = max(gyro.spin_inertia * gyro.target_spin_speed, 1e-12) * 1.0000001
-        self._grid = np.linspace(0.0, self.kappa_max, _KAPPA_POINTS)
+        # κ = s L cos α: the table spans [0, κ_max] for s = +1, [−κ_max, 0] for s = −1
+        signed_max = gyro.spin_direction * self.kappa_max
+        self.kappa_lo = min(0.0, signed_max)
+        self._grid = np.linspace(self.kappa_lo, max(0.0, signed_max), _KAPPA_POINTS)
         self.dkappa = self._grid[1] - self._grid[0]
         self.table = np.array([self._f_matrix(k)[:, :10] for k in self._grid])  # (K, 6, 10)
         self._clipped: dict[Any, np.ndarray] = {}
@@ -149,8 +152,13 @@ def _fallback_substeps(motors: Sequence[Any], h: float) -> int:
             n = max(n, math.ceil(h * pm.resistance / pm.inductance / _FALLBACK_STIFF_STEP))
     return n
 def _clipped_step(run: _FastRun, u: list[float], i0: int, w: float, mom_mid: float,
-                  inv_dkappa: float, c_g: float, limit: float) -> list[float] | None:
+                  inv_dkappa: float, c_g: float, limit: float,
+                  held_gimbal: float = 0.0) -> list[float] | None:
     """``z(t + h)`` of a step the ``"dc"`` motor spends in one clipped regime, else None.
+
+    ``mom_mid`` is the mid-step momentum along the gimbal's z axis, s L (``spin_direction``
+    s); ``held_gimbal`` [N.m] a gimbal torque held over the step besides the pendulum's (the
+    rigid-body gyro's, :func:`gyrostab.gyro.rigid_body_law`).
 
     ``u = [z, rate_cmd, τ_wave, slope, τ_held]`` and the κ-table position ``(i0, w)`` of the
     unsaturated step at the predicted mid-step angle. The regime at the start
@@ -169,12 +177,14 @@ def _clipped_step(run: _FastRun, u: list[float], i0: int, w: float, mom_mid: flo
     u_clipped = np.array([*u, 1.0])
     r = pair[i0].dot(u_clipped).tolist()
     alpha_mid = 0.5 * (u[2] + r[2] + w * r[8])
-    q = mom_mid * math.cos(alpha_mid) * inv_dkappa
+    q = (mom_mid * math.cos(alpha_mid) - run.kappa_lo) * inv_dkappa
     i_max = pair.shape[0] - 1
     i0 = int(q)
     i0 = 0 if i0 < 0 else (i_max if i0 > i_max else i0)
     w = q - i0
     u_clipped[9] = -c_g * math.sin(alpha_mid)
+    if held_gimbal != 0.0:
+        u_clipped[9] += held_gimbal
     r = pair[i0].dot(u_clipped).tolist()
     new = [r[k] + w * r[k + 6] for k in range(6)]
     if abs(new[2]) > limit or motor.regime_at(new[3], new[5], rate_cmd, pm) != regime:
@@ -260,9 +270,23 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     measure = sens_mod.measurement(pse)
     law = importlib.import_module("gyrostab.controller").command_law(pc)
     gyro_out = gyro_mod.output_law(pg)
+    rigid = pg.model == "rigid_body"
+    rigid_terms = gyro_mod.rigid_body_law(pg)
+    direction = float(pg.spin_direction)
+    kappa_lo = run.kappa_lo
     applied_voltage = run.motor_module.voltage_at
     inside_window = run.motor_module.window_law(pm)
     roll_acc_of = importlib.import_module("gyrostab.ship").acceleration_law(ps)
+
+    def held_at_end(phi1: float, rate1: float, alpha1: float, omega1: float, spin1: float,
+                    tw1: float) -> tuple[float, float]:
+        """The rigid-body held torques (roll, gimbal) [N.m] at a predicted end state."""
+        arate1 = omega1 / gear
+        y1 = gyro_out(spin1, rate1, alpha1, arate1, 0.0)
+        acc1 = roll_acc_of(phi1, rate1, tw1 + y1[0], y1[4])
+        extra1 = rigid_terms(spin1, rate1, alpha1, arate1, 0.0)
+        return extra1[0] - y1[4] * acc1, extra1[1]
+
     sin, cos = math.sin, math.cos
     isfinite = math.isfinite
     # --- whole-run inputs
@@ -294,9 +318,12 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
         t = k * h
         tw = tau_all[k]
         arate = omega / gear
-        y_gyro = gyro_out(spin, rate, alpha, arate)  # the gyro block's outputs (eqs 2.37/2.38)
-        tau_roll, mom = y_gyro[0], y_gyro[3]
-        roll_acc = roll_acc_of(phi, rate, tw + tau_roll)  # the ship block's phi''
+        # the gyro block's outputs (eqs 2.37/2.38; its torques do not depend on roll_acc)
+        y_gyro = gyro_out(spin, rate, alpha, arate, 0.0)
+        tau_roll, mom, added = y_gyro[0], y_gyro[3], y_gyro[4]
+        roll_acc = roll_acc_of(phi, rate, tw + tau_roll, added)  # the ship block's phi''
+        if rigid and k % every == 0:  # spin_torque takes phi''
+            y_gyro = gyro_out(spin, rate, alpha, arate, roll_acc)
         # ---- sensor sample at t (the block's own sample function)
         if not same_instant:
             prev = (s_roll, s_rate, s_prec)
@@ -322,7 +349,8 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
                 my = motor.outputs(t, np.array([alpha, omega, 0.0, 0.0]),
                                    np.array([rate_cmd, tau_prec]), pm)
                 m_current, m_voltage = float(my[2]), float(my[3])
-            rows.append((tw, phi, rate, roll_acc, tau_roll, tau_prec, spin, mom, alpha, arate,
+            rows.append((tw, phi, rate, roll_acc, tau_roll, tau_prec, spin, mom, added,
+                         y_gyro[5], alpha, arate,
                          m_current, m_voltage, s_roll, s_rate, s_prec, rate_cmd))
         if k == n_steps:
             break
@@ -330,8 +358,8 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
         spin_next = spin if spin == spin_target else spin_after(spin, h, pg)
         # ---- exact linear step with κ frozen at mid-step
         alpha_mid = alpha + 0.5 * h * arate
-        mom_mid = 0.5 * j_spin * (spin + spin_next)
-        q = mom_mid * cos(alpha_mid) * inv_dkappa
+        mom_mid = direction * (0.5 * j_spin * (spin + spin_next))
+        q = (mom_mid * cos(alpha_mid) - kappa_lo) * inv_dkappa
         i0 = int(q)
         i0 = 0 if i0 < 0 else (i_max if i0 > i_max else i0)
         w = q - i0
@@ -346,6 +374,14 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
         u[7] = tw
         u[8] = (tw_next - tw) / h
         u[9] = -c_g * sin(alpha_mid)
+        held_gimbal = 0.0
+        if rigid:  # the rigid-body terms as held torques, first at the start of the step
+            extra = rigid_terms(spin, rate, alpha, arate, 0.0)
+            held_roll = extra[0] - added * roll_acc  # (I44 + δ) φ'' = τ ⇔ I44 φ'' = τ − δ φ''
+            held_gimbal = start_gimbal = extra[1]
+            start_roll = held_roll
+            u[7] = tw + held_roll
+            u[9] += held_gimbal
         r = table_pair[i0].dot(u).tolist()
         n_phi = r[0] + w * r[6]
         n_rate = r[1] + w * r[7]
@@ -353,13 +389,39 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
         n_omega = r[3] + w * r[9]
         n_current = r[4] + w * r[10]
         n_int = r[5] + w * r[11]
+        if rigid:  # ... then the mean of their start and predicted end values (trapezoid)
+            end_roll, end_gimbal = held_at_end(n_phi, n_rate, n_alpha, n_omega, spin_next,
+                                               tw_next)
+            u[7] = tw + 0.5 * (start_roll + end_roll)
+            held_gimbal = 0.5 * (start_gimbal + end_gimbal)
+            u[9] = -c_g * sin(alpha_mid) + held_gimbal
+            r = table_pair[i0].dot(u).tolist()
+            n_phi = r[0] + w * r[6]
+            n_rate = r[1] + w * r[7]
+            n_alpha = r[2] + w * r[8]
+            n_omega = r[3] + w * r[9]
+            n_current = r[4] + w * r[10]
+            n_int = r[5] + w * r[11]
         bad = abs(alpha) > limit or abs(n_alpha) > limit
         if dc and not bad:  # the motor's voltage window at both ends of the step
             bad = not (inside_window(omega, speed_int, rate_cmd)
                        and inside_window(n_omega, n_int, rate_cmd))
         if bad and dc and abs(alpha) <= limit:
             # the motor clipped at the start: that regime's exact step if the end is in it too
-            clipped = _clipped_step(run, u.tolist(), i0, w, mom_mid, inv_dkappa, c_g, limit)
+            if rigid:  # the held torques at the start, then the trapezoid with its own end
+                u_list = u.tolist()
+                u_list[7] = tw + start_roll
+                clipped = _clipped_step(run, u_list, i0, w, mom_mid, inv_dkappa, c_g, limit,
+                                        start_gimbal)
+                if clipped is not None:
+                    end_roll, end_gimbal = held_at_end(clipped[0], clipped[1], clipped[2],
+                                                       clipped[3], spin_next, tw_next)
+                    u_list[7] = tw + 0.5 * (start_roll + end_roll)
+                    clipped = _clipped_step(run, u_list, i0, w, mom_mid, inv_dkappa, c_g,
+                                            limit, 0.5 * (start_gimbal + end_gimbal))
+            else:
+                clipped = _clipped_step(run, u.tolist(), i0, w, mom_mid, inv_dkappa, c_g,
+                                        limit)
             if clipped is not None:
                 bad = False
                 n_clipped += 1

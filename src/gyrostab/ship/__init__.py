@@ -3,8 +3,12 @@
 Equations
 ---------
 Three models share one state vector ``x = [roll, roll_rate]`` (φ = θ1 [rad], φ' [rad/s]) and
-one input pair ``u = [tau_wave, tau_gyro]`` [N.m]; the outputs are
-``[roll, roll_rate, roll_acc]``. Roll is positive starboard down (docs/ARCHITECTURE.md).
+one input vector ``u = [tau_wave, tau_gyro, added_inertia]`` (moments [N.m] and the roll
+inertia δ [kg.m2] the gyros add at their precession, ``gyro.added_roll_inertia``: 0 for the
+thesis's equations, ``n ΔI sin²α`` for the rigid-body gyro, :mod:`gyrostab.gyro`); the
+outputs are ``[roll, roll_rate, roll_acc]``. Roll is positive starboard down
+(docs/ARCHITECTURE.md). Every model below reads ``I44 + δ`` for ``I44``; with δ = 0 it is the
+thesis's equation exactly.
 
 ``model = "linear"`` (thesis eq 2.16, physics.md §1.1)::
 
@@ -31,14 +35,16 @@ With the rig's geometry (Table 3.2: r21 = g33, r12 = g23) the cos φ and cos θ2
 and the φ'^2 term of eq 4.9 vanish identically, leaving the pendulum restoring moment
 ``g[(m2 + m3) r11 + m1 g11] sin φ`` = ``stiffness · sin φ``. The gyroscopic term
 θ2'θ3'(...) cos θ2 of eq 4.9 is *not* included here: it enters through ``tau_gyro`` (the gyro
-block), so it is never counted twice. Known simplification: the ship has no precession input,
-so the inertia is evaluated at θ2 = 0 (the sin²θ2 (J333 + J233 − J311 − J211) variation, at most
-−6 % at θ2 = 90°) and the 2 φ' θ2' sin θ2 cos θ2 (...) Coriolis term are neglected.
+block), so it is never counted twice. Eq 4.9's inertia variation sin²θ2 (J333 + J233 − J311
+− J211) (−6 % of eq 4.11's I44 at θ2 = 90°) is the input ``added_inertia`` and its Coriolis
+term 2 φ' θ2' sin θ2 cos θ2 (...) is part of ``tau_gyro``, both from the gyro block's
+rigid-body model (0 with the thesis's equations).
 
 Discretisation
 --------------
 :func:`step` is exact for the linear model (zero-order-hold discretisation through
-:func:`scipy.linalg.expm`, cached per ``(params, h)``) and classical RK4 with sub-steps no
+:func:`scipy.linalg.expm`, cached per ``(params, h)``; with δ ≠ 0 the closed form of the
+damped oscillator's exponential, :func:`_zoh_closed_form`) and classical RK4 with sub-steps no
 longer than ``max_substep`` for the two nonlinear models. Both hold ``u`` constant over the
 step, as an FMU ``do_step`` does.
 """
@@ -236,11 +242,12 @@ def _restoring(model: str, stiffness: Any, c3n: Any, c5n: Any, sin: Any) -> Call
     return quintic
 
 
-def acceleration_law(p: ShipParams) -> Callable[[float, float, float], float]:
-    """``φ''(roll, roll_rate, torque)`` [rad/s²] of ``p.model`` on floats.
+def acceleration_law(p: ShipParams) -> Callable[..., float]:
+    """``φ''(roll, roll_rate, torque, added_inertia=0.0)`` [rad/s²] of ``p.model`` on floats.
 
-    ``φ'' = (τ − B_L φ' − B_N φ'³ − M_restoring(φ)) / I44`` (eqs 2.10/2.16/4.9) for the total
-    external moment τ [N·m]; ``B_N`` is used by the nonlinear model only. :func:`_acceleration`
+    ``φ'' = (τ − B_L φ' − B_N φ'³ − M_restoring(φ)) / (I44 + δ)`` (eqs 2.10/2.16/4.9) for the
+    total external moment τ [N·m] and the added roll inertia δ [kg·m²] (the input
+    ``added_inertia``); ``B_N`` is used by the nonlinear model only. :func:`_acceleration`
     of ``p``'s constants: the one implementation, shared with :func:`acceleration_over_runs`.
     """
     c3n, c5n = _normalised_gz(p) if p.model == "nonlinear" else (0.0, 0.0)
@@ -252,25 +259,26 @@ def _acceleration(model: str, inertia: Any, damping: Any, stiffness: Any, cubic:
                   c3n: Any, c5n: Any, sin: Any) -> Callable:
     """φ'' of ``model`` with constants that are floats or arrays (runs,) (see
     :func:`_restoring`). The linear model's restoring moment C44 φ is written inline, to spare
-    a call per step; it is the same product as :func:`_restoring`'s.
+    a call per step; it is the same product as :func:`_restoring`'s. ``I44 + 0.0`` is ``I44``
+    exactly, so without an added inertia the bits are those of the thesis's equation.
     """
     if model == "linear":
 
-        def linear(roll: Any, roll_rate: Any, torque: Any) -> Any:
-            return (torque - damping * roll_rate - stiffness * roll) / inertia
+        def linear(roll: Any, roll_rate: Any, torque: Any, added_inertia: Any = 0.0) -> Any:
+            return (torque - damping * roll_rate - stiffness * roll) / (inertia + added_inertia)
 
         return linear
     restoring = _restoring(model, stiffness, c3n, c5n, sin)
     if model == "rig":
 
-        def rig(roll: Any, roll_rate: Any, torque: Any) -> Any:
-            return (torque - damping * roll_rate - restoring(roll)) / inertia
+        def rig(roll: Any, roll_rate: Any, torque: Any, added_inertia: Any = 0.0) -> Any:
+            return (torque - damping * roll_rate - restoring(roll)) / (inertia + added_inertia)
 
         return rig
 
-    def nonlinear(roll: Any, roll_rate: Any, torque: Any) -> Any:
+    def nonlinear(roll: Any, roll_rate: Any, torque: Any, added_inertia: Any = 0.0) -> Any:
         return (torque - (damping * roll_rate + cubic * roll_rate * roll_rate * roll_rate)
-                - restoring(roll)) / inertia
+                - restoring(roll)) / (inertia + added_inertia)
 
     return nonlinear
 
@@ -301,9 +309,9 @@ def restoring_over_runs(runs: Sequence[ShipParams]) -> Callable[[np.ndarray], np
     return _restoring(model, stiffness, c3n, c5n, np.sin)
 
 
-def acceleration_over_runs(runs: Sequence[ShipParams]
-                           ) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-    """:func:`acceleration_law` over a batch: ``φ''(roll, roll_rate, torque)`` on arrays (runs,).
+def acceleration_over_runs(runs: Sequence[ShipParams]) -> Callable[..., np.ndarray]:
+    """:func:`acceleration_law` over a batch: ``φ''(roll, roll_rate, torque,
+    added_inertia=0.0)`` on arrays (runs,).
 
     Equal bit for bit to :func:`acceleration_law` of each run (the same
     :func:`_acceleration`; tests/unit/test_over_runs.py replays both).
@@ -345,29 +353,41 @@ def restoring_moment(roll: float, p: ShipParams) -> float:
     return restoring_law(p)(roll)
 
 
-def roll_acceleration(roll: float, roll_rate: float, torque: float, p: ShipParams) -> float:
-    """Roll acceleration φ'' [rad/s²] for the total external moment ``torque`` [N·m].
+def roll_acceleration(roll: float, roll_rate: float, torque: float, p: ShipParams,
+                      added_inertia: float = 0.0) -> float:
+    """Roll acceleration φ'' [rad/s²] for the total external moment ``torque`` [N·m] and the
+    added roll inertia ``added_inertia`` [kg·m²].
 
     :func:`acceleration_law` of ``p``.
     """
-    return _law(p)(roll, roll_rate, torque)
+    return _law(p)(roll, roll_rate, torque, added_inertia)
 
 
-def _check_torques(t: float, tau_wave: float, tau_gyro: float) -> None:
-    """Raise :class:`InputError` for the first non-finite input."""
+def _check_inputs(t: float, tau_wave: float, tau_gyro: float, added_inertia: float,
+                  p: ShipParams) -> None:
+    """Raise :class:`InputError` for the first non-finite input, or a total roll inertia
+    ``I44 + added_inertia`` that is not positive."""
     if not math.isfinite(tau_wave):
         raise InputError("ship", "tau_wave", tau_wave, t)
     if not math.isfinite(tau_gyro):
         raise InputError("ship", "tau_gyro", tau_gyro, t)
+    if not math.isfinite(added_inertia):
+        raise InputError("ship", "added_inertia", added_inertia, t)
+    if not p.inertia + added_inertia > 0.0:
+        raise InputError("ship", "added_inertia", added_inertia, t,
+                         f"inertia + added_inertia must be > 0 (inertia = {p.inertia:g})")
 
 
-def _total_torque(t: float, u: np.ndarray) -> float:
+def _inputs(t: float, u: np.ndarray, p: ShipParams) -> tuple[float, float]:
+    """``(total moment, added inertia)`` of the input vector (``added_inertia`` may be
+    omitted: 0), checked."""
     tau_wave = float(u[0])
     tau_gyro = float(u[1])
+    added = float(u[2]) if len(u) > 2 else 0.0
     torque = tau_wave + tau_gyro
-    if torque - torque != 0.0:  # NaN or inf: one test per call
-        _check_torques(t, tau_wave, tau_gyro)
-    return torque
+    if torque - torque != 0.0 or added != 0.0:  # NaN or inf, or an inertia to check
+        _check_inputs(t, tau_wave, tau_gyro, added, p)
+    return torque, added
 
 
 def initial_state(p: ShipParams) -> np.ndarray:
@@ -376,25 +396,27 @@ def initial_state(p: ShipParams) -> np.ndarray:
 
 
 def derivatives(t: float, x: np.ndarray, u: np.ndarray, p: ShipParams) -> np.ndarray:
-    """``dx/dt = [φ', φ'']`` for ``x = [φ, φ']`` and ``u = [τ_wave, τ_gyro]``.
+    """``dx/dt = [φ', φ'']`` for ``x = [φ, φ']`` and ``u = [τ_wave, τ_gyro, δ]``.
+
+    ``u = [tau_wave, tau_gyro, added_inertia]`` (``added_inertia`` may be omitted: 0).
 
     Raises
     ------
     InputError
-        If an input is NaN or infinite.
+        If an input is NaN or infinite, or ``inertia + added_inertia`` is not positive.
     """
-    torque = _total_torque(t, u)
+    torque, added = _inputs(t, u, p)
     roll = float(x[0])
     roll_rate = float(x[1])
-    return np.array([roll_rate, _law(p)(roll, roll_rate, torque)])
+    return np.array([roll_rate, _law(p)(roll, roll_rate, torque, added)])
 
 
 def outputs(t: float, x: np.ndarray, u: np.ndarray, p: ShipParams) -> np.ndarray:
     """``[roll, roll_rate, roll_acc]``; ``roll_acc`` has direct feedthrough of the inputs."""
-    torque = _total_torque(t, u)
+    torque, added = _inputs(t, u, p)
     roll = float(x[0])
     roll_rate = float(x[1])
-    return np.array([roll, roll_rate, _law(p)(roll, roll_rate, torque)])
+    return np.array([roll, roll_rate, _law(p)(roll, roll_rate, torque, added)])
 
 
 @functools.lru_cache(maxsize=64)
@@ -415,19 +437,58 @@ def _zoh_coefficients(p: ShipParams, h: float) -> tuple[float, ...]:
     )
 
 
+def _zoh_closed_form(inertia: float, damping: float, stiffness: float,
+                     h: float) -> tuple[float, ...]:
+    """ZOH step ``x+ = Ad x + Bd τ`` of ``inertia φ'' + damping φ' + stiffness φ = τ`` in
+    closed form (the linear model with an added inertia, which changes every step).
+
+    With ``a = C/I``, ``b = B/I``, ``μ = −b/2`` and ``d = b²/4 − a``, ``exp(A h) =
+    e^{μh} [c I + s (A − μ I)]`` with ``c = cosh(√d h)``, ``s = sinh(√d h)/√d`` (``cos``,
+    ``sin(√−d h)/√−d`` when d < 0; ``sinh(x)/x`` is computed as such, exact as x → 0), and
+    ``Bd = A⁻¹ (exp(A h) − I) [0, 1/I]ᵀ`` (A is invertible: C > 0). Agrees with the
+    :func:`scipy.linalg.expm` coefficients of :func:`_zoh_coefficients` to ~1e-12 relative
+    (tests/unit/test_ship.py). Returns ``(a11, a12, a21, a22, b1, b2)``.
+    """
+    a = stiffness / inertia
+    b = damping / inertia
+    mu = -0.5 * b
+    d = 0.25 * b * b - a
+    if d > 0.0:
+        x = math.sqrt(d) * h
+        c, sinc = math.cosh(x), (math.sinh(x) / x if x != 0.0 else 1.0)
+    elif d < 0.0:
+        x = math.sqrt(-d) * h
+        c, sinc = math.cos(x), (math.sin(x) / x if x != 0.0 else 1.0)
+    else:
+        c, sinc = 1.0, 1.0
+    decay = math.exp(mu * h)
+    sh = decay * sinc * h
+    ch = decay * c
+    # exp(A h) = ch I + sh (A - mu I), A = [[0, 1], [-a, -b]]
+    a11 = ch - mu * sh
+    a12 = sh
+    a21 = -a * sh
+    a22 = ch + (-b - mu) * sh
+    # Bd = A^-1 (Phi - I) [0, 1/I], A^-1 = (1/a) [[-b, -1], [a, 0]]
+    b1 = (-b * a12 - (a22 - 1.0)) / (a * inertia)
+    b2 = a12 / inertia
+    return a11, a12, a21, a22, b1, b2
+
+
 def stepper(p: ShipParams, h: float) -> Advance:
     """The scalar step of ``p`` over ``h`` [s] (the :class:`ContinuousBlock` ``stepper``).
 
-    ``advance(t, [roll, roll_rate], [tau_wave, tau_gyro])`` returns
+    ``advance(t, [roll, roll_rate], [tau_wave, tau_gyro, added_inertia])`` returns
     ``([roll, roll_rate], [roll, roll_rate, roll_acc])`` at ``t + h``, inputs held: exact
-    (ZOH, to rounding) for ``model = "linear"``; RK4 with ``ceil(h / max_substep)`` equal
-    sub-steps otherwise (global error O(max_substep⁴)). The one implementation of
-    :func:`step`.
+    (ZOH, to rounding) for ``model = "linear"`` (the cached :func:`_zoh_coefficients` with
+    ``added_inertia = 0``, :func:`_zoh_closed_form` of ``inertia + added_inertia`` otherwise);
+    RK4 with ``ceil(h / max_substep)`` equal sub-steps otherwise (global error
+    O(max_substep⁴)). The one implementation of :func:`step`.
 
     Raises
     ------
     InputError
-        If an input is NaN or infinite.
+        If an input is NaN or infinite, or ``inertia + added_inertia`` is not positive.
     ModelError
         If the state becomes non-finite (e.g. the nonlinear ship capsized past θv and
         diverged).
@@ -436,19 +497,28 @@ def stepper(p: ShipParams, h: float) -> Advance:
     acc = acceleration_law(p)
     if p.model == "linear":
         a11, a12, a21, a22, b1, b2 = _zoh_coefficients(p, h)
+        inertia, damping, stiffness = p.inertia, p.damping, p.stiffness
 
         def advance_linear(t: float, x: Sequence[float],
                            u: Sequence[float]) -> tuple[list[float], list[float]]:
             roll, roll_rate = x
-            tau_wave, tau_gyro = u
+            tau_wave, tau_gyro, added = u
             torque = tau_wave + tau_gyro
-            if torque - torque != 0.0:  # NaN or inf: one test per step
-                _check_torques(t, tau_wave, tau_gyro)
-            new_roll = a11 * roll + a12 * roll_rate + b1 * torque
-            new_rate = a21 * roll + a22 * roll_rate + b2 * torque
+            if added == 0.0:
+                if torque - torque != 0.0:  # NaN or inf: one test per step
+                    _check_inputs(t, tau_wave, tau_gyro, added, p)
+                new_roll = a11 * roll + a12 * roll_rate + b1 * torque
+                new_rate = a21 * roll + a22 * roll_rate + b2 * torque
+            else:
+                _check_inputs(t, tau_wave, tau_gyro, added, p)
+                c11, c12, c21, c22, d1, d2 = _zoh_closed_form(inertia + added, damping,
+                                                              stiffness, h)
+                new_roll = c11 * roll + c12 * roll_rate + d1 * torque
+                new_rate = c21 * roll + c22 * roll_rate + d2 * torque
             if new_roll - new_roll != 0.0 or new_rate - new_rate != 0.0:
                 raise ModelError(f"ship: state became non-finite at t = {t + h:.6g} s")
-            return [new_roll, new_rate], [new_roll, new_rate, acc(new_roll, new_rate, torque)]
+            return [new_roll, new_rate], [new_roll, new_rate,
+                                          acc(new_roll, new_rate, torque, added)]
 
         return advance_linear
     n = substeps(h, p.max_substep)
@@ -459,23 +529,23 @@ def stepper(p: ShipParams, h: float) -> Advance:
     def advance_rk4(t: float, x: Sequence[float],
                     u: Sequence[float]) -> tuple[list[float], list[float]]:
         roll, roll_rate = x
-        tau_wave, tau_gyro = u
+        tau_wave, tau_gyro, added = u
         torque = tau_wave + tau_gyro
-        if torque - torque != 0.0:
-            _check_torques(t, tau_wave, tau_gyro)
+        if torque - torque != 0.0 or added != 0.0:
+            _check_inputs(t, tau_wave, tau_gyro, added, p)
         for _ in range(n):
-            k1r, k1v = roll_rate, acc(roll, roll_rate, torque)
+            k1r, k1v = roll_rate, acc(roll, roll_rate, torque, added)
             k2r = roll_rate + half * k1v
-            k2v = acc(roll + half * k1r, k2r, torque)
+            k2v = acc(roll + half * k1r, k2r, torque, added)
             k3r = roll_rate + half * k2v
-            k3v = acc(roll + half * k2r, k3r, torque)
+            k3v = acc(roll + half * k2r, k3r, torque, added)
             k4r = roll_rate + dt * k3v
-            k4v = acc(roll + dt * k3r, k4r, torque)
+            k4v = acc(roll + dt * k3r, k4r, torque, added)
             roll += sixth * (k1r + 2.0 * k2r + 2.0 * k3r + k4r)
             roll_rate += sixth * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
         if roll - roll != 0.0 or roll_rate - roll_rate != 0.0:
             raise ModelError(f"ship: state became non-finite at t = {t + h:.6g} s")
-        return [roll, roll_rate], [roll, roll_rate, acc(roll, roll_rate, torque)]
+        return [roll, roll_rate], [roll, roll_rate, acc(roll, roll_rate, torque, added)]
 
     return advance_rk4
 
@@ -483,16 +553,18 @@ def stepper(p: ShipParams, h: float) -> Advance:
 def step(t: float, x: np.ndarray, u: np.ndarray, p: ShipParams, h: float) -> np.ndarray:
     """Advance the roll state from ``t`` to ``t + h`` with ``u`` held constant.
 
-    The array form of :func:`stepper` (same arithmetic, same errors).
+    ``u = [tau_wave, tau_gyro, added_inertia]`` (``added_inertia`` may be omitted: 0). The
+    array form of :func:`stepper` (same arithmetic, same errors).
 
     Raises
     ------
     InputError
-        If an input is NaN or infinite.
+        If an input is NaN or infinite, or ``inertia + added_inertia`` is not positive.
     ModelError
         If the state becomes non-finite.
     """
-    x_next, _ = _stepper(p, h)(t, [float(x[0]), float(x[1])], [float(u[0]), float(u[1])])
+    added = float(u[2]) if len(u) > 2 else 0.0
+    x_next, _ = _stepper(p, h)(t, [float(x[0]), float(x[1])], [float(u[0]), float(u[1]), added])
     return np.array(x_next)
 
 
@@ -514,7 +586,7 @@ BLOCK = ContinuousBlock(
     name="ship",
     params=ShipParams,
     state_names=("roll", "roll_rate"),
-    input_names=("tau_wave", "tau_gyro"),
+    input_names=("tau_wave", "tau_gyro", "added_inertia"),
     output_names=("roll", "roll_rate", "roll_acc"),
     initial_state=initial_state,
     derivatives=derivatives,
