@@ -97,6 +97,7 @@ __all__ = [
     "end_stop_torque",
     "end_stop_over_runs",
     "outputs_over_runs",
+    "rigid_body_over_runs",
     "spin_rate_over_runs",
     "roll_inertia_change",
     "rigid_body_law",
@@ -479,6 +480,36 @@ def spin_rate_over_runs(runs: Sequence[GyroParams]) -> Callable[[Any], Any]:
     return rate
 
 
+def rigid_body_over_runs(runs: Sequence[GyroParams]) -> Callable[..., list[Any]]:
+    """:func:`rigid_body_law` over a batch: ``(spin_speed, roll_rate, precession,
+    precession_rate, roll_acc) -> [roll_torque, gimbal_torque, added_roll_inertia,
+    spin_torque]`` on arrays (runs,), the same arithmetic as each run's
+    :func:`rigid_body_law` (whatever the run's ``model``: the caller selects the runs).
+    """
+    minus_n = column([-p.n_gyros for p in runs])
+    delta = column([_inertia_difference(p) for p in runs])
+    two_delta = column([2.0 * _inertia_difference(p) for p in runs])
+    n_delta = column([p.n_gyros * _inertia_difference(p) for p in runs])
+    signed_inertia = column([float(p.spin_direction) * p.spin_inertia for p in runs])
+    ramping = np.array([p.spin_acceleration != 0.0 for p in runs])
+    any_ramp = bool(ramping.any())
+    rate_of = spin_rate_over_runs(runs)
+
+    def terms(spin_speed: Any, roll_rate: Any, precession: Any, precession_rate: Any,
+              roll_acc: Any) -> list[Any]:
+        sin_alpha, cos_alpha = np.sin(precession), np.cos(precession)
+        omega_dot = np.where(ramping, rate_of(spin_speed), 0.0) if any_ramp else 0.0
+        return [
+            minus_n * (two_delta * sin_alpha * cos_alpha * precession_rate * roll_rate
+                       + signed_inertia * omega_dot * sin_alpha),
+            delta * roll_rate * roll_rate * sin_alpha * cos_alpha,
+            n_delta * sin_alpha * sin_alpha,
+            signed_inertia * (roll_acc * sin_alpha + roll_rate * precession_rate * cos_alpha),
+        ]
+
+    return terms
+
+
 def outputs_over_runs(runs: Sequence[GyroParams]) -> Callable[..., list[Any]]:
     """:func:`output_law` over a batch: ``(spin_speed, roll_rate, precession,
     precession_rate, roll_acc=0.0) -> [tau_roll, tau_precession, spin_speed,
@@ -502,10 +533,7 @@ def outputs_over_runs(runs: Sequence[GyroParams]) -> Callable[..., list[Any]]:
     rate_of = spin_rate_over_runs(runs)
     rigid = np.array([p.model == "rigid_body" for p in runs])
     any_rigid, all_rigid = bool(rigid.any()), bool(rigid.all())
-    delta = column([_inertia_difference(p) for p in runs])
-    two_delta = column([2.0 * _inertia_difference(p) for p in runs])
-    n_delta = column([p.n_gyros * _inertia_difference(p) for p in runs])
-    signed_inertia = column([float(p.spin_direction) * p.spin_inertia for p in runs])
+    rigid_terms = rigid_body_over_runs(runs)
 
     def gyro_outputs(spin_speed: Any, roll_rate: np.ndarray, precession: np.ndarray,
                      precession_rate: np.ndarray, roll_acc: Any = 0.0) -> list[Any]:
@@ -513,10 +541,8 @@ def outputs_over_runs(runs: Sequence[GyroParams]) -> Callable[..., list[Any]]:
         signed = momentum * direction
         cos_alpha = np.cos(precession)
         gimbal = signed * roll_rate * cos_alpha
-        if has_pendulum or any_rigid:
-            sin_alpha = np.sin(precession)
         if has_pendulum:
-            gimbal = gimbal - pendulum * sin_alpha
+            gimbal = gimbal - pendulum * np.sin(precession)
         spin_rate_now = rate_of(spin_speed) if any_ramp else 0.0
         out = [
             minus_n * signed * precession_rate * cos_alpha,
@@ -528,15 +554,7 @@ def outputs_over_runs(runs: Sequence[GyroParams]) -> Callable[..., list[Any]]:
             if any_ramp else np.zeros(np.shape(precession)),
         ]
         if any_rigid:  # rigid_body_law's terms, added last as in output_law
-            omega_dot = np.where(ramping, spin_rate_now, 0.0) if any_ramp else 0.0
-            extra = [
-                minus_n * (two_delta * sin_alpha * cos_alpha * precession_rate * roll_rate
-                           + signed_inertia * omega_dot * sin_alpha),
-                delta * roll_rate * roll_rate * sin_alpha * cos_alpha,
-                n_delta * sin_alpha * sin_alpha,
-                signed_inertia * (roll_acc * sin_alpha
-                                  + roll_rate * precession_rate * cos_alpha),
-            ]
+            extra = rigid_terms(spin_speed, roll_rate, precession, precession_rate, roll_acc)
             for i, value in zip((0, 1, 4, 5), extra, strict=True):
                 if i == 4:
                     out[i] = value if all_rigid else np.where(rigid, value, out[i])

@@ -36,6 +36,13 @@ FAMILIES = {
     "undamped": ("undamped", {}),
     "tp": ("pvpi_1000_tp", QUICK),
     "yacht_15m": ("yacht_15m", QUICK),
+    "rigid_body": ("lqr_1000", {**QUICK, "gyro.model": "rigid_body"}),
+    "rigid_body free_decay (end stops, clipped motor)": (
+        "free_decay_lqr", {"gyro.model": "rigid_body"}),
+    "rigid_body spin-up, reversed spin": (
+        "free_decay_lqr", {"gyro.model": "rigid_body", "gyro.spin_acceleration": 5.0,
+                           "gyro.spin_direction": -1, "controller.k_roll": 64.38,
+                           "controller.k_roll_rate": 8.89}),
 }
 
 
@@ -92,9 +99,12 @@ def test_mixed_batch_in_chunks_and_threads_is_each_single_run(monkeypatch, libm_
                              "sensor.lever_arm": 0.2, "sensor.seed": 3}),
         parameters.thesis_case("free_decay_lqr").params.with_overrides(
             {"gyro.spin_acceleration": 5.0}),  # end stops while the flywheel spins up
+        base.with_overrides({"gyro.model": "rigid_body", "wave.seed": 6}),
+        base.with_overrides({"gyro.spin_direction": -1, "controller.k_roll": 64.38,
+                             "controller.k_roll_rate": 8.89}),
     ]
     singles = [reference.simulate(p, 1.5, engine="fast") for p in runs]
-    assert singles[-1].stats["n_fallback_steps"] > 0
+    assert singles[6].stats["n_fallback_steps"] > 0
     batch = reference.simulate_batch(runs, 1.5, engine="vectorised", threads=2)
     assert batch.stats["n_chunks"] == 3
     assert_runs_equal(batch, singles, libm_numpy)

@@ -4,7 +4,7 @@ The performance rows of section 8 at T_M 1 (LQR and PV-PI at 1000 / 1500 / 2000 
 with ``gyro.model = "thesis"`` (the default) and ``"rigid_body"`` (docs/gyro-dynamics.md: the
 roll inertia varying with α, the Coriolis, centrifugal and spin-up terms, Table 3.1
 inertias), over :data:`cosim.studies.seeds.DEFAULT_SEED_COUNT` seeds, each with its own
-undamped twin of the same model, by the fast monolithic reference
+undamped twin of the same model, by the fast monolithic reference's vectorised batch
 (:func:`cosim.studies.seeds.reference_seed_rows`). Table: roll RMS and FFT-area ratio of both
 models and their difference paired by seed; figure ``rigid_body_sensitivity.png``.
 
@@ -48,19 +48,14 @@ def paired_difference(a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, A
 
 def rigid_body_rows(cases: Sequence[str], seeds: Sequence[int], *,
                     stop_time: float | None = None, window: tuple[float, float] | None = None,
-                    extra: Mapping[str, Any] | None = None, processes: int = 1
-                    ) -> dict[str, list[dict[str, Any]]]:
-    """Per-seed summaries, label ``"<case>/<model>"``, of every case under both gyro models.
-
-    The fast reference one run at a time (``simulate_batch(engine="loop")``, the vectorised
-    batch carries the thesis's gyro model only), ``processes`` worker processes.
-    """
+                    extra: Mapping[str, Any] | None = None) -> dict[str, list[dict[str, Any]]]:
+    """Per-seed summaries, label ``"<case>/<model>"``, of every case under both gyro models
+    (the fast reference's vectorised batch: each run is its single fast run bit for bit)."""
     from cosim.studies import seeds as sd
 
     rows = [(f"{case}/{model}", case, {**dict(extra or {}), "gyro.model": model})
             for case in cases for model in _MODELS]
-    return sd.reference_seed_rows(rows, seeds, stop_time=stop_time, window=window,
-                                  engine="loop", processes=processes)
+    return sd.reference_seed_rows(rows, seeds, stop_time=stop_time, window=window)
 
 
 def section_rigid_body(rep: Report) -> None:
@@ -75,8 +70,7 @@ def section_rigid_body(rep: Report) -> None:
     extra = ({"controller.enable_time": 2.0, "controller.ramp_time": 3.0,
               "gyro.spin_acceleration": 0.0} if quick else {})
     results = rigid_body_rows(cases, seed_set, stop_time=20.0 if quick else None,
-                              window=(8.0, 20.0) if quick else None, extra=extra,
-                              processes=2)
+                              window=(8.0, 20.0) if quick else None, extra=extra)
     gyro = parameters.load("gyro", "rigid_body")
     delta = (gyro.gimbal_inertia_z + gyro.spin_inertia - gyro.gimbal_inertia_x
              - gyro.flywheel_transverse_inertia)

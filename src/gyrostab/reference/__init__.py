@@ -44,8 +44,7 @@ Two engines of one run
     The rigid-body gyro's terms (:func:`gyrostab.gyro.rigid_body_law`, the added roll inertia
     as −δ φ'') are torques held over each step at the mean of their start and predicted end
     values. Supported: linear ship model, both motor models, both gyro models and spin
-    directions (the vectorised batch: the thesis's gyro model with spin_direction = +1), every
-    controller mode and sensor option.
+    directions, every controller mode and sensor option.
 
 Recorded signals
 ----------------

@@ -149,13 +149,6 @@ def _check_batch(params_list: list[Any], stop_time: float, record_step: float | 
     if g0.record % g0.controller:
         raise ParameterError(_NAME, "record_step", g0.record * TICK,
                              "must be a multiple of the controller sample period (fast method)")
-    for p in params_list:
-        if p.gyro.model != "thesis" or p.gyro.spin_direction != 1:
-            raise ParameterError(
-                _NAME, "gyro.model", p.gyro.model,
-                "the vectorised engine steps the thesis's gyro equations with spin_direction "
-                "= +1 only; use engine='loop' (the single fast run of each)",
-            )
     return g0
 
 
@@ -245,6 +238,7 @@ def _run_chunk(params: list[Any], runs: list[_FastRun], spins: dict[str, list[fl
     rngs = {k: np.random.default_rng(params[k].sensor.seed) for k in noisy}
     ramp = _SpinRamp(params, spins)
     j_spin = column([p.gyro.spin_inertia for p in params])
+    direction = column([float(p.gyro.spin_direction) for p in params])
     # --- states: both ends of a step as rows (2, 6, runs), z = [φ, φ', α, ω, i, z_int]
     # (_FastRun's order), and u = [z, rate_cmd, τ_wave, slope, τ_held] per run for the step
     states = np.zeros((2, 6, count))
@@ -309,18 +303,31 @@ def _run_chunk(params: list[Any], runs: list[_FastRun], spins: dict[str, list[fl
             break
         # ---- spin ramp t -> t + h
         spin_next = ramp.after(k, h)
-        mom_mid = 0.5 * j_spin * (spin + spin_next)
+        mom_mid = direction * (0.5 * j_spin * (spin + spin_next))
         # ---- exact step t -> t + h with κ frozen at mid-step
         u[:, :6] = z.T
         u[:, 6] = rate_cmd
         u[:, 7:9] = inputs[j]
-        z_new, i0, w = step.advance(u, z, mom_mid)
+        if step.any_rigid:  # the rigid-body terms held: the trapezoid of start and end
+            start_roll, start_gimbal = step.held(phi, rate, alpha, z[3], spin, tw)
+            u[:, 7] = tw + start_roll
+            z_new, i0, w = step.advance(u, z, mom_mid, start_gimbal)
+            end_roll, end_gimbal = step.held(z_new[:, 0], z_new[:, 1], z_new[:, 2],
+                                             z_new[:, 3], spin_next, tau[j + 1])
+            u[:, 7] = tw + 0.5 * (start_roll + end_roll)
+            z_new, i0, w = step.advance(u, z, mom_mid, 0.5 * (start_gimbal + end_gimbal))
+        else:
+            z_new, i0, w = step.advance(u, z, mom_mid)
         z_next[:] = z_new.T
         contact_next = step.contact(z_next[2])
         bad = step.uncovered(states, rate_cmd, contact_now, contact_next)
         if bad.any():
             for r in np.flatnonzero(bad).tolist():
-                clipped = step.clipped(r, u, i0, w, mom_mid, not contact_now[r])
+                rigid = None if not step.any_rigid else (
+                    float(tw[r]), float(start_roll[r]), float(start_gimbal[r]),
+                    float(spin_next if np.ndim(spin_next) == 0 else spin_next[r]),
+                    float(tau[j + 1, r]))
+                clipped = step.clipped(r, u, i0, w, mom_mid, not contact_now[r], rigid)
                 if clipped is not None:
                     n_clipped += 1
                     z_next[:, r] = clipped

@@ -192,6 +192,50 @@ def _clipped_step(run: _FastRun, u: list[float], i0: int, w: float, mom_mid: flo
     return new
 
 
+def _held_law(p: Any) -> Any:
+    """``held(phi, phi', alpha, omega, Omega, tau_wave) -> (roll, gimbal)`` [N.m] on floats:
+    the rigid-body gyro's terms as the torques the exact step holds (roll: its roll torque
+    and the added inertia as −δ φ'', since (I44 + δ) φ'' = τ ⇔ I44 φ'' = τ − δ φ''; gimbal:
+    its gimbal torque), from the blocks' laws (:func:`gyrostab.gyro.rigid_body_law`) at the
+    state ``(phi, phi', alpha, omega = N alpha')``.
+    """
+    gyro = importlib.import_module("gyrostab.gyro")
+    outputs = gyro.output_law(p.gyro)
+    terms = gyro.rigid_body_law(p.gyro)
+    acceleration = importlib.import_module("gyrostab.ship").acceleration_law(p.ship)
+    gear = p.motor.gear_ratio
+
+    def held(phi: float, rate: float, alpha: float, omega: float, spin: float,
+             tau_wave: float) -> tuple[float, float]:
+        arate = omega / gear
+        y = outputs(spin, rate, alpha, arate, 0.0)
+        acc = acceleration(phi, rate, tau_wave + y[0], y[4])
+        extra = terms(spin, rate, alpha, arate, 0.0)
+        return extra[0] - y[4] * acc, extra[1]
+
+    return held
+
+
+def _rigid_clipped_step(run: _FastRun, u: list[float], i0: int, w: float, mom_mid: float,
+                        inv_dkappa: float, c_g: float, limit: float,
+                        start: tuple[float, float], held: Any, spin_next: float,
+                        tw_next: float) -> list[float] | None:
+    """:func:`_clipped_step` with the rigid-body held torques: ``start`` = (roll, gimbal) at
+    the start of the step, then the mean of those and the ``held`` (:func:`_held_law`) values
+    at the clipped step's end (the trapezoid of the unsaturated step). ``u[7]`` holds
+    ``τ_wave`` on entry, plus the held roll torque on return."""
+    tw = u[7]
+    u[7] = tw + start[0]
+    clipped = _clipped_step(run, u, i0, w, mom_mid, inv_dkappa, c_g, limit, start[1])
+    if clipped is None:
+        return None
+    end_roll, end_gimbal = held(clipped[0], clipped[1], clipped[2], clipped[3], spin_next,
+                                tw_next)
+    u[7] = tw + 0.5 * (start[0] + end_roll)
+    return _clipped_step(run, u, i0, w, mom_mid, inv_dkappa, c_g, limit,
+                         0.5 * (start[1] + end_gimbal))
+
+
 def _fallback_step(plant: _Plant, t: float, h: float, x: list[float], rate_cmd: float,
                    n_sub: int, tw: float, tw_next: float) -> list[float]:
     """``[phi, phi', Omega, alpha, omega, i, z]`` at ``t + h`` by RK4 on the blocks' equations.
@@ -271,22 +315,12 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     law = importlib.import_module("gyrostab.controller").command_law(pc)
     gyro_out = gyro_mod.output_law(pg)
     rigid = pg.model == "rigid_body"
-    rigid_terms = gyro_mod.rigid_body_law(pg)
+    held_at = _held_law(p)
     direction = float(pg.spin_direction)
     kappa_lo = run.kappa_lo
     applied_voltage = run.motor_module.voltage_at
     inside_window = run.motor_module.window_law(pm)
     roll_acc_of = importlib.import_module("gyrostab.ship").acceleration_law(ps)
-
-    def held_at_end(phi1: float, rate1: float, alpha1: float, omega1: float, spin1: float,
-                    tw1: float) -> tuple[float, float]:
-        """The rigid-body held torques (roll, gimbal) [N.m] at a predicted end state."""
-        arate1 = omega1 / gear
-        y1 = gyro_out(spin1, rate1, alpha1, arate1, 0.0)
-        acc1 = roll_acc_of(phi1, rate1, tw1 + y1[0], y1[4])
-        extra1 = rigid_terms(spin1, rate1, alpha1, arate1, 0.0)
-        return extra1[0] - y1[4] * acc1, extra1[1]
-
     sin, cos = math.sin, math.cos
     isfinite = math.isfinite
     # --- whole-run inputs
@@ -374,14 +408,10 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
         u[7] = tw
         u[8] = (tw_next - tw) / h
         u[9] = -c_g * sin(alpha_mid)
-        held_gimbal = 0.0
-        if rigid:  # the rigid-body terms as held torques, first at the start of the step
-            extra = rigid_terms(spin, rate, alpha, arate, 0.0)
-            held_roll = extra[0] - added * roll_acc  # (I44 + δ) φ'' = τ ⇔ I44 φ'' = τ − δ φ''
-            held_gimbal = start_gimbal = extra[1]
-            start_roll = held_roll
-            u[7] = tw + held_roll
-            u[9] += held_gimbal
+        if rigid:  # the rigid-body terms as held torques (_held_law), first at the start
+            start_roll, start_gimbal = held_at(phi, rate, alpha, omega, spin, tw)
+            u[7] = tw + start_roll
+            u[9] += start_gimbal
         r = table_pair[i0].dot(u).tolist()
         n_phi = r[0] + w * r[6]
         n_rate = r[1] + w * r[7]
@@ -390,11 +420,10 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
         n_current = r[4] + w * r[10]
         n_int = r[5] + w * r[11]
         if rigid:  # ... then the mean of their start and predicted end values (trapezoid)
-            end_roll, end_gimbal = held_at_end(n_phi, n_rate, n_alpha, n_omega, spin_next,
-                                               tw_next)
+            end_roll, end_gimbal = held_at(n_phi, n_rate, n_alpha, n_omega, spin_next,
+                                           tw_next)
             u[7] = tw + 0.5 * (start_roll + end_roll)
-            held_gimbal = 0.5 * (start_gimbal + end_gimbal)
-            u[9] = -c_g * sin(alpha_mid) + held_gimbal
+            u[9] = -c_g * sin(alpha_mid) + 0.5 * (start_gimbal + end_gimbal)
             r = table_pair[i0].dot(u).tolist()
             n_phi = r[0] + w * r[6]
             n_rate = r[1] + w * r[7]
@@ -410,15 +439,10 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
             # the motor clipped at the start: that regime's exact step if the end is in it too
             if rigid:  # the held torques at the start, then the trapezoid with its own end
                 u_list = u.tolist()
-                u_list[7] = tw + start_roll
-                clipped = _clipped_step(run, u_list, i0, w, mom_mid, inv_dkappa, c_g, limit,
-                                        start_gimbal)
-                if clipped is not None:
-                    end_roll, end_gimbal = held_at_end(clipped[0], clipped[1], clipped[2],
-                                                       clipped[3], spin_next, tw_next)
-                    u_list[7] = tw + 0.5 * (start_roll + end_roll)
-                    clipped = _clipped_step(run, u_list, i0, w, mom_mid, inv_dkappa, c_g,
-                                            limit, 0.5 * (start_gimbal + end_gimbal))
+                u_list[7] = tw
+                clipped = _rigid_clipped_step(
+                    run, u_list, i0, w, mom_mid, inv_dkappa, c_g, limit,
+                    (start_roll, start_gimbal), held_at, spin_next, tw_next)
             else:
                 clipped = _clipped_step(run, u.tolist(), i0, w, mom_mid, inv_dkappa, c_g,
                                         limit)
@@ -457,7 +481,9 @@ class _StepOverRuns:
     a step the exact discretisation does not cover (end-stop contact at either end, the
     ``"dc"`` motor's voltage window left at either end: :func:`gyrostab.motor.window_over_runs`)
     and, run by run, the clipped regime's exact step (:func:`_clipped_step`) and the RK4
-    fallback (:func:`_fallback_step`).
+    fallback (:func:`_fallback_step`). Runs with the rigid-body gyro hold its terms as the
+    single run does (:meth:`held`, the trapezoid of two :meth:`advance` calls,
+    :func:`_rigid_clipped_step`).
 
     Parameters
     ----------
@@ -496,27 +522,43 @@ class _StepOverRuns:
         self.inside_window = motor.window_over_runs([p.motor for p in params])
         self.n_sub = [_fallback_substeps([p.motor], h) for p in params]
         self._plants: dict[int, _Plant] = {}
+        self.kappa_lo = column([run.kappa_lo for run in runs])
+        self.rigid = np.array([p.gyro.model == "rigid_body" for p in params])
+        self.any_rigid = bool(self.rigid.any())
+        if self.any_rigid:
+            gyro = importlib.import_module("gyrostab.gyro")
+            ship = importlib.import_module("gyrostab.ship")
+            self._outputs = gyro.outputs_over_runs([p.gyro for p in params])
+            self._terms = gyro.rigid_body_over_runs([p.gyro for p in params])
+            self._acceleration = ship.acceleration_over_runs([p.ship for p in params])
+        self._held_laws: dict[int, Any] = {}
         # the κ-table rows of every run; a run's rows are gathered again only when its table
         # position changes (most steps keep it)
         self._position = np.full(count, -1, dtype=np.intp)
         self._rows = np.empty((count, 12, 10))
         self._product = np.empty((count, 12, 1))
 
-    def advance(self, u: np.ndarray, state: np.ndarray, mom_mid: Any
+    def advance(self, u: np.ndarray, state: np.ndarray, mom_mid: Any,
+                held_gimbal: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(z(t + h) (runs, 6), i0, w)`` of the exact step from ``u`` (runs, 10).
 
         ``u = [z, rate_cmd, τ_wave, slope, τ_held]`` per run (:class:`_FastRun`), ``state``
         the same ``z`` as rows (6, runs); column 9 of ``u`` is filled here (the held
-        pendulum torque) when a run has a pendulum.
+        pendulum torque, plus ``held_gimbal`` when given) when a run has a pendulum or a
+        held gimbal torque. ``mom_mid`` is s L at mid-step (``spin_direction`` s).
         """
         alpha_mid = state[2] + (0.5 * self.h) * (state[3] / self.gear)
-        q = mom_mid * np.cos(alpha_mid) * self.inv_dkappa
+        q = (mom_mid * np.cos(alpha_mid) - self.kappa_lo) * self.inv_dkappa
         i0 = q.astype(np.intp)
         np.minimum(np.maximum(i0, 0, out=i0), self.i_max, out=i0)
         w = q - i0
         if self.has_pendulum:
             u[:, 9] = self.pendulum * np.sin(alpha_mid)
+            if held_gimbal is not None:
+                u[:, 9] += held_gimbal
+        elif held_gimbal is not None:
+            u[:, 9] = held_gimbal
         rows = i0 if self.offset is None else self.offset + i0
         moved = np.flatnonzero(rows != self._position)
         if moved.size:
@@ -543,17 +585,38 @@ class _StepOverRuns:
             bad |= outside if self.all_dc else self.dc & outside
         return bad
 
+    def held(self, phi: np.ndarray, rate: np.ndarray, alpha: np.ndarray, omega: np.ndarray,
+             spin: Any, tau_wave: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`_held_law` over the runs: (roll, gimbal) held torques, 0 for the runs with
+        the thesis's gyro model."""
+        arate = omega / self.gear
+        y = self._outputs(spin, rate, alpha, arate, 0.0)
+        acc = self._acceleration(phi, rate, tau_wave + y[0], y[4])
+        extra = self._terms(spin, rate, alpha, arate, 0.0)
+        return (np.where(self.rigid, extra[0] - y[4] * acc, 0.0),
+                np.where(self.rigid, extra[1], 0.0))
+
     def clipped(self, k: int, u: np.ndarray, i0: np.ndarray, w: np.ndarray, mom_mid: Any,
-                alpha_free: bool) -> list[float] | None:
-        """:func:`_clipped_step` of run ``k`` (None if it is not one clipped regime)."""
+                alpha_free: bool, rigid: tuple[float, float, float, float, float] | None = None
+                ) -> list[float] | None:
+        """:func:`_clipped_step` of run ``k`` (None if it is not one clipped regime); a
+        rigid-body run's :func:`_rigid_clipped_step` with ``rigid`` = (τ_wave, held roll,
+        held gimbal at the start, Ω and τ_wave at the end)."""
         if not (self.dc[k] and alpha_free):
             return None
         p = self.params[k]
-        return _clipped_step(self.runs[k], u[k].tolist(), int(i0[k]), float(w[k]),
-                             float(mom_mid if np.ndim(mom_mid) == 0 else mom_mid[k]),
-                             float(self.inv_dkappa if np.ndim(self.inv_dkappa) == 0
-                                   else self.inv_dkappa[k]),
-                             p.gyro.pendulum_stiffness, p.gyro.precession_limit)
+        args = (self.runs[k], u[k].tolist(), int(i0[k]), float(w[k]),
+                float(mom_mid if np.ndim(mom_mid) == 0 else mom_mid[k]),
+                float(self.inv_dkappa if np.ndim(self.inv_dkappa) == 0 else self.inv_dkappa[k]),
+                p.gyro.pendulum_stiffness, p.gyro.precession_limit)
+        if rigid is None or not self.rigid[k]:
+            return _clipped_step(*args)
+        tw, start_roll, start_gimbal, spin_next, tw_next = rigid
+        args[1][7] = tw
+        held = self._held_laws.get(k)
+        if held is None:
+            held = self._held_laws[k] = _held_law(p)
+        return _rigid_clipped_step(*args, (start_roll, start_gimbal), held, spin_next, tw_next)
 
     def fallback(self, k: int, t: float, x: list[float], rate_cmd: float, tw: float,
                  tw_next: float) -> list[float]:
