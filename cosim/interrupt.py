@@ -1,4 +1,4 @@
-"""Stop requests: SIGINT / SIGTERM become a flag that the run checks at step boundaries.
+"""Stop requests: SIGINT / SIGTERM / SIGHUP become a flag that the run checks at step boundaries.
 
 The FMUs' Python code runs on the main thread, where CPython runs signal handlers. A handler
 that raises (the default ``KeyboardInterrupt``) would land inside an FMU callback and turn
@@ -11,6 +11,13 @@ Usage::
 
     with interrupt.catch_signals():
         ...                      # interrupt.check() where stopping is safe
+
+SIGHUP (the terminal closed) is handled like SIGTERM; the exit status of a stopped command is
+``128 + signal`` (130 SIGINT, 143 SIGTERM, 129 SIGHUP). :func:`catch_signals` with
+``raising=True`` raises :class:`StopRequested` from the handler at once instead, for commands
+whose main thread runs no FMU (``size``). :func:`children_immune` starts child processes
+(dask workers, a process pool) with the three signals blocked, so that a signal to the whole
+process group reaches the parent only, which then stops them itself.
 """
 
 from __future__ import annotations
@@ -22,7 +29,9 @@ import time
 from collections.abc import Callable, Iterator
 
 __all__ = [
+    "HANDLED_SIGNALS",
     "StopRequested",
+    "children_immune",
     "catch_signals",
     "install",
     "running_as_cli",
@@ -35,7 +44,9 @@ __all__ = [
     "reset",
 ]
 
-_HANDLED = (signal.SIGINT, signal.SIGTERM)
+#: The signals that ask a command to stop.
+HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+_HANDLED = HANDLED_SIGNALS
 _state: dict[str, object] = {"signal": None, "wall": None, "count": 0}
 _listeners: list[Callable[[], None]] = []
 
@@ -68,7 +79,8 @@ def signal_name(signum: int) -> str:
 
 
 def exit_status(signum: int) -> int:
-    """The shell's exit status for a run stopped by ``signum`` (130 SIGINT, 143 SIGTERM)."""
+    """The shell's exit status for a run stopped by ``signum`` (130 SIGINT, 143 SIGTERM, 129
+    SIGHUP)."""
     return 128 + int(signum)
 
 
@@ -95,22 +107,56 @@ def running_as_cli() -> bool:
                                           for i in range(len(argv)))
 
 
-def install() -> None:
-    """Install the flag-setting handler for SIGINT and SIGTERM (main thread only)."""
+def _raising_handler(signum: int, frame: object) -> None:
+    _handler(signum, frame)
+    if int(_state["count"]) == 1:  # type: ignore[call-overload]
+        raise StopRequested(signum)
+
+
+def install(raising: bool = False) -> None:
+    """Install the flag-setting handler for SIGINT, SIGTERM and SIGHUP (main thread only);
+    with ``raising`` the first signal also raises :class:`StopRequested` where the main thread
+    is."""
     for signum in _HANDLED:
-        signal.signal(signum, _handler)
+        signal.signal(signum, _raising_handler if raising else _handler)
 
 
 @contextlib.contextmanager
-def catch_signals() -> Iterator[None]:
+def catch_signals(raising: bool = False) -> Iterator[None]:
     """Install the handler for the block and restore the previous handlers afterwards."""
     previous = {s: signal.getsignal(s) for s in _HANDLED}
-    install()
+    install(raising)
     try:
         yield
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
+
+
+@contextlib.contextmanager
+def children_immune() -> Iterator[None]:
+    """Block SIGINT, SIGTERM and SIGHUP in this thread for the block: processes started in it
+    (``spawn`` keeps the mask across ``exec``) never receive them, so a Ctrl-C to the process
+    group stops only the parent, which ends them (SIGKILL, or their own close). A signal that
+    arrives meanwhile is delivered to this process when the block ends."""
+    try:
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, _HANDLED)
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
+        yield
+        return
+    try:
+        # multiprocessing's resource tracker (a child too, started on first use) unblocks
+        # SIGINT and SIGTERM once it has spawned itself: start it now, then block again
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()
+    except (ImportError, OSError):  # pragma: no cover - not POSIX
+        pass
+    signal.pthread_sigmask(signal.SIG_BLOCK, _HANDLED)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def requested() -> int | None:

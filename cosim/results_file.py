@@ -224,8 +224,9 @@ class ResultsStream:
 
 @contextlib.contextmanager
 def _signals_deferred() -> Iterator[None]:
-    """Block SIGINT/SIGTERM delivery for the block (their flag handler runs afterwards)."""
-    handled = {signal.SIGINT, signal.SIGTERM}
+    """Block SIGINT/SIGTERM/SIGHUP delivery for the block (their flag handler runs
+    afterwards)."""
+    handled = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
     try:
         previous = signal.pthread_sigmask(signal.SIG_BLOCK, handled)
     except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX

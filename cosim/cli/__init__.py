@@ -85,16 +85,26 @@ _COMMANDS: dict[str, Callable[[argparse.Namespace, TextIO], int]] = {
 
 
 def _default_signals() -> None:
-    """Python's own SIGINT / SIGTERM behaviour (``cosim/__init__`` sets a flag handler for
-    ``python -m cosim``); a signal that came meanwhile is delivered now."""
+    """Python's own SIGINT / SIGTERM / SIGHUP behaviour (``cosim/__init__`` sets a flag
+    handler for ``python -m cosim``); a signal that came meanwhile is delivered now."""
     from .. import interrupt
 
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
     signum = interrupt.requested()
     if signum is not None:
         interrupt.reset()
         signal.raise_signal(signum)
+
+
+def _study_signals() -> None:
+    """SIGINT / SIGTERM / SIGHUP raise :class:`cosim.interrupt.StopRequested` in a study
+    (its main thread runs no FMU); a study that polls for stop requests installs the flag
+    handler for its loops itself."""
+    from .. import interrupt
+
+    interrupt.install(raising=True)
 
 
 def _environment_problem() -> str | None:
@@ -147,11 +157,26 @@ def _delegate(name: str, argv: Sequence[str]) -> int:
             return EXIT_USAGE
         raise
     # the study commands find or build the project's system through the command line's gate
+    from ..interrupt import StopRequested, check, exit_status, signal_name
+
     kwargs = {"default_ssp": ensure_default_system} if name in _NEED_THE_DEFAULT_SYSTEM else {}
+    started = _time.perf_counter()
     try:
+        if name != "export":
+            check()  # a signal that came before the study started
         return int(entry(list(argv), **kwargs) or 0)
     except SystemExit as exc:  # their argparse: --help or a usage error
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+    except StopRequested as stop:  # a study that does not keep partial results
+        print(f"interrupted by {signal_name(stop.signum)} after "
+              f"{_time.perf_counter() - started:.1f} s", file=sys.stderr)
+        return exit_status(stop.signum)
+    except UsageError as exc:
+        print(f"usage error: {one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:  # a full disk: WriteError names the file
+        print(f"error: {one_line(exc)}", file=sys.stderr)
+        return EXIT_SIMULATION_ERROR
 
 
 def main(argv: Sequence[str] | None = None, *, out: TextIO | None = None) -> int:
@@ -173,7 +198,10 @@ def main(argv: Sequence[str] | None = None, *, out: TextIO | None = None) -> int
     # Delegated commands take their own options: forward everything after the name.
     first = next((i for i, a in enumerate(argv) if not a.startswith("-")), None)
     if first is not None and argv[first] in DELEGATED_COMMANDS:
-        _default_signals()
+        if argv[first] == "export":
+            _default_signals()
+        else:  # a study: a signal stops it with one line (those that poll keep their rows)
+            _study_signals()
         return _delegate(argv[first], argv[first + 1:])
     parser = build_parser()
     try:

@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from ..algorithms import ALGORITHMS
+from ..command_options import OneLineParser
 from .errors import UsageError
-from .options import OneLineParser
 
 __all__ = ["DELEGATED_COMMANDS", "DELEGATED_MODULES", "build_parser", "parse_param"]
 

@@ -30,26 +30,13 @@ class BaselineError(RuntimeError):
 
 def _baseline_worker_init(tmp: str, parent: int, unpacked: dict[str, Any] | None = None
                           ) -> None:
-    """Child-process set-up: temporary files under the parent's ``tmp`` (the parent removes
-    it, even after killing the child), the parent's unpacked SSP and FMUs reused
-    (:func:`cosim.ssp.archive.adopt_unpacked`), Ctrl-C ignored (the parent stops the child),
+    """Child-process set-up (:func:`cosim.child_process.init_child`): temporary files under
+    the parent's ``tmp`` (the parent removes it, even after killing the child), the parent's
+    unpacked SSP and FMUs reused, Ctrl-C and hang-up ignored (the parent stops the child),
     and exit when the parent is gone."""
-    import tempfile
-    import threading
+    from cosim.child_process import init_child
 
-    from cosim.ssp.archive import adopt_unpacked
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    os.environ["TMPDIR"] = tmp
-    tempfile.tempdir = tmp
-    adopt_unpacked(unpacked)
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            _time.sleep(0.5)
-        os._exit(3)
-
-    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
+    init_child(tmp, parent, unpacked)
 
 
 def _baseline_worker(ssp: str, events: list[Any], kwargs: dict[str, Any]) -> tuple:
@@ -166,16 +153,18 @@ class BaselineJob:
     def _start(self) -> None:
         receiver, sender = self._context.Pipe(duplex=False)
         requests_in, requests_out = self._context.Pipe(duplex=False)
-        # SIG_IGN survives exec: the child ignores a Ctrl-C sent to the whole process group
-        # from its first instruction on (its Python then installs no KeyboardInterrupt).
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # SIG_IGN survives exec: the child ignores a Ctrl-C or a hang-up sent to the whole
+        # process group from its first instruction on (its Python then installs no
+        # KeyboardInterrupt), and so does multiprocessing's resource tracker if it starts now.
+        previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGHUP)}
         try:
             process = self._context.Process(target=_baseline_main,
                                             args=(sender, requests_in, *self._args),
                                             name="cosim-baseline", daemon=True)
             process.start()
         finally:
-            signal.signal(signal.SIGINT, previous)
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
             sender.close()  # the child holds the only write end: end of file when it ends
             requests_in.close()
         self._process, self._reply, self._requests = process, receiver, requests_out

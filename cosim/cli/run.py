@@ -24,12 +24,12 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from ..command_options import MEMORY_SHARE, physical_memory
+from ..out_dir import default_out_dir
 from .args import parse_param
 from .baseline import BaselineJob
 from .default_system import DEFAULT_SET, ensure_default_system
 from .errors import EXIT_OK, UsageError, one_line
-from .options import MEMORY_SHARE, physical_memory
-from .out_dir import default_out_dir
 
 __all__ = ["DEFAULT_OUTPUT_STEP", "RunPlan", "plan_run", "run_command", "has_variable",
            "prepare_out_dir", "run_settings", "simulate_both", "summary_of", "print_warnings",
@@ -422,8 +422,8 @@ _NOT_SETTINGS = frozenset({"out", "no_plot", "debug", "command"})
 def run_settings(args: argparse.Namespace) -> dict[str, Any]:
     """The ``run`` options that differ from their defaults and change the results (the
     ``--scenario`` file by its content too): what names a default output directory apart."""
+    from ..out_dir import settings_digest
     from .args import build_parser
-    from .out_dir import settings_digest
 
     defaults = vars(build_parser().parse_args(["run"]))
     settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()
@@ -440,9 +440,9 @@ def run_settings(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def prepare_out_dir(out_dir: Path, outputs: Sequence[str] = RUN_OUTPUTS) -> Any:
-    """Claim the output directory for this run (:func:`cosim.cli.out_dir.claim_out_dir`:
+    """Claim the output directory for this run (:func:`cosim.out_dir.claim_out_dir`:
     locked, an earlier run's files moved aside and said so); returns the claim."""
-    from .out_dir import claim_out_dir
+    from ..out_dir import claim_out_dir
 
     owned = claim_out_dir(out_dir, outputs, command="run")
     owned.print_notes()
@@ -565,8 +565,9 @@ def _plot_limits(plan: RunPlan) -> dict[str, Any]:
             for key, name in LIMIT_NAMES.items() if has_variable(plan.system, name)}
 
 
-def keep_interrupted_run(plan: RunPlan, stop: Any) -> int:
-    """Keep what the stopped run recorded; one line on stderr; exit 130 / 143."""
+def keep_interrupted_run(plan: RunPlan, stop: Any, also: str = "") -> int:
+    """Keep what the stopped run recorded; one line on stderr (``also`` appended to it);
+    exit 130 / 143 / 129."""
     from ..interrupt import exit_status, signal_name
     from ..observers import select_variables
     from ..results_file import atomic_write_text, csv_header, result_rows
@@ -587,7 +588,7 @@ def keep_interrupted_run(plan: RunPlan, stop: Any) -> int:
         summary = {"completed": False, "system": str(plan.ssp),
                    "parameter_set": plan.set_name or None, "interrupted": interrupted}
     write_summary(summary, plan.out_dir / "summary.json")
-    print(f"interrupted at t = {when:g} s; {rows} rows kept in {csv}", file=sys.stderr)
+    print(f"interrupted at t = {when:g} s; {rows} rows kept in {csv}{also}", file=sys.stderr)
     return exit_status(stop.signum)
 
 

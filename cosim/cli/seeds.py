@@ -24,6 +24,7 @@ import contextlib
 import dataclasses
 import json
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from .errors import EXIT_OK, UsageError, one_line
@@ -122,6 +123,13 @@ def _print_check(check: Mapping[str, Mapping[str, float | None]], seed: int, out
           + ("; ".join(parts) or "no figures to compare"), file=out)
 
 
+def _write_seeds(path: Path, doc: Mapping[str, Any]) -> Path:
+    """``seeds.json``, atomically (whole or absent)."""
+    from ..results_file import atomic_write_text
+
+    return atomic_write_text(path, json.dumps(doc, indent=2, allow_nan=False) + "\n")
+
+
 def run_seeds(args: Any, out: Any) -> int:
     """``python -m cosim run --seeds N`` (see the module docstring)."""
     from ..interrupt import StopRequested, catch_signals, exit_status, requested
@@ -146,7 +154,14 @@ def run_seeds(args: Any, out: Any) -> int:
                 fmu.append(_fmu_seed(plan, seed, with_baseline, out))
             except StopRequested as stop:
                 one = dataclasses.replace(plan, out_dir=plan.out_dir / f"seed_{seed}")
-                return keep_interrupted_run(one, stop)
+                also = ""
+                if fmu:  # the seeds done before: kept, with their statistics
+                    path = _write_seeds(plan.out_dir / "seeds.json", {
+                        "engine": FMU_ENGINE, "interrupted": True,
+                        "stats": aggregate(fmu), "summaries": fmu})
+                    also = (f"; the {len(fmu)} seed(s) done before and their statistics in "
+                            f"{path}")
+                return keep_interrupted_run(one, stop, also=also)
         record: dict[str, Any]
         if why_not is None:
             window = fmu[0].get("window")
@@ -163,10 +178,8 @@ def run_seeds(args: Any, out: Any) -> int:
             record = {"engine": engine, "batch_unavailable": why_not}
         stats = aggregate(summaries)
         thesis = summaries[0].get("thesis") if fmu[0].get("thesis_comparable") else {}
-        path = plan.out_dir / "seeds.json"
-        text = json.dumps({**record, "stats": stats, "summaries": summaries}, indent=2,
-                          allow_nan=False)
-        path.write_text(text + "\n")
+        path = _write_seeds(plan.out_dir / "seeds.json",
+                            {**record, "stats": stats, "summaries": summaries})
         print(format_seed_table(stats, thesis, source=f"{len(summaries)} seeds, {source}:"),
               file=out)
         if check:

@@ -20,9 +20,9 @@ import pytest
 from reliability_helpers import REPO, SSP, cosim, needs_build
 
 from cosim.cli import build_parser
-from cosim.cli.out_dir import LOCK_NAME, claim_out_dir, default_out_dir
 from cosim.cli.run import run_settings
 from cosim.errors import UsageError
+from cosim.out_dir import LOCK_NAME, claim_out_dir, default_out_dir
 from cosim.results_file import result_rows
 
 pytestmark = needs_build
@@ -88,7 +88,7 @@ def test_the_lock_is_held_for_the_claim_and_names_its_holder(tmp_path):
     out = tmp_path / "out"
     owned = claim_out_dir(out, ())
     try:
-        code = ("import sys; from cosim.cli.out_dir import claim_out_dir\n"
+        code = ("import sys; from cosim.out_dir import claim_out_dir\n"
                 f"claim_out_dir({str(out)!r}, ())")
         other = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
                                text=True, timeout=60)

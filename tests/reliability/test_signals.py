@@ -120,7 +120,9 @@ def _figure(record_property, figure: dict) -> None:
 TRIALS = [("SIGINT", "process", "stepping"), ("SIGTERM", "process", "stepping"),
           ("SIGINT", "group", "stepping"), ("SIGTERM", "group", "stepping"),
           ("SIGINT", "twice", "stepping"), ("SIGTERM", "twice", "stepping"),
-          ("SIGINT", "group", "startup"), ("SIGTERM", "process", "startup")]
+          ("SIGINT", "group", "startup"), ("SIGTERM", "process", "startup"),
+          # the terminal closed: killed run, .part and ~1000 temporary entries left before
+          ("SIGHUP", "group", "stepping")]
 
 
 @pytest.mark.parametrize(("name", "how", "phase"), TRIALS,

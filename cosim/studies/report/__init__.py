@@ -44,7 +44,8 @@ import argparse
 import os
 import sys
 import time as _time
-from collections.abc import Mapping, Sequence
+import warnings
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from ...errors import UsageError
@@ -62,12 +63,17 @@ __all__ = ["Case", "Run", "build_cases", "run_cases", "save_run", "load_run", "w
 
 
 def write_report(out: Path, runs: Mapping[str, Run], quick: bool, wall: float,
-                 ssp: Path, jobs: int) -> Path:
-    """Compute every section from ``runs`` and write ``out/report.md``; return its path."""
+                 ssp: Path, jobs: int, interrupted: str | None = None,
+                 planned: int | None = None) -> Path:
+    """Compute every section from ``runs`` and write ``out/report.md``; return its path.
+
+    ``interrupted`` (the signal's name) marks a report of the runs done before a stop
+    request, of ``planned``: it says so at the top, and the seed statistics and the
+    rigid-body section (which run simulations of their own) are left out."""
     out.mkdir(parents=True, exist_ok=True)
     rep = Report(out, quick)
     theo, ident = section_ship(rep, runs)
-    sections = (
+    sections: list[tuple[str, Callable[[], None]]] = [
         ("2. Precession motor", lambda: section_motor(rep, runs)),
         ("3. Controllability and LQR", lambda: section_lqr(rep, theo, ident, runs)),
         ("4. Free decay", lambda: section_free_decay(rep, runs)),
@@ -77,10 +83,14 @@ def write_report(out: Path, runs: Mapping[str, Run], quick: bool, wall: float,
         ("8. Performance", lambda: section_performance(rep, runs)),
         ("9. Seed statistics", lambda: section_seeds(rep, PERF_ROWS)),
         ("10. Rigid-body gimbal", lambda: section_rigid_body(rep)),
-    )
+    ]
+    if interrupted is not None:  # sections 9 and 10 run simulations of their own
+        del sections[-2:]
     for title, make in sections:
         try:
-            make()
+            with warnings.catch_warnings():  # a figure whose runs failed has no curve to name
+                warnings.filterwarnings("ignore", message="No artists with labels found")
+                make()
         except Exception as exc:  # one broken section must not lose the others
             rep.add(f"## {title}\n\n**This section failed:** {failure_text(exc)}")
             rep.row(title, "section failed", "–", failure_text(exc)[:80])
@@ -98,25 +108,36 @@ def write_report(out: Path, runs: Mapping[str, Run], quick: bool, wall: float,
         md_table(["item", "ours", "thesis", "note"], rep.summary),
         "",
     ]
+    if interrupted is not None:
+        head[1:1] = ["", f"**Interrupted by {interrupted}:** this report holds the {len(runs)} "
+                     f"of {planned if planned is not None else '?'} co-simulations done before "
+                     f"the stop request; sections that need the others say so, and the seed "
+                     f"statistics (section 9) were not computed. `--reuse` continues it."]
     if failed:
         head += ["**Failed runs:** " + "; ".join(f"{r.case.name}: {r.error}" for r in failed),
                  ""]
-    path = out / "report.md"
-    path.write_text("\n".join(head) + "\n" + "\n".join(rep.sections))
-    return path
+    from ...results_file import atomic_write_text
+
+    return atomic_write_text(out / "report.md", "\n".join(head) + "\n"
+                             + "\n".join(rep.sections))
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Argument parser of ``python -m cosim report``."""
-    parser = argparse.ArgumentParser(
+    """Argument parser of ``python -m cosim report`` (one-line usage errors, exit 2)."""
+    from ...command_options import OneLineParser, count
+
+    parser = OneLineParser(
         prog="python -m cosim report",
         description="Run the thesis's studies through the FMUs and write DIR/report.md.")
-    parser.add_argument("--out", type=Path, default=Path("results/report"), metavar="DIR",
-                        help="output directory (default results/report)")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="output directory (default results/report, results/report-quick "
+                             "with --quick; locked while the report runs, an earlier "
+                             "report's files moved to DIR/previous-<time>/)")
     parser.add_argument("--quick", action="store_true",
                         help="short runs, fewer cases (about a minute; not thesis-comparable)")
-    parser.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), metavar="N",
-                        help="parallel co-simulation processes (default min(2, cores))")
+    parser.add_argument("--jobs", type=count(1, MAX_JOBS), default=min(2, os.cpu_count() or 1),
+                        metavar="N", help="parallel co-simulation processes (default "
+                        "min(2, cores))")
     parser.add_argument("--ssp", type=Path, default=None,
                         help="system to run (default build/GyroStabilizer.ssp, built if stale)")
     parser.add_argument("--reuse", action="store_true",
@@ -125,41 +146,59 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Most parallel co-simulation processes.
+MAX_JOBS = 256
+#: What ``report`` writes into its output directory (``runs`` kept with ``--reuse``).
+REPORT_OUTPUTS = ("report.md", "*.png", "runs")
+
+
 def main(argv: Sequence[str] | None = None, *, default_ssp: DefaultSystem | None = None
          ) -> int:
     """Entry point of ``python -m cosim report``; returns the exit status.
 
     ``default_ssp`` finds the project's system when ``--ssp`` is not given (the command line
-    passes it; :func:`cosim.studies.system_to_run`).
+    passes it; :func:`cosim.studies.system_to_run`). A stop request (SIGINT, SIGTERM,
+    SIGHUP) keeps the co-simulations done (``DIR/runs/``) and writes the report of them;
+    exit status 130 / 143 / 129.
     """
+    from ...command_options import interrupted
+    from ...interrupt import catch_signals, requested, signal_name
+    from ...out_dir import owned_out_dir
+    from ...ssp.reader import load_system, unpack_fmus
+
     args = build_parser().parse_args(argv)
-    if args.jobs < 1:
-        print(f"error: --jobs {args.jobs}: must be >= 1", file=sys.stderr)
-        return 2
     started = _time.perf_counter()
-    try:
-        ssp = system_to_run(args.ssp, default_ssp)
-    except UsageError as exc:
-        print(f"usage error: {exc}", file=sys.stderr)
-        return 2
+    ssp = system_to_run(args.ssp, default_ssp)
     if not ssp.exists():
-        print(f"error: --ssp {ssp}: no such file", file=sys.stderr)
-        return 2
-    cases = build_cases(args.quick)
-    args.out.mkdir(parents=True, exist_ok=True)
-    print(f"report: {len(cases)} co-simulations on {args.jobs} process(es) ...",
-          file=sys.stderr, flush=True)
-    store = args.out / "runs"
-    reused = {}
-    if args.reuse:
-        reused = {c.name: r for c in cases if (r := load_run(c, store)) is not None}
-        print(f"report: reusing {len(reused)} stored run(s) from {store}", file=sys.stderr)
-    runs = dict(reused)
-    runs.update(run_cases(ssp, [c for c in cases if c.name not in reused], args.jobs))
-    for run in runs.values():
-        if run.error is None and run.case.name not in reused:
-            save_run(run, store)
-    path = write_report(args.out, runs, args.quick, _time.perf_counter() - started, ssp,
-                        args.jobs)
+        raise UsageError(f"--ssp {ssp}: no such file")
+    out = args.out if args.out is not None else Path(
+        "results/report-quick" if args.quick else "results/report")
+    outputs = [o for o in REPORT_OUTPUTS if not (args.reuse and o == "runs")]
+    with catch_signals(), owned_out_dir(out, outputs, command="report"):
+        unpack_fmus(load_system(ssp))  # once here: the pool's processes reuse the copies
+        cases = build_cases(args.quick)
+        print(f"report: {len(cases)} co-simulations on {args.jobs} process(es) ...",
+              file=sys.stderr, flush=True)
+        store = out / "runs"
+        reused = {}
+        if args.reuse:
+            reused = {c.name: r for c in cases if (r := load_run(c, store)) is not None}
+            print(f"report: reusing {len(reused)} stored run(s) from {store}",
+                  file=sys.stderr)
+        runs = dict(reused)
+
+        def keep(run: Run) -> None:  # stored as it ends: an interrupted report loses none
+            if run.error is None:
+                save_run(run, store)
+
+        runs.update(run_cases(ssp, [c for c in cases if c.name not in reused], args.jobs,
+                              done=keep))
+        signum = requested()
+        path = write_report(out, runs, args.quick, _time.perf_counter() - started, ssp,
+                            args.jobs, interrupted=None if signum is None
+                            else signal_name(signum), planned=len(cases))
+        if signum is not None:
+            return interrupted(signum, f"{len(runs)} of {len(cases)} co-simulations kept in "
+                               f"{store}, the report of them in {path}")
     print(f"wrote {path}")
     return 0

@@ -13,9 +13,11 @@ import dataclasses
 import functools
 import math
 import multiprocessing
+import os
+import signal
 import sys
 import time as _time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -252,32 +254,72 @@ def load_run(case: Case, directory: Path) -> Run | None:
         return None
 
 
-def run_cases(ssp: Path, cases: Sequence[Case], jobs: int = 2,
-              stream: Any = None) -> dict[str, Run]:
+def run_cases(ssp: Path, cases: Sequence[Case], jobs: int = 2, stream: Any = None,
+              done: Callable[[Run], None] | None = None) -> dict[str, Run]:
     """Run the cases in ``jobs`` parallel spawn processes; return ``name -> Run``.
 
     Longest runs are submitted first (simple longest-processing-time scheduling). A failed
-    run comes back as a :class:`Run` with ``error`` set.
+    run comes back as a :class:`Run` with ``error`` set; ``done(run)`` is called as each one
+    ends (the report stores it at once). After a stop request (:mod:`cosim.interrupt`) the
+    runs not finished are dropped: the pool's processes, which ignore the signals sent to
+    the process group (:func:`cosim.child_process.init_child`), are killed and their
+    temporary files removed; the runs done so far are returned.
     """
+    from ...interrupt import StopRequested, children_immune, requested
+    from ...ssp.archive import remove_temp_dir, shared_unpacked, temp_dir
+
     stream = stream if stream is not None else sys.stderr
     order = sorted(cases, key=lambda c: -c.stop_time / (c.step_size or 1e-3))
     runs: dict[str, Run] = {}
+
+    def finished(i: int, run: Run) -> None:
+        runs[run.case.name] = run
+        status = "FAILED " + run.error if run.error else f"{run.wall_time:.1f} s"
+        print(f"[{i}/{len(order)}] {run.case.name}: {status}", file=stream, flush=True)
+        if done is not None:
+            done(run)
+
     if jobs <= 1:
         for i, case in enumerate(order, 1):
-            runs[case.name] = _run_case(str(ssp), case)
-            print(f"[{i}/{len(order)}] {case.name}: {runs[case.name].wall_time:.1f} s",
-                  file=stream, flush=True)
-        return runs
-    context = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=context) as pool:
-        futures = {pool.submit(_run_case, str(ssp), c): c for c in order}
-        for i, fut in enumerate(concurrent.futures.as_completed(futures), 1):
-            case = futures[fut]
+            if requested() is not None:
+                break
             try:
-                run = fut.result()
-            except Exception as exc:  # a worker process died
-                run = Run(case, np.zeros(0), {}, 0.0, error=failure_text(exc))
-            runs[case.name] = run
-            status = "FAILED " + run.error if run.error else f"{run.wall_time:.1f} s"
-            print(f"[{i}/{len(order)}] {case.name}: {status}", file=stream, flush=True)
+                run = _run_case(str(ssp), case)
+            except StopRequested:  # the run stopped at a step boundary: not kept
+                break
+            finished(i, run)
+        return runs
+    from ...child_process import init_child
+
+    context = multiprocessing.get_context("spawn")
+    tmp = temp_dir("report")
+    # every worker (started at submit) and multiprocessing's resource tracker (started with
+    # the pool's queues) start with the signals blocked
+    with children_immune():
+        pool = concurrent.futures.ProcessPoolExecutor(
+            jobs, mp_context=context, initializer=init_child,
+            initargs=(str(tmp), os.getpid(), shared_unpacked(),
+                      (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)))
+        futures = {pool.submit(_run_case, str(ssp), c): c for c in order}
+    try:
+        pending = set(futures)
+        i = 0
+        while pending and requested() is None:
+            ready, pending = concurrent.futures.wait(
+                pending, timeout=0.2, return_when=concurrent.futures.FIRST_COMPLETED)
+            for fut in ready:
+                i += 1
+                try:
+                    run = fut.result()
+                except Exception as exc:  # a worker process died
+                    run = Run(futures[fut], np.zeros(0), {}, 0.0, error=failure_text(exc))
+                finished(i, run)
+    finally:
+        if requested() is not None:
+            # ProcessPoolExecutor has no public way to end its workers (3.14 adds
+            # terminate_workers); they ignore SIGTERM, so they are killed
+            for process in list(getattr(pool, "_processes", {}).values()):
+                process.kill()
+        pool.shutdown(wait=True, cancel_futures=True)
+        remove_temp_dir(tmp)
     return runs

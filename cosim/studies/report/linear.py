@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .cases import PVPI_GAINS, TABLE_5_5, Run
+from .cases import PVPI_GAINS, TABLE_5_5, Run, build_cases
 from .document import Report, cell, md_table, pyplot, rel_diff
 
 __all__ = ["section_ship", "section_motor", "section_lqr", "section_root_locus", "RIG_RUN"]
@@ -28,8 +28,10 @@ RIG_RUN = "lqr_1000"
 
 def _rig(runs: Mapping[str, Run]) -> Any:
     """The parameters (SystemParams) of the run :data:`RIG_RUN` (failed or not: its case
-    says what it ran)."""
-    return runs[RIG_RUN].case.system_params
+    says what it ran; not run, in a report that was interrupted: its case's definition)."""
+    if RIG_RUN in runs:
+        return runs[RIG_RUN].case.system_params
+    return next(c for c in build_cases(quick=True) if c.name == RIG_RUN).system_params
 
 
 def section_ship(rep: Report, runs: Mapping[str, Run]) -> tuple[Any, Any]:

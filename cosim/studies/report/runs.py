@@ -65,7 +65,8 @@ def section_free_decay(rep: Report, runs: Mapping[str, Run]) -> None:
     ax1.set_ylabel("roll φ [deg]")
     ax2.set_ylabel("precession α [deg]")
     ax2.set_xlabel("t [s]")
-    ax1.legend(fontsize=8)
+    if t_ref is not None:  # a curve to name (none when every run failed or was not run)
+        ax1.legend(fontsize=8)
     ax1.set_title("Free decay from 20° (Fig 4.8), co-simulation")
     img = rep.save(fig, "free_decay.png")
     verdict = "A free-decay run failed; see the table."

@@ -52,10 +52,10 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from ...errors import UsageError
 from .. import DefaultSystem, system_to_run
 from .grid import (
     GRID_AXES,
+    MAX_SEEDS,
     GridError,
     expand_grid,
     load_grid,
@@ -92,27 +92,52 @@ __all__ = [
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Argument parser of ``python -m cosim sweep``."""
-    parser = argparse.ArgumentParser(
+    """Argument parser of ``python -m cosim sweep`` (one-line usage errors, exit 2)."""
+    from ...command_options import OneLineParser, count, scheduler_address
+
+    parser = OneLineParser(
         prog="python -m cosim sweep",
         description="Run the product of a grid of parameter lists on dask; write sweep.csv.")
     parser.add_argument("grid", type=Path, metavar="GRID", help="grid file (.toml or .json)")
-    parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="running dask scheduler (default: a LocalCluster)")
-    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
-                        metavar="N", help="LocalCluster worker processes (default 2)")
-    parser.add_argument("--out", type=Path, default=Path("results/sweep"), metavar="DIR",
-                        help="output directory (default results/sweep)")
+    parser.add_argument("--scheduler", metavar="ADDRESS", type=scheduler_address,
+                        help="running dask scheduler, tcp://HOST:PORT (default: a "
+                             "LocalCluster)")
+    parser.add_argument("--workers", type=count(1, MAX_WORKERS),
+                        default=min(2, os.cpu_count() or 1), metavar="N",
+                        help="LocalCluster worker processes (default 2)")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="output directory (default results/sweep-<grid>-<digest> of the "
+                             "grid and the options; locked while the sweep lasts, an earlier "
+                             "sweep's files moved to DIR/previous-<time>/)")
     parser.add_argument("--fast", action="store_true",
                         help="monolithic reference model instead of the FMUs")
     parser.add_argument("--ssp", type=Path, default=None,
                         help="system (default build/GyroStabilizer.ssp, built when stale)")
-    parser.add_argument("--seeds", type=int, default=None, metavar="N",
+    parser.add_argument("--seeds", type=count(1, MAX_SEEDS), default=None, metavar="N",
                         help="seeds per grid point when the grid has no seed axis "
                              "(default 11: the base set's seed, 1, ..., 10)")
     parser.add_argument("--dry-run", action="store_true",
                         help="print the expanded runs and exit")
     return parser
+
+
+#: Most worker processes of the LocalCluster.
+MAX_WORKERS = 256
+#: Files ``sweep`` writes into its output directory.
+SWEEP_OUTPUTS = ("sweep.csv", "sweep_stats.csv")
+
+
+def _default_out(args: argparse.Namespace) -> Path:
+    """``results/sweep-<grid>-<digest>``: the grid file's content and the options."""
+    from ...out_dir import default_out_dir
+
+    try:
+        grid_text = args.grid.read_text()
+    except (OSError, UnicodeDecodeError):
+        grid_text = str(args.grid)
+    return default_out_dir(f"sweep-{args.grid.stem}", {
+        "grid": grid_text, "fast": args.fast, "seeds": args.seeds,
+        "ssp": None if args.ssp is None else str(args.ssp)})
 
 
 def _iter_lines(points: Sequence[Mapping[str, Any]]) -> Iterator[str]:
@@ -132,16 +157,12 @@ def main(argv: Sequence[str] | None = None, *, default_ssp: DefaultSystem | None
     args = build_parser().parse_args(argv)
     try:
         grid = load_grid(args.grid)
-        if args.seeds is not None and args.seeds < 1:
-            raise GridError(f"--seeds {args.seeds}: must be >= 1")
         if args.seeds is not None and "seed" in grid["grid"] and not grid.get("seeds"):
             raise GridError("--seeds: the grid has its own seed axis")
         from cosim.studies.seeds import DEFAULT_SEED_COUNT
 
         grid = with_seeds(grid, args.seeds or DEFAULT_SEED_COUNT)
         points = expand_grid(grid)
-        if args.workers < 1:
-            raise GridError(f"--workers {args.workers}: must be >= 1")
     except GridError as exc:
         print(f"usage error: {exc}", file=sys.stderr)
         return 2
@@ -152,26 +173,44 @@ def main(argv: Sequence[str] | None = None, *, default_ssp: DefaultSystem | None
         print(f"{len(points)} runs: {len(points) // seeds} grid points x {seeds} seeds",
               file=sys.stderr)
         return 0
-    ssp = args.ssp
-    if not args.fast:
-        try:
+    from ...command_options import interrupted
+    from ...interrupt import catch_signals, requested
+    from ...out_dir import owned_out_dir
+
+    out = args.out if args.out is not None else _default_out(args)
+    # stop requests as a flag: the runs done so far and their statistics are kept
+    with catch_signals(), owned_out_dir(out, SWEEP_OUTPUTS, command="sweep"):
+        ssp = args.ssp
+        if not args.fast:
             ssp = system_to_run(ssp, default_ssp)
-        except UsageError as exc:
-            print(f"usage error: {exc}", file=sys.stderr)
-            return 2
-    out_csv = args.out / "sweep.csv"
-    print(f"sweep: {len(points)} runs ({'reference fast' if args.fast else 'FMU co-simulation'})"
-          f" on {args.scheduler or f'a LocalCluster of {args.workers} worker(s)'} -> {out_csv}",
-          file=sys.stderr, flush=True)
-    rows = run_sweep(points, out_csv, ssp=ssp, fast=args.fast, workers=args.workers,
-                     scheduler=args.scheduler)
-    failed = [r for r in rows if r.get("status") != "ok"]
-    for r in failed:
-        print(f"run {r.get('run')}: {r.get('error')}", file=sys.stderr)
-    stats = seed_statistics(rows, points)
-    stats_csv = write_statistics(stats, args.out / "sweep_stats.csv")
-    engine = "fast monolithic reference" if args.fast else "co-simulation through the FMUs"
-    print(f"mean ± sd over the seeds of each point ({engine}):\n" + format_statistics(stats))
-    print(f"wrote {out_csv} ({len(rows) - len(failed)} ok, {len(failed)} failed) and "
-          f"{stats_csv}")
+            _unpack_for_workers(ssp)
+        out_csv = out / "sweep.csv"
+        print(f"sweep: {len(points)} runs "
+              f"({'reference fast' if args.fast else 'FMU co-simulation'}) on "
+              f"{args.scheduler or f'a LocalCluster of {args.workers} worker(s)'} -> {out_csv}",
+              file=sys.stderr, flush=True)
+        rows = run_sweep(points, out_csv, ssp=ssp, fast=args.fast, workers=args.workers,
+                         scheduler=args.scheduler)
+        failed = [r for r in rows if r.get("status") != "ok"]
+        stats = seed_statistics(rows, points)
+        stats_csv = write_statistics(stats, out / "sweep_stats.csv")
+        signum = requested()
+        if signum is not None:
+            return interrupted(signum, f"{len(rows)} of {len(points)} runs kept in {out_csv} "
+                               f"({len(failed)} failed), their statistics in {stats_csv}")
+        for r in failed:
+            print(f"run {r.get('run')}: {r.get('error')}", file=sys.stderr)
+        engine = "fast monolithic reference" if args.fast else "co-simulation through the FMUs"
+        print(f"mean ± sd over the seeds of each point ({engine}):\n"
+              + format_statistics(stats))
+        print(f"wrote {out_csv} ({len(rows) - len(failed)} ok, {len(failed)} failed) and "
+              f"{stats_csv}")
     return 1 if failed else 0
+
+
+def _unpack_for_workers(ssp: Any) -> None:
+    """Load the system here and unpack its archives once: the workers reuse the copies
+    (:mod:`cosim.studies.dask_client`), and a bad system is exit 2 before any worker starts."""
+    from ...ssp.reader import load_system, unpack_fmus
+
+    unpack_fmus(load_system(ssp))

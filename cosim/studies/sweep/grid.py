@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -16,8 +17,8 @@ from typing import Any
 
 from gyrostab.design.tuning import MEAN_PERIOD_SPECTRA, SEA_STATES
 
-__all__ = ["GRID_AXES", "GridError", "load_grid", "normalise_grid", "with_seeds",
-           "expand_grid", "point_overrides"]
+__all__ = ["GRID_AXES", "MAX_RUNS", "MAX_SEEDS", "MAX_STEPS", "GridError", "load_grid",
+           "normalise_grid", "with_seeds", "expand_grid", "point_overrides"]
 
 #: Named grid axes (anything else goes under ``[params]`` as "instance.variable").
 GRID_AXES = ("sea_state", "spectrum", "rpm", "controller", "tm", "seed")
@@ -25,6 +26,16 @@ GRID_AXES = ("sea_state", "spectrum", "rpm", "controller", "tm", "seed")
 _SPECTRA_TP = ("pm", "bretschneider", "jonswap")
 _TOP_KEYS = {"base_set", "stop_time", "step_size", "window", "baseline", "grid", "params",
              "seeds"}
+
+
+#: Most runs of one sweep (grid points x seeds), checked before the product is made.
+MAX_RUNS = 100_000
+#: Most seeds per grid point (``seeds = N``, ``--seeds N``).
+MAX_SEEDS = 10_000
+#: Most steps of one run: its recording (time and two signals, 24 B a step) stays < 2.4 GB.
+MAX_STEPS = 10**8
+#: Base step of the project's SSP [s] (a run without ``step_size`` uses the SSP's).
+_DEFAULT_STEP = 1e-3
 
 
 class GridError(ValueError):
@@ -46,7 +57,12 @@ def load_grid(path: str | Path) -> dict[str, Any]:
         Unknown top-level key or axis, a value that is not a non-empty list, an unknown sea
         state or spectrum.
     """
+    from ...ssp.archive import file_kind
+
     path = Path(path)
+    kind = file_kind(path)
+    if kind not in ("regular file", "missing"):
+        raise GridError(f"grid {path}: is a {kind}, not a regular file")
     try:
         text = path.read_text()
     except OSError as exc:
@@ -93,24 +109,64 @@ def normalise_grid(raw: Mapping[str, Any], source: str = "grid") -> dict[str, An
             raise GridError(f"{source}: params key {name!r}: expected \"instance.variable\"")
     params = {k: _as_list(f"{source}: params.{k}", v) for k, v in params.items()}
     window = raw.get("window")
-    if window is not None and (not isinstance(window, list) or len(window) != 2):
-        raise GridError(f"{source}: window = {window!r}: expected [t0, t1] in seconds")
+    if window is not None and (not isinstance(window, list) or len(window) != 2
+                               or not all(_is_number(v) for v in window)
+                               or not 0 <= window[0] < window[1]):
+        raise GridError(f"{source}: window = {window!r}: expected [t0, t1] in seconds, "
+                        f"0 <= t0 < t1")
+    stop_time = _positive(source, "stop_time", raw.get("stop_time"))
+    step_size = _positive(source, "step_size", raw.get("step_size"))
+    if stop_time is not None and stop_time / (step_size or _DEFAULT_STEP) > MAX_STEPS:
+        raise GridError(f"{source}: stop_time = {stop_time:g}: "
+                        f"{stop_time / (step_size or _DEFAULT_STEP):.3g} steps of "
+                        f"{step_size or _DEFAULT_STEP:g} s, more than the {MAX_STEPS:.0e} a "
+                        f"run may take")
+    for axis in ("rpm", "tm"):
+        for value in grid.get(axis, []):
+            if not (_is_number(value) and value > 0):
+                raise GridError(f"{source}: grid.{axis} = {value!r}: expected a finite "
+                                f"number > 0")
+    for value in grid.get("seed", []):
+        if isinstance(value, bool) or not isinstance(value, int) or not (
+                0 <= value <= 2**31 - 1):
+            raise GridError(f"{source}: grid.seed = {value!r}: expected a whole number from 0 "
+                            f"to 2147483647 (an FMI Integer)")
     seeds = raw.get("seeds")
     if seeds is not None:
-        if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
-            raise GridError(f"{source}: seeds = {seeds!r}: expected a whole number >= 1")
+        if isinstance(seeds, bool) or not isinstance(seeds, int) or not (
+                1 <= seeds <= MAX_SEEDS):
+            raise GridError(f"{source}: seeds = {seeds!r}: expected a whole number from 1 to "
+                            f"{MAX_SEEDS}")
         if "seed" in grid:
             raise GridError(f"{source}: give either seeds = N or grid.seed, not both")
         grid["seed"] = _seed_axis(seeds, str(raw.get("base_set", "lqr_1000")))
+    runs = math.prod(len(v) for v in (*grid.values(), *params.values()))
+    if runs > MAX_RUNS:
+        raise GridError(f"{source}: the grid's product is {runs} runs, more than the "
+                        f"{MAX_RUNS} a sweep may have")
     return {
         "base_set": str(raw.get("base_set", "lqr_1000")),
-        "stop_time": None if raw.get("stop_time") is None else float(raw["stop_time"]),
-        "step_size": None if raw.get("step_size") is None else float(raw["step_size"]),
+        "stop_time": stop_time,
+        "step_size": step_size,
         "window": None if window is None else [float(window[0]), float(window[1])],
         "baseline": bool(raw.get("baseline", True)),
         "grid": grid,
         "params": params,
     }
+
+
+def _is_number(value: Any) -> bool:
+    return (isinstance(value, (int, float)) and not isinstance(value, bool)
+            and math.isfinite(value))
+
+
+def _positive(source: str, key: str, value: Any) -> float | None:
+    """A top-level number that must be finite and > 0 (or absent)."""
+    if value is None:
+        return None
+    if not (_is_number(value) and value > 0):
+        raise GridError(f"{source}: {key} = {value!r}: expected a finite number > 0")
+    return float(value)
 
 
 def _seed_axis(n: int, base_set: str) -> list[int]:
@@ -130,6 +186,12 @@ def with_seeds(grid: Mapping[str, Any], n: int) -> dict[str, Any]:
     """The grid with a ``seed`` axis of ``n`` seeds unless it already has one (``--seeds``)."""
     out = dict(grid)
     if "seed" not in out["grid"]:
+        if not 1 <= n <= MAX_SEEDS:
+            raise GridError(f"--seeds {n}: expected a whole number from 1 to {MAX_SEEDS}")
+        runs = math.prod(len(v) for v in (*out["grid"].values(), *out["params"].values()))
+        if runs * n > MAX_RUNS:
+            raise GridError(f"--seeds {n}: {runs} grid points x {n} seeds is {runs * n} runs, "
+                            f"more than the {MAX_RUNS} a sweep may have")
         out["grid"] = {**out["grid"], "seed": _seed_axis(n, out["base_set"])}
     return out
 

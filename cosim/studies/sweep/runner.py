@@ -230,9 +230,18 @@ def run_sweep(
     Returns
     -------
     list of dict
-        The rows, in completion order.
+        The rows, in completion order; after a stop request (:mod:`cosim.interrupt`) the rows
+        of the runs done until then, the others cancelled.
+
+    Raises
+    ------
+    WriteError
+        ``out_csv`` could not be written.
     """
     from distributed import as_completed
+
+    from ...errors import WriteError
+    from ...interrupt import requested
 
     stream = stream if stream is not None else sys.stderr
     if not fast and ssp is None:
@@ -259,24 +268,35 @@ def run_sweep(
                                      key=f"sweep-run-{p['run']}-{tag}")
                        for p in points]
             by_key = {f.key: [dict(p)] for f, p in zip(futures, points, strict=True)}
-        with out_csv.open("w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=header, extrasaction="ignore")
-            writer.writeheader()
-            fh.flush()
-            failed = 0
-            _progress(0, len(points), 0, started, stream)
-            for fut in as_completed(futures):
-                try:
-                    result = fut.result()
-                    done = result if isinstance(result, list) else [result]
-                except Exception as exc:  # the worker itself died / the task was lost
-                    done = [{**{k: v for k, v in point.items() if k in header},
-                             "status": "error", "error": failure_text(exc)}
-                            for point in by_key[fut.key]]
-                for row in done:
-                    failed += row.get("status") != "ok"
-                    writer.writerow({k: csv_cell(row.get(k)) for k in header})
-                    rows.append(row)
+        try:
+            with out_csv.open("w", newline="") as fh:
+                writer = csv.DictWriter(fh, fieldnames=header, extrasaction="ignore")
+                writer.writeheader()
                 fh.flush()
-                _progress(len(rows), len(points), failed, started, stream)
+                failed = 0
+                _progress(0, len(points), 0, started, stream)
+                pending = as_completed(futures)
+                while not pending.is_empty():
+                    if requested() is not None:  # a stop request: the rows so far are kept
+                        client.cancel([f for f in futures if not f.done()])
+                        break
+                    if not pending.has_ready():
+                        _time.sleep(0.1)
+                        continue
+                    for fut in pending.next_batch(block=False):
+                        try:
+                            result = fut.result()
+                            done = result if isinstance(result, list) else [result]
+                        except Exception as exc:  # the worker itself died / the task was lost
+                            done = [{**{k: v for k, v in point.items() if k in header},
+                                     "status": "error", "error": failure_text(exc)}
+                                    for point in by_key[fut.key]]
+                        for row in done:
+                            failed += row.get("status") != "ok"
+                            writer.writerow({k: csv_cell(row.get(k)) for k in header})
+                            rows.append(row)
+                        fh.flush()
+                        _progress(len(rows), len(points), failed, started, stream)
+        except OSError as exc:  # a full disk: named, never reported as written
+            raise WriteError.wrap(exc, out_csv) from exc
     return rows

@@ -127,16 +127,17 @@ def _leaves_case_unchanged(case: Any, base_set: str, axes: Mapping[str, Any]) ->
 
 
 def write_statistics(stats: Sequence[Mapping[str, Any]], path: Path) -> Path:
-    """Write :func:`seed_statistics` as CSV (empty cells for missing figures)."""
-    if not stats:
-        path.write_text("")
-        return path
-    header = list(stats[0])
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=header)
-        writer.writeheader()
-        for entry in stats:
-            writer.writerow({k: csv_cell(entry.get(k)) for k in header})
+    """Write :func:`seed_statistics` as CSV (empty cells for missing figures), atomically
+    (whole or absent; :func:`cosim.results_file.atomic_target`)."""
+    from ...results_file import atomic_target
+
+    with atomic_target(path) as tmp:
+        with tmp.open("w", newline="") as fh:
+            if stats:
+                writer = csv.DictWriter(fh, fieldnames=list(stats[0]))
+                writer.writeheader()
+                for entry in stats:
+                    writer.writerow({k: csv_cell(entry.get(k)) for k in stats[0]})
     return path
 
 

@@ -1,5 +1,8 @@
 """Option values of every command, checked where they are parsed: one line naming the option.
 
+It lives in the master's root, like :mod:`cosim.errors`, because the command line
+(:mod:`cosim.cli`) and the study commands (:mod:`cosim.studies`, below it) both use it.
+
 The commands (``run`` and the studies ``sweep``, ``tune``, ``size``, ``report``) build their
 parsers with :class:`OneLineParser`, whose usage errors are one line (``usage error: argument
 --spin-rpm: '0' must be a number > 0; see python -m cosim size --help``) and exit status 2,
@@ -27,7 +30,7 @@ import sys
 from collections.abc import Callable, Iterable
 from typing import Any, NoReturn
 
-from ..errors import UsageError
+from .errors import UsageError
 
 __all__ = ["OneLineParser", "real", "count", "fmi_integer", "key_values", "scheduler_address",
            "check_steps", "physical_memory", "MEMORY_SHARE", "interrupted"]
@@ -190,7 +193,7 @@ def check_steps(option: str, stop_time: float, step: float, *, values_per_step: 
 def interrupted(signum: int, kept: str, stream: Any = None) -> int:
     """Print the one line of a study stopped by ``signum`` (``interrupted by SIGINT; <kept>``)
     and return its exit status (130 SIGINT, 143 SIGTERM, 129 SIGHUP)."""
-    from ..interrupt import exit_status, signal_name
+    from .interrupt import exit_status, signal_name
 
     print(f"interrupted by {signal_name(signum)}; {kept}",
           file=stream if stream is not None else sys.stderr, flush=True)

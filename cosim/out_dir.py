@@ -1,5 +1,7 @@
 """Output directories: one run owns one at a time, and no run deletes another's files.
 
+Used by the command line and the study commands alike (hence in the master's root).
+
 Every command that writes into ``--out DIR`` claims it first (:func:`claim_out_dir`):
 
 * it takes an exclusive ``flock`` on ``DIR/.cosim.lock`` (held until the command ends; the
@@ -30,7 +32,7 @@ from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from ..errors import UsageError
+from .errors import UsageError
 
 __all__ = ["LOCK_NAME", "PREVIOUS_PREFIX", "OwnedOutDir", "claim_out_dir", "owned_out_dir",
            "default_out_dir", "settings_digest"]

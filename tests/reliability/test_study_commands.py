@@ -1,0 +1,239 @@
+"""The study commands (``sweep``, ``report``, ``tune``, ``size``) meet the contract of ``run``.
+
+* every bad value is exit 2 with one line naming the option, before anything runs;
+* SIGINT, SIGTERM and SIGHUP to the whole process group stop them with exit 130 / 143 / 129
+  and one line, keep what was done (the sweep's rows and their statistics, the report's
+  co-simulations and a report of them), and leave no process and no temporary file (their
+  dask workers and pool processes start with those signals blocked and are stopped by the
+  command); the dask dashboard is off, or on 127.0.0.1 only.
+
+Before: Ctrl-C gave a KeyboardInterrupt traceback of 25-84 lines; an FMU sweep kept none
+of the 4 rows it had and no statistics file, and left 19 MB in 25 entries in $TMPDIR; a
+report kept nothing of the 4 co-simulations done; SIGHUP was not handled.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from reliability_helpers import REPO, cosim, needs_build
+
+from cosim.studies.dask_client import local_address
+
+pytestmark = needs_build
+
+#: A sweep on the fast reference model: 16 runs of 200 s, about a second each.
+GRID = """base_set = "lqr_1000"
+stop_time = 200.0
+seeds = 8
+[grid]
+rpm = [1000, 1500]
+"""
+SWEEP_LINE = re.compile(r"^interrupted by (SIG\w+); (\d+) of (\d+) runs kept in (\S+) "
+                        r"\((\d+) failed\), their statistics in (\S+)$")
+
+
+def _processes_using(tmp: pathlib.Path) -> list[int]:
+    found = []
+    for entry in pathlib.Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                environ = (entry / "environ").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if b"TMPDIR=" + str(tmp).encode() in environ:
+                found.append(int(entry.name))
+    return found
+
+
+def _left_behind(tmp: pathlib.Path, timeout: float = 10.0) -> tuple[list[int], list[str]]:
+    deadline = time.monotonic() + timeout
+    while (procs := _processes_using(tmp)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return procs, sorted(p.name for p in tmp.iterdir())
+
+
+def _start(args: list[str], tmp: pathlib.Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "cosim", *args], cwd=REPO,
+                            env={**os.environ, "TMPDIR": str(tmp)}, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def _signal_when(proc: subprocess.Popen, ready, signum: int, timeout: float = 240) -> str:
+    """Send ``signum`` to the process group once ``ready()``; the stderr once it ended."""
+    deadline = time.monotonic() + timeout
+    while not ready():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the command did not get going"
+        time.sleep(0.05)
+    os.killpg(proc.pid, signum)
+    try:
+        _stdout, stderr = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise
+    return stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["SIGINT", "SIGTERM", "SIGHUP"])
+def test_sweep_stopped_keeps_its_rows_and_their_statistics(name, tmp_path, private_tmp):
+    signum = getattr(signal, name)
+    grid = tmp_path / "grid.toml"
+    grid.write_text(GRID)
+    out = tmp_path / "out"
+    proc = _start(["sweep", str(grid), "--fast", "--workers", "2", "--out", str(out)],
+                  private_tmp)
+    csv = out / "sweep.csv"
+    stderr = _signal_when(proc, lambda: csv.exists() and csv.read_text().count("\n") >= 2,
+                          signum)
+    assert proc.returncode == 128 + signum, stderr
+    assert "Traceback" not in stderr, stderr
+    match = SWEEP_LINE.match(stderr.strip().splitlines()[-1])
+    assert match, stderr
+    kept, total = int(match.group(2)), int(match.group(3))
+    assert match.group(1) == name and total == 16 and 1 <= kept <= total
+    assert csv.read_text().count("\n") == kept + 1  # the header and every row kept
+    stats = pathlib.Path(match.group(6)).read_text().splitlines()
+    assert stats[0].startswith("rpm,") and len(stats) >= 2  # a point's mean over its seeds
+    assert _left_behind(private_tmp) == ([], []), "processes or temporary files left"
+
+
+@pytest.mark.slow
+def test_report_stopped_keeps_its_runs_and_reports_them(tmp_path, private_tmp):
+    out = tmp_path / "out"
+    proc = _start(["report", "--quick", "--jobs", "2", "--out", str(out)], private_tmp)
+    stderr = _signal_when(proc, lambda: len(list((out / "runs").glob("*.npz"))) >= 1,
+                          signal.SIGINT)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr, stderr
+    last = stderr.strip().splitlines()[-1]
+    match = re.match(r"^interrupted by SIGINT; (\d+) of (\d+) co-simulations kept in (\S+), "
+                     r"the report of them in (\S+)$", last)
+    assert match, stderr
+    kept = int(match.group(1))
+    assert kept == len(list((out / "runs").glob("*.npz"))) and kept >= 1
+    assert "**Interrupted by SIGINT:**" in (out / "report.md").read_text()
+    assert _left_behind(private_tmp) == ([], []), "processes or temporary files left"
+
+
+@pytest.mark.slow
+def test_run_seeds_stopped_keeps_the_seeds_done_and_their_statistics(tmp_path, private_tmp):
+    # before: the seeds done were kept in seed_<s>/, but no seeds.json for them. An event
+    # makes every seed run through the FMUs (the fast reference cannot stand for it).
+    import json
+
+    from reliability_helpers import SSP
+
+    out = tmp_path / "out"
+    proc = _start(["run", str(SSP), "--seeds", "3", "--stop-time", "2", "--no-baseline",
+                   "--no-plot", "--event", "1.5:sensor.roll_meas=0", "--out", str(out)],
+                  private_tmp)
+    stderr = _signal_when(proc, lambda: len(list(out.glob("seed_*/results.csv.part"))) == 1
+                          and len(list(out.glob("seed_*"))) == 2, signal.SIGINT)
+    assert proc.returncode == 130, stderr
+    last = stderr.strip().splitlines()[-1]
+    assert re.match(r"^interrupted at t = \S+ s; \d+ rows kept in \S+/seed_\d+/results.csv; "
+                    r"the 1 seed\(s\) done before and their statistics in \S+seeds.json$",
+                    last), stderr
+    doc = json.loads((out / "seeds.json").read_text())
+    assert doc["interrupted"] is True and len(doc["summaries"]) == 1
+    assert _left_behind(private_tmp) == ([], []), "processes or temporary files left"
+
+
+@pytest.mark.slow
+def test_tune_stopped_is_one_line_and_leaves_nothing(tmp_path, private_tmp):
+    out = tmp_path / "out"
+    proc = _start(["tune", "--no-fmu", "--out", str(out)], private_tmp)
+    started = time.monotonic()
+    stderr = _signal_when(proc, lambda: time.monotonic() - started > 15, signal.SIGTERM)
+    assert proc.returncode == 143, stderr
+    assert "Traceback" not in stderr, stderr
+    assert stderr.strip().splitlines()[-1].startswith("interrupted by SIGTERM"), stderr
+    assert _left_behind(private_tmp) == ([], []), "processes or temporary files left"
+
+
+# --------------------------------------------------------------------------- bad values
+_PLAIN = 'base_set = "lqr_1000"\nstop_time = 5.0\n[grid]\nrpm = [1000]\n'
+BAD = {  # case: (arguments, the grid file's text or None, words of the one line)
+    "sweep --workers 0": (["sweep", "{grid}", "--workers", "0"], _PLAIN, "argument --workers"),
+    "sweep --seeds 0": (["sweep", "{grid}", "--seeds", "0"], _PLAIN, "argument --seeds"),
+    "sweep --seeds 1e23": (["sweep", "{grid}", "--seeds", "1e23"], _PLAIN, "argument --seeds"),
+    "sweep --seeds beyond the runs": (
+        ["sweep", "{grid}", "--seeds", "10000", "--dry-run"],
+        'stop_time = 5.0\n[grid]\nrpm = [1000, 1100, 1200, 1300, 1400, 1500, 1600, 1700, '
+        '1800, 1900, 2000]\n', "more than the 100000 a sweep may have"),
+    "sweep --scheduler": (["sweep", "{grid}", "--scheduler", "nonsense"], _PLAIN,
+                          "argument --scheduler"),
+    "sweep grid seeds = 1e20": (["sweep", "{grid}", "--dry-run"],
+                                "seeds = 100000000000000000000\n[grid]\nrpm = [1000]\n",
+                                "seeds = 100000000000000000000"),
+    "sweep grid of 3e6 runs": (
+        ["sweep", "{grid}", "--dry-run"],
+        "[grid]\nseed = [" + ",".join(map(str, range(3000))) + "]\nrpm = ["
+        + ",".join(map(str, range(1, 1001))) + "]\n", "more than the 100000 a sweep may have"),
+    "sweep grid stop_time = 1e12": (["sweep", "{grid}", "--dry-run"],
+                                    "stop_time = 1e12\n[grid]\nrpm = [1000]\n",
+                                    "stop_time = 1e+12"),
+    "sweep grid seed beyond 32 bits": (["sweep", "{grid}", "--dry-run"],
+                                       "[grid]\nseed = [4294967301]\n",
+                                       "grid.seed = 4294967301"),
+    "sweep grid is a FIFO": (["sweep", "{fifo}", "--dry-run"], None, "is a FIFO"),
+    "report --jobs 0": (["report", "--jobs", "0"], None, "argument --jobs"),
+    "report --ssp missing": (["report", "--ssp", "/no/such.ssp"], None, "--ssp /no/such.ssp"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_a_bad_value_is_one_line_naming_the_option(case, tmp_path, private_tmp):
+    args, grid_text, words = BAD[case]
+    grid = tmp_path / "grid.toml"
+    if grid_text is not None:
+        grid.write_text(grid_text)
+    fifo = tmp_path / "grid_fifo.toml"
+    os.mkfifo(fifo)
+    argv = [a.replace("{grid}", str(grid)).replace("{fifo}", str(fifo)) for a in args]
+    started = time.monotonic()
+    proc = cosim(argv, private_tmp, timeout=120)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and lines[0].startswith("usage error: "), proc.stderr
+    assert words in lines[0], lines[0]
+    assert time.monotonic() - started < 60, "refused before anything ran"
+
+
+def test_an_unreachable_scheduler_is_a_usage_error(tmp_path, monkeypatch, capsys):
+    from cosim.studies import dask_client, sweep
+
+    monkeypatch.setattr(dask_client, "CONNECT_TIMEOUT", 2.0)
+    grid = tmp_path / "grid.toml"
+    grid.write_text(GRID)
+    with pytest.raises(Exception) as err:  # the command line prints it as one line, exit 2
+        sweep.main([str(grid), "--fast", "--scheduler", "tcp://127.0.0.1:9", "--out",
+                    str(tmp_path / "out")])
+    from cosim.errors import UsageError
+
+    assert isinstance(err.value, UsageError)
+    assert str(err.value).startswith("--scheduler tcp://127.0.0.1:9: cannot connect")
+
+
+def test_the_dashboard_listens_on_loopback_only():
+    assert local_address(None) is None
+    assert local_address(":0") == "127.0.0.1:0"
+    assert local_address("0.0.0.0:8787") == "127.0.0.1:8787"
+    assert local_address("localhost:8787") == "localhost:8787"
+    from cosim.studies.dask_client import dask_client
+
+    with dask_client(1) as client:
+        assert client.cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        assert client.dashboard_link is None or "127.0.0.1" in client.dashboard_link
+    with dask_client(1, dashboard_address=":0") as client:
+        link = client.dashboard_link
+        assert link is not None and link.startswith("http://127.0.0.1:")
