@@ -22,8 +22,10 @@ __all__ = ["build_parser", "main", "size_text"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Argument parser of ``python -m cosim size``."""
-    p = argparse.ArgumentParser(prog="python -m cosim size", description=(
+    """Argument parser of ``python -m cosim size`` (one-line usage errors, exit 2)."""
+    from cosim.command_options import OneLineParser, real
+
+    p = OneLineParser(prog="python -m cosim size", description=(
         "Size a gyrostabilizer (momentum, spin speed, precession limit, drive torque and "
         "power) for a boat and a design sea."))
     p.add_argument("--set", dest="set_name", default="yacht_15m",
@@ -31,14 +33,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ship-size", default=None, metavar="length=L,beam=B,draft=T,"
                    "displacement=KG,gm=GM", help="ship from its size (eqs 2.17-2.21)")
     p.add_argument("--sea", default="thesis", help="thesis | ssN | SPECTRUM:HS:T")
-    p.add_argument("--length-scale", type=float, default=1.0,
+    p.add_argument("--length-scale", type=real(above=0), default=1.0,
                    help="Froude scale model/full for Table 2.1 codes (default 1)")
-    p.add_argument("--reduction", type=float, default=70.0,
+    p.add_argument("--reduction", type=real(above=0, below=100), default=70.0,
                    help="target roll-RMS reduction [%%] (default 70)")
-    p.add_argument("--precession-deg", type=float, default=60.0,
+    p.add_argument("--precession-deg", type=real(above=0, below=90), default=60.0,
                    help="precession amplitude allowed at the peak factor [deg] (default 60)")
-    p.add_argument("--peak-factor", type=float, default=4.0)
-    p.add_argument("--spin-rpm", type=float, default=None,
+    p.add_argument("--peak-factor", type=real(above=0), default=4.0)
+    p.add_argument("--spin-rpm", type=real(above=0), default=None,
                    help="flywheel speed [rpm] (default: the set's)")
     p.add_argument("--out", type=Path, default=None, help="write size.json there")
     return p
@@ -103,8 +105,10 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"design sea {sea.name}:")
     print(size_text(sized, parameters.thesis_case("lqr_1000").params, params))
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        write_json(args.out / "size.json", {"set": args.set_name, "sea": sea.name,
-                                            **dataclasses.asdict(sized)})
+        from cosim.out_dir import owned_out_dir
+
+        with owned_out_dir(args.out, ("size.json",), command="size"):
+            write_json(args.out / "size.json", {"set": args.set_name, "sea": sea.name,
+                                                **dataclasses.asdict(sized)})
         print(f"wrote {args.out / 'size.json'}")
     return 0

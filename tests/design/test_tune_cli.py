@@ -39,7 +39,7 @@ def test_tune_and_size_reject_bad_input_with_exit_2(capsys):
     assert cli.main(["tune", "--sea", "ss9", "--no-fmu"]) == 2
     assert "Table 2.1" in capsys.readouterr().err
     assert cli.main(["size", "--set", "lqr_1000", "--reduction", "150"]) == 2
-    assert "sizing.reduction" in capsys.readouterr().err
+    assert "argument --reduction" in capsys.readouterr().err  # names the option
 
 
 def test_size_prints_the_sizing_and_its_hand_check(capsys, tmp_path):

@@ -186,6 +186,22 @@ BAD = {  # case: (arguments, the grid file's text or None, words of the one line
                                        "[grid]\nseed = [4294967301]\n",
                                        "grid.seed = 4294967301"),
     "sweep grid is a FIFO": (["sweep", "{fifo}", "--dry-run"], None, "is a FIFO"),
+    # size and tune: exit 1 with a traceback before (ZeroDivisionError, OverflowError,
+    # TypeError), tune --stop-time 1e12 tried to allocate 7 PiB, --stop-time 0 ran 180 s
+    "size Hs = 0": (["size", "--sea", "pm:0:4"], None, "--sea 'pm:0:4': Hs = 0 m"),
+    "size Hs = 1e308": (["size", "--sea", "pm:1e308:4"], None, "Hs = 1e+308 m"),
+    "size --spin-rpm 0": (["size", "--spin-rpm", "0"], None, "argument --spin-rpm"),
+    "size --peak-factor 0": (["size", "--peak-factor", "0"], None, "argument --peak-factor"),
+    "size --ship-size missing": (["size", "--ship-size", "length=10,beam=3"], None,
+                                 "missing draft, displacement, gm"),
+    "size --ship-size unknown": (["size", "--ship-size", "length=10,beam=3,draft=1,"
+                                  "displacement=1e4,gm=1,foo=2"], None, "unknown field 'foo'"),
+    "tune --stop-time 1e12": (["tune", "--stop-time", "1e12"], None,
+                              "--stop-time 1e+12: 1e+15 steps"),
+    "tune --stop-time 0": (["tune", "--stop-time", "0"], None, "argument --stop-time"),
+    "tune --scheduler": (["tune", "--scheduler", "nonsense"], None, "argument --scheduler"),
+    "tune Hs = 0": (["tune", "--sea", "pm:0:4"], None, "Hs = 0 m"),
+    "tune --peak-factor 0": (["tune", "--peak-factor", "0"], None, "argument --peak-factor"),
     "report --jobs 0": (["report", "--jobs", "0"], None, "argument --jobs"),
     "report --ssp missing": (["report", "--ssp", "/no/such.ssp"], None, "--ssp /no/such.ssp"),
 }

@@ -42,6 +42,15 @@ from .. import DefaultSystem, system_to_run
 __all__ = ["build_parser", "parse_sea", "main", "run_tune", "UsageError"]
 
 _SIGNALS = ("ship.roll", "motor.precession", "motor.precession_rate", "motor.current")
+#: Largest significant wave height [m] and period [s] of a design sea (beyond any ocean's).
+MAX_HS, MAX_PERIOD = 50.0, 100.0
+#: What ``tune`` writes into its output directory.
+TUNE_OUTPUTS = ("tune.md", "tune.csv", "tune.json", "pareto.png")
+#: The fields of ``--ship-size`` (m, m, m, kg, m).
+SHIP_SIZE_FIELDS = ("length", "beam", "draft", "displacement", "gm")
+#: Time step of the verification runs [s] (the reference's step on the rig), for the bound
+#: on their memory.
+_VERIFY_STEP = 1e-3
 _FAMILY_SETS = {"lqr": "lqr_1000", "pvpi": "pvpi_1000"}
 
 
@@ -66,6 +75,12 @@ def parse_sea(text: str, base_wave: Any, length_scale: float = 1.0) -> Any:
             hs, period = float(parts[1]), float(parts[2])
         except ValueError:
             raise UsageError(f"--sea {text!r}: Hs and T must be numbers") from None
+        if not 0 < hs <= MAX_HS:  # a calm sea has nothing to design for; 1e308 overflows
+            raise UsageError(f"--sea {text!r}: Hs = {hs:g} m must be > 0 and at most "
+                             f"{MAX_HS:g} m")
+        if not 0 < period <= MAX_PERIOD:
+            raise UsageError(f"--sea {text!r}: T = {period:g} s must be > 0 and at most "
+                             f"{MAX_PERIOD:g} s")
         return tuning.sea_state(base_wave, spectrum=parts[0], hs=hs, period=period)
     raise UsageError(f"--sea {text!r}: expected 'thesis', 'ssN' (Table 2.1) or SPECTRUM:HS:T")
 
@@ -75,18 +90,20 @@ def _ship_from_size(params: Any, text: str) -> Any:
     size-based estimate of eqs 2.17-2.21 (:func:`gyrostab.design.sizing.ship_from_size`)."""
     from gyrostab.design import sizing
 
+    from ...command_options import key_values
+
     try:
-        fields = dict(item.split("=", 1) for item in text.split(","))
-        size = {k.strip(): float(v) for k, v in fields.items()}
-    except ValueError:
-        raise UsageError(f"--ship-size {text!r}: expected length=..,beam=..,draft=..,"
-                         "displacement=..,gm=.. (m, m, m, kg, m)") from None
+        size = key_values("--ship-size", SHIP_SIZE_FIELDS)(text)
+    except argparse.ArgumentTypeError as exc:
+        raise UsageError(f"--ship-size {exc} (m, m, m, kg, m)") from None
     return sizing.apply_ship_size(params, **size)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Argument parser of ``python -m cosim tune``."""
-    p = argparse.ArgumentParser(prog="python -m cosim tune", description=(
+    from ...command_options import OneLineParser, count, real, scheduler_address
+
+    p = OneLineParser(prog="python -m cosim tune", description=(
         "Tune LQR weights or PV-PI gains over a set of sea states (frequency-domain screen, "
         "time-domain verification, FMU run)."))
     p.add_argument("--family", choices=("lqr", "pvpi"), default="lqr")
@@ -100,24 +117,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sea", action="append", default=None, metavar="SEA",
                    help="thesis | ssN | SPECTRUM:HS:T (repeatable; default: thesis, its Tp "
                    "reading, JONSWAP, T1 3.5 and 4.5 s)")
-    p.add_argument("--length-scale", type=float, default=1.0,
+    p.add_argument("--length-scale", type=real(above=0), default=1.0,
                    help="Froude scale model/full applied to Table 2.1 codes (default 1)")
     p.add_argument("--objective", choices=("mean", "worst"), default="mean")
-    p.add_argument("--target", type=float, default=None,
+    p.add_argument("--target", type=real(above=0), default=None,
                    help="also require the objective power ratio <= TARGET")
-    p.add_argument("--max-precession-deg", type=float, default=None)
-    p.add_argument("--max-rate", type=float, default=None, help="precession rate [rad/s]")
-    p.add_argument("--max-current", type=float, default=None, help="motor current [A]")
-    p.add_argument("--peak-factor", type=float, default=4.0,
+    p.add_argument("--max-precession-deg", type=real(above=0, below=90), default=None)
+    p.add_argument("--max-rate", type=real(above=0), default=None,
+                   help="precession rate [rad/s]")
+    p.add_argument("--max-current", type=real(above=0), default=None, help="motor current [A]")
+    p.add_argument("--peak-factor", type=real(above=0), default=4.0,
                    help="screen peak = factor x sigma (default 4)")
-    p.add_argument("--maxiter", type=int, default=40, help="DE generations (default 40)")
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--stop-time", type=float, default=None, help="verification runs [s]")
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS")
+    p.add_argument("--maxiter", type=count(1, 100_000), default=40,
+                   help="DE generations (default 40)")
+    p.add_argument("--seed", type=count(0, 2**32 - 1), default=1)
+    p.add_argument("--stop-time", type=real(above=0), default=None,
+                   help="verification runs [s]")
+    p.add_argument("--workers", type=count(1, 256), default=min(2, os.cpu_count() or 1))
+    p.add_argument("--scheduler", type=scheduler_address, default=None, metavar="ADDRESS")
     p.add_argument("--no-fmu", action="store_true", help="skip the FMU stage")
     p.add_argument("--ssp", type=Path, default=None)
-    p.add_argument("--out", type=Path, default=Path("results/tune"))
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default results/tune-<digest> of the options; "
+                   "locked while the tuning lasts, an earlier tuning's files moved to "
+                   "DIR/previous-<time>/)")
     return p
 
 
@@ -271,13 +294,17 @@ def run_tune(args: argparse.Namespace, stream: Any = None,
         precession_rate=args.max_rate, current=args.max_current)
     limits = tuning.Limits(limits.precession, limits.precession_rate, limits.current,
                            args.peak_factor)
-    stop = float(args.stop_time or case.stop_time)
+    from ...command_options import check_steps
+
+    stop = float(case.stop_time if args.stop_time is None else args.stop_time)
     window = case.window if args.stop_time is None else (0.4 * stop, stop)
-    if args.workers < 1 or args.maxiter < 1:
-        raise UsageError("--workers and --maxiter must be >= 1")
+    # a verification task holds its sea's runs (baseline, base gains, candidates: ~16) of
+    # every recorded signal, one task per worker at a time
+    check_steps(f"--stop-time {stop:g}", stop, _VERIFY_STEP, values_per_step=len(_SIGNALS) + 1,
+                copies=16 * args.workers)
     times: dict[str, float] = {}
     load = {"start": os.getloadavg()}
-    with dask_client(args.workers, args.scheduler, dashboard_address=":0") as client:
+    with dask_client(args.workers, args.scheduler) as client:  # no dashboard
         # ------------------------------------------------------------ 1. screen
         started = _time.perf_counter()
         queue_name = f"tune-progress-{os.getpid()}"
@@ -355,9 +382,16 @@ def main(argv: Sequence[str] | None = None, *, default_ssp: DefaultSystem | None
     """
     from gyrostab.errors import ParameterError
 
+    from ...out_dir import default_out_dir, owned_out_dir
+
     args = build_parser().parse_args(argv)
+    if args.out is None:  # every option that changes the tuning names the directory
+        args.out = default_out_dir(f"tune-{args.family}", {
+            k: (str(v) if isinstance(v, Path) else v) for k, v in sorted(vars(args).items())
+            if k not in ("out", "workers", "scheduler")})
     try:
-        report = run_tune(args, default_ssp=default_ssp)
+        with owned_out_dir(args.out, TUNE_OUTPUTS, command="tune"):
+            report = run_tune(args, default_ssp=default_ssp)
     except (UsageError, ParameterError) as exc:
         print(f"usage error: {exc}", file=sys.stderr)
         return 2

@@ -144,8 +144,11 @@ def _json_default(value: Any) -> Any:
 
 
 def write_json(path: Path, data: Mapping[str, Any]) -> None:
-    """``json.dump`` with numpy values."""
-    path.write_text(json.dumps(data, indent=2, default=_json_default))
+    """``json.dump`` with numpy values, atomically (whole or absent; a failed write names
+    the file: :class:`cosim.errors.WriteError`)."""
+    from ...results_file import atomic_write_text
+
+    atomic_write_text(path, json.dumps(data, indent=2, default=_json_default))
 
 
 def write_rows_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -153,7 +156,9 @@ def write_rows_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     header: list[str] = []
     for r in rows:
         header += [k for k in r if k not in header]
-    with path.open("w", newline="") as fh:
+    from ...results_file import atomic_target
+
+    with atomic_target(path) as tmp, tmp.open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=header)
         w.writeheader()
         w.writerows(rows)
@@ -230,7 +235,9 @@ def write(out: Path, *, args: Any, set_name: str, params: Any, seas: Sequence[An
                f"{verified[0][best]['ratio']:.4f}), roll RMS {fmu['roll_rms_deg']:.3f} deg, "
                f"max precession {fmu['precession_max_deg']:.1f} deg; wall "
                f"{fmu['wall_time']:.1f} s (+ baseline {fmu['baseline_wall_time']:.1f} s).", ""]
-    (out / "tune.md").write_text("\n".join(md))
+    from ...results_file import atomic_write_text
+
+    atomic_write_text(out / "tune.md", "\n".join(md))
     report = {"set": set_name, "family": result.family, "objective": result.objective,
               "base_label": base_label,
               "seas": [s.name for s in seas],
