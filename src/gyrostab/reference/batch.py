@@ -240,13 +240,12 @@ def _run_chunk(params: list[Any], runs: list[_FastRun], spins: dict[str, list[fl
     j_spin = column([p.gyro.spin_inertia for p in params])
     direction = column([float(p.gyro.spin_direction) for p in params])
     # --- states: both ends of a step as rows (2, 6, runs), z = [φ, φ', α, ω, i, z_int]
-    # (_FastRun's order), and u = [z, rate_cmd, τ_wave, slope, τ_held] per run for the step
+    # (_FastRun's order)
     states = np.zeros((2, 6, count))
     states[0, 0] = [p.ship.initial_roll for p in params]
     states[0, 1] = [p.ship.initial_roll_rate for p in params]
     states[0, 2] = [p.motor.initial_precession for p in params]
     z, z_next = states[0], states[1]
-    u = np.zeros((count, 10))
     sensed = np.zeros((3, count))
     e_int, p_int, v_rate = np.zeros(count), np.zeros(count), np.zeros(count)
     rate_cmd = np.zeros(count)
@@ -305,29 +304,27 @@ def _run_chunk(params: list[Any], runs: list[_FastRun], spins: dict[str, list[fl
         spin_next = ramp.after(k, h)
         mom_mid = direction * (0.5 * j_spin * (spin + spin_next))
         # ---- exact step t -> t + h with κ frozen at mid-step
-        u[:, :6] = z.T
-        u[:, 6] = rate_cmd
-        u[:, 7:9] = inputs[j]
+        slope = inputs[j, :, 1]
         if step.any_rigid:  # the rigid-body terms held: the trapezoid of start and end
             start_roll, start_gimbal = step.held(phi, rate, alpha, z[3], spin, tw)
-            u[:, 7] = tw + start_roll
-            z_new, i0, w = step.advance(u, z, mom_mid, start_gimbal)
-            end_roll, end_gimbal = step.held(z_new[:, 0], z_new[:, 1], z_new[:, 2],
-                                             z_new[:, 3], spin_next, tau[j + 1])
-            u[:, 7] = tw + 0.5 * (start_roll + end_roll)
-            z_new, i0, w = step.advance(u, z, mom_mid, 0.5 * (start_gimbal + end_gimbal))
+            step.advance(z, rate_cmd, tw + start_roll, slope, mom_mid, z_next, start_gimbal)
+            end_roll, end_gimbal = step.held(z_next[0], z_next[1], z_next[2], z_next[3],
+                                             spin_next, tau[j + 1])
+            i0, w = step.advance(z, rate_cmd, tw + 0.5 * (start_roll + end_roll), slope,
+                                 mom_mid, z_next, 0.5 * (start_gimbal + end_gimbal))
         else:
-            z_new, i0, w = step.advance(u, z, mom_mid)
-        z_next[:] = z_new.T
+            i0, w = step.advance(z, rate_cmd, tw, slope, mom_mid, z_next)
         contact_next = step.contact(z_next[2])
         bad = step.uncovered(states, rate_cmd, contact_now, contact_next)
         if bad.any():
             for r in np.flatnonzero(bad).tolist():
                 rigid = None if not step.any_rigid else (
-                    float(tw[r]), float(start_roll[r]), float(start_gimbal[r]),
+                    float(start_roll[r]), float(start_gimbal[r]),
                     float(spin_next if np.ndim(spin_next) == 0 else spin_next[r]),
                     float(tau[j + 1, r]))
-                clipped = step.clipped(r, u, i0, w, mom_mid, not contact_now[r], rigid)
+                clipped = step.clipped(r, z, float(rate_cmd[r]), float(tw[r]),
+                                       float(slope[r]), i0, w, mom_mid, not contact_now[r],
+                                       rigid)
                 if clipped is not None:
                     n_clipped += 1
                     z_next[:, r] = clipped

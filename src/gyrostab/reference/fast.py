@@ -57,6 +57,19 @@ class _FastRun:
         self._grid = np.linspace(self.kappa_lo, max(0.0, signed_max), _KAPPA_POINTS)
         self.dkappa = self._grid[1] - self._grid[0]
         self.table = np.array([self._f_matrix(k)[:, :10] for k in self._grid])  # (K, 6, 10)
+        #: whether the step holds a gimbal torque (τ_held: the pendulum's, the rigid-body
+        #: gyro's); without one its column of F multiplies 0 and is left out of the product
+        self.holds = gyro.pendulum_stiffness != 0.0 or gyro.model == "rigid_body"
+        #: the columns of u the step's product takes, in the order of :attr:`pair`:
+        #: [φ, φ', ω, i, z_int, rate_cmd, τ_wave, slope] (+ τ_held). α's column of F is e_2
+        #: exactly (α enters no derivative: column 2 of A is 0, so of every Taylor term and
+        #: square of :func:`_expm_small`), so the step adds α to row 2 on its own
+        self.columns = [0, 1, 3, 4, 5, 6, 7, 8] + ([9] if self.holds else [])
+        #: rows 0-5 F(κ_i), rows 6-11 F(κ_{i+1}) − F(κ_i) of those columns (K − 1, 12, 8|9):
+        #: z(t + h) = r[:6] + w r[6:] with r = pair[i] @ u[columns], plus α in row 2
+        table = self.table[:, :, self.columns]
+        self.pair = np.ascontiguousarray(np.concatenate([table[:-1], np.diff(table, axis=0)],
+                                                        axis=1))
         self._clipped: dict[Any, np.ndarray] = {}
 
     def a_matrix(self, kappa: float, regime: Any = None) -> tuple[np.ndarray, np.ndarray]:
@@ -271,7 +284,8 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     :func:`gyrostab.gyro.spin_after`); the wave torque is made ahead for the whole run
     (:class:`gyrostab.wave.ahead.WaveAhead`) and the sensor noise drawn in chunks of
     ``_DRAW_CHUNK`` samples (the same stream as three draws per sample); the only numpy call
-    per step is one 12×10 matrix-vector product (the κ-table row and its difference). The
+    per step is one 12×8 matrix-vector product (12×9 with a held gimbal torque: the κ-table
+    rows of the columns the step takes and their difference, :attr:`_FastRun.columns`). The
     continuous blocks' laws are the scalar ones (:func:`gyrostab.gyro.output_law`,
     :func:`gyrostab.ship.acceleration_law`, :func:`gyrostab.motor.window_law`,
     :func:`gyrostab.motor.regimes.voltage_at`); the batch (:mod:`.batch`) makes the same steps
@@ -297,11 +311,9 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     n_fallback_sub = _fallback_substeps([p.motor], h)
     n_steps = grid.stop // grid.controller
     every = grid.record // grid.controller
-    table = run.table
-    # rows 0-5: F(κ_i); rows 6-11: F(κ_{i+1}) − F(κ_i), so F(κ) @ u = r[:6] + w r[6:]
-    table_pair = np.ascontiguousarray(np.concatenate([table[:-1], np.diff(table, axis=0)],
-                                                     axis=1))
-    i_max = table.shape[0] - 2
+    table_pair = run.pair  # F(κ_i) and F(κ_{i+1}) − F(κ_i) of the columns the step takes
+    holds = run.holds
+    i_max = table_pair.shape[0] - 1
     inv_dkappa = 1.0 / run.dkappa
     ps, pg, pm, pse, pc = p.ship, p.gyro, p.motor, p.sensor, p.controller
     j_spin, c_g = pg.spin_inertia, pg.pendulum_stiffness
@@ -347,7 +359,7 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     prev = (s_roll, s_rate, s_prec)
     n_fallback = 0
     n_clipped = 0
-    u = np.empty(10)
+    u = np.empty(len(run.columns))  # [φ, φ', ω, i, z_int, rate_cmd, τ_wave, slope(, τ_held)]
     for k in range(n_steps + 1):
         t = k * h
         tw = tau_all[k]
@@ -398,36 +410,38 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
         i0 = 0 if i0 < 0 else (i_max if i0 > i_max else i0)
         w = q - i0
         tw_next = tau_all[k + 1]
+        slope = (tw_next - tw) / h
+        held = -c_g * sin(alpha_mid)
         u[0] = phi
         u[1] = rate
-        u[2] = alpha
-        u[3] = omega
-        u[4] = current
-        u[5] = speed_int
-        u[6] = rate_cmd
-        u[7] = tw
-        u[8] = (tw_next - tw) / h
-        u[9] = -c_g * sin(alpha_mid)
+        u[2] = omega
+        u[3] = current
+        u[4] = speed_int
+        u[5] = rate_cmd
+        u[6] = tw
+        u[7] = slope
         if rigid:  # the rigid-body terms as held torques (_held_law), first at the start
             start_roll, start_gimbal = held_at(phi, rate, alpha, omega, spin, tw)
-            u[7] = tw + start_roll
-            u[9] += start_gimbal
+            u[6] = tw + start_roll
+            held += start_gimbal
+        if holds:
+            u[8] = held
         r = table_pair[i0].dot(u).tolist()
         n_phi = r[0] + w * r[6]
         n_rate = r[1] + w * r[7]
-        n_alpha = r[2] + w * r[8]
+        n_alpha = alpha + (r[2] + w * r[8])  # α's own column of F is e_2 (_FastRun.columns)
         n_omega = r[3] + w * r[9]
         n_current = r[4] + w * r[10]
         n_int = r[5] + w * r[11]
         if rigid:  # ... then the mean of their start and predicted end values (trapezoid)
             end_roll, end_gimbal = held_at(n_phi, n_rate, n_alpha, n_omega, spin_next,
                                            tw_next)
-            u[7] = tw + 0.5 * (start_roll + end_roll)
-            u[9] = -c_g * sin(alpha_mid) + 0.5 * (start_gimbal + end_gimbal)
+            u[6] = tw + 0.5 * (start_roll + end_roll)
+            u[8] = held = -c_g * sin(alpha_mid) + 0.5 * (start_gimbal + end_gimbal)
             r = table_pair[i0].dot(u).tolist()
             n_phi = r[0] + w * r[6]
             n_rate = r[1] + w * r[7]
-            n_alpha = r[2] + w * r[8]
+            n_alpha = alpha + (r[2] + w * r[8])
             n_omega = r[3] + w * r[9]
             n_current = r[4] + w * r[10]
             n_int = r[5] + w * r[11]
@@ -437,15 +451,14 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
                        and inside_window(n_omega, n_int, rate_cmd))
         if bad and dc and abs(alpha) <= limit:
             # the motor clipped at the start: that regime's exact step if the end is in it too
+            # u of the clipped regime's step: [z, rate_cmd, τ_wave, slope, τ_held]
+            u_list = [phi, rate, alpha, omega, current, speed_int, rate_cmd, tw, slope, held]
             if rigid:  # the held torques at the start, then the trapezoid with its own end
-                u_list = u.tolist()
-                u_list[7] = tw
                 clipped = _rigid_clipped_step(
                     run, u_list, i0, w, mom_mid, inv_dkappa, c_g, limit,
                     (start_roll, start_gimbal), held_at, spin_next, tw_next)
             else:
-                clipped = _clipped_step(run, u.tolist(), i0, w, mom_mid, inv_dkappa, c_g,
-                                        limit)
+                clipped = _clipped_step(run, u_list, i0, w, mom_mid, inv_dkappa, c_g, limit)
             if clipped is not None:
                 bad = False
                 n_clipped += 1
@@ -472,12 +485,72 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
                   engine="fast", stats=stats)
 
 
+class _ProductGroup:
+    """The runs of a batch whose κ-table products take the same columns (with or without
+    τ_held, :attr:`_FastRun.columns`): their table rows, gathered again only when a run's
+    table position changes (most steps keep it), and their ``u`` rows (contiguous, so that
+    numpy's ``matmul`` of the stack gives each run the bits of the single run's ``dot``)."""
+
+    def __init__(self, index: np.ndarray | None, runs: list[_FastRun]) -> None:
+        self.index = index  # the group's runs in the batch (None: all of them)
+        firsts: dict[int, _FastRun] = {}
+        for run in runs:
+            firsts.setdefault(id(run), run)
+        slot = {key: n for n, key in enumerate(firsts)}
+        pairs = [run.pair for run in firsts.values()]
+        n_pair = pairs[0].shape[0]
+        self.pair = np.ascontiguousarray(np.concatenate(pairs, axis=0))
+        self.offset = None if len(pairs) == 1 else np.array(
+            [slot[id(run)] * n_pair for run in runs], dtype=np.intp)
+        self.holds = runs[0].holds
+        count, n_columns = len(runs), len(runs[0].columns)
+        self.u = np.zeros((count, n_columns))
+        self.position = np.full(count, -1, dtype=np.intp)
+        self.rows = np.empty((count, 12, n_columns))
+        self.product = np.empty((count, 12, 1))
+
+    def product_of(self, state: np.ndarray, rate_cmd: np.ndarray, tw: np.ndarray,
+                   slope: np.ndarray, held: np.ndarray | None, i0: np.ndarray) -> np.ndarray:
+        """``pair[i0] @ u`` (group's runs, 12) of the step from ``state`` (6, runs).
+
+        ``u = [φ, φ', ω, i, z_int, rate_cmd, τ, slope(, τ_held)]``; ``tw`` the held roll
+        torque τ (the wave's, plus the rigid-body gyro's), ``held`` τ_held (runs,).
+        """
+        sel = self.index
+        u = self.u
+        if sel is None:
+            u[:, 0:2] = state[0:2].T
+            u[:, 2:5] = state[3:6].T
+            u[:, 5] = rate_cmd
+            u[:, 6] = tw
+            u[:, 7] = slope
+            if self.holds and held is not None:
+                u[:, 8] = held
+        else:
+            u[:, 0:2] = state[0:2, sel].T
+            u[:, 2:5] = state[3:6, sel].T
+            u[:, 5] = rate_cmd[sel]
+            u[:, 6] = tw[sel]
+            u[:, 7] = slope[sel]
+            if self.holds and held is not None:
+                u[:, 8] = held[sel]
+            i0 = i0[sel]
+        rows = i0 if self.offset is None else self.offset + i0
+        moved = np.flatnonzero(rows != self.position)
+        if moved.size:
+            self.rows[moved] = self.pair[rows[moved]]
+            self.position[moved] = rows[moved]
+        np.matmul(self.rows, u[:, :, None], out=self.product)
+        return self.product[:, :, 0]
+
+
 class _StepOverRuns:
     """The exact step of :func:`_simulate_fast_single` over a batch of runs (arrays (runs,)).
 
     The same arithmetic as the single run, run by run: the predicted mid-step angle, κ's
-    position in its run's table, one batched matrix product of the κ-table rows (numpy's
-    ``matmul`` of a stack gives each run the bits of the single run's ``dot``), the test for
+    position in its run's table, one batched matrix product of the κ-table rows per group of
+    runs taking the same columns (:class:`_ProductGroup`; numpy's ``matmul`` of a stack gives
+    each run the bits of the single run's ``dot``), α added to row 2 on its own, the test for
     a step the exact discretisation does not cover (end-stop contact at either end, the
     ``"dc"`` motor's voltage window left at either end: :func:`gyrostab.motor.window_over_runs`)
     and, run by run, the clipped regime's exact step (:func:`_clipped_step`) and the RK4
@@ -501,21 +574,17 @@ class _StepOverRuns:
         self.runs = runs
         self.h = h
         count = len(runs)
-        distinct: dict[int, int] = {}
-        for run in runs:
-            distinct.setdefault(id(run), len(distinct))
-        firsts = {id(run): run for run in runs}
-        pairs = [np.concatenate([r.table[:-1], np.diff(r.table, axis=0)], axis=1)
-                 for r in firsts.values()]
-        n_pair = pairs[0].shape[0]
-        self.pair = np.ascontiguousarray(np.concatenate(pairs, axis=0))
-        self.offset = None if len(pairs) == 1 else np.array(
-            [distinct[id(run)] * n_pair for run in runs], dtype=np.intp)
-        self.i_max = n_pair - 1
+        holds = np.array([run.holds for run in runs])
+        if holds.all() or not holds.any():
+            self.groups = [_ProductGroup(None, runs)]
+        else:
+            self.groups = [_ProductGroup(index, [runs[k] for k in index.tolist()])
+                           for index in (np.flatnonzero(holds), np.flatnonzero(~holds))]
+        self.any_holds = bool(holds.any())
+        self.i_max = runs[0].pair.shape[0] - 1
         self.inv_dkappa = column([1.0 / run.dkappa for run in runs])
         self.gear = column([p.motor.gear_ratio for p in params])
         self.pendulum = column([-p.gyro.pendulum_stiffness for p in params])
-        self.has_pendulum = bool(np.any(np.asarray(self.pendulum) != 0.0))
         self.limit = column([p.gyro.precession_limit for p in params])
         self.dc = np.array([run.dc for run in runs])
         self.any_dc, self.all_dc = bool(self.dc.any()), bool(self.dc.all())
@@ -532,41 +601,41 @@ class _StepOverRuns:
             self._terms = gyro.rigid_body_over_runs([p.gyro for p in params])
             self._acceleration = ship.acceleration_over_runs([p.ship for p in params])
         self._held_laws: dict[int, Any] = {}
-        # the κ-table rows of every run; a run's rows are gathered again only when its table
-        # position changes (most steps keep it)
-        self._position = np.full(count, -1, dtype=np.intp)
-        self._rows = np.empty((count, 12, 10))
-        self._product = np.empty((count, 12, 1))
+        self._r = np.empty((count, 12))
+        self.alpha_mid = np.zeros(count)  # of the last advance
+        self.held_now = np.zeros(count)  # τ_held of the last advance
 
-    def advance(self, u: np.ndarray, state: np.ndarray, mom_mid: Any,
-                held_gimbal: np.ndarray | None = None
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(z(t + h) (runs, 6), i0, w)`` of the exact step from ``u`` (runs, 10).
+    def advance(self, state: np.ndarray, rate_cmd: np.ndarray, tw: np.ndarray,
+                slope: np.ndarray, mom_mid: Any, out: np.ndarray,
+                held_gimbal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The exact step from ``state`` (6, runs) into ``out`` (6, runs); returns ``(i0, w)``.
 
-        ``u = [z, rate_cmd, τ_wave, slope, τ_held]`` per run (:class:`_FastRun`), ``state``
-        the same ``z`` as rows (6, runs); column 9 of ``u`` is filled here (the held
-        pendulum torque, plus ``held_gimbal`` when given) when a run has a pendulum or a
-        held gimbal torque. ``mom_mid`` is s L at mid-step (``spin_direction`` s).
+        ``tw``, ``slope`` (runs,): the roll torque held over the step (the wave's at its
+        start, plus the rigid-body gyro's held roll torque) and the wave's first-order slope
+        [N.m, N.m/s]; ``mom_mid`` s L at mid-step (``spin_direction`` s); ``held_gimbal`` a
+        gimbal torque held besides the pendulum's (the rigid-body gyro's). τ_held of the step
+        is kept in :attr:`held_now`, the mid-step angle in :attr:`alpha_mid`.
         """
-        alpha_mid = state[2] + (0.5 * self.h) * (state[3] / self.gear)
+        self.alpha_mid = alpha_mid = state[2] + (0.5 * self.h) * (state[3] / self.gear)
         q = (mom_mid * np.cos(alpha_mid) - self.kappa_lo) * self.inv_dkappa
         i0 = q.astype(np.intp)
         np.minimum(np.maximum(i0, 0, out=i0), self.i_max, out=i0)
         w = q - i0
-        if self.has_pendulum:
-            u[:, 9] = self.pendulum * np.sin(alpha_mid)
+        held = None
+        if self.any_holds:
+            held = self.pendulum * np.sin(alpha_mid)
             if held_gimbal is not None:
-                u[:, 9] += held_gimbal
-        elif held_gimbal is not None:
-            u[:, 9] = held_gimbal
-        rows = i0 if self.offset is None else self.offset + i0
-        moved = np.flatnonzero(rows != self._position)
-        if moved.size:
-            self._rows[moved] = self.pair[rows[moved]]
-            self._position[moved] = rows[moved]
-        np.matmul(self._rows, u[:, :, None], out=self._product)
-        r = self._product[:, :, 0]
-        return r[:, :6] + w[:, None] * r[:, 6:], i0, w
+                held = held + held_gimbal
+            self.held_now = held
+        if len(self.groups) == 1:
+            r = self.groups[0].product_of(state, rate_cmd, tw, slope, held, i0)
+        else:
+            r = self._r
+            for group in self.groups:
+                r[group.index] = group.product_of(state, rate_cmd, tw, slope, held, i0)
+        out[:] = (r[:, :6] + w[:, None] * r[:, 6:]).T
+        out[2] += state[2]  # α + (r[2] + w r[8]): α's own column of F is e_2
+        return i0, w
 
     def contact(self, alpha: np.ndarray) -> np.ndarray:
         """Runs whose gimbal is in an end stop (``|α| > precession_limit``)."""
@@ -596,27 +665,29 @@ class _StepOverRuns:
         return (np.where(self.rigid, extra[0] - y[4] * acc, 0.0),
                 np.where(self.rigid, extra[1], 0.0))
 
-    def clipped(self, k: int, u: np.ndarray, i0: np.ndarray, w: np.ndarray, mom_mid: Any,
-                alpha_free: bool, rigid: tuple[float, float, float, float, float] | None = None
-                ) -> list[float] | None:
-        """:func:`_clipped_step` of run ``k`` (None if it is not one clipped regime); a
-        rigid-body run's :func:`_rigid_clipped_step` with ``rigid`` = (τ_wave, held roll,
-        held gimbal at the start, Ω and τ_wave at the end)."""
+    def clipped(self, k: int, state: np.ndarray, rate_cmd: float, tw: float, slope: float,
+                i0: np.ndarray, w: np.ndarray, mom_mid: Any, alpha_free: bool,
+                rigid: tuple[float, float, float, float] | None = None) -> list[float] | None:
+        """:func:`_clipped_step` of run ``k`` from ``state`` (6, runs) after :meth:`advance`
+        (None if it is not one clipped regime); ``tw`` the wave torque at the step's start.
+        A rigid-body run's :func:`_rigid_clipped_step` with ``rigid`` = (held roll and gimbal
+        torques at the start, Ω and τ_wave at the end)."""
         if not (self.dc[k] and alpha_free):
             return None
         p = self.params[k]
-        args = (self.runs[k], u[k].tolist(), int(i0[k]), float(w[k]),
-                float(mom_mid if np.ndim(mom_mid) == 0 else mom_mid[k]),
+        held = float(self.held_now[k]) if self.any_holds else 0.0
+        args = (self.runs[k], [*state[:, k].tolist(), rate_cmd, tw, slope, held], int(i0[k]),
+                float(w[k]), float(mom_mid if np.ndim(mom_mid) == 0 else mom_mid[k]),
                 float(self.inv_dkappa if np.ndim(self.inv_dkappa) == 0 else self.inv_dkappa[k]),
                 p.gyro.pendulum_stiffness, p.gyro.precession_limit)
         if rigid is None or not self.rigid[k]:
             return _clipped_step(*args)
-        tw, start_roll, start_gimbal, spin_next, tw_next = rigid
-        args[1][7] = tw
-        held = self._held_laws.get(k)
-        if held is None:
-            held = self._held_laws[k] = _held_law(p)
-        return _rigid_clipped_step(*args, (start_roll, start_gimbal), held, spin_next, tw_next)
+        start_roll, start_gimbal, spin_next, tw_next = rigid
+        held_law = self._held_laws.get(k)
+        if held_law is None:
+            held_law = self._held_laws[k] = _held_law(p)
+        return _rigid_clipped_step(*args, (start_roll, start_gimbal), held_law, spin_next,
+                                   tw_next)
 
     def fallback(self, k: int, t: float, x: list[float], rate_cmd: float, tw: float,
                  tw_next: float) -> list[float]:
