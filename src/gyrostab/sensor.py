@@ -292,8 +292,8 @@ class MeasurementOverRuns:
 
     ``measure(roll_meas, initialised, roll, roll_rate, roll_acc, precession, noise)`` takes
     the arguments of :func:`measurement`'s function as arrays (runs,), ``initialised`` one bool
-    for all runs and ``noise`` the sample's noise terms made by :meth:`noise` from its three
-    standard normals per run (None if no run has noise), and returns ``(roll_meas,
+    for all runs and ``noise`` (runs, 3) the sample's noise terms made by :meth:`noise` from
+    each run's three standard normals (None if no run has noise), and returns ``(roll_meas,
     roll_rate_meas, precession_meas)`` as new arrays. ``roll_acc`` may be None when no run has
     a lever arm (:attr:`uses_roll_acc`). The float law's operations in the same order, on the
     gyro, accelerometer and encoder channels stacked into one (4, runs) array (one numpy call
@@ -312,11 +312,10 @@ class MeasurementOverRuns:
         self.has_noise = bool(on.any())
         self.lever = column([p.lever_arm for p in runs])
         self.uses_roll_acc = uses_roll_acc(runs)
-        # noise terms (gyro, f_y, f_z) = bias + sigma * draw; a run without noise gets 0
-        self._bias = np.array([[p.gyro_bias for p in runs], [p.accel_bias for p in runs],
-                               [0.0] * count]) * on
-        self._sigma = np.array([[c[0] for c in constants], [c[1] for c in constants],
-                                [c[1] for c in constants]]) * on
+        # noise terms (gyro, f_y, f_z) = bias + sigma * draw, per run (runs, 3); a run
+        # without noise gets 0
+        self._bias = np.array([[p.gyro_bias, p.accel_bias, 0.0] for p in runs]) * on[:, None]
+        self._sigma = np.array([[c[0], c[1], c[1]] for c in constants]) * on[:, None]
         # quantisation steps of the stacked channels [gyro, f_y, f_z, precession]
         steps = np.array([[p.gyro_quantization for p in runs], [p.accel_quantization for p in runs],
                           [p.accel_quantization for p in runs], [c[2] for c in constants]])
@@ -332,8 +331,15 @@ class MeasurementOverRuns:
         self._work = np.empty((4, count))
 
     def noise(self, draws: np.ndarray) -> np.ndarray:
-        """Noise terms ``[b_g + s_g d0, b_a + s_a d1, s_a d2]`` of draws (..., 3, runs)."""
-        return self._bias + self._sigma * draws
+        """Noise terms ``[b_g + s_g d0, b_a + s_a d1, s_a d2]`` of each run's draws, in place.
+
+        ``draws`` (..., runs, 3): each run's three standard normals per sample (gyro,
+        accelerometer y, z), as the scalar law takes them; overwritten by the terms, which are
+        returned.
+        """
+        draws *= self._sigma
+        draws += self._bias
+        return draws
 
     def __call__(self, roll_meas: np.ndarray, initialised: bool, roll: np.ndarray,
                  roll_rate: np.ndarray, roll_acc: np.ndarray | None, precession: np.ndarray,
@@ -349,7 +355,7 @@ class MeasurementOverRuns:
             f[2] -= self.lever * roll_rate * roll_rate
         f[3] = precession  # encoder
         if noise is not None:
-            f[:3] += noise
+            f[:3] += noise.T
         if self._all_rows:  # quantize every channel: step * floor(value / step + 0.5)
             work = self._work
             np.divide(f, self._steps, out=work)

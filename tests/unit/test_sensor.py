@@ -249,11 +249,11 @@ def test_measurement_over_runs_equals_each_runs_measurement(params, libm_numpy):
     roll_meas = np.zeros(len(runs))
     for n in range(500):
         u = rng.normal(0.0, 1.0, (4, len(runs))) * [[0.3], [0.5], [2.0], [0.4]]
-        draws = rng.standard_normal((3, len(runs)))
-        got = measure(roll_meas, n > 0, *u, measure.noise(draws))
+        draws = rng.standard_normal((len(runs), 3))
+        got = measure(roll_meas, n > 0, *u, measure.noise(draws.copy()))
         for r, p in enumerate(runs):
             want = singles[r](float(roll_meas[r]), n > 0, *(float(v) for v in u[:, r]),
-                              draws[:, r].tolist() if p.noise else None)
+                              draws[r].tolist() if p.noise else None)
             # same operations in the same order; numpy's sin/cos/arctan2 may differ from the
             # C library's by an ulp (~1e-16 here), which the contracting filter keeps at that
             # size: 1e-14 is far below any real difference (one gyro LSB is 1.3e-4); equal

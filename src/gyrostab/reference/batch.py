@@ -234,8 +234,8 @@ def _run_chunk(params: list[Any], runs: list[_FastRun], spins: dict[str, list[fl
         if repr(p.wave) not in waves:
             waves[repr(p.wave)] = WaveAhead(p.wave, h, n_steps + 1)
     wave_of = [waves[repr(p.wave)] for p in params]
-    noisy = [k for k, p in enumerate(params) if p.sensor.noise]
-    rngs = {k: np.random.default_rng(params[k].sensor.seed) for k in noisy}
+    rngs = {k: np.random.default_rng(p.sensor.seed) for k, p in enumerate(params)
+            if p.sensor.noise}
     ramp = _SpinRamp(params, spins)
     j_spin = column([p.gyro.spin_inertia for p in params])
     direction = column([float(p.gyro.spin_direction) for p in params])
@@ -254,26 +254,15 @@ def _run_chunk(params: list[Any], runs: list[_FastRun], spins: dict[str, list[fl
     direct_only = all(n in state_only for n in names)
     n_fallback = n_clipped = 0
     tau = np.empty((0, count))
-    inputs = np.empty((0, count, 2))
-    noise = np.empty((0, 3, count))
+    slopes = np.empty((0, count))
+    noise = np.empty((0, count, 3))
     contact_now = step.contact(z[2])
     for k in range(n_steps + 1):
         t = k * h
         j = k % BLOCK_STEPS
         if j == 0:  # the next block of wave torque (one step beyond it, for the slope) and noise
-            size = min(BLOCK_STEPS, n_steps + 1 - k)
-            tau = np.zeros((size + 1, count))
-            ahead = min(size + 1, n_steps + 1 - k)
-            for r, wave in enumerate(wave_of):
-                tau[:ahead, r] = wave.block(k, k + ahead)
-            inputs = np.empty((size, count, 2))  # [τ_wave, FOH slope] per step and run
-            inputs[:, :, 0] = tau[:-1]
-            inputs[:, :, 1] = (tau[1:] - tau[:-1]) / h
-            if noisy:
-                draws = np.zeros((size, 3, count))
-                for r in noisy:
-                    draws[:, :, r] = rngs[r].standard_normal((size, 3))
-                noise = measure.noise(draws)
+            tau, slopes, noise = _ahead(k, min(BLOCK_STEPS, n_steps + 1 - k), n_steps, h,
+                                        wave_of, rngs, measure)
         tw = tau[j]
         spin = ramp.at(k)
         phi, rate, alpha = z[0], z[1], z[2]
@@ -286,12 +275,12 @@ def _run_chunk(params: list[Any], runs: list[_FastRun], spins: dict[str, list[fl
         # ---- sensor sample at t (the block's law over runs)
         if same_instant:
             sensed[0], sensed[1], sensed[2] = measure(sensed[0], k > 0, phi, rate, roll_acc,
-                                                      alpha, noise[j] if noisy else None)
+                                                      alpha, noise[j] if rngs else None)
             seen = sensed
         else:
             seen = sensed.copy()
             sensed[0], sensed[1], sensed[2] = measure(sensed[0], k > 0, phi, rate, roll_acc,
-                                                      alpha, noise[j] if noisy else None)
+                                                      alpha, noise[j] if rngs else None)
         # ---- controller sample at t (the block's law over runs)
         rate_cmd, e_int, p_int, v_rate = command(t, seen[0], seen[1], seen[2], e_int, p_int,
                                                  v_rate)
@@ -304,7 +293,7 @@ def _run_chunk(params: list[Any], runs: list[_FastRun], spins: dict[str, list[fl
         spin_next = ramp.after(k, h)
         mom_mid = direction * (0.5 * j_spin * (spin + spin_next))
         # ---- exact step t -> t + h with κ frozen at mid-step
-        slope = inputs[j, :, 1]
+        slope = slopes[j]
         if step.any_rigid:  # the rigid-body terms held: the trapezoid of start and end
             start_roll, start_gimbal = step.held(phi, rate, alpha, z[3], spin, tw)
             step.advance(z, rate_cmd, tw + start_roll, slope, mom_mid, z_next, start_gimbal)
@@ -345,6 +334,34 @@ def _run_chunk(params: list[Any], runs: list[_FastRun], spins: dict[str, list[fl
     if not np.isfinite(z).all():
         raise ModelError("reference: non-finite state in the fast method at the stop time")
     return {"n_fallback_steps": float(n_fallback), "n_clipped_exact_steps": float(n_clipped)}
+
+
+def _ahead(k: int, size: int, n_steps: int, h: float, wave_of: list[WaveAhead],
+           rngs: dict[int, np.random.Generator], measure: Any
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The block of steps ``k ... k + size - 1`` made ahead for every run of a chunk.
+
+    Returns ``tau`` (size + 1, runs), the wave torque of each step and of the one after the
+    block (0 past the stop time), ``slope`` (size, runs), its first-order slope over each step
+    ``(tau(k + 1) - tau(k)) / h``, and ``noise`` (size, runs, 3), the sensor's noise terms of
+    each sample (:meth:`gyrostab.sensor.MeasurementOverRuns.noise` of each run's next
+    ``3 size`` normals, drawn as the single run draws them; empty without noise). Each run's
+    values are made in its own contiguous row, then transposed once.
+    """
+    count = len(wave_of)
+    ahead = min(size + 1, n_steps + 1 - k)
+    by_run = np.zeros((count, size + 1))
+    for r, wave in enumerate(wave_of):
+        by_run[r, :ahead] = wave.block(k, k + ahead)
+    tau = np.ascontiguousarray(by_run.T)
+    slope = (tau[1:] - tau[:-1]) / h
+    noise = np.empty((0, count, 3))
+    if rngs:
+        draws = np.zeros((count, size, 3))
+        for r, rng in rngs.items():
+            rng.standard_normal(out=draws[r])
+        noise = measure.noise(np.ascontiguousarray(draws.transpose(1, 0, 2)))
+    return tau, slope, noise
 
 
 def _record(rec: dict[str, np.ndarray], column: int, names: list[str],
