@@ -1,7 +1,9 @@
-"""Speed of our FMUs against pass-through FMUs of the same wiring (issue 10; prints only).
+"""Speed of our FMUs against pass-through FMUs of the same wiring (prints only).
 
-    python bench/bench_fmus.py [--stop 10] [--repeat 3] [--block-steps 180000]
-        [--ours LABEL=DIR ...] [--src LABEL=DIR ...] [--skip-engines] [--skip-blocks]
+    python bench/bench_fmus.py [--stop 10] [--repeat 3]            # the goal, ~2-5 min
+    python bench/bench_fmus.py --stop 60 --repeat 3                # the final figure
+    python bench/bench_fmus.py --blocks [--block-steps 180000]     # + in-process model work
+        [--ours LABEL=DIR ...] [--src LABEL=DIR ...] [--skip-engines]
 
 All figures come from one run, side by side, with the load average printed beside them. On
 this shared machine the wall clock mostly measures the scheduler, so CPU time is printed
@@ -9,13 +11,20 @@ beside it (and is what the in-process figures use).
 
 1. **Engines, ours ÷ pass-through per step.** ``build/GyroStabilizer.ssp`` (or each
    ``--ours`` build, with ``--src`` the gyrostab sources its FMUs import) and the
-   pass-through fixture (``bench/passthrough``, built into a temporary directory) run in
-   libcosim inline and in our master (``tests/interop/engines.py``, a fresh process per run),
-   the systems alternating, ``--repeat`` times; best of the repeats, wall and CPU of the
-   stepping alone. The C host (``tests/fmus/c_host.c``) steps each FMU alone (inputs at their
-   start values) and reads all its outputs; the system figure is the sum over the six.
-   Goal: libcosim ratio <= 2.0.
-2. **Model work in-process, per block** (:func:`in_process`): ``do_step`` + ``get_real`` of
+   pass-through fixture built with plain pythonfmu (``bench/passthrough --plain``: no shim,
+   built into a temporary directory) run in libcosim inline and in our master
+   (``tests/interop/engines.py``, a fresh process per run), the systems alternating,
+   ``--repeat`` times; best of the repeats, wall and CPU of the stepping alone.
+   **Goal: libcosim inline ours ÷ pass-through <= 1.0**, judged on the wall clock of a quiet
+   machine (the CPU column also counts OpenBLAS's worker threads, which spin for a fixed
+   time after start-up: docs/performance.md; ``OPENBLAS_NUM_THREADS=1`` removes them).
+   Beside it, the C host's ratio: each FMU alone in ``tests/fmus/c_host.c`` (inputs at their
+   start values), CPU per cycle SetReal + DoStep + GetReal (``--time``, as
+   bench/bench_shim.py), summed over the six, against the pass-through FMUs with the shim
+   (which forwards their every call to pythonfmu's binary: a C host cannot load the plain
+   ones).
+2. **Model work in-process, per block** (``--blocks``, :func:`in_process`): ``do_step`` +
+   ``get_real`` of
    all outputs (what a master reads) and, apart, ``set_real`` on the ``GyrostabSlave``
    without FMI, each block replayed alone on the inputs recorded from a coupled run of the
    default set. Against: pythonfmu's own cost for the same two calls (the C host's CPU per
@@ -37,8 +46,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import xml.etree.ElementTree as ET
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -50,9 +57,17 @@ sys.path.insert(0, str(ROOT))
 
 import engines  # noqa: E402  (the interop harness)
 
+sys.path.insert(0, str(ROOT / "bench"))
+import bench_shim  # noqa: E402  (the C host's timing mode)
+
 FMUS = ("Wave", "Ship", "Gyro", "Motor", "Sensor", "Controller")
 STEP = 1e-3  # [s]
 VARIABLES = ["ship.roll", "motor.precession"]
+
+
+#: The goal of issue 23: our six FMUs at most this many times the plain pythonfmu
+#: pass-through FMUs, per step of libcosim inline.
+GOAL = 1.0
 
 
 def load_average() -> str:
@@ -102,53 +117,14 @@ def engine_step_us(engine: str, ssp: Path, stop: float, work: Path) -> tuple[flo
     return meta["step"] / n * 1e6, meta["step_cpu"] / n * 1e6
 
 
-def compile_host(work: Path) -> Path:
-    from fmus.shim import find_compiler
-
-    host = work / "c_host"
-    subprocess.run([find_compiler(), "-O2", "-o", str(host), str(ROOT / "tests/fmus/c_host.c"),
-                    "-ldl", "-lpthread", "-lm"], check=True)
-    return host
-
-
-def host_cpu_us(host: Path, fmu: Path, steps: int, work: Path) -> float:
-    """CPU µs per step (DoStep + GetReal of all outputs) of one FMU in the C host.
-
-    The child's CPU time (getrusage) for ``steps`` steps minus that for ``steps // 10``, per
-    extra step: interpreter start-up and FMU loading cancel.
-    """
-    import resource
-
-    def cpu(n: int) -> float:
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        host_step_us(host, fmu, n, work)
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        return (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
-
-    few = steps // 10
-    return (cpu(steps) - cpu(few)) / (steps - few) * 1e6
-
-
-def host_step_us(host: Path, fmu: Path, steps: int, work: Path) -> tuple[float, float]:
-    """(DoStep, GetReal of all outputs) wall µs per call of one FMU in the C host (2nd thread)."""
+def host_calls(host: Path, fmu: Path, steps: int, work: Path) -> dict[str, float]:
+    """CPU ns per call of the hot calls of one FMU alone in the C host (bench_shim's
+    ``--time`` run: DoStep, GetReal, SetReal, ..., ``cycle`` = SetReal + DoStep + GetReal)."""
     root = work / f"host_{fmu.stem}"
     work.mkdir(parents=True, exist_ok=True)
     if not root.exists():
-        with zipfile.ZipFile(fmu) as archive:
-            archive.extractall(root)
-    md = ET.parse(root / "modelDescription.xml").getroot()
-    identifier = md.find("CoSimulation").attrib["modelIdentifier"]
-    vrs = [v.attrib["valueReference"] for v in md.iter("ScalarVariable")
-           if v.get("causality") == "output"]
-    command = [str(host), str(root), identifier, md.attrib["guid"], str(steps), repr(STEP),
-               "--thread", *vrs]
-    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
-    result = subprocess.run(command, capture_output=True, text=True, env=env, check=False)
-    line = next((ln for ln in result.stdout.splitlines() if ln.startswith("c_host:")), None)
-    if line is None:
-        raise RuntimeError(f"c_host on {fmu.name} failed: {result.stderr[-400:]}")
-    fields = dict(item.split("=", 1) for item in line.split()[2:])
-    return float(fields["us_per_step"]), float(fields["us_per_getreal"])
+        root.mkdir()
+    return bench_shim.time_calls(host, bench_shim.Unpacked(fmu, root), steps)
 
 
 # ---------------------------------------------------------------------------- in-process
@@ -453,7 +429,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="in-process steps (default: the whole 180 s default thesis case)")
     parser.add_argument("--host-steps", type=int, default=20000)
     parser.add_argument("--skip-engines", action="store_true")
-    parser.add_argument("--skip-blocks", action="store_true")
+    parser.add_argument("--blocks", action="store_true",
+                        help="also the in-process model work per block (2. above)")
+    parser.add_argument("--skip-blocks", action="store_true", help=argparse.SUPPRESS)  # default
     parser.add_argument("--ours", type=_system, action="append", default=None,
                         metavar="LABEL=DIR", help="a build dir with our six FMUs and "
                         "GyroStabilizer.ssp (repeatable; default build/)")
@@ -470,18 +448,20 @@ def main(argv: list[str] | None = None) -> int:
         print("IN_PROCESS " + json.dumps(in_process(args.block_steps, args.repeat)))
         return 0
     systems = args.ours or [("ours", ROOT / "build")]
-    print(f"bench_fmus: {time.strftime('%H:%M:%S')} {load_average()}")
+    print(f"bench_fmus: {time.strftime('%H:%M:%S')} {load_average()}; OPENBLAS_NUM_THREADS="
+          f"{os.environ.get('OPENBLAS_NUM_THREADS', '(unset)')}")
     with tempfile.TemporaryDirectory(prefix="bench_fmus_") as tmp:
         work = Path(tmp)
         passthrough = _load_module("passthrough_build", ROOT / "bench/passthrough/build.py")
-        pass_ssp = passthrough.build(work / "passthrough", verbose=False)
-        host = compile_host(work)
+        plain_ssp = passthrough.build(work / "plain", verbose=False, shim=False)
+        shimmed_ssp = passthrough.build(work / "shimmed", verbose=False)
+        host = bench_shim.compile_host(work)
         cases = [(label, d / "GyroStabilizer.ssp", {m: d / f"{m}.fmu" for m in FMUS})
                  for label, d in systems]
-        cases.append(("pass", pass_ssp, {m: pass_ssp.parent / f"Pass{m}.fmu" for m in FMUS}))
+        cases.append(("pass", plain_ssp,
+                      {m: shimmed_ssp.parent / f"Pass{m}.fmu" for m in FMUS}))
         best: dict[tuple[str, str], float] = {}
-        host_best: dict[tuple[str, str], tuple[float, float]] = {}
-        host_cpu: dict[tuple[str, str], float] = {}
+        host_best: dict[tuple[str, str], dict[str, float]] = {}
         sources = {label: str(d) for label, d in args.src}
         for _ in range(args.repeat):  # alternate the systems: load changes hit all alike
             for label, ssp, fmus in cases:
@@ -498,20 +478,20 @@ def main(argv: list[str] | None = None) -> int:
                                             ((engine + " cpu", label), cpu)):
                                 best[key] = min(best.get(key, math.inf), us)  # nan stays out
                     for model in FMUS:
-                        d, g = host_step_us(host, fmus[model], args.host_steps, work / label)
-                        old = host_best.get((model, label), (math.inf, math.inf))
-                        host_best[(model, label)] = (min(old[0], d), min(old[1], g))
-                        c = host_cpu_us(host, fmus[model], args.host_steps, work / label)
-                        key = (model, label + " cpu")
-                        host_cpu[key] = min(host_cpu.get(key, math.inf), c)
+                        got = host_calls(host, fmus[model], args.host_steps, work / label)
+                        old = host_best.setdefault((model, label), got)
+                        for call, ns in got.items():
+                            old[call] = min(old[call], ns)
         print(f"after engines/host: {load_average()}")
-    blocks = None if args.skip_blocks else in_process_side_by_side(
+    blocks = None if not args.blocks else in_process_side_by_side(
         [label for label, _ in systems], sources, args.block_steps, args.repeat)
-    print(f"after in-process: {load_average()}")
+    if blocks is not None:
+        print(f"after in-process: {load_average()}")
 
     labels = [c[0] for c in cases]
-    print(f"\n1. µs per step, best of {args.repeat} ({args.stop:g} s runs; C host "
-          f"{args.host_steps} steps, DoStep + GetReal(all outputs) summed over six FMUs)")
+    print(f"\n1. µs per step, best of {args.repeat} ({args.stop:g} s runs; pass = the "
+          f"pass-through FMUs of plain pythonfmu; C host {args.host_steps} calls, CPU of "
+          "SetReal + DoStep + GetReal summed over six FMUs)")
     print(f"{'host':18s} " + " ".join(f"{x:>9s}" for x in labels)
           + " " + " ".join(f"{x + '÷pass':>11s}" for x in labels[:-1]))
     rows = []
@@ -520,30 +500,32 @@ def main(argv: list[str] | None = None) -> int:
                  ("  (CPU)", [best[("libcosim cpu", x)] for x in labels]),
                  ("our master", [best[("master", x)] for x in labels]),
                  ("  (CPU)", [best[("master cpu", x)] for x in labels])]
-    rows.append(("C host (sum of 6)",
-                 [sum(sum(host_best[(m, x)]) for m in FMUS) for x in labels]))
-    rows.append(("  (CPU)", [sum(host_cpu[(m, x + " cpu")] for m in FMUS) for x in labels]))
+    host_sum = {x: sum(host_best[(m, x)]["cycle"] for m in FMUS) / 1e3 for x in labels}
+    rows.append(("C host (CPU)", [host_sum[x] for x in labels]))
     for name, values in rows:
         print(f"{name:18s} " + " ".join(f"{v:9.1f}" for v in values) + " "
               + " ".join(f"{v / values[-1]:11.2f}" for v in values[:-1]))
-    if not args.skip_engines:
-        for x in labels[:-1]:
-            ratio = best[("libcosim", x)] / best[("libcosim", "pass")]
-            cpu = best[("libcosim cpu", x)] / best[("libcosim cpu", "pass")]
-            print(f"goal 1 [{x}] (libcosim ÷ pass <= 2.0): wall {ratio:.2f}, CPU {cpu:.2f} "
-                  f"{'met' if max(ratio, cpu) <= 2.0 else 'MISSED'}")
-    print(f"\n   C host per FMU, wall µs per call DoStep / GetReal and CPU µs per step, best of "
+    print(f"\n   C host per FMU, CPU ns per cycle SetReal + DoStep + GetReal, best of "
           f"{args.repeat}")
     for model in FMUS:
         print(f"   {model:11s} " + "   ".join(
-            f"{x} {host_best[(model, x)][0]:6.2f} / {host_best[(model, x)][1]:5.2f}"
-            f" cpu {host_cpu[(model, x + ' cpu')]:6.2f}" for x in labels))
-    per_call = statistics.median(host_best[(m, "pass")][0] for m in FMUS)
-    per_block = statistics.median(host_cpu[(m, "pass cpu")] for m in FMUS)
+            f"{x} {host_best[(model, x)]['cycle']:6.0f}" for x in labels))
+    for x in labels[:-1]:
+        if not args.skip_engines:
+            ratio = best[("libcosim", x)] / best[("libcosim", "pass")]
+            cpu = best[("libcosim cpu", x)] / best[("libcosim cpu", "pass")]
+            print(f"goal [{x}] libcosim inline ÷ pass-through (plain pythonfmu) <= {GOAL:g}: "
+                  f"wall {ratio:.2f} ({'met' if ratio <= GOAL else 'MISSED'}), CPU {cpu:.2f} "
+                  f"({'met' if cpu <= GOAL else 'MISSED'}); C host ratio "
+                  f"{host_sum[x] / host_sum['pass']:.2f}; {load_average()}")
+        else:
+            print(f"C host ratio [{x}] ÷ pass-through: {host_sum[x] / host_sum['pass']:.2f}")
     if blocks is None:
         return 0
+    per_block = statistics.median((host_best[(m, "pass")]["DoStep"]
+                                   + host_best[(m, "pass")]["GetReal"]) / 1e3 for m in FMUS)
     print(f"\n   pythonfmu per-call cost, C host on the pass-through FMUs (median of six): "
-          f"fmi2DoStep {per_call:.2f} µs wall; DoStep + GetReal(outputs) {per_block:.2f} µs CPU")
+          f"DoStep + GetReal(outputs) {per_block:.2f} µs CPU")
     totals = {label: _print_blocks(label, _checkout_root(sources.get(label)), report,
                                    args.block_steps, per_block)
               for label, report in blocks.items()}

@@ -7,13 +7,13 @@ Default: cProfile of the six coupled ``GyrostabSlave`` instances in-process, the
 Jacobi loop as ``bench/bench_fmus.py`` (default set, no FMI), the functions with the most own
 time.
 
-``--floors``: libcosim inline on ``build/GyroStabilizer.ssp`` and on the pass-through fixture,
-a fresh process per run, alternating, best of ``--repeat``, CPU µs per step of the stepping,
-in three variants of our system:
+``--floors``: libcosim inline on ``build/GyroStabilizer.ssp`` and on the pass-through fixture
+(plain pythonfmu, no shim), a fresh process per run, alternating, best of ``--repeat``, CPU µs
+per step of the stepping, in three variants of our system:
 
 * ``ours``: as built;
 * ``null kernels``: every block's fast path replaced by a function returning constant lists
-  (the adapter, pythonfmu and libcosim without the model code: the floor the adapter sets);
+  (the adapter, the shim and libcosim without the model code: the floor the adapter sets);
 * ``kernels timed``: the fast paths wrapped in this thread's CPU clock (reading cost
   subtracted), giving each block's model work per call *inside* libcosim.
 
@@ -110,7 +110,8 @@ def floors(stop: float, repeat: int) -> int:
     with tempfile.TemporaryDirectory(prefix="floors_") as tmp:
         passthrough = bench_fmus._load_module("passthrough_build",
                                               ROOT / "bench/passthrough/build.py")
-        pass_ssp = str(passthrough.build(Path(tmp) / "passthrough", verbose=False))
+        pass_ssp = str(passthrough.build(Path(tmp) / "passthrough", verbose=False,
+                                         shim=False))  # plain pythonfmu, as bench_fmus
         cases = [("ours", ours), ("null kernels", ours), ("kernels timed", ours),
                  ("pass-through", pass_ssp)]
         best: dict[str, dict] = {}

@@ -36,11 +36,19 @@ Semantics (docs/ARCHITECTURE.md, "FMU semantics")
   ``"<block>.<name> = <value>: <reason>"``; a non-finite input is reported naming the input
   and the time (:class:`gyrostab.errors.InputError`).
 * FMU state get/set copies ALL hidden state (block state, inputs, outputs, parameters, RNG
-  ``Generator`` state, sample index, time); serialisation pickles that snapshot.
+  ``Generator`` state, sample index, time); serialised, it is data (a versioned JSON payload
+  carrying the model and the GUID, checked on load: :mod:`gyrostab_fmu_state`), never code.
 
 Errors never raise from an FMI callback: they are logged with ``Fmi2Status.error`` and the
 call returns ``Fmi2Status.error`` / ``False``; the C shim (``fmus/shim``) maps them to
-``fmi2Error``. Why, and the other pythonfmu 0.7.0 workarounds: docs/pythonfmu-workarounds.md.
+``fmi2Error``. (The exceptions are requests no FMU could serve, e.g. an unknown value
+reference: a ``TypeError``, which the shim reports as ``fmi2Error`` naming the call.) Why,
+and the other pythonfmu 0.7.0 workarounds: docs/pythonfmu-workarounds.md.
+
+The C shim calls ``do_step``, ``get_real`` / ``set_real`` (and the Integer / Boolean ones)
+and the FMU state methods itself, as bound methods found at instantiation: every slave
+registers itself for it (:data:`SHIM_REGISTRY`). A repeated request reaches these callbacks
+as the same ``vrs`` list object, which they never modify.
 
 This file is one class, in sections: construction, the block calls, the FMI callbacks and
 the Real hot path, the registration of the variables, parameter validation, the non-Real
@@ -54,6 +62,7 @@ from __future__ import annotations
 import importlib
 import math
 import pathlib
+import types
 from collections.abc import Callable
 from operator import itemgetter
 from typing import TYPE_CHECKING, Any, ClassVar, cast
@@ -62,6 +71,7 @@ from xml.etree import ElementTree
 import gyrostab_fmu_state
 import numpy as np
 from gyrostab_fast_paths import grid_for, sampler_for, stepper_for
+from gyrostab_fmu_state import FmuState, FmuStateError
 from gyrostab_variables import START_PARSERS, VariableInfo, feedthrough_matrix, is_tunable
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status, Fmi2Variability
@@ -87,6 +97,12 @@ __all__ = ["GyrostabSlave", "VariableInfo", "feedthrough_matrix", "fresh_base", 
 #: k*T lies before t + h. Communication points come from float products / sums, whose
 #: rounding error is ~1e-16 * t; 1e-6 * T is far above that and far below any step size.
 _SAMPLE_TOLERANCE = 1e-6
+
+#: Name of the ``sys`` attribute through which the C shim finds the slave pythonfmu just
+#: constructed: a dict, constructing thread id -> weak reference to the slave. The shim empties
+#: its thread's entry before ``fmi2Instantiate`` / ``fmi2Reset`` and takes it after (see
+#: fmus/shim/shim.c, "served calls"; docs/pythonfmu-workarounds.md).
+SHIM_REGISTRY = "_gyrostab_shim_slaves"
 
 #: Significant digits of the step size used. A step size computed as the difference of two
 #: float time points near t is off by up to ~t * 2.2e-16, i.e. t * 2.2e-13 / h relative:
@@ -144,6 +160,24 @@ class GyrostabSlave(Fmi2Slave):
     block_name: ClassVar[str] = ""
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=180.0, step_size=0.001)
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """Give each FMU class its own copy of this class's methods (same code, new code
+        objects).
+
+        CPython 3.11 specialises attribute access per call site for ONE type: with the six
+        FMU classes sharing ``do_step`` / ``set_real`` / ``get_real``, a host stepping them in
+        turn makes every ``self._x`` in them miss and fall back to the generic lookup (the
+        in-process coupled loop of the six: 24.5 -> 20.3 µs per step with the copies;
+        docs/performance.md). A method that uses ``super()`` (its ``__class__`` cell) or
+        that the subclass defines itself is left as it is.
+        """
+        super().__init_subclass__(**kwargs)
+        for name, function in vars(GyrostabSlave).items():
+            if (isinstance(function, types.FunctionType) and name not in vars(cls)
+                    and "__class__" not in function.__code__.co_freevars
+                    and getattr(cls, name) is function):
+                setattr(cls, name, _own_copy(function))
+
     # ------------------------------------------------------------------ construction
     @classmethod
     def load_block(cls) -> ContinuousBlock | DiscreteBlock | SourceBlock:
@@ -173,6 +207,7 @@ class GyrostabSlave(Fmi2Slave):
             if type(self).__doc__
             else f"gyrostab block {block.name}"
         )
+        self._fmu_guid = ""  # the GUID of resources/modelDescription.xml (start_params)
         defaults = self.start_params()
         self.input_names = tuple(getattr(block, "input_names", ()))
         self.output_names = tuple(block.output_names)
@@ -214,6 +249,16 @@ class GyrostabSlave(Fmi2Slave):
         self._set_pick: Callable[[list[float]], list[float]] = list
         self._refresh_outputs(self._start_time)
         self._feedthrough = self._probe_feedthrough()
+        self._register_for_shim()
+
+    def _register_for_shim(self) -> None:
+        """Let the C shim find this slave (:data:`SHIM_REGISTRY`); harmless without it."""
+        import sys
+        import threading
+        import weakref
+
+        registry = sys.__dict__.setdefault(SHIM_REGISTRY, {})
+        registry[threading.get_ident()] = weakref.ref(self)
 
     def use_block(self, block: ContinuousBlock | DiscreteBlock | SourceBlock) -> None:
         """Call ``block`` from now on: the constructor's, or another descriptor of the same
@@ -345,8 +390,9 @@ class GyrostabSlave(Fmi2Slave):
         """
         if self._pending and not self._apply_pending(current_time):
             return False
-        h = self._steps.get(step_size)
-        if h is None:
+        try:
+            h = self._steps[step_size]
+        except KeyError:
             h = self._round_step(step_size)
         end_time = current_time + h
         p = self._params
@@ -356,26 +402,28 @@ class GyrostabSlave(Fmi2Slave):
                 self._make_fast_path(p, h)
             kind = self._kind
             if kind == "continuous":
-                self._state, self._outputs = self._stepper(current_time, self._state, self._inputs)
+                self._state, y = self._stepper(current_time, self._state, self._inputs)
             elif kind == "discrete":
                 # every sample instant k T in [t, t + h), the inputs held
                 period = self._period
                 limit = end_time - _SAMPLE_TOLERANCE * period
                 k = self._sample_index
+                y = self._outputs
                 if k * period < limit:
                     sample, u, rng, state = self._sampler, self._inputs, self._rng, self._state
                     while k * period < limit:
                         state, y = sample(k * period, state, u, rng)
                         k += 1
-                    self._state, self._outputs, self._sample_index = state, y, k
+                    self._state, self._sample_index = state, k
             else:
-                self._outputs = self._grid(end_time)
+                y = self._grid(end_time)
         except Exception as error:  # noqa: BLE001 - an exception here would be fmi2Fatal
             self._fail_step(error, current_time)
             return False
+        self._outputs = y
         self._time = end_time
         self._outputs_stale = False
-        total = sum(self._outputs)
+        total = sum(y, 0.0)  # a float start: sum's float loop
         if total - total != 0.0:  # NaN or +-inf among the outputs (or an overflowing sum)
             return self._check_outputs()
         return True
@@ -446,7 +494,7 @@ class GyrostabSlave(Fmi2Slave):
             self._inputs = self._set_pick(values)
         elif not self._set_real_other(vrs, values):
             return
-        total = sum(values)
+        total = sum(values, 0.0)
         if total - total != 0.0:  # NaN or +-inf among the values (or an overflowing sum)
             names, index = self.input_names, self._input_index
             for vr, value in zip(vrs, values, strict=True):
@@ -500,6 +548,7 @@ class GyrostabSlave(Fmi2Slave):
         names = set(self.params_class.names())
         values: dict[str, object] = {}
         root = ElementTree.parse(model_description).getroot()
+        self._fmu_guid = root.get("guid", "")
         for variable in root.iter("ScalarVariable"):
             name = variable.get("name")
             if name is None or variable.get("causality") != "parameter" or name not in names:
@@ -753,7 +802,10 @@ class GyrostabSlave(Fmi2Slave):
 
     # ------------------------------------------------------------------ non-Real callbacks
     def _bad_type(self, vr: int, kind: str) -> TypeError:
-        return TypeError(f"Variable with valueReference={vr} is not of type {kind}!")
+        known = next((v for v in self.variable_info if v.value_reference == vr), None)
+        what = (f" ({known.name}, {known.kind} {known.causality})" if known is not None
+                else " (no such variable)")
+        return TypeError(f"Variable with valueReference={vr}{what} is not of type {kind}!")
 
     def get_integer(self, vrs: list[int]) -> list[int]:  # noqa: D102
         try:
@@ -795,23 +847,64 @@ class GyrostabSlave(Fmi2Slave):
                 raise self._bad_type(vr, "String") from None
 
     # ------------------------------------------------------------------ FMU state
-    def _get_fmu_state(self) -> dict[str, Any]:
+    def _get_fmu_state(self) -> FmuState:
         """All hidden state (``fmi2GetFMUstate``): :func:`gyrostab_fmu_state.snapshot`."""
         return gyrostab_fmu_state.snapshot(self)
 
-    def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        """Restore a snapshot of :meth:`_get_fmu_state` (``fmi2SetFMUstate``)."""
-        gyrostab_fmu_state.restore(self, state)
+    def _set_fmu_state(self, state: FmuState) -> None:
+        """Restore a snapshot of :meth:`_get_fmu_state` (``fmi2SetFMUstate``).
+
+        A state that is not one of this FMU (another model or GUID; bytes that
+        :meth:`_fmu_state_from_bytes` could not read; values that do not fit) is refused: the
+        reason is logged as an error, the instance refuses every later step (until a valid
+        state is set) and nothing else changes.
+        """
+        try:
+            gyrostab_fmu_state.restore(self, state)
+        except FmuStateError as error:
+            self._fail(f"{self.block.name}: fmi2SetFMUstate refused the FMU state: {error}")
+
+    def _load_fmu_state(self, data: bytes) -> FmuState:
+        """``fmi2DeSerializeFMUstate`` through the C shim: ``data`` read and checked against
+        this FMU (:func:`gyrostab_fmu_state.check`).
+
+        Raises
+        ------
+        gyrostab_fmu_state.FmuStateError
+            Empty, truncated, corrupted or foreign bytes, or a state of another FMU (the shim
+            returns fmi2Error with the message).
+        """
+        return gyrostab_fmu_state.check(self, gyrostab_fmu_state.state_from_bytes(data))
 
     @staticmethod
-    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
-        """Serialise a snapshot (``fmi2SerializeFMUstate``)."""
+    def _fmu_state_to_bytes(state: FmuState) -> bytes:
+        """Serialise a snapshot (``fmi2SerializeFMUstate``): the versioned format of
+        :mod:`gyrostab_fmu_state`."""
         return gyrostab_fmu_state.state_to_bytes(state)
 
     @staticmethod
-    def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
-        """Inverse of :meth:`_fmu_state_to_bytes` (``fmi2DeSerializeFMUstate``)."""
-        return gyrostab_fmu_state.state_from_bytes(state)
+    def _fmu_state_from_bytes(state: bytes) -> FmuState:
+        """Read bytes of :meth:`_fmu_state_to_bytes` (pythonfmu's ``fmi2DeSerializeFMUstate``).
+
+        Never raises (pythonfmu's binary would make an exception fmi2Fatal): bytes that cannot
+        be read give a snapshot that :meth:`_set_fmu_state` refuses with the reason.
+        """
+        try:
+            return gyrostab_fmu_state.state_from_bytes(state)
+        except FmuStateError as error:
+            return FmuState("", "", "", {}, checked=False, refused=str(error))
+
+
+def _own_copy(function: types.FunctionType) -> types.FunctionType:
+    """``function`` with a code object of its own (the same code: its own inline caches)."""
+    copy = types.FunctionType(function.__code__.replace(), function.__globals__,
+                              function.__name__, function.__defaults__, function.__closure__)
+    copy.__kwdefaults__ = function.__kwdefaults__
+    copy.__qualname__ = function.__qualname__
+    copy.__doc__ = function.__doc__
+    copy.__annotations__ = function.__annotations__
+    copy.__dict__.update(function.__dict__)
+    return copy
 
 
 def _picker(index: list[int], n: int) -> Callable[[list[float]], list[float]]:

@@ -10,9 +10,13 @@ one). Every component has an empty parameter set ``default`` so harnesses that p
 
 The FMUs go through the same pipeline as ours (``pythonfmu`` ``FmuBuilder`` with the same
 capability flags, then the C shim ``fmus/shim`` compiled in, then zipped), so against
-``build/GyroStabilizer.ssp`` the only difference is the code inside the Python slave: the
-per-step cost of this system is the floor of pythonfmu + shim + engine for our wiring.
-The slaves use pythonfmu's stock ``get_real``/``set_real``/``Real`` getters.
+``build/GyroStabilizer.ssp`` the only difference is the code inside the Python slave.
+The slaves use pythonfmu's stock ``get_real``/``set_real``/``Real`` getters; they do not
+register with the shim, which therefore forwards every call to pythonfmu's binary: the
+per-step cost of this system is pythonfmu's + the engine's for our wiring. ``--plain``
+(``build(..., shim=False)``) leaves pythonfmu's own binary in place instead (Python hosts
+only: libcosimpy, ecospy, fmpy, our master; the goal of ``bench/bench_fmus.py`` compares with
+it).
 """
 
 from __future__ import annotations
@@ -144,12 +148,13 @@ def ssd_document(fmu_files: dict[str, Path]) -> bytes:
     return ET.tostring(root, encoding="utf-8", xml_declaration=True)
 
 
-def build(out: Path, *, verbose: bool = True, with_parameters: bool = False) -> Path:
+def build(out: Path, *, verbose: bool = True, with_parameters: bool = False,
+          shim: bool = True) -> Path:
     """Build the six pass-through FMUs and ``PassThrough.ssp`` into ``out``; returns the SSP.
 
     ``with_parameters``: the FMUs also declare our FMUs' parameters (same names, kinds and
     start values) and locals, so that a host reading every variable each step (libcosim)
-    reads as many as from ours.
+    reads as many as from ours. ``shim=False``: pythonfmu's plain binary (no C shim).
     """
     import zipfile
 
@@ -165,7 +170,8 @@ def build(out: Path, *, verbose: bool = True, with_parameters: bool = False) -> 
             unpacked[model] = _build_one(model, block_name, work, with_parameters)
 
         def finish(model: str) -> tuple[str, str]:
-            note = builder.install_shim(unpacked[model], PREFIX + model)
+            note = (builder.install_shim(unpacked[model], PREFIX + model) if shim
+                    else builder.annotate_binary(unpacked[model], builder.NO_SHIM))
             target = out / f"{PREFIX}{model}.fmu"
             builder.zip_dir(unpacked[model], target)
             files[model] = target
@@ -193,8 +199,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=ROOT / "build" / "passthrough")
     parser.add_argument("--with-parameters", action="store_true",
                         help="also declare our FMUs' parameters and locals (see build())")
+    parser.add_argument("--plain", action="store_true",
+                        help="pythonfmu's plain binary, no C shim (Python hosts only)")
     args = parser.parse_args(argv)
-    build(args.out, with_parameters=args.with_parameters)
+    build(args.out, with_parameters=args.with_parameters, shim=not args.plain)
     return 0
 
 

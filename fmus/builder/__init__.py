@@ -14,8 +14,10 @@ from __future__ import annotations
 from .model_description import format_value, model_description, output_dependencies
 from .package import (
     ADAPTER,
+    NO_SHIM,
     PACKAGE_DIR,
     RUNTIME_REQUIREMENTS,
+    annotate_binary,
     build_fmu,
     build_fmus,
     install_shim,
@@ -49,12 +51,13 @@ from .system import (
 from .unit_definitions import unit_element, unit_exponents
 
 __all__ = [
-    "ADAPTER", "BASE_STEP", "BuildError", "DEFAULT_BUILD_DIR", "FMU_DIR", "FMUS", "OSP_NS",
-    "PACKAGE_DIR", "ROOT",
+    "ADAPTER", "BASE_STEP", "BuildError", "DEFAULT_BUILD_DIR", "FMU_DIR", "FMUS", "NO_SHIM",
+    "OSP_NS", "PACKAGE_DIR", "ROOT",
     "RUNTIME_REQUIREMENTS", "SOURCE_PATTERNS", "SSC_NS", "SSD_NS", "SSP_NAME", "SSV_NS",
     "START_TIME", "STOP_TIME", "build_all", "default_system", "sources_mtime",
     "add_component", "add_connections", "add_default_experiment", "add_step_size_hint",
-    "build_fmu", "build_fmus", "format_value", "install_shim", "model_description",
-    "output_dependencies", "pythonfmu_build", "sample_period", "slave_class", "ssd_document",
-    "ssd_root", "unit_element", "unit_exponents", "write_ssp", "zip_dir",
+    "annotate_binary", "build_fmu", "build_fmus", "format_value", "install_shim",
+    "model_description", "output_dependencies", "pythonfmu_build", "sample_period",
+    "slave_class", "ssd_document", "ssd_root", "unit_element", "unit_exponents", "write_ssp",
+    "zip_dir",
 ]

@@ -25,7 +25,8 @@ from xml.etree import ElementTree as ET
 from .model_description import model_description
 from .settings import FMU_DIR, ROOT, slave_class
 
-__all__ = ["PACKAGE_DIR", "ADAPTER", "RUNTIME_REQUIREMENTS", "install_shim", "zip_dir",
+__all__ = ["PACKAGE_DIR", "ADAPTER", "NO_SHIM", "RUNTIME_REQUIREMENTS", "annotate_binary",
+           "install_shim", "zip_dir",
            "pythonfmu_build", "build_fmus", "build_fmu"]
 
 PACKAGE_DIR = ROOT / "src" / "gyrostab"
@@ -43,20 +44,44 @@ RUNTIME_REQUIREMENTS = _runtime_requirements()
 
 
 def install_shim(fmu_dir: Path, model_identifier: str) -> str:
-    """Install the C shim in an unzipped FMU; returns a short note for the build log."""
+    """Install the C shim in an unzipped FMU; returns a short note for the build log.
+
+    The note is also written into the FMU's model description (:func:`annotate_binary`)."""
     if str(ROOT) not in sys.path:
         sys.path.insert(0, str(ROOT))
     try:
-        from fmus.shim import compile_shim
+        from fmus.shim import compile_shim, shim_unavailable
     except ImportError as error:
         warnings.warn(f"no C shim available ({error}); shipping pythonfmu's binary", stacklevel=2)
         return "plain pythonfmu binary (no shim module)"
+    missing = shim_unavailable()
+    if missing is not None:  # e.g. no C compiler at build time: pythonfmu's binary as it is
+        warnings.warn(f"{model_identifier}: shim not installed: {missing}; the FMU runs in "
+                      "Python hosts only", RuntimeWarning, stacklevel=2)
+        return annotate_binary(fmu_dir, f"plain pythonfmu binary ({missing.split(' (')[0]})")
     try:
-        ok = compile_shim(fmu_dir, model_identifier)
+        compile_shim(fmu_dir, model_identifier)
     except Exception as error:  # noqa: BLE001 - a shim failure must not stop the build
         warnings.warn(f"{model_identifier}: shim not installed: {error}", stacklevel=2)
-        return "plain pythonfmu binary (shim failed)"
-    return "C shim" if ok else "plain pythonfmu binary (no C compiler)"
+        return annotate_binary(fmu_dir, "plain pythonfmu binary (shim failed)")
+    return annotate_binary(fmu_dir, "C shim")
+
+
+#: The note of an FMU built with ``shim=False``.
+NO_SHIM = "plain pythonfmu binary (no shim requested)"
+
+
+def annotate_binary(fmu_dir: Path, note: str) -> str:
+    """Write ``note`` (which binary the FMU carries) into its model descriptions; returns it.
+
+    See :func:`fmus.shim.annotate_binary` (``<VendorAnnotations><Tool name="gyrostab">``).
+    """
+    try:
+        from fmus.shim import annotate_binary as annotate
+    except ImportError:
+        return note
+    annotate(fmu_dir, note)
+    return note
 
 
 def zip_dir(directory: Path, archive: Path) -> None:
@@ -154,7 +179,8 @@ def build_fmus(
         def finish(name: str) -> tuple[str, tuple[Path, str, float]]:
             unpacked, identifier, spent = prepared[name]
             t0 = time.perf_counter()
-            note = install_shim(unpacked, identifier) if shim else "plain binary"
+            note = (install_shim(unpacked, identifier) if shim
+                    else annotate_binary(unpacked, NO_SHIM))
             target = out / f"{name}.fmu"
             zip_dir(unpacked, target)
             return name, (target, note, spent + time.perf_counter() - t0)

@@ -7,21 +7,29 @@ Usage from the FMU builder (``fmus/builder/package.py``) on an unzipped FMU dire
 """
 
 from .build import (
+    BINARY_TOOL,
     PythonRuntime,
     ShimError,
+    annotate_binary,
+    binary_note,
     compile_shim,
     find_compiler,
     is_shimmed,
     python_runtime,
     shim_fmu_archive,
+    shim_unavailable,
 )
 
 __all__ = [
+    "BINARY_TOOL",
     "PythonRuntime",
     "ShimError",
+    "annotate_binary",
+    "binary_note",
     "compile_shim",
     "find_compiler",
     "is_shimmed",
     "python_runtime",
     "shim_fmu_archive",
+    "shim_unavailable",
 ]

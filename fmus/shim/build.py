@@ -3,9 +3,10 @@
 pythonfmu 0.7.0's ``binaries/linux64/<id>.so`` leaves the whole Python C API undefined, so a C or
 C++ host (the ecos CLI, cosim-cli, the FMI compliance checker) crashes on load (rc 139). The shim
 takes its place: it loads libpython ``RTLD_GLOBAL`` when needed, initialises the interpreter of the
-environment the FMU was built in, keeps one Python thread state per host thread and forwards every
-``fmi2*`` function to pythonfmu's binary, renamed ``<id>_pythonfmu.so``. See ``shim.c`` for the
-details and for pythonfmu's exit-time use-after-free that the shim avoids.
+environment the FMU was built in, keeps one Python thread state per host thread, serves the hot
+co-simulation calls and the FMU states of a gyrostab slave itself (its bound methods, found once)
+and forwards the other ``fmi2*`` calls to pythonfmu's binary, renamed ``<id>_pythonfmu.so``. See
+``shim.c`` for the details and for pythonfmu's exit-time use-after-free that the shim avoids.
 
 The call of the FMU builder (``fmus/builder/package.py``; on an UNZIPPED FMU directory, after
 ``pythonfmu build``)::
@@ -19,8 +20,13 @@ or, on a zipped ``.fmu`` (rewritten in place)::
     ok = shim_fmu_archive(Path("build/Ship.fmu"))
 
 ``compile_shim`` is idempotent: on an FMU that already has ``<id>_pythonfmu.so`` it only
-recompiles the shim. The FMU keeps working in Python hosts (fmpy) either way: there the shim sees
-an initialised interpreter and only forwards.
+recompiles the shim. :func:`annotate_binary` records in the FMU's ``modelDescription.xml``
+(``<VendorAnnotations><Tool name="gyrostab">``) which binary ``binaries/linux64`` carries,
+so an FMU built without a C compiler says so; :func:`binary_note` reads it back.
+
+The FMU keeps working in Python hosts (fmpy) either way: there the shim finds an initialised
+interpreter and does not start one. It serves the hot FMI calls of a gyrostab slave itself
+and forwards the rest, and every call of any other pythonfmu slave (see ``shim.c``).
 
 Only Linux x86-64 (``binaries/linux64``) is handled; other platform folders are left untouched.
 """
@@ -41,15 +47,22 @@ from pathlib import Path
 SHIM_SOURCE = Path(__file__).with_name("shim.c")
 PLATFORM_DIR = "binaries/linux64"
 TARGET_SUFFIX = "_pythonfmu.so"
+#: ``name`` of the modelDescription ``<VendorAnnotations>`` tool that says which binary the
+#: FMU carries (:func:`annotate_binary`).
+BINARY_TOOL = "gyrostab"
 
 __all__ = [
+    "BINARY_TOOL",
     "PythonRuntime",
     "ShimError",
+    "annotate_binary",
+    "binary_note",
     "compile_shim",
     "find_compiler",
     "is_shimmed",
     "python_runtime",
     "shim_fmu_archive",
+    "shim_unavailable",
 ]
 
 
@@ -113,6 +126,24 @@ def find_compiler(cc: str | None = None) -> str | None:
             found = shutil.which(candidate)
             if found:
                 return found
+    return None
+
+
+def shim_unavailable(cc: str | None = None) -> str | None:
+    """Why the shim cannot be compiled here, or None when it can.
+
+    One of ``"no shared libpython (<python>: Py_ENABLE_SHARED=0)"``, ``"no Python.h in
+    <dir> (install the Python development headers)"``, ``"no C compiler (cc=..., $CC, cc,
+    gcc, clang)"``, checked in that order (the words before the parenthesis say which).
+    """
+    runtime = python_runtime()
+    if not runtime.shared:
+        return f"no shared libpython ({sys.executable}: Py_ENABLE_SHARED=0)"
+    if not (Path(runtime.include_dir) / "Python.h").is_file():
+        return (f"no Python.h in {runtime.include_dir!r} (install the Python development "
+                "headers)")
+    if find_compiler(cc) is None:
+        return f"no C compiler (cc={cc!r}, $CC, cc, gcc, clang)"
     return None
 
 
@@ -194,32 +225,14 @@ def compile_shim(fmu_dir: Path, model_identifier: str, *, cc: str | None = None)
         raise ShimError(
             f"shim: {original} does not exist (is {fmu_dir} an unzipped pythonfmu FMU?)"
         )
+    missing = shim_unavailable(cc)
+    if missing is not None:
+        warnings.warn(f"shim: {missing}; {model_identifier} will only run in Python hosts",
+                      RuntimeWarning, stacklevel=2)
+        return False
     runtime = python_runtime()
-    if not runtime.shared:
-        warnings.warn(
-            f"shim: {sys.executable} has no shared libpython (Py_ENABLE_SHARED=0); "
-            f"{model_identifier} will only run in Python hosts",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-        return False
-    if not (Path(runtime.include_dir) / "Python.h").is_file():
-        warnings.warn(
-            f"shim: no Python.h in {runtime.include_dir!r} (install the Python development "
-            f"headers); {model_identifier} will only run in Python hosts",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-        return False
     compiler = find_compiler(cc)
-    if compiler is None:
-        warnings.warn(
-            f"shim: no C compiler found (cc={cc!r}, $CC, cc, gcc, clang); "
-            f"{model_identifier} will only run in Python hosts",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-        return False
+    assert compiler is not None  # shim_unavailable checked it
     with tempfile.TemporaryDirectory(prefix="gyrostab-shim-") as tmp:
         built = Path(tmp) / f"{model_identifier}.so"
         _compile(built, model_identifier, compiler, runtime)
@@ -257,3 +270,61 @@ def shim_fmu_archive(fmu_path: Path, *, cc: str | None = None) -> bool:
         shutil.move(rebuilt, fmu_path)
     return True
 
+
+def annotate_binary(fmu_dir: Path, note: str) -> None:
+    """Say in an unzipped FMU's model description(s) which Linux binary it carries.
+
+    Writes ``<VendorAnnotations><Tool name="gyrostab"><Binary platform="linux64" shim="yes|no"
+    note="..."/></Tool></VendorAnnotations>`` (before ``<ModelVariables>``, where FMI 2.0
+    puts vendor annotations) into ``modelDescription.xml`` and its copy in ``resources/``,
+    replacing an earlier one. ``shim`` is ``yes`` when ``binaries/linux64`` holds the shim
+    (:func:`is_shimmed`), ``note`` is the builder's note (``"C shim"``, ``"plain pythonfmu
+    binary (no C compiler)"``, ...).
+    """
+    import xml.etree.ElementTree as ET
+
+    fmu_dir = Path(fmu_dir)
+    for path in (fmu_dir / "modelDescription.xml", fmu_dir / "resources" / "modelDescription.xml"):
+        if not path.is_file():
+            continue
+        root = ET.parse(path).getroot()
+        cosim = root.find("CoSimulation")
+        identifier = cosim.get("modelIdentifier", "") if cosim is not None else ""
+        annotations = root.find("VendorAnnotations")
+        if annotations is None:
+            annotations = ET.Element("VendorAnnotations")
+            children = list(root)
+            before = root.find("ModelVariables")
+            root.insert(children.index(before) if before is not None else len(children),
+                        annotations)
+        for tool in annotations.findall("Tool"):
+            if tool.get("name") == BINARY_TOOL:
+                annotations.remove(tool)
+        tool = ET.SubElement(annotations, "Tool", {"name": BINARY_TOOL})
+        shimmed = is_shimmed(fmu_dir, identifier)
+        ET.SubElement(tool, "Binary", {"platform": "linux64", "shim": "yes" if shimmed else "no",
+                                       "note": note})
+        ET.indent(root)
+        path.write_bytes(ET.tostring(root, encoding="utf-8", xml_declaration=True))
+
+
+def binary_note(model_description: bytes | str | Path) -> str | None:
+    """The note :func:`annotate_binary` left in a model description, or None.
+
+    ``model_description`` is the XML (bytes or text) or the path of a ``modelDescription.xml``
+    or of a zipped ``.fmu``.
+    """
+    import xml.etree.ElementTree as ET
+
+    if isinstance(model_description, Path):
+        if model_description.suffix == ".fmu":
+            with zipfile.ZipFile(model_description) as archive:
+                model_description = archive.read("modelDescription.xml")
+        else:
+            model_description = model_description.read_bytes()
+    root = ET.fromstring(model_description)
+    for tool in root.iterfind("VendorAnnotations/Tool"):
+        binary = tool.find("Binary")
+        if tool.get("name") == BINARY_TOOL and binary is not None:
+            return binary.get("note")
+    return None

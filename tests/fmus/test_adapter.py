@@ -484,7 +484,7 @@ def test_stepper_is_made_once_per_parameter_record_and_step_size():
     assert calls[1][0] is calls[2][0]
     assert fast.get_real(outputs) == array.get_real(outputs)  # the same arithmetic, same bits
     saved = fast._get_fmu_state()  # the state is the block's list of floats
-    assert type(saved["_state"]) is list and saved["_state"] is not fast._state
+    assert type(saved.values["_state"]) is list and saved.values["_state"] is not fast._state
 
 
 @pytest.mark.parametrize("model", [m for m in CONTRACT if m != "Wave"])

@@ -73,9 +73,12 @@ def test_fmu_without_shim_still_runs_in_python_and_reports_errors(builder, tmp_p
     from fmpy.validation import validate_fmu
 
     import gyrostab.ship  # noqa: F401 - the FMU then reuses the installed modules
+    from fmus.builder import NO_SHIM
+    from fmus.shim import binary_note
 
     path, note = builder.build_fmu("Ship", tmp_path, shim=False)
-    assert note == "plain binary"
+    assert note == NO_SHIM
+    assert binary_note(path) == NO_SHIM  # the FMU says which binary it carries
     with zipfile.ZipFile(path) as zf:
         assert not any(n.endswith("_pythonfmu.so") for n in zf.namelist())
     assert validate_fmu(str(path)) == []
@@ -96,6 +99,39 @@ def test_fmu_without_shim_still_runs_in_python_and_reports_errors(builder, tmp_p
     # stops at t = 0), and the named error still reaches the host's logger
     assert refused["time"].max() == 0.0  # never advanced
     assert [m[-1] for m in messages if m[2] == 3][0] == b"ship.inertia = -1.0: must be > 0"
+
+
+@pytest.mark.fmu
+def test_fmu_built_without_a_c_compiler_runs_and_says_which_binary_it_carries(
+        builder, tmp_path, monkeypatch):
+    # no cc/gcc/clang on PATH and no $CC at build time: the builder keeps pythonfmu's binary,
+    # says so in the build note and in the model description, and the FMU runs in fmpy
+    from fmpy import read_model_description, simulate_fmu
+
+    import gyrostab.ship  # noqa: F401 - the FMU then reuses the installed modules
+    from fmus.shim import binary_note, find_compiler
+
+    empty = tmp_path / "no-compilers"
+    empty.mkdir()
+    monkeypatch.setenv("PATH", str(empty))
+    monkeypatch.delenv("CC", raising=False)
+    assert find_compiler() is None
+    with pytest.warns(RuntimeWarning, match="Ship: shim not installed: no C compiler"):
+        path, note = builder.build_fmu("Ship", tmp_path, shim=True)
+    monkeypatch.undo()
+    assert note == "plain pythonfmu binary (no C compiler)"
+    assert binary_note(path) == note
+    with zipfile.ZipFile(path) as zf:
+        names = zf.namelist()
+        description = zf.read("modelDescription.xml").decode()
+    assert "binaries/linux64/Ship.so" in names
+    assert not any(n.endswith("_pythonfmu.so") for n in names)  # not the shim
+    assert 'shim="no"' in description
+    assert read_model_description(str(path)).guid  # still a valid model description
+    result = simulate_fmu(str(path), stop_time=0.01, step_size=1e-3,
+                          start_values={"initial_roll": 0.2})
+    assert result["roll"][0] == 0.2 and result["time"][-1] == pytest.approx(0.01)
+    assert result["roll"][-1] != 0.2  # it stepped
 
 
 def test_default_system_is_built_only_when_missing_or_stale(builder, tmp_path, monkeypatch):

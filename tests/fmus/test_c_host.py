@@ -90,6 +90,7 @@ class Unpacked:
     output_vrs: tuple[int, ...]
     output_names: tuple[str, ...]
     has_state: bool  # canGetAndSetFMUstate and canSerializeFMUstate
+    input_vrs: tuple[int, ...] = ()
 
 
 def unpack(fmu: Path, into: Path) -> Unpacked:
@@ -104,6 +105,7 @@ def unpack(fmu: Path, into: Path) -> Unpacked:
         for v in description.iter("ScalarVariable")
         if v.get("causality") == "output" and v.find("Real") is not None
     ]
+    inputs = [v for v in description.iter("ScalarVariable") if v.get("causality") == "input"]
     return Unpacked(
         root=into.resolve(),
         model_identifier=cosim.attrib["modelIdentifier"],
@@ -112,6 +114,7 @@ def unpack(fmu: Path, into: Path) -> Unpacked:
         output_names=tuple(v.attrib["name"] for v in outputs),
         has_state=cosim.get("canGetAndSetFMUstate") == "true"
         and cosim.get("canSerializeFMUstate") == "true",
+        input_vrs=tuple(int(v.attrib["valueReference"]) for v in inputs),
     )
 
 
@@ -225,6 +228,8 @@ def test_shim_initialises_python_once_and_finalises(c_host, shimmed_oscillator):
     assert sys.executable in run.stderr  # the build environment's python as program name
     assert run.stderr.count("persistent thread state") == 1
     assert "finalised the interpreter at exit" in run.stderr
+    # a plain pythonfmu slave does not register: the shim forwards all of its calls
+    assert "every call forwarded to pythonfmu: its slave did not register" in run.stderr
 
 
 def test_without_persistent_state_same_result(c_host, shimmed_oscillator):
@@ -553,3 +558,28 @@ def test_built_fmu_runs_in_c_host(c_host, built_dir, tmp_path, name):
     assert all(math.isfinite(value) for value in run.final)
     if fmu.has_state:
         assert run.fields["state"] == "exact"
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("name", FMU_NAMES)
+def test_built_fmu_served_by_the_shim_equals_the_forwarded_path(c_host, built_dir, tmp_path,
+                                                                 name):
+    """The shim serves the hot calls of our slaves itself (fmus/shim/shim.c, step 9): the
+    same steps, then every hot call alone and the master's cycle SetReal + DoStep + GetReal
+    (``--time``: a deferred SetReal, a prefetched GetReal), give the same bits as with every
+    call forwarded to pythonfmu's binary (GYROSTAB_SHIM_SERVE=0)."""
+    fmu = unpack(built_dir / f"{name}.fmu", tmp_path / name)
+    flags = ["--thread", "--time"] + [f for vr in fmu.input_vrs for f in ("--in", str(vr))]
+    served = run_host(c_host, fmu, *flags, n_steps=300, GYROSTAB_SHIM_DEBUG="1")
+    forwarded = run_host(c_host, fmu, *flags, n_steps=300, GYROSTAB_SHIM_SERVE="0",
+                         GYROSTAB_SHIM_DEBUG="1")
+    assert served.returncode == 0 and forwarded.returncode == 0, served.stderr + forwarded.stderr
+    assert "hot calls and FMU states served by the shim" in served.stderr
+    assert "hot calls and FMU states served" not in forwarded.stderr
+    counts = re.search(r"(\d+) steps served, (\d+) fmi2SetReal deferred, (\d+) fmi2GetReal "
+                       r"prefetched", served.stderr)
+    assert counts is not None, served.stderr
+    steps, deferred, prefetched = (int(x) for x in counts.groups())
+    assert steps == 3 * 300 and prefetched >= 300 and deferred >= (300 if fmu.input_vrs else 0)
+    assert served.final == forwarded.final  # bit for bit
+    assert served.stdout.count("c_host_time:") == 1

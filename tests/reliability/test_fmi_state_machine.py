@@ -177,6 +177,15 @@ def test_status_queries_and_cancel(ship):
     _refused(ship, "fmi2GetBooleanStatus", "Instantiated")
 
 
+def test_status_queries_answer_as_pythonfmu_after_served_steps(ship):
+    # the shim serves fmi2DoStep, so it keeps pythonfmu's two answers itself
+    ship.start()
+    for k in range(3):
+        assert ship.step(k * 0.01, 0.01) == OK
+    assert ship.fmu.getRealStatus(2) == 2 * 0.01 + 0.01  # fmi2LastSuccessfulTime: t + h
+    assert ship.fmu.getBooleanStatus(3) is False  # fmi2Terminated
+
+
 def test_cancel_step_without_a_pending_step(ship):
     ship.start()
     assert ship("cancelStep") == ERROR
@@ -224,3 +233,152 @@ def test_fmpy_default_logger_still_prints_after_the_master_ran(tmp_path, capfd):
         assert "fmi2DoStep" in text and "state Instantiated" in text, text
     finally:
         fmu.freeInstance()
+
+
+# ---------------------------------------------------------------------------- FMU state
+# A serialised state is data, never code: every blob that is not a state of the receiving FMU
+# is fmi2Error with a log line naming fmi2DeSerializeFMUstate and why (the format and its
+# checks: fmus/gyrostab_fmu_state.py; in-process cases: tests/fmus/test_fmu_state.py). State
+# pointers are checked by the shim before anything is dereferenced (fmus/shim/shim.c, step 10).
+def _reframe(blob: bytes, **changes) -> bytes:
+    """``blob`` with its JSON payload's top-level fields changed (header and CRC remade)."""
+    import json
+    import struct
+    import zlib
+
+    magic = b"GYROSTAB-FMU-STATE\n"
+    document = json.loads(blob[len(magic) + 16:])
+    document.update(changes)
+    payload = json.dumps(document).encode()
+    return magic + struct.pack("<IQI", 1, len(payload), zlib.crc32(payload)) + payload
+
+
+def _crafted_pickle(marker) -> bytes:
+    import os
+    import pickle
+
+    class Exploit:
+        def __reduce__(self):
+            return os.system, (f"touch {marker}",)
+
+    return pickle.dumps(Exploit())
+
+
+def _blobs(tmp_path) -> dict[str, tuple[bytes, str]]:
+    """Refused blobs for Ship, with the text their log line must hold."""
+    import os
+
+    gyro = Probe("Gyro", tmp_path)
+    gyro.start()
+    gyro_state = gyro.fmu.getFMUstate()
+    gyro_blob = gyro.fmu.serializeFMUstate(gyro_state)
+    gyro.fmu.freeFMUstate(gyro_state)
+    gyro.close()
+    ship = Probe("Ship", tmp_path / "other")
+    ship.start()
+    state = ship.fmu.getFMUstate()
+    ship_blob = ship.fmu.serializeFMUstate(state)
+    ship.fmu.freeFMUstate(state)
+    ship.close()
+    return {
+        "crafted pickle": (_crafted_pickle(tmp_path / "ran"), "not a gyrostab FMU state"),
+        "a Gyro state": (gyro_blob, "is a state of Gyro"),
+        "another build (GUID)": (_reframe(ship_blob, guid="{not-this-build}"),
+                                 "another build of Ship"),
+        "truncated": (ship_blob[:-7], "truncated"),
+        "random": (os.urandom(512), "not a gyrostab FMU state"),
+        "empty": (b"", "empty FMU state"),
+    }
+
+
+def test_refused_state_blobs_are_fmi2error_naming_the_reason(tmp_path):
+    blobs = _blobs(tmp_path)
+    ship = Probe("Ship", tmp_path / "ship")
+    try:
+        ship.start()
+        assert ship.step(0.0, 0.001) == OK
+        good = ship.fmu.getFMUstate()
+        for label, (blob, reason) in blobs.items():
+            ship.log.clear()
+            try:
+                ship.fmu.deSerializeFMUstate(blob)
+                status = OK
+            except FMICallException as exc:
+                status = exc.status
+            text = "\n".join(ship.log)
+            assert status == ERROR, label
+            assert "fmi2DeSerializeFMUstate" in text and reason in text, (label, text)
+            assert ship.step(0.001, 0.001) == ERROR, "after fmi2Error: state Error"
+            ship.fmu.setFMUstate(good)  # FMI 2.0: restart from a saved state
+            assert ship.step(0.001, 0.001) == OK, label
+        assert not (tmp_path / "ran").exists(), "the crafted pickle ran its command"
+        ship.fmu.freeFMUstate(good)
+    finally:
+        ship.close()
+
+
+_POINTER_TRIALS = r'''
+import json, sys
+sys.path[:0] = [sys.argv[1]]
+from ctypes import c_void_p
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import fmi2FMUstate
+import pathlib
+from test_fmi_state_machine import Probe
+tmp = pathlib.Path(sys.argv[2])
+ship, other = Probe("Ship", tmp / "a"), Probe("Ship", tmp / "b")
+ship.start(); other.start()
+ship.step(0.0, 0.001)
+
+def status(call, *args):
+    ship.log.clear()
+    try:
+        call(*args)
+        return [0, ""]
+    except FMICallException as exc:
+        return [exc.status, "\n".join(ship.log)]
+
+results = {}
+saved = ship.fmu.getFMUstate()
+pointer = saved.value
+ship.fmu.freeFMUstate(saved)
+results["nulled by free"] = [saved.value is None, ""]
+results["set freed"] = status(ship.fmu.setFMUstate, fmi2FMUstate(pointer))
+results["serialize freed"] = status(ship.fmu.serializeFMUstate, fmi2FMUstate(pointer))
+results["free freed"] = status(ship.fmu.freeFMUstate, fmi2FMUstate(pointer))
+results["set unknown"] = status(ship.fmu.setFMUstate, fmi2FMUstate(0xdeadbeef))
+foreign = other.fmu.getFMUstate()
+results["set another instance's"] = status(ship.fmu.setFMUstate, foreign)
+other.fmu.freeFMUstate(foreign)
+results["free null"] = status(ship.fmu.freeFMUstate, fmi2FMUstate())
+ship.close(); other.close()
+print("RESULTS " + json.dumps(results))
+'''
+
+
+def test_freed_unknown_and_foreign_state_pointers_are_fmi2error_not_a_crash(tmp_path):
+    import json
+    import subprocess
+
+    run = subprocess.run([sys.executable, "-c", _POINTER_TRIALS, str(REPO / "tests/reliability"),
+                          str(tmp_path)], capture_output=True, text=True, timeout=300,
+                         cwd=REPO)
+    assert run.returncode == 0, f"host died (rc {run.returncode}): {run.stderr[-2000:]}"
+    line = next(ln for ln in run.stdout.splitlines() if ln.startswith("RESULTS "))
+    results = json.loads(line.split(" ", 1)[1])
+    assert results.pop("nulled by free") == [True, ""]  # FMI 2.0: *FMUstate = NULL
+    assert results.pop("free null") == [OK, ""]  # FMI 2.0: a null pointer is ignored
+    for trial, (status, text) in results.items():
+        assert status == ERROR, trial
+        assert "is not a live state of this instance" in text, (trial, text)
+
+
+@pytest.mark.parametrize("target", ["roll", "no such vr"])
+def test_set_real_on_an_output_or_unknown_reference_is_fmi2error(ship, target):
+    ship.start()
+    vr = ship.vr["roll"] if target == "roll" else 99999
+    assert ship("setReal", [vr], [1.0]) == ERROR
+    text = "\n".join(ship.log)
+    assert "fmi2SetReal" in text and f"valueReference={vr}" in text, text
+    assert ("roll, real output" if target == "roll" else "no such variable") in text, text
+    assert ship.real("roll") == ship.real("roll")  # the instance is still there (not fatal)
