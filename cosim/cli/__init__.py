@@ -119,7 +119,7 @@ def _environment_problem() -> str | None:
 
 
 #: Delegated commands that run the project's system when given no SSP (``default_ssp=``).
-_NEED_THE_DEFAULT_SYSTEM = frozenset({"report", "sweep", "tune"})
+_NEED_THE_DEFAULT_SYSTEM = frozenset({"report", "sweep", "tune", "size"})
 
 
 def _delegated_main(name: str) -> Callable[..., int]:

@@ -70,6 +70,7 @@ __all__ = [
     "specific_force",
     "filter_time_constant",
     "encoder_step",
+    "noise_sigmas",
 ]
 
 _NAME = "sensor"
@@ -427,6 +428,15 @@ def _constants(p: SensorParams) -> tuple[float, float, float]:
     constants = (p.gyro_noise_density * math.sqrt(p.gyro_bandwidth),
                  p.accel_noise_density * math.sqrt(p.accel_bandwidth), encoder_step(p))
     return constants
+
+
+def noise_sigmas(p: SensorParams) -> tuple[float, float]:
+    """Per-sample standard deviations ``(gyro [rad/s], accelerometer [m/s2])`` of the white
+    noise drawn at every sample (``density * sqrt(bandwidth)``; 0, 0 without noise)."""
+    if not p.noise:
+        return 0.0, 0.0
+    gyro_sigma, accel_sigma, _ = _constants(p)
+    return gyro_sigma, accel_sigma
 
 
 def outputs(t: float, x: np.ndarray, p: SensorParams) -> np.ndarray:

@@ -97,9 +97,11 @@ def test_delegated_commands_forward_their_arguments(monkeypatch, capsys):
     monkeypatch.setattr(cli, "_delegated_main", fake_delegated_main)
     assert cli.main(["sweep", "grid.toml", "--workers", "2"]) == cli.EXIT_OK
     assert cli.main(["size", "--sea", "ss3"]) == cli.EXIT_OK
-    # the sweep runs the FMUs: it gets the command line's way to the project's system
+    # both may run the FMUs (size with --fmu): they get the command line's way to the
+    # project's system
     assert seen == [(["grid.toml", "--workers", "2"],
-                     {"default_ssp": cli.ensure_default_system}), (["--sea", "ss3"], {})]
+                     {"default_ssp": cli.ensure_default_system}),
+                    (["--sea", "ss3"], {"default_ssp": cli.ensure_default_system})]
     assert cli.main(["report", "--quick"]) == cli.EXIT_USAGE  # module missing here
     assert "not available" in capsys.readouterr().err
 

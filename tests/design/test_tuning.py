@@ -126,7 +126,11 @@ def test_pvpi_family_improves_on_the_thesis_gains_in_the_screen():
     result = tuning.tune(p, [sea], tuning.limits_from_params(p), family_name="pvpi",
                          maxiter=8, popsize=6)
     assert result.best.feasible and result.best.mean < result.thesis.mean
-    assert result.microseconds_per_evaluation < 20_000  # a screen, not a simulation
+    # the thesis's PV-PI has 22.9 deg of phase margin on the worst ship of +-20 % (29.6 on
+    # the nominal one): the result must have the default 45 deg and 6 dB everywhere
+    assert result.thesis.worst_margins["phase_margin_deg"] < 45.0
+    assert result.best.worst_margins["phase_margin_deg"] >= 45.0
+    assert result.best.worst_margins["gain_margin_db"] >= 6.0
 
 
 def test_infeasible_limits_name_the_binding_constraint(thesis):

@@ -10,8 +10,10 @@ equations):
 * motor: Jacobians of :func:`gyrostab.motor.derivatives` / :func:`gyrostab.motor.outputs`
   (the unsaturated speed loop, or the first-order actuator);
 * sensor: exact tracking (the complementary filter follows roll exactly with the IMU on the
-  roll axis) plus its white measurement noise as two further inputs (:func:`noise_rms`);
-  quantisation is left out;
+  roll axis) plus its measurement noise as two further inputs (:func:`noise_rms`): the
+  block draws independent samples of σ = density·√bandwidth at every sample
+  (:func:`gyrostab.sensor.noise_sigmas`), i.e. white noise of one-sided density 2σ²T up to
+  the Nyquist frequency; quantisation is left out;
 * controller: the Jacobian of one :func:`gyrostab.controller.update` after the starter ramp,
   turned into a continuous realisation (integrators ``(x⁺ − x)/T``), reduced to its
   observable part (the two PV-PI integrators feed one command: one combination is invisible).
@@ -54,6 +56,7 @@ __all__ = [
     "controller_realisation",
     "ClosedLoop",
     "closed_loop",
+    "dynamic_poles",
     "SpectrumGrid",
     "spectrum_grid",
     "Figures",
@@ -63,7 +66,7 @@ __all__ = [
 ]
 
 #: Outputs of the closed loop, in row order of :attr:`ClosedLoop.c`.
-OUTPUTS = ("roll", "roll_rate", "precession", "precession_rate", "current")
+OUTPUTS = ("roll", "roll_rate", "precession", "precession_rate", "current", "rate_cmd")
 _N_FREQ = 400
 
 
@@ -174,12 +177,20 @@ def controller_realisation(p: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
     return ac, bc, cc, dc
 
 
+def dynamic_poles(poles: np.ndarray) -> np.ndarray:
+    """``poles`` without the structural zeros: exact zeros are constants that the wave cannot
+    excite (the motor's alpha + z/N with the controller off), not marginal modes."""
+    scale = max(1.0, float(np.max(np.abs(poles))))
+    return poles[np.abs(poles) > 1e-10 * scale]
+
+
 @dataclasses.dataclass(frozen=True)
 class ClosedLoop:
     """``x' = a x + bw τ_wave + bn n``, outputs :data:`OUTPUTS` = ``c x + dn n``.
 
     ``n = [roll_noise, roll_rate_noise]`` are the measurement noises added to the
-    controller's inputs; ``poles`` are the eigenvalues of ``a``.
+    controller's inputs; ``poles`` are the eigenvalues of ``a``. The output ``rate_cmd`` is
+    the controller's command before the drive's delay (the Controller FMU's output).
     """
 
     a: np.ndarray
@@ -190,10 +201,7 @@ class ClosedLoop:
     poles: np.ndarray
 
     def _dynamic_poles(self) -> np.ndarray:
-        # exact zeros are structural constants that the wave cannot excite (the motor's
-        # alpha + z/N with the controller off), not marginal modes
-        scale = max(1.0, float(np.max(np.abs(self.poles))))
-        return self.poles[np.abs(self.poles) > 1e-10 * scale]
+        return dynamic_poles(self.poles)
 
     @property
     def stable(self) -> bool:
@@ -206,14 +214,18 @@ class ClosedLoop:
         return float(-np.max(self._dynamic_poles().real))
 
 
-def closed_loop(plant: PlantModel, controller: Any, delay: float | None = None) -> ClosedLoop:
+def closed_loop(plant: PlantModel, controller: Any, delay: float | None = None,
+                realisation: tuple[np.ndarray, ...] | None = None) -> ClosedLoop:
     """Close ``plant`` with the controller record ``controller`` (its linear realisation).
 
     ``delay`` [s] (default one controller sample period: the hold's half period plus the
     sensor-to-motor transport of a sampled co-simulation) is a first-order Padé
-    ``(1 − sτ/2)/(1 + sτ/2)`` on the rate command.
+    ``(1 − sτ/2)/(1 + sτ/2)`` on the rate command. ``realisation`` is
+    :func:`controller_realisation` of ``controller`` when the caller has it already (one
+    controller closed around several plants).
     """
-    ac, bc, cc, dc = controller_realisation(controller)
+    ac, bc, cc, dc = (controller_realisation(controller) if realisation is None
+                      else realisation)
     tau = float(controller.sample_period if delay is None else delay)
     n_p, n_c = plant.a.shape[0], ac.shape[0]
     n = n_p + n_c + (1 if tau > 0 else 0)
@@ -244,42 +256,44 @@ def closed_loop(plant: PlantModel, controller: Any, delay: float | None = None) 
         bn[-1] = (2.0 / tau) * uc_n
     bw = np.zeros(n)
     bw[:n_p] = plant.b[:, 1]
-    c = np.zeros((plant.out.shape[0], n))
-    c[:, :n_p] = plant.out
-    c += np.outer(plant.out_u, u_x)
-    dn = np.outer(plant.out_u, u_n)
+    c = np.zeros((plant.out.shape[0] + 1, n))
+    c[:-1, :n_p] = plant.out
+    c[:-1] += np.outer(plant.out_u, u_x)
+    c[-1] = uc_x  # rate_cmd: the controller's output
+    dn = np.zeros((c.shape[0], 2))
+    dn[:-1] = np.outer(plant.out_u, u_n)
+    dn[-1] = uc_n
     return ClosedLoop(a=a, bw=bw, bn=bn, c=c, dn=dn, poles=np.linalg.eigvals(a))
 
 
-def _noise_densities(sensor: Any) -> tuple[np.ndarray, float]:
-    """One-sided PSDs [unit²/Hz] of the roll and roll-rate measurement noise on ``f`` lines.
+def _noise_densities(sensor: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(f [Hz], PSDs (2, n_f))``: one-sided densities [unit²/Hz] of the roll and roll-rate
+    measurement noise, up to the Nyquist frequency of the sensor's sample period T.
 
-    Rate: the gyro's white density up to its bandwidth. Roll: the accelerometer angle noise
-    (density / g) through the complementary filter's low pass (time constant
+    The block draws independent samples of σ (:func:`gyrostab.sensor.noise_sigmas`) every T:
+    white noise of density 2σ²T on [0, 1/(2T)]. Rate: the gyro's σ. Roll: the accelerometer
+    angle σ_a/g through the complementary filter's low pass (time constant
     :func:`gyrostab.sensor.filter_time_constant`); the gyro's share of the roll estimate is
     smaller by the filter time constant and left out.
     """
     from .. import sensor as sensor_block
     from ..units import G
 
-    f_hi = float(max(sensor.gyro_bandwidth, sensor.accel_bandwidth))
-    f = np.geomspace(1e-3, f_hi, 200)
-    if not sensor.noise:
-        return np.zeros((2, f.size)), 0.0
+    period = float(sensor.sample_period)
+    f = np.geomspace(1e-3, 0.5 / period, 400)
+    gyro_sigma, accel_sigma = sensor_block.noise_sigmas(sensor)
     tau = sensor_block.filter_time_constant(sensor)
-    roll = np.where(f <= sensor.accel_bandwidth,
-                    (sensor.accel_noise_density / G) ** 2 / (1.0 + (2 * math.pi * f * tau) ** 2),
-                    0.0)
-    rate = np.where(f <= sensor.gyro_bandwidth, sensor.gyro_noise_density**2, 0.0)
-    return np.vstack([roll, rate]), f_hi
+    roll = 2.0 * period * (accel_sigma / G) ** 2 / (1.0 + (2 * math.pi * f * tau) ** 2)
+    rate = np.full(f.size, 2.0 * period * gyro_sigma**2)
+    return f, np.vstack([roll, rate])
 
 
 def noise_rms(loop: ClosedLoop, sensor: Any) -> dict[str, float]:
-    """r.m.s. of each :data:`OUTPUTS` signal driven by the sensor's measurement noise."""
-    psd, f_hi = _noise_densities(sensor)
-    if f_hi == 0.0:
+    """r.m.s. of each :data:`OUTPUTS` signal driven by the sensor's measurement noise
+    (:func:`_noise_densities`; 0 without noise)."""
+    f, psd = _noise_densities(sensor)
+    if not np.any(psd):
         return {name: 0.0 for name in OUTPUTS}
-    f = np.geomspace(1e-3, f_hi, psd.shape[1])
     df = np.gradient(f)
     var = np.zeros(loop.c.shape[0])
     for k in range(2):

@@ -5,21 +5,35 @@ One topic (tuning the controller's gains over a set of sea states), hence the le
 Objective (thesis §1.2 / §6.3): the power ratio = area under the FFT amplitude spectrum of the
 damped roll over that of the undamped roll (:func:`gyrostab.design.metrics.fft_area_ratio`, band
 ``0..FFT_AREA_BAND_HZ``), averaged (``"mean"``) or worst (``"worst"``) over the sea states.
-Roll RMS is reported beside it. Constraints, each ``peak_factor · σ ≤ limit`` in the
-frequency domain and ``max |y| ≤ limit`` over the operation window in the time domain:
+Roll RMS is reported beside it. Peak constraints (:data:`CONSTRAINTS`), each
+``peak_factor · σ ≤ limit`` in the frequency domain and ``max |y| ≤ limit`` over the whole
+run (starter ramp included) in the time domain:
 
 * ``precession``: precession angle [rad] (default the controller's braking angle; the end
   stops lie beyond it);
 * ``precession_rate``: precession rate [rad/s] (default the controller's ``rate_limit``);
-* ``current``: motor current [A] (default the motor's ``current_limit``).
+* ``current``: motor current [A] (default 99 % of the motor's ``current_limit``: the drive
+  clips the current by its voltage window and approaches the clip exponentially, with the
+  electrical time constant L/R, so a run whose peak reaches 99 % has been at the limit).
 
-Screening uses :mod:`gyrostab.design.spectral` (a few hundred µs per candidate and all seas); the
-search is :func:`scipy.optimize.differential_evolution` with the constraints as a
-``NonlinearConstraint``. :func:`time_domain_figures` evaluates the same objective and
+Rig constraints of the linear loop (:data:`ROBUSTNESS`, screen only; the time domain reports
+the same quantities but cannot test them):
+
+* ``noise_rate_cmd`` / ``noise_current``: σ of the rate command and of the current driven by
+  the sensor's noise alone (:func:`gyrostab.design.spectral.noise_rms`) ≤ ``noise_gain`` × the
+  base (thesis) controller's;
+* ``gain_margin`` / ``phase_margin``: the smallest gain margin [dB] and phase margin [deg] of
+  the loop broken at the rate command (:mod:`gyrostab.design.margins`) over the nominal ship
+  and the ship with ``I44 + A44``, ``B44``, ``C44`` at ``1 ± ship_spread`` (one at a time and
+  all corners), every one of these closed loops stable.
+
+Screening uses :mod:`gyrostab.design.spectral` (milliseconds per candidate and all seas and
+ships); the search is :func:`scipy.optimize.differential_evolution` with the constraints as
+a ``NonlinearConstraint``. :func:`time_domain_figures` evaluates the objective and the peak
 constraints on simulated records (saturations, end stops, the real metric); the caller runs
-the simulations (``cosim.studies.tune`` does it with :func:`gyrostab.reference.simulate_batch` on
-dask). A candidate that violates a limit is never returned as the best: :func:`tune` raises
-:class:`InfeasibleError` naming the binding constraint instead.
+the simulations (``cosim.studies.tune`` does it with :func:`gyrostab.reference.simulate_batch`
+on dask, on every sea and seed). A candidate that violates a limit is never returned as the
+best: :func:`tune` raises :class:`InfeasibleError` naming the binding constraint instead.
 """
 
 from __future__ import annotations
@@ -35,6 +49,7 @@ import scipy.optimize
 
 from .. import controller as controller_block
 from ..errors import ParameterError
+from . import margins as margins_module
 from . import metrics, spectral
 
 __all__ = [
@@ -45,6 +60,8 @@ __all__ = [
     "Limits",
     "limits_from_params",
     "CONSTRAINTS",
+    "ROBUSTNESS",
+    "CURRENT_LIMIT_FRACTION",
     "Family",
     "FAMILIES",
     "family",
@@ -71,25 +88,46 @@ SEA_STATES: dict[int, tuple[float, float]] = {
 #: Spectra whose period parameter is the mean period T1 (the others take the peak period Tp).
 MEAN_PERIOD_SPECTRA = ("ittc", "issc")
 CONSTRAINTS = ("precession", "precession_rate", "current")
-_UNITS = {"precession": "rad", "precession_rate": "rad/s", "current": "A"}
+#: Constraints of the linear loop (screen only; module docstring).
+ROBUSTNESS = ("noise_rate_cmd", "noise_current", "gain_margin", "phase_margin")
+_UNITS = {"precession": "rad", "precession_rate": "rad/s", "current": "A",
+          "noise_rate_cmd": "x base", "noise_current": "x base", "gain_margin": "dB",
+          "phase_margin": "deg"}
+#: Default current limit of the tuning as a fraction of the drive's (module docstring).
+CURRENT_LIMIT_FRACTION = 0.99
 
 
 @dataclasses.dataclass(frozen=True)
 class SeaState:
-    """One sea of the tuning set: a name and the wave block's parameters."""
+    """One sea of the tuning set: a name, the wave block's parameters and the seed of its
+    realisation (``None``: the base set's wave and sensor seeds; else both are ``seed``)."""
 
     name: str
     wave: Any
+    seed: int | None = None
+
+    def with_seed(self, seed: int) -> SeaState:
+        """The same sea with ``wave.seed`` and the sensor's seed set to ``seed``."""
+        base = self.name.split(", seed ")[0]
+        return SeaState(name=f"{base}, seed {seed}", wave=self.wave.replace(seed=int(seed)),
+                        seed=int(seed))
+
+    def apply(self, params: Any) -> Any:
+        """``params`` with this sea (and its sensor seed)."""
+        out = params.replace(wave=self.wave)
+        return out if self.seed is None else out.replace("sensor", seed=self.seed)
 
 
 def sea_state(base_wave: Any, *, code: int | None = None, spectrum: str | None = None,
               hs: float | None = None, period: float | None = None,
-              length_scale: float = 1.0, name: str | None = None) -> SeaState:
+              length_scale: float = 1.0, name: str | None = None,
+              gain: float | None = None) -> SeaState:
     """A sea from Table 2.1 (``code``) or from ``hs`` / ``period``, on top of ``base_wave``.
 
     ``period`` is the mean period T1 for the ``ittc``/``issc`` spectra and the peak period
     Tp for the others. ``length_scale`` λ = model/full size applies Froude scaling to a
-    full-scale sea state (Hs·λ, T·√λ) for a model such as the rig.
+    full-scale sea state (Hs·λ, T·√λ) for a model such as the rig. ``gain`` replaces the
+    disturbance gain T_M.
 
     Raises
     ------
@@ -106,10 +144,16 @@ def sea_state(base_wave: Any, *, code: int | None = None, spectrum: str | None =
     key = "t1" if spectrum in MEAN_PERIOD_SPECTRA else "tp"
     period = float(getattr(base_wave, key) if period is None else period) * math.sqrt(
         length_scale)
-    wave = base_wave.replace(signal="spectrum", spectrum=spectrum, hs=hs, **{key: period})
+    changes: dict[str, Any] = {"signal": "spectrum", "spectrum": spectrum, "hs": hs,
+                               key: period}
+    if gain is not None:
+        changes["gain"] = float(gain)
+    wave = base_wave.replace(**changes)
     if name is None:
         label = f"SS{code}" if code is not None else spectrum
         name = f"{label} Hs {hs:.3g} m {key.upper()} {period:.3g} s"
+        if gain is not None:
+            name += f" T_M {gain:g}"
     return SeaState(name=name, wave=wave)
 
 
@@ -117,30 +161,59 @@ def sea_state(base_wave: Any, *, code: int | None = None, spectrum: str | None =
 class Limits:
     """Limits of the constraints (SI) and the peak factor of the frequency-domain screen.
 
-    ``peak_factor`` k: the screen's peak is k σ. A Gaussian narrow-band record of ~100
-    cycles peaks near √(2 ln 100) σ ≈ 3 σ; the default 4 is what the time domain shows (the
-    thesis's LQR on the Tp-reading sea peaks at 3.97 σ of precession over 70-180 s: the
-    record is not narrow-band, and the starter ramp and the sensor noise add to it).
+    ``peak_factor`` k: the screen's peak is k σ. The largest of N Gaussian peaks exceeds
+    x σ with probability ≈ 1 − exp(−N exp(−x²/2)) (Rice); the rig's precession crosses zero
+    upwards about 1.3 times a second, N ≈ 180 over the 140 s the controller acts, and the
+    default 4.5 leaves ≈ 0.7 % per run and sea (4 σ: 6 %; the thesis's LQR on the Tp-reading
+    sea, seed 2024, peaks at 3.97 σ of precession). The time-domain verification then
+    replaces k by what each sea showed (:func:`recalibrate`).
+
+    ``noise_gain``: largest σ of the noise-driven rate command and current as a multiple of
+    the base controller's (``inf``: no bound). ``gain_margin_db`` [dB] / ``phase_margin_deg``
+    [deg]: smallest margins over the ships of ``ship_spread`` (0 disables the bound).
     """
 
     precession: float
     precession_rate: float
     current: float
-    peak_factor: float = 4.0
+    peak_factor: float = 4.5
+    noise_gain: float = 2.0
+    gain_margin_db: float = 6.0
+    phase_margin_deg: float = 45.0
+    ship_spread: float = 0.2
 
     def __post_init__(self) -> None:
         for name in (*CONSTRAINTS, "peak_factor"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ParameterError(_NAME, f"limit.{name}", value, "must be finite and > 0")
+        if not (self.noise_gain > 0 and not math.isnan(self.noise_gain)):
+            raise ParameterError(_NAME, "limit.noise_gain", self.noise_gain,
+                                 "must be > 0 (inf: no bound)")
+        for name in ("gain_margin_db", "phase_margin_deg"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ParameterError(_NAME, f"limit.{name}", value, "must be finite and >= 0")
+        if not (math.isfinite(self.ship_spread) and 0.0 <= self.ship_spread < 1.0):
+            raise ParameterError(_NAME, "limit.ship_spread", self.ship_spread,
+                                 "must be in [0, 1)")
+
+    def bound(self, name: str) -> float:
+        """The limit of constraint ``name`` in its unit (:data:`_UNITS`)."""
+        robust = {"noise_rate_cmd": self.noise_gain, "noise_current": self.noise_gain,
+                  "gain_margin": self.gain_margin_db, "phase_margin": self.phase_margin_deg}
+        return robust[name] if name in robust else float(getattr(self, name))
 
 
 def limits_from_params(params: Any, **changes: float | None) -> Limits:
-    """The default :class:`Limits` of a system (braking angle, rate limit, current limit);
-    ``changes`` (``precession=...`` etc., SI) replace them, ``None`` keeps the default."""
-    base = dict(precession=float(params.controller.precession_limit),
-                precession_rate=float(params.controller.rate_limit),
-                current=float(params.motor.current_limit))
+    """The default :class:`Limits` of a system (braking angle, rate limit,
+    :data:`CURRENT_LIMIT_FRACTION` of the current limit, the robustness defaults);
+    ``changes`` (``precession=...``, ``noise_gain=...`` etc., SI) replace them, ``None``
+    keeps the default."""
+    base: dict[str, float] = dict(
+        precession=float(params.controller.precession_limit),
+        precession_rate=float(params.controller.rate_limit),
+        current=CURRENT_LIMIT_FRACTION * float(params.motor.current_limit))
     base.update({k: float(v) for k, v in changes.items() if v is not None})
     return Limits(**base)
 
@@ -212,11 +285,16 @@ def family(name: str) -> Family:
 # =========================================================================== screening
 @dataclasses.dataclass(frozen=True)
 class Evaluation:
-    """Frequency-domain figures of one controller over the seas.
+    """Frequency-domain figures of one controller over the seas and ships.
 
     ``ratio`` / ``roll_rms`` / ``usage`` are per sea (usage: peak-factor × σ of each
-    constrained signal, wave and sensor noise together, SI). ``violation[c]`` = max over
-    seas of usage/limit − 1 (≤ 0 when met).
+    constrained signal, wave and sensor noise together, SI). ``noise`` holds the σ of the
+    noise-driven ``rate_cmd`` [rad/s] and ``current`` [A] and ``noise_gain`` their ratios to
+    the base controller's; ``margins`` is the nominal ship's
+    :class:`~gyrostab.design.margins.Margins` and ``worst_margins`` the smallest over the
+    ships (:func:`gyrostab.design.margins.worst`). ``violation[c]`` for every constraint of
+    :data:`CONSTRAINTS` and :data:`ROBUSTNESS` (≤ 0 when met): usage / limit − 1 (max over
+    seas), noise gain / bound − 1, 1 − margin / bound (10 if a ship's loop is unstable).
     """
 
     controller: Any
@@ -225,6 +303,10 @@ class Evaluation:
     usage: tuple[dict[str, float], ...]
     violation: dict[str, float]
     stable: bool
+    noise: dict[str, float] = dataclasses.field(default_factory=dict)
+    noise_gain: dict[str, float] = dataclasses.field(default_factory=dict)
+    margins: Any = None
+    worst_margins: dict[str, float] = dataclasses.field(default_factory=dict)
 
     @property
     def mean(self) -> float:
@@ -242,6 +324,11 @@ class Evaluation:
         return self.stable and all(v <= 0.0 for v in self.violation.values())
 
     @property
+    def robust(self) -> bool:
+        """Stable and every :data:`ROBUSTNESS` constraint met (the peaks may not be)."""
+        return self.stable and all(self.violation.get(c, 0.0) <= 0.0 for c in ROBUSTNESS)
+
+    @property
     def binding(self) -> str:
         """The constraint closest to (or furthest beyond) its limit."""
         return max(self.violation, key=lambda k: self.violation[k])
@@ -253,8 +340,10 @@ class Screen:
     Parameters
     ----------
     params : SystemParams
-        The plant (ship, gyro, motor) and the base controller.
+        The plant (ship, gyro, motor) and the base controller (the reference of the noise
+        gains).
     seas : sequence of SeaState
+        Their seeds do not matter here (the screen is an expectation over realisations).
     limits : Limits
     f_max : float
         Upper edge of the verdict band [Hz] (:data:`gyrostab.design.metrics.FFT_AREA_BAND_HZ`).
@@ -269,16 +358,29 @@ class Screen:
         self.grids = [spectral.spectrum_grid(s.wave, f_max) for s in self.seas]
         off = spectral.closed_loop(self.plant, params.controller.replace(mode="off"))
         self.undamped = [spectral.figures(off, g) for g in self.grids]
+        self.ships = margins_module.MarginScreen(params, limits.ship_spread)
+        base = spectral.closed_loop(self.plant, params.controller)
+        noise = spectral.noise_rms(base, params.sensor) if base.stable else {}
+        self.base_noise = {c: float(noise.get(c, math.nan)) for c in ("rate_cmd", "current")}
         self.n_evaluations = 0
         self.eval_time = 0.0
+
+    def _noise_gain(self, noise: Mapping[str, float]) -> dict[str, float]:
+        out = {}
+        for c in ("rate_cmd", "current"):
+            ref = self.base_noise[c]
+            out[c] = noise[c] / ref if ref > 0 and math.isfinite(ref) else (
+                0.0 if noise[c] == 0.0 else math.inf)
+        return out
 
     def evaluate(self, controller: Any) -> Evaluation:
         """:class:`Evaluation` of one controller record."""
         started = _time.perf_counter()
-        loop = spectral.closed_loop(self.plant, controller)
+        real = spectral.controller_realisation(controller)
+        loop = spectral.closed_loop(self.plant, controller, realisation=real)
         figs = [spectral.figures(loop, g) for g in self.grids]
         noise = (spectral.noise_rms(loop, self.params.sensor) if loop.stable
-                 else dict.fromkeys(CONSTRAINTS, math.inf))
+                 else dict.fromkeys(spectral.OUTPUTS, math.inf))
         k = self.limits.peak_factor
         usage = tuple({c: k * math.hypot(f.rms[c], noise[c]) for c in CONSTRAINTS}
                       for f in figs)
@@ -286,11 +388,31 @@ class Screen:
                      for c in CONSTRAINTS}
         ratio = tuple(f.fft_area["roll"] / u.fft_area["roll"]
                       for f, u in zip(figs, self.undamped, strict=True))
+        lim = self.limits
+        gains = self._noise_gain(noise)
+        violation["noise_rate_cmd"] = gains["rate_cmd"] / lim.noise_gain - 1.0
+        violation["noise_current"] = gains["current"] / lim.noise_gain - 1.0
+        nominal, worst = None, {}
+        if loop.stable:
+            ships = self.ships.evaluate(controller, real, loop)
+            nominal, worst = ships[0], margins_module.worst(ships)
+            if worst["stable"]:
+                violation["gain_margin"] = (1.0 - worst["gain_margin_db"] / lim.gain_margin_db
+                                            if lim.gain_margin_db > 0 else -1.0)
+                violation["phase_margin"] = (
+                    1.0 - worst["phase_margin_deg"] / lim.phase_margin_deg
+                    if lim.phase_margin_deg > 0 else -1.0)
+            else:  # a ship of the spread the controller does not stabilise
+                violation["gain_margin"] = violation["phase_margin"] = 10.0
+        else:
+            violation["gain_margin"] = violation["phase_margin"] = math.inf
         self.n_evaluations += 1
         self.eval_time += _time.perf_counter() - started
         return Evaluation(controller=controller, ratio=ratio,
                           roll_rms=tuple(f.rms["roll"] for f in figs), usage=usage,
-                          violation=violation, stable=loop.stable)
+                          violation=violation, stable=loop.stable,
+                          noise={c: noise[c] for c in ("rate_cmd", "current")},
+                          noise_gain=gains, margins=nominal, worst_margins=worst)
 
 
 class InfeasibleError(ParameterError):
@@ -300,7 +422,7 @@ class InfeasibleError(ParameterError):
         self.constraint = constraint
         self._args = (constraint, value, limit, detail)
         super().__init__(_NAME, f"limit.{constraint}", limit,
-                         f"infeasible: the best compromise needs {value:.4g} "
+                         f"infeasible: the best compromise has {value:.4g} "
                          f"{_UNITS.get(constraint, '')} ({detail})")
 
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
@@ -312,7 +434,7 @@ class TuneResult:
     """Outcome of :func:`tune`: the best feasible evaluation, the thesis's, all evaluated
     points ``(mean ratio, worst ratio, precession use / limit, feasible)`` for the Pareto
     plot (``cloud``), every stable evaluation (``evaluations``, for :func:`recalibrate`),
-    and screening statistics."""
+    screening statistics and the seas screened."""
 
     family: str
     objective: str
@@ -325,6 +447,7 @@ class TuneResult:
     n_evaluations: int
     eval_time: float
     wall_time: float
+    seas: tuple[SeaState, ...] = ()
 
     @property
     def microseconds_per_evaluation(self) -> float:
@@ -396,12 +519,12 @@ def tune(params: Any, seas: Sequence[SeaState], limits: Limits, *, family_name: 
 
     def constraint_fn(x: np.ndarray) -> np.ndarray:
         ev = evaluate(x)
-        values = [min(ev.violation[c], 1e3) for c in CONSTRAINTS]
+        values = [min(ev.violation[c], 1e3) for c in (*CONSTRAINTS, *ROBUSTNESS)]
         if target is not None:
             values.append(_score(ev, objective) / target - 1.0)
         return np.array(values)
 
-    n_con = len(CONSTRAINTS) + (target is not None)
+    n_con = len(CONSTRAINTS) + len(ROBUSTNESS) + (target is not None)
     constraint = scipy.optimize.NonlinearConstraint(constraint_fn, -np.inf, np.zeros(n_con))
     generation = [0]
 
@@ -429,24 +552,26 @@ def tune(params: Any, seas: Sequence[SeaState], limits: Limits, *, family_name: 
                       candidates=[ev for _, ev in candidates], cloud=cloud,
                       evaluations=[ev for _, ev in seen if ev.stable],
                       n_evaluations=screen.n_evaluations, eval_time=screen.eval_time,
-                      wall_time=_time.perf_counter() - started)
+                      wall_time=_time.perf_counter() - started, seas=screen.seas)
 
 
 _INVALID = Evaluation(controller=None, ratio=(math.inf,), roll_rms=(math.inf,),
                       usage=({c: math.inf for c in CONSTRAINTS},),
-                      violation={c: math.inf for c in CONSTRAINTS}, stable=False)
+                      violation={c: math.inf for c in (*CONSTRAINTS, *ROBUSTNESS)},
+                      stable=False)
 
 
 def _by_margin(feasible: list[tuple[np.ndarray, Evaluation]], objective: str,
                margins: Sequence[float]) -> list[tuple[np.ndarray, Evaluation]]:
-    """Best point within ``m`` × every limit, for each margin ``m`` (distinct, best first)."""
+    """Best point within ``m`` × every peak limit (and every :data:`ROBUSTNESS` constraint
+    met), for each margin ``m`` (distinct, best first)."""
     ranked = sorted(feasible, key=lambda item: _score(item[1], objective))
     out: list[tuple[np.ndarray, Evaluation]] = []
     for m in margins:
         if not 0.0 < m <= 1.0:
             raise ParameterError(_NAME, "margins", m, "must be in (0, 1]")
         for x, ev in ranked:
-            if all(v + 1.0 <= m for v in ev.violation.values()):
+            if ev.robust and all(ev.violation[c] + 1.0 <= m for c in CONSTRAINTS):
                 if all(x is not y for y, _ in out):
                     out.append((x, ev))
                 break
@@ -470,10 +595,30 @@ def _infeasible(seen: list[tuple[np.ndarray, Evaluation]], limits: Limits, objec
     if target is not None and _score(best, objective) / target - 1.0 >= best.violation[name]:
         return InfeasibleError("target", _score(best, objective), target,
                                f"{objective} power ratio above the target within the limits")
-    value = max(u[name] for u in best.usage)
-    return InfeasibleError(name, value, getattr(limits, name),
-                           f"{limits.peak_factor:g} sigma of {name} over the seas, limit "
-                           f"{getattr(limits, name):.4g} {_UNITS[name]}")
+    if name in CONSTRAINTS:
+        value = max(u[name] for u in best.usage)
+        return InfeasibleError(name, value, getattr(limits, name),
+                               f"{limits.peak_factor:g} sigma of {name} over the seas, limit "
+                               f"{getattr(limits, name):.4g} {_UNITS[name]}")
+    return InfeasibleError(name, _robust_value(best, name), limits.bound(name),
+                           _robust_detail(name, limits))
+
+
+def _robust_value(ev: Evaluation, name: str) -> float:
+    """The figure of a :data:`ROBUSTNESS` constraint of ``ev`` in its unit."""
+    if name.startswith("noise_"):
+        return ev.noise_gain.get(name.removeprefix("noise_"), math.inf)
+    key = "gain_margin_db" if name == "gain_margin" else "phase_margin_deg"
+    return ev.worst_margins.get(key, -math.inf)
+
+
+def _robust_detail(name: str, limits: Limits) -> str:
+    if name.startswith("noise_"):
+        return (f"sigma of the noise-driven {name.removeprefix('noise_')} over the base "
+                f"controller's, bound {limits.noise_gain:g} x")
+    what = "gain" if name == "gain_margin" else "phase"
+    return (f"smallest {what} margin over the ship and +-{100 * limits.ship_spread:g} % of its "
+            f"inertia, damping and stiffness, bound {limits.bound(name):g} {_UNITS[name]}")
 
 
 def pareto_front(points: np.ndarray) -> np.ndarray:
@@ -491,34 +636,53 @@ def pareto_front(points: np.ndarray) -> np.ndarray:
 # =========================================================================== time domain
 def time_domain_figures(t: np.ndarray, roll: np.ndarray, undamped_roll: np.ndarray,
                         signals: Mapping[str, np.ndarray], window: tuple[float, float],
-                        limits: Limits, f_max: float = BAND_HZ
-                        ) -> dict[str, Any]:
+                        limits: Limits, f_max: float = BAND_HZ,
+                        limit_window: tuple[float, float] | None = None,
+                        drive_current_limit: float | None = None) -> dict[str, Any]:
     """Objective and constraints of one simulated run (the verification of a candidate).
 
     ``signals`` holds ``precession`` [rad], ``precession_rate`` [rad/s] and ``current`` [A]
-    on ``t``. Returns ``ratio`` (:func:`gyrostab.design.metrics.fft_area_ratio` in the window and
-    band), ``roll_rms`` [rad], the window maxima ``max_<constraint>``, ``violation`` per
-    constraint (max/limit − 1) and ``feasible``.
+    on ``t``, optionally ``rate_cmd`` [rad/s]. Returns ``ratio``
+    (:func:`gyrostab.design.metrics.fft_area_ratio` in ``window`` and the band), ``roll_rms``
+    [rad] in ``window``, the maxima ``max_<constraint>`` over ``limit_window`` (default the
+    whole record, the starter ramp included), ``violation`` per constraint (max/limit − 1),
+    ``feasible``, ``time_at_current_limit`` [s] (time with ``|current| ≥``
+    :data:`CURRENT_LIMIT_FRACTION` × ``drive_current_limit``, default ``limits.current /
+    CURRENT_LIMIT_FRACTION``) and, with ``rate_cmd``, ``command_step_rms`` [rad/s] (r.m.s. of
+    its sample-to-sample change in ``window``: the sensor noise the drive receives).
     """
     ratio = metrics.fft_area_ratio(t, roll, undamped_roll, window, f_max=f_max)
     out: dict[str, Any] = {"ratio": float(ratio), "roll_rms": metrics.rms(t, roll, window),
                            "undamped_roll_rms": metrics.rms(t, undamped_roll, window)}
+    span = (float(t[0]), float(t[-1])) if limit_window is None else limit_window
     violation = {}
     for name in CONSTRAINTS:
-        peak = metrics.peak(t, signals[name], window)
+        peak = metrics.peak(t, signals[name], span)
         out[f"max_{name}"] = peak
         violation[name] = peak / getattr(limits, name) - 1.0
     out["violation"] = violation
     out["feasible"] = all(v < 0.0 for v in violation.values())
+    drive = (limits.current / CURRENT_LIMIT_FRACTION if drive_current_limit is None
+             else float(drive_current_limit))
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    at_limit = np.abs(np.asarray(signals["current"])) >= CURRENT_LIMIT_FRACTION * drive
+    out["time_at_current_limit"] = float(np.count_nonzero(at_limit) * dt)
+    if "rate_cmd" in signals:
+        inside = (t >= window[0]) & (t <= window[1])
+        steps = np.diff(np.asarray(signals["rate_cmd"])[inside])
+        out["command_step_rms"] = float(np.sqrt(np.mean(steps**2))) if steps.size else 0.0
     return out
 
 
 def select_verified(verified: Sequence[Sequence[Mapping[str, Any]]], limits: Limits,
-                    objective: str = "mean", first: int = 1) -> int:
+                    objective: str = "mean", first: int = 1,
+                    eligible: Sequence[bool] | None = None) -> int:
     """Index of the best controller that meets every limit on every sea in the time domain.
 
-    ``verified[s][j]`` are the :func:`time_domain_figures` of controller j on sea s; only
-    ``j >= first`` compete (index 0 is the thesis's reference by convention).
+    ``verified[s][j]`` are the :func:`time_domain_figures` of controller j on run s (a sea
+    and a seed); only ``j >= first`` compete (index 0 is the thesis's reference by
+    convention), and of those only the ``eligible`` ones (e.g. the screen's
+    :attr:`Evaluation.robust`; default all).
 
     Raises
     ------
@@ -528,43 +692,57 @@ def select_verified(verified: Sequence[Sequence[Mapping[str, Any]]], limits: Lim
     """
     n = len(verified[0])
     agg = np.mean if objective == "mean" else np.max
-    feasible = [j for j in range(first, n) if all(v[j]["feasible"] for v in verified)]
+    allowed = [j for j in range(first, n) if eligible is None or eligible[j]]
+    if not allowed:
+        raise InfeasibleError("robustness", math.inf, 0.0,
+                              "no verified controller meets the noise and margin bounds")
+    feasible = [j for j in allowed if all(v[j]["feasible"] for v in verified)]
     if feasible:
         return min(feasible, key=lambda j: float(agg([v[j]["ratio"] for v in verified])))
 
     def worst(j: int) -> tuple[float, str]:
         return max((v[j]["violation"][c], c) for v in verified for c in CONSTRAINTS)
 
-    j = min(range(first, n), key=lambda k: worst(k)[0])
+    j = min(allowed, key=lambda k: worst(k)[0])
     excess, name = worst(j)
     limit = getattr(limits, name)
     raise InfeasibleError(name, limit * (1.0 + excess), limit,
-                          "time-domain maximum over the window: every verified candidate "
-                          "exceeds a limit")
+                          "time-domain maximum over the run on some sea and seed: every "
+                          "verified candidate exceeds a limit")
 
 
 def recalibrate(result: TuneResult, verified_evals: Sequence[Evaluation],
                 verified: Sequence[Sequence[Mapping[str, Any]]], limits: Limits,
-                margins: Sequence[float] = (1.0, 0.97, 0.94)) -> list[Evaluation]:
+                margins: Sequence[float] = (1.0, 0.97, 0.94),
+                sea_of_run: Sequence[int] | None = None,
+                only_stricter: bool = False) -> list[Evaluation]:
     """Second-round candidates from peak factors measured in the time domain.
 
-    For every sea s and constraint c, the factor ``max_j (time-domain max / screen σ)`` over
-    the verified controllers j (``verified_evals[j]`` screened, ``verified[s][j]`` simulated)
-    replaces the screen's single ``peak_factor``; the screened points are re-ranked with it,
-    and for each margin m the best one within m × every limit (not verified yet) is returned.
+    For every run s (a sea and a seed; ``sea_of_run[s]`` is its sea's index in the screen,
+    default s) and constraint c, the factor ``max_j (time-domain max / screen σ)`` over the
+    verified controllers j (``verified_evals[j]`` screened, ``verified[s][j]`` simulated)
+    replaces the screen's single ``peak_factor``; the screened points that meet the
+    :data:`ROBUSTNESS` bounds are re-ranked with it, and for each margin m the best one within
+    m × every limit (not verified yet) is returned. With ``only_stricter`` a measured factor
+    below the screen's ``peak_factor`` is not used (the time domain can only tighten the
+    screen: a few seeds' peaks say little about the next seed's).
     """
     k = limits.peak_factor
-    n_seas = len(verified)
-    factor = [{c: max(verified[s][j][f"max_{c}"] / max(ev.usage[s][c] / k, 1e-300)
-                      for j, ev in enumerate(verified_evals))
-               for c in CONSTRAINTS} for s in range(n_seas)]
+    runs = range(len(verified))
+    sea = list(runs) if sea_of_run is None else list(sea_of_run)
+    floor = k if only_stricter else 0.0
+    factor = [{c: max(floor, *(verified[s][j][f"max_{c}"] / max(ev.usage[sea[s]][c] / k,
+                                                                  1e-300)
+                               for j, ev in enumerate(verified_evals)))
+               for c in CONSTRAINTS} for s in runs]
     done = {id(ev.controller) for ev in verified_evals}
 
     def use(ev: Evaluation) -> float:
-        return max(ev.usage[s][c] / k * factor[s][c] / getattr(limits, c)
-                   for s in range(n_seas) for c in CONSTRAINTS)
+        return max(ev.usage[sea[s]][c] / k * factor[s][c] / getattr(limits, c)
+                   for s in runs for c in CONSTRAINTS)
 
-    ranked = sorted((ev for ev in result.evaluations if id(ev.controller) not in done),
+    ranked = sorted((ev for ev in result.evaluations
+                     if ev.robust and id(ev.controller) not in done),
                     key=lambda ev: _score(ev, result.objective))
     out: list[Evaluation] = []
     for m in margins:

@@ -64,7 +64,13 @@ from ..block import Advance, ContinuousBlock, column, last_made
 from ..errors import InputError, ModelError, ParameterError
 from ..integrate import substeps
 from ..schema import BlockParams, param
-from .estimates import estimate_from_size, rig_inertia, rig_stiffness
+from .estimates import (
+    estimate_from_size,
+    hydrostatic_stiffness,
+    rig_inertia,
+    rig_stiffness,
+    roll_damping,
+)
 
 __all__ = [
     "BLOCK",
@@ -85,6 +91,8 @@ __all__ = [
     "rig_inertia",
     "rig_stiffness",
     "estimate_from_size",
+    "hydrostatic_stiffness",
+    "roll_damping",
     "natural_frequency",
     "damping_ratio",
 ]

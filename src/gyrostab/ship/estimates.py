@@ -9,7 +9,8 @@ import math
 from ..schema import RigGeometry
 from ..units import G
 
-__all__ = ["rig_inertia", "rig_stiffness", "estimate_from_size"]
+__all__ = ["rig_inertia", "rig_stiffness", "estimate_from_size", "hydrostatic_stiffness",
+           "roll_damping"]
 
 
 def rig_inertia(rig: RigGeometry) -> float:
@@ -102,6 +103,18 @@ def estimate_from_size(
     if natural_frequency is not None:
         stiffness = natural_frequency**2 * total_inertia
     else:
-        stiffness = mass * G * gm
-    damping = 2.0 * damping_ratio * math.sqrt(stiffness * total_inertia)
+        stiffness = hydrostatic_stiffness(mass, gm)
+    damping = roll_damping(damping_ratio, stiffness, total_inertia)
     return {"inertia": total_inertia, "damping": damping, "stiffness": stiffness, "gm": gm}
+
+
+def hydrostatic_stiffness(mass: float, gm: float) -> float:
+    """Roll restoring stiffness ``C44 = m g GM`` [N.m/rad] (thesis eq 2.20) of a displacement
+    mass [kg] and a metacentric height [m]."""
+    return mass * G * gm
+
+
+def roll_damping(damping_ratio: float, stiffness: float, inertia: float) -> float:
+    """Linear roll damping ``B44 = 2 β_d √(C44 (I44 + A44))`` [N.m.s/rad] (thesis eq 2.21) of
+    a damping ratio, a stiffness [N.m/rad] and the total roll inertia [kg.m2]."""
+    return 2.0 * damping_ratio * math.sqrt(stiffness * inertia)
