@@ -505,6 +505,7 @@ class _ProductGroup:
         self.holds = runs[0].holds
         count, n_columns = len(runs), len(runs[0].columns)
         self.u = np.zeros((count, n_columns))
+        self.stack = np.zeros((n_columns, count))
         self.position = np.full(count, -1, dtype=np.intp)
         self.rows = np.empty((count, 12, n_columns))
         self.product = np.empty((count, 12, 1))
@@ -517,26 +518,28 @@ class _ProductGroup:
         torque τ (the wave's, plus the rigid-body gyro's), ``held`` τ_held (runs,).
         """
         sel = self.index
-        u = self.u
+        stack = self.stack  # u as rows, written contiguously, then transposed once
         if sel is None:
-            u[:, 0:2] = state[0:2].T
-            u[:, 2:5] = state[3:6].T
-            u[:, 5] = rate_cmd
-            u[:, 6] = tw
-            u[:, 7] = slope
+            stack[0:2] = state[0:2]
+            stack[2:5] = state[3:6]
+            stack[5] = rate_cmd
+            stack[6] = tw
+            stack[7] = slope
             if self.holds and held is not None:
-                u[:, 8] = held
+                stack[8] = held
         else:
-            u[:, 0:2] = state[0:2, sel].T
-            u[:, 2:5] = state[3:6, sel].T
-            u[:, 5] = rate_cmd[sel]
-            u[:, 6] = tw[sel]
-            u[:, 7] = slope[sel]
+            stack[0:2] = state[0:2, sel]
+            stack[2:5] = state[3:6, sel]
+            stack[5] = rate_cmd[sel]
+            stack[6] = tw[sel]
+            stack[7] = slope[sel]
             if self.holds and held is not None:
-                u[:, 8] = held[sel]
+                stack[8] = held[sel]
             i0 = i0[sel]
+        u = self.u
+        u[:] = stack.T
         rows = i0 if self.offset is None else self.offset + i0
-        moved = np.flatnonzero(rows != self.position)
+        moved = (rows != self.position).nonzero()[0]
         if moved.size:
             self.rows[moved] = self.pair[rows[moved]]
             self.position[moved] = rows[moved]
@@ -633,7 +636,8 @@ class _StepOverRuns:
             r = self._r
             for group in self.groups:
                 r[group.index] = group.product_of(state, rate_cmd, tw, slope, held, i0)
-        out[:] = (r[:, :6] + w[:, None] * r[:, 6:]).T
+        np.multiply(r[:, 6:].T, w, out=out)
+        out += r[:, :6].T  # r[:6] + w r[6:], written as rows (6, runs)
         out[2] += state[2]  # α + (r[2] + w r[8]): α's own column of F is e_2
         return i0, w
 
