@@ -70,8 +70,19 @@ VARIABLES = ["ship.roll", "motor.precession"]
 GOAL = 1.0
 
 
+#: The goal is judged on a machine whose 1-minute load average is below this.
+QUIET_LOAD = 1.5
+
+
 def load_average() -> str:
     return "load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def quiet_note() -> str:
+    """``""`` on a quiet machine, else a note that the figures are indicative only."""
+    load = os.getloadavg()[0]
+    return "" if load < QUIET_LOAD else (f" (load {load:.2f} >= {QUIET_LOAD:g}: indicative; "
+                                         "the goal is judged on a quiet machine)")
 
 
 def _load_module(name: str, path: Path):
@@ -517,7 +528,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"goal [{x}] libcosim inline ÷ pass-through (plain pythonfmu) <= {GOAL:g}: "
                   f"wall {ratio:.2f} ({'met' if ratio <= GOAL else 'MISSED'}), CPU {cpu:.2f} "
                   f"({'met' if cpu <= GOAL else 'MISSED'}); C host ratio "
-                  f"{host_sum[x] / host_sum['pass']:.2f}; {load_average()}")
+                  f"{host_sum[x] / host_sum['pass']:.2f}; {load_average()}"
+                  f"{quiet_note()}")
         else:
             print(f"C host ratio [{x}] ÷ pass-through: {host_sum[x] / host_sum['pass']:.2f}")
     if blocks is None:
