@@ -9,10 +9,12 @@ at 10 ms (roll and precession, as the seed statistics keep), in at most 10x the 
 ONE ``reference.simulate(p, 180, engine="fast", record_step=0.01)`` of the same case, both
 in this process, on this machine, side by side; peak memory at most 4 GiB.
 
-Printed: the single run's wall time (best of ``--repeat``), the batch's wall and CPU time, the
-ratio beside its goal, the peak resident set of the process (``ru_maxrss``: the batch's chunks
-included) and the load average before and after (the machine is shared: ratios are the
-figures to compare; absolute times only with the load beside them).
+Printed: the single run's wall and CPU time (best of ``--repeat``), the batch's wall and CPU
+time, the ratio beside its goal (PASS/FAIL only at the goal's 1,000 runs x 180 s), the CPU
+ratio (indicative: less sensitive to a loaded machine than the wall clock), the peak
+resident set of the process (``ru_maxrss``: the batch's chunks included) and the load average
+before and after (the machine is shared: ratios are the figures to compare; absolute times
+only with the load beside them).
 
 ``--before SRC`` first runs the same measurement on another checkout's ``gyrostab`` (its
 ``src/`` directory, e.g. ``git archive <commit> src | tar -x -C /tmp/before``) in a fresh
@@ -34,6 +36,8 @@ from collections.abc import Callable
 from typing import Any
 
 GOAL_RATIO = 10.0
+GOAL_RUNS = 1000
+GOAL_STOP_S = 180.0
 GOAL_PEAK_GIB = 4.0
 SIGNALS = ("ship.roll", "motor.precession")
 RECORD_STEP = 0.01
@@ -56,8 +60,9 @@ def timed(fn: Callable[[], Any]) -> tuple[Any, float, float]:
 
 
 def measure(n_runs: int, stop: float, repeat: int, threads: int | None
-            ) -> tuple[float, float, float, dict[str, float]]:
-    """``(single wall [s], batch wall [s], batch CPU [s], batch stats)`` of this checkout."""
+            ) -> tuple[float, float, float, float, dict[str, float]]:
+    """``(single wall [s], single CPU [s], batch wall [s], batch CPU [s], batch stats)`` of
+    this checkout (the single run's best of ``repeat`` of each)."""
     from gyrostab import parameters, reference
 
     base = parameters.thesis_case("default").params
@@ -65,28 +70,35 @@ def measure(n_runs: int, stop: float, repeat: int, threads: int | None
     # engine= names the fast reference since 0.2; a checkout before it takes method=
     choice = ({"engine": "fast"} if "engine" in inspect.signature(simulate).parameters
               else {"method": "fast"})
-    single = float("inf")
+    single = single_cpu = float("inf")
     for _ in range(repeat):
-        _, wall, _ = timed(lambda: simulate(base, stop, record_step=RECORD_STEP, **choice))
-        single = min(single, wall)
+        _, wall, cpu = timed(lambda: simulate(base, stop, record_step=RECORD_STEP, **choice))
+        single, single_cpu = min(single, wall), min(single_cpu, cpu)
     runs = [base.with_overrides({"wave.seed": s, "sensor.seed": s}) for s in range(1, n_runs + 1)]
     options: dict[str, Any] = {}
     if threads is not None and "threads" in inspect.signature(reference.simulate_batch).parameters:
         options["threads"] = threads
     res, wall, cpu = timed(lambda: reference.simulate_batch(
         runs, stop, record_step=RECORD_STEP, signals=SIGNALS, engine="vectorised", **options))
-    return single, wall, cpu, dict(res.stats)
+    return single, single_cpu, wall, cpu, dict(res.stats)
 
 
-def report(label: str, single: float, wall: float, cpu: float, n_runs: int, measured: int
-           ) -> None:
+def report(label: str, single: float, single_cpu: float, wall: float, cpu: float, n_runs: int,
+           measured: int, stop: float) -> None:
     scale = n_runs / measured
     ratio = wall * scale / single
     verdict = "PASS" if ratio <= GOAL_RATIO else "FAIL"
+    if (n_runs, stop) != (GOAL_RUNS, GOAL_STOP_S):
+        verdict = f"not the goal's {GOAL_RUNS} runs x {GOAL_STOP_S:g} s"
     scaled = "" if measured == n_runs else f" (measured on {measured} runs, scaled x{scale:g})"
-    print(f"{label}: single fast run {single:.2f} s wall; batch of {n_runs} runs "
+    print(f"{label}: single fast run {single:.2f} s wall / {single_cpu:.2f} s CPU; batch of "
+          f"{n_runs} runs "
           f"{wall * scale:.1f} s wall / {cpu * scale:.1f} s CPU{scaled}")
     print(f"{label}: RATIO batch / single = {ratio:.1f}  (goal <= {GOAL_RATIO:g}: {verdict})",
+          flush=True)
+    # CPU over CPU: less sensitive to a loaded machine than the wall clock; the batch's CPU
+    # is that of all its threads (the goal is on the wall time, with the cores it uses)
+    print(f"{label}: CPU ratio batch / single = {cpu * scale / single_cpu:.1f} (indicative)",
           flush=True)
 
 
@@ -118,8 +130,8 @@ def main() -> None:
     print(f"default case, {stop:g} s, recorded every {RECORD_STEP:g} s "
           f"({', '.join(SIGNALS)}); own wave and sensor seed per run", flush=True)
     label = "after" if args.before else args.label
-    single, wall, cpu, stats = measure(args.runs, stop, args.repeat, args.threads)
-    report(label, single, wall, cpu, args.scale_to or args.runs, args.runs)
+    single, single_cpu, wall, cpu, stats = measure(args.runs, stop, args.repeat, args.threads)
+    report(label, single, single_cpu, wall, cpu, args.scale_to or args.runs, args.runs, stop)
     extra = ", ".join(f"{k} {v:g}" for k, v in sorted(stats.items()) if k != "wall_time")
     if extra:
         print(f"{label}: batch stats: {extra}")
