@@ -15,7 +15,7 @@ Each block is replayed alone on the inputs it receives in a coupled run of the d
   accuracy, by its largest difference relative to the realisation's RMS.
 
 With ``--before`` and ``--replay N``, the random replays of tests/unit/test_fast_paths.py
-(nonlinear and rig ship, gyro ramp and end stops, every controller mode with its limits),
+(nonlinear and rig ship, gyro ramp, every controller mode with its limits),
 ``N`` steps each, are also compared bit for bit: the other checkout's array API against this
 checkout's fast paths.
 
@@ -225,9 +225,9 @@ def replay_against(other: dict[str, ModuleType], n: int) -> tuple[int, int]:
                    rng.normal(0.0, 4.0, (n, 2)), jumps)
     for set_name in ("default", "rpm1000_at_speed", "rpm2000"):
         p = parameters.load("gyro", set_name)
-        limit, target = p.precession_limit, p.target_spin_speed
+        limit, target = 1.2, p.target_spin_speed  # rad: inside the motor's 70 deg stops
         inputs = np.column_stack([rng.normal(0.0, 1.0, n),
-                                  rng.uniform(-limit - 0.03, limit + 0.03, n),
+                                  rng.uniform(-limit, limit, n),
                                   rng.normal(0.0, 3.0, n)])
         jumps = {0: [0.0], n // 4: [target], n // 2: [target + 1.0], 3 * n // 4: [target - 1e-4]}
         continuous("gyro", gyro, p, 1e-3, inputs, jumps)

@@ -51,7 +51,7 @@ PRECESSION = "motor.precession"
 #: Variable holding the precession motor's current [A].
 CURRENT = "motor.current"
 #: The parameters drawn as limits: ``limits`` keys of :func:`plot_run` (SI: rad, rad, A).
-LIMIT_NAMES = {"braking": "controller.precession_limit", "end_stop": "gyro.precession_limit",
+LIMIT_NAMES = {"braking": "controller.precession_limit", "end_stop": "motor.stop_angle",
                "current": "motor.current_limit"}
 
 _DAMPED_COLOUR = "tab:blue"

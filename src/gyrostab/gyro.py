@@ -1,4 +1,4 @@
-"""Gyro block: flywheel spin, gyroscopic torques and precession end stops.
+"""Gyro block: flywheel spin and gyroscopic torques.
 
 One block stands for ``n_gyros`` identical single-gimbal units with a vertical spin axis at
 precession 0 (the rig has one). It does *not* integrate the gimbal: the precession motor
@@ -19,7 +19,7 @@ physics requires)::
 
     L              = J_spin * Omega                                   (eq 4.14, J_spin = J3_33)
     tau_roll       = -n * s L * alpha' * cos(alpha)                   (on the ship, eq 2.37)
-    tau_precession = s L * phi' * cos(alpha) - C_g * sin(alpha) - B_g * alpha' + tau_stop
+    tau_precession = s L * phi' * cos(alpha) - C_g * sin(alpha) - B_g * alpha'
                                                                       (on one gimbal, eq 2.38)
     added_roll_inertia = 0,    spin_torque = J_spin * Omega'
 
@@ -46,7 +46,7 @@ generalised forces, are (n units moving together)::
     (I44 + n ΔI sin^2 α) φ'' = τ_wave - B44 φ' - C44 φ + tau_roll
     tau_roll = -n [s L α' cos α + ΔI sin(2α) α' φ' + s C Omega' sin α]
     I_p α''  = τ_motor + tau_precession
-    tau_precession = s L φ' cos α + ΔI φ'^2 sin α cos α - C_g sin α - B_g α' + tau_stop
+    tau_precession = s L φ' cos α + ΔI φ'^2 sin α cos α - C_g sin α - B_g α'
 
 and the spin drive's torque on the flywheel (about the spin direction) that holds Omega is::
 
@@ -62,6 +62,11 @@ then both models give the same bits. With the rig's Table 3.1 inertias ΔI = 0.0
 0.01834 - 0.10932 - 0.01177 = -0.05182 kg.m2 (docs/gyro-dynamics.md; checked against an
 independent multibody model in tests/multibody). At α = 0 every added term and its first
 derivative vanish, so the linear design model (:mod:`gyrostab.design`) is the same for both.
+
+The precession end stops act on the gimbal inside the motor block, which integrates it
+(:func:`gyrostab.motor.stop_torque`): a stiff stop there is resolved by the motor's own
+sub-steps, where a stop torque computed here would reach the motor one communication step
+late (which held the stop to 1000 N.m/rad and 0.9-1.7 deg of penetration).
 
 The thesis's eq 4.14 prints ``L = theta3' * J3_11``; the spin axis of the flywheel is its 3-axis
 (Table 3.1, J3_33 = 0.01834 kg.m2, J3_11 = J3_22 = 0.01177 kg.m2), and eq 4.9's gyroscopic
@@ -94,8 +99,6 @@ __all__ = [
     "spin_after",
     "spin_law",
     "spin_rate",
-    "end_stop_torque",
-    "end_stop_over_runs",
     "outputs_over_runs",
     "rigid_body_over_runs",
     "spin_rate_over_runs",
@@ -103,7 +106,6 @@ __all__ = [
     "rigid_body_law",
     "MODELS",
     "SPIN_SETTLE_TIME",
-    "STOP_DAMPING_RAMP",
 ]
 
 #: Time constant [s] of the final exponential approach of the spin ramp to its target. The
@@ -112,11 +114,6 @@ __all__ = [
 #: constant. It keeps the right-hand side continuous (no chattering at the target in an ODE
 #: solver) and has an exact solution, used by :func:`step`.
 SPIN_SETTLE_TIME = 1.0e-3
-
-#: Penetration [rad] over which the end-stop damping fades in (0.2 deg). The damping term
-#: ``c * min(1, delta / STOP_DAMPING_RAMP) * delta'`` makes the contact torque a continuous
-#: function of the state: it is zero at first contact whatever the impact speed.
-STOP_DAMPING_RAMP = math.radians(0.2)
 
 _NAME = "gyro"
 MODELS = ("thesis", "rigid_body")
@@ -144,15 +141,6 @@ class GyroParams(BlockParams):
         CoG lies on the precession axis (Table 3.2, r21 = g33).
     precession_damping : float
         Gimbal bearing damping B_g [N.m.s/rad] (eq 2.38).
-    precession_limit : float
-        End-stop angle |alpha| at which contact begins [rad], in (0, pi/2). Suggested 70 deg.
-    stop_stiffness : float
-        End-stop contact stiffness [N.m/rad]. Suggested 1000: holds the motor's maximum output
-        torque N * eta * K_t * I_max (about 4.9 N.m) with about 0.3 deg of penetration.
-    stop_damping : float
-        End-stop contact damping [N.m.s/rad] (faded in over ``STOP_DAMPING_RAMP``).
-        Suggested 10 (about 0.44 of critical with the output-side inertia
-        I_p + N^2 eta (J_m + J_g) = 0.07725 + 0.0525 = 0.130 kg.m2 of the rig's drive).
     model : {"thesis", "rigid_body"}
         The thesis's equations (default) or the exact rigid-body ones (module docstring).
     spin_direction : int
@@ -190,20 +178,6 @@ class GyroParams(BlockParams):
     precession_damping: float = param(
         "N.m.s/rad", "gimbal bearing damping B_g (eq 2.38)", minimum=0.0
     )
-    precession_limit: float = param(
-        "rad",
-        "precession end-stop angle (contact begins at |alpha| = limit)",
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=0.5 * math.pi,
-    )
-    stop_stiffness: float = param(
-        "N.m/rad", "end-stop contact stiffness (one-sided spring)", minimum=0.0,
-        exclusive_minimum=True,
-    )
-    stop_damping: float = param(
-        "N.m.s/rad", "end-stop contact damping (one-sided, pushes only)", minimum=0.0
-    )
     model: str = param(
         "", "gyro equations: thesis (eqs 2.37/2.38) or rigid_body (exact rigid gimbal and "
         "flywheel, docs/gyro-dynamics.md)", kind="string", choices=MODELS)
@@ -225,10 +199,6 @@ class GyroParams(BlockParams):
         if self.spin_direction not in (-1, 1):
             raise ParameterError(self.block, "spin_direction", self.spin_direction,
                                  "must be +1 or -1")
-        if self.precession_limit >= 0.5 * math.pi:
-            raise ParameterError(
-                self.block, "precession_limit", self.precession_limit, "must be < pi/2"
-            )
 
 
 STATE_NAMES = ("spin_speed",)
@@ -264,43 +234,6 @@ def spin_rate(spin_speed: float, p: GyroParams) -> float:
     if error < -band:
         return -a
     return error / SPIN_SETTLE_TIME
-
-
-def end_stop_torque(precession: float, precession_rate: float, p: GyroParams) -> float:
-    """Contact torque of the precession end stops on the gimbal [N.m].
-
-    A one-sided spring-damper beyond ``|alpha| = precession_limit``: with penetration
-    ``delta = |alpha| - limit > 0`` and ``delta' = sign(alpha) alpha'`` the contact force is
-    ``F = max(0, k delta + c min(1, delta / STOP_DAMPING_RAMP) delta')`` and the torque is
-    ``-sign(alpha) F``. It only pushes back (never pulls the gimbal into the stop), is a
-    continuous function of (alpha, alpha'), and is 0 inside the free range.
-
-    Parameters
-    ----------
-    precession : float
-        alpha [rad].
-    precession_rate : float
-        alpha' [rad/s].
-    p : GyroParams
-
-    Returns
-    -------
-    float
-        Torque about the precession axis [N.m], sign opposite to alpha.
-    """
-    magnitude = abs(precession)
-    penetration = magnitude - p.precession_limit
-    if penetration <= 0.0:
-        return 0.0
-    side = 1.0 if precession > 0.0 else -1.0
-    penetration_rate = side * precession_rate
-    fade = penetration / STOP_DAMPING_RAMP
-    if fade > 1.0:
-        fade = 1.0
-    force = p.stop_stiffness * penetration + p.stop_damping * fade * penetration_rate
-    if force <= 0.0:
-        return 0.0
-    return -side * force
 
 
 def derivatives(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams) -> np.ndarray:
@@ -349,8 +282,8 @@ def output_law(p: GyroParams) -> Callable[[float, float, float, float, float], l
     floats: the one implementation of :func:`outputs`.
 
     ``model = "thesis"``: ``tau_roll = -n s L alpha' cos(alpha)`` (eq 2.37),
-    ``tau_precession = s L phi' cos(alpha) - C_g sin(alpha) - B_g alpha' + tau_stop`` (eq 2.38,
-    :func:`end_stop_torque`, 0 inside the free range), ``added_roll_inertia = 0``,
+    ``tau_precession = s L phi' cos(alpha) - C_g sin(alpha) - B_g alpha'`` (eq 2.38; the end
+    stops are the motor's), ``added_roll_inertia = 0``,
     ``spin_torque = J_spin Omega'``. ``model = "rigid_body"`` adds the terms of the module
     docstring, each added last so that with ΔI = 0 and Omega' = 0 the two models give the
     same bits. SI units; a new list per call; Omega' is the spin ramp's rate at
@@ -358,7 +291,7 @@ def output_law(p: GyroParams) -> Callable[[float, float, float, float, float], l
     """
     spin_inertia, minus_n = p.spin_inertia, -p.n_gyros
     direction = float(p.spin_direction)
-    pendulum, damping, limit = p.pendulum_stiffness, p.precession_damping, p.precession_limit
+    pendulum, damping = p.pendulum_stiffness, p.precession_damping
     sin, cos = math.sin, math.cos
     ramp, target = p.spin_acceleration != 0.0, p.target_spin_speed
 
@@ -369,12 +302,10 @@ def output_law(p: GyroParams) -> Callable[[float, float, float, float, float], l
             momentum = spin_inertia * spin_speed
             signed = momentum * direction
             cos_alpha = cos(precession)
-            stop = 0.0 if -limit <= precession <= limit else end_stop_torque(
-                precession, precession_rate, p)
             return [
                 minus_n * signed * precession_rate * cos_alpha,
                 signed * roll_rate * cos_alpha - pendulum * sin(precession)
-                - damping * precession_rate + stop,
+                - damping * precession_rate,
                 spin_speed,
                 momentum,
                 0.0,
@@ -436,30 +367,6 @@ def rigid_body_law(p: GyroParams) -> Callable[[float, float, float, float, float
         ]
 
     return terms
-
-
-def end_stop_over_runs(runs: Sequence[GyroParams]
-                       ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    """:func:`end_stop_torque` over a batch: ``torque(precession, precession_rate)`` on arrays.
-
-    The same arithmetic in the same order as :func:`end_stop_torque` of each run (equal bit
-    for bit; 0 inside the free range); arrays of shape (runs,).
-    """
-    limit = column([p.precession_limit for p in runs])
-    stiffness = column([p.stop_stiffness for p in runs])
-    damping = column([p.stop_damping for p in runs])
-
-    def torque(precession: np.ndarray, precession_rate: np.ndarray) -> np.ndarray:
-        penetration = np.abs(precession) - limit
-        contact = penetration > 0.0
-        if not contact.any():
-            return np.zeros(np.shape(precession))
-        side = np.where(precession > 0.0, 1.0, -1.0)
-        fade = np.minimum(penetration / STOP_DAMPING_RAMP, 1.0)
-        force = stiffness * penetration + damping * fade * (side * precession_rate)
-        return np.where(contact & (force > 0.0), -side * force, 0.0)
-
-    return torque
 
 
 def spin_rate_over_runs(runs: Sequence[GyroParams]) -> Callable[[Any], Any]:
@@ -526,7 +433,6 @@ def outputs_over_runs(runs: Sequence[GyroParams]) -> Callable[..., list[Any]]:
     pendulum = column([p.pendulum_stiffness for p in runs])
     damping = column([p.precession_damping for p in runs])
     has_pendulum = bool(np.any(np.asarray(pendulum) != 0.0))
-    stop = end_stop_over_runs(runs)
     ramping = np.array([p.spin_acceleration != 0.0 for p in runs])
     any_ramp = bool(ramping.any())
     target = column([p.target_spin_speed for p in runs])
@@ -546,7 +452,7 @@ def outputs_over_runs(runs: Sequence[GyroParams]) -> Callable[..., list[Any]]:
         spin_rate_now = rate_of(spin_speed) if any_ramp else 0.0
         out = [
             minus_n * signed * precession_rate * cos_alpha,
-            gimbal - damping * precession_rate + stop(precession, precession_rate),
+            gimbal - damping * precession_rate,
             spin_speed,
             momentum,
             np.zeros(np.shape(precession)),
@@ -587,7 +493,8 @@ def outputs(t: float, x: np.ndarray, u: np.ndarray, p: GyroParams) -> np.ndarray
         spin_torque]``:
 
         * ``tau_roll`` [N.m], on the ship (eq 2.37; rigid body: module docstring);
-        * ``tau_precession`` [N.m], on one gimbal, everything but the motor torque (eq 2.38);
+        * ``tau_precession`` [N.m], on one gimbal, everything but the motor torque and the
+          end stops (eq 2.38; the stops are the motor's);
         * ``spin_speed`` Omega [rad/s], ``angular_momentum`` L = J_spin Omega [N.m.s];
         * ``added_roll_inertia`` n ΔI sin^2(alpha) [kg.m2] (0 for the thesis's equations);
         * ``spin_torque`` [N.m]: the spin drive's torque on one flywheel, about its direction

@@ -172,9 +172,7 @@ def run_library(rig: Rig, case: Case, model: str) -> dict[str, np.ndarray]:
         # a spin ramp that does not reach its target within the run
         spin_acceleration=case.spin_acceleration,
         target_spin_speed=(case.spin_speed + 10.0 * case.spin_acceleration * case.stop_time
-                           if ramp else case.spin_speed),
-        # no end stops (a free gimbal): contact never reached
-        precession_limit=0.5 * math.pi - 1e-9, stop_stiffness=1e-300, stop_damping=0.0)
+                           if ramp else case.spin_speed))  # the end stops are the motor's
     acceleration = ship.acceleration_law(p_ship)
     outputs = gyro.output_law(p_gyro)
     inertia_p = rig.precession_inertia

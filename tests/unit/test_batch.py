@@ -78,7 +78,7 @@ def test_free_decay_family_covers_the_end_stops_and_the_clipped_motor():
     """The family above that replays the nonlinear steps really takes them."""
     runs = seeded("free_decay_lqr", {})
     single = reference.simulate(runs[0], STOP, engine="fast")
-    assert np.max(np.abs(single["motor.precession"])) > runs[0].gyro.precession_limit
+    assert np.max(np.abs(single["motor.precession"])) > runs[0].motor.stop_angle
     assert single.stats["n_clipped_exact_steps"] > 100  # measured 345 (3 s)
     assert single.stats["n_fallback_steps"] > 10  # measured 57
 

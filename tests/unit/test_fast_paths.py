@@ -1,7 +1,7 @@
 """Scalar fast paths (``stepper`` / ``sampler``) against the array API, bit for bit.
 
 Random replays: inputs drawn wide enough to reach the nonlinear ship's large angles, the gyro's
-end stops and spin ramp, and the controller's rate limit, braking and anti-windup clamps; the
+spin ramp, and the controller's rate limit, braking and anti-windup clamps; the
 state chained from step to step with occasional random jumps. Equality is of the IEEE bit
 patterns (so -0.0 and 0.0 differ), since the contract is bit-identity, not closeness.
 """
@@ -65,10 +65,10 @@ def test_gyro_stepper_equals_step_and_outputs(set_name):
     p = gp.load("gyro", set_name)
     rng = np.random.default_rng(2)
     n = 4000
-    limit = p.precession_limit
+    limit = 1.25  # rad: precession out to and beyond the rig's 70 deg
     inputs = np.column_stack([
         rng.normal(0.0, 1.0, n),                      # roll rate [rad/s]
-        rng.uniform(-limit - 0.03, limit + 0.03, n),  # precession: about 5 % in the stops
+        rng.uniform(-limit, limit, n),                # precession [rad]
         rng.normal(0.0, 3.0, n),                      # precession rate [rad/s]
         rng.normal(0.0, 5.0, n),                      # roll acceleration [rad/s2]
     ])

@@ -23,9 +23,6 @@ def thesis_gyro() -> GyroParams:
         spin_acceleration=25.0 * RPM,
         pendulum_stiffness=0.0,
         precession_damping=0.0,
-        precession_limit=math.radians(70.0),
-        stop_stiffness=1000.0,
-        stop_damping=10.0,
         model="thesis",
         spin_direction=1,
         gimbal_inertia_x=0.10932,
@@ -145,51 +142,6 @@ def test_flywheel_speed_step_during_run_ramps_to_new_target():
     assert x[0] == pytest.approx(1475.0 * RPM, rel=1e-12)
 
 
-def test_end_stop_only_pushes_and_is_continuous():
-    p = thesis_gyro()
-    lim = p.precession_limit
-    assert gyro.end_stop_torque(lim - 1e-6, 5.0, p) == 0.0
-    # just past contact, even at a high impact speed, the torque is tiny (continuity)
-    assert abs(gyro.end_stop_torque(lim + 1e-9, 10.0, p)) < 1e-4
-    # deep in the stop, pushing back (negative torque on the positive side)
-    assert gyro.end_stop_torque(lim + 0.01, 0.0, p) == pytest.approx(-10.0)
-    assert gyro.end_stop_torque(-lim - 0.01, 0.0, p) == pytest.approx(10.0)
-    # fast retreat: damping would pull, but a stop never pulls
-    assert gyro.end_stop_torque(lim + 0.001, -50.0, p) == 0.0
-    assert gyro.end_stop_torque(-lim - 0.001, 50.0, p) == 0.0
-
-
-def test_end_stop_holds_maximum_motor_torque_without_tunnelling():
-    """Motor + gyro coupled at 1 ms (Jacobi, as the FMUs are) driven hard into the stop."""
-    pg = thesis_gyro().replace(precession_limit=math.radians(10.0))
-    pm = thesis_motor()
-    h = 1e-3
-    xg = np.array([pg.target_spin_speed])
-    xm = motor.initial_state(pm)
-    rate_cmd = 3.0  # rad/s, far beyond what the stop allows: the drive saturates
-    ym = motor.outputs(0.0, xm, np.array([rate_cmd, 0.0]), pm)
-    yg = gyro.outputs(0.0, xg, np.array([0.0, ym[0], ym[1], 0.0]), pg)
-    peak = -math.inf
-    for k in range(3000):
-        t = k * h
-        ug = np.array([0.0, ym[0], ym[1], 0.0])
-        um = np.array([rate_cmd, yg[1]])
-        xg = gyro.step(t, xg, ug, pg, h)
-        xm = motor.step(t, xm, um, pm, h)
-        ym = motor.outputs(t + h, xm, um, pm)
-        yg = gyro.outputs(t + h, xg, np.array([0.0, ym[0], ym[1], 0.0]), pg)
-        assert np.all(np.isfinite(ym)) and np.all(np.isfinite(yg))
-        peak = max(peak, ym[0])
-    max_torque = motor.max_output_torque(pm)  # 159 * 0.6 * 0.0103 * 5 = 4.91 N.m
-    penetration = ym[0] - pg.precession_limit
-    # static balance: stop torque = motor stall torque at the current limit (within 2 %:
-    # the current limit is enforced through the voltage window, exact only in steady state)
-    assert pg.stop_stiffness * penetration == pytest.approx(max_torque, rel=0.02)
-    # no tunnelling: the overshoot on impact stays within a few degrees
-    assert peak - pg.precession_limit < math.radians(3.0)
-    assert abs(ym[1]) < 1e-3  # at rest against the stop
-
-
 def test_nan_input_raises_input_error_naming_the_input():
     p = thesis_gyro()
     with pytest.raises(InputError, match=r"gyro\.precession_rate"):
@@ -198,8 +150,8 @@ def test_nan_input_raises_input_error_naming_the_input():
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("spin_inertia", -0.01834), ("n_gyros", 0), ("precession_limit", math.pi / 2),
-     ("spin_acceleration", -1.0), ("stop_stiffness", 0.0), ("n_gyros", 1.5),
+    [("spin_inertia", -0.01834), ("n_gyros", 0), ("spin_acceleration", -1.0),
+     ("n_gyros", 1.5),
      ("spin_direction", 0), ("spin_direction", 2), ("model", "rigid"),
      ("gimbal_inertia_x", -0.1)],
 )

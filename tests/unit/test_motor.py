@@ -113,7 +113,8 @@ def test_exact_step_agrees_with_fine_rk4(params):
 
 
 def test_saturated_step_uses_rk4_and_respects_limits(params):
-    p = params.replace(model="dc")
+    # 0.4 s at 5 rad/s turns the gimbal 2 rad: a free gimbal (no end stops) for this one
+    p = params.replace(model="dc", end_stops=False)
     y = run(p, motor.initial_state(p), np.array([5.0, 0.0]), 400)
     # the voltage window keeps v within the supply and the current near I_max
     assert np.all(np.abs(y[:, 3]) <= p.voltage_limit + 1e-12)
@@ -260,7 +261,8 @@ def _regime_step_reference(x, u, p, h):
     x0, x1, x2, x3 = x
     rate_cmd, load = u
     regime = motor.regime_at(x1, x3, rate_cmd, p)
-    if regime is not None:
+    limit = motor.stop_coefficients(p)[0]  # the exact steps leave the end stops out
+    if regime is not None and -limit <= x0 <= limit:
         full, half = motor.discretised(p, h, regime)
 
         def row(r):
@@ -268,7 +270,8 @@ def _regime_step_reference(x, u, p, h):
 
         end = [row(r) for r in full]
         if (motor.regime_at(end[1], end[3], rate_cmd, p) == regime
-                and motor.regime_at(row(half[1]), row(half[3]), rate_cmd, p) == regime):
+                and motor.regime_at(row(half[1]), row(half[3]), rate_cmd, p) == regime
+                and -limit <= end[0] <= limit and -limit <= row(half[0]) <= limit):
             return end
     return list(motor._rk4_dc(np.array(x), rate_cmd, load, p, h))
 
@@ -278,13 +281,14 @@ def _bits(values):
 
 
 @pytest.mark.parametrize("limits", [{}, {"voltage_limit": 6.0}, {"current_limit": 1.0},
-                                    {"speed_kp": 0.0}, {"viscous_friction": 1e-5}])
+                                    {"speed_kp": 0.0}, {"viscous_friction": 1e-5},
+                                    {"stop_angle": 0.3}, {"end_stops": False}])
 def test_stepper_is_bit_identical_to_the_regime_composition_and_to_step(params, limits):
     """Random replays through every regime (window, current bound, supply bound, switches).
 
     Large commands saturate the voltage or the current; loads near the stall torque hold the
-    drive at its current limit as against an end stop. Compared bit for bit (int64 views:
-    even the sign of a zero counts).
+    drive at its current limit as against an end stop; with stops at 0.3 rad the gimbal is
+    often in one. Compared bit for bit (int64 views: even the sign of a zero counts).
     """
     p = params.replace(model="dc", **limits)
     advance = motor.BLOCK.stepper(p, H)

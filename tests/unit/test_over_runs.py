@@ -51,10 +51,10 @@ def test_ship_runs_of_a_batch_share_one_model():
         ship.acceleration_over_runs([base, base.replace(model="rig")])
 
 
-def test_gyro_outputs_over_runs_with_end_stops_and_a_pendulum(assert_same):
+def test_gyro_outputs_over_runs_with_a_pendulum(assert_same):
     base = parameters.load("gyro")
     runs = [base, base.replace(pendulum_stiffness=0.7, precession_damping=0.05),
-            base.replace(precession_limit=0.5, stop_damping=0.0), base.replace(n_gyros=3),
+            base.replace(spin_inertia=0.5), base.replace(n_gyros=3),
             base.replace(model="rigid_body"), base.replace(model="rigid_body", n_gyros=2,
                                                            spin_direction=-1),
             base.replace(spin_direction=-1, spin_acceleration=0.0)]
@@ -64,7 +64,7 @@ def test_gyro_outputs_over_runs_with_end_stops_and_a_pendulum(assert_same):
         spin = rng.uniform(0.0, 120.0, len(runs))
         spin[rng.uniform(size=len(runs)) < 0.2] = base.target_spin_speed  # at the target
         rate, prec_rate, acc = rng.normal(0.0, 1.0, (3, len(runs)))
-        prec = rng.uniform(-1.6, 1.6, len(runs))  # inside and beyond both end stops
+        prec = rng.uniform(-1.6, 1.6, len(runs))  # out to and beyond the 70 deg stops
         got = law(spin, rate, prec, prec_rate, acc)
         for r, p in enumerate(runs):
             want = gyro.output_law(p)(float(spin[r]), float(rate[r]), float(prec[r]),

@@ -423,9 +423,9 @@ def sized_system(params: Any, sized: GyroSizing, *, spin_up_time: float = 50.0,
     * drive: the rig's DC drive scaled by :func:`scale_drive` to ``drive_margin`` × the sized
       peak torque and precession rate (the rig's 5 rad/s rate limit the reference), at
       ``voltage`` [V], gimbal ``sized.gimbal_inertia``, speed loop 13 ms (the rig's) × the
-      ratio of the roll periods; end stops 5° beyond the braking angle (at least the base
-      set's), stiff enough for 0.3° at full torque and 0.41 of critical damping (the rig's
-      ratios);
+      ratio of the roll periods; end stops 5° beyond the braking angle (at least the rig's
+      70°) with the rig's stop frequency and damping ratio (:func:`gyrostab.motor.stop_torque`:
+      the contact stiffness follows the drive's output-side inertia);
     * controller: body-state control at ``sized.gain`` (the sizing law), on 10 s after the
       spin-up with a ``ramp_time`` ramp, rate limit = the drive's, braking angle
       max(base, α_max + 5°);
@@ -450,17 +450,12 @@ def sized_system(params: Any, sized: GyroSizing, *, spin_up_time: float = 50.0,
                                0.013 * period / rig_period)
     braking = max(float(params.controller.precession_limit),
                   sized.precession_limit + math.radians(5.0))
-    stop_angle = min(braking + math.radians(5.0), math.radians(85.0))
-    full_torque = motor_block.max_output_torque(sizing_drive)
-    out_inertia = motor_block.effective_inertia(sizing_drive) * (
-        sizing_drive.gear_ratio**2 * sizing_drive.gear_efficiency)
-    stiffness = full_torque / math.radians(0.3)
+    stop_angle = max(min(braking + math.radians(5.0), math.radians(85.0)),
+                     float(sizing_drive.stop_angle))
     out = params.replace("gyro", spin_inertia=sized.spin_inertia,
                          target_spin_speed=sized.spin_speed,
-                         spin_acceleration=sized.spin_speed / spin_up_time,
-                         precession_limit=stop_angle, stop_stiffness=stiffness,
-                         stop_damping=0.41 * 2.0 * math.sqrt(stiffness * out_inertia))
-    out = out.replace(motor=sizing_drive)
+                         spin_acceleration=sized.spin_speed / spin_up_time)
+    out = out.replace(motor=sizing_drive.replace(stop_angle=stop_angle))
     enable = spin_up_time + 10.0
     out = out.replace("controller", mode="body_state", k_body=sized.gain, enable_time=enable,
                       ramp_time=ramp_time, rate_limit=rate, precession_limit=braking)

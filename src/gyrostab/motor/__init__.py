@@ -2,8 +2,16 @@
 
 The block integrates the gimbal (enclosure + flywheel about the precession axis). Its input
 ``rate_cmd`` is the precession-rate set point at the gearbox output shaft and ``load_torque``
-is everything acting on the gimbal except the motor, i.e. the gyro block's ``tau_precession``
-(gyroscopic torque, pendulum, bearing damping and end stops).
+is everything acting on the gimbal except the motor and the end stops, i.e. the gyro block's
+``tau_precession`` (gyroscopic torque, pendulum, bearing damping).
+
+End stops (``"dc"`` model): a one-sided spring-damper beyond ``|alpha| = stop_angle``
+(:func:`stop_torque`, stiffness ``output_inertia * stop_frequency**2``) adds to the load inside
+this block, so the motor's own RK4 sub-steps resolve the contact: a stop of 2000 rad/s keeps
+an impact at 5 rad/s within 0.07 deg of the stop angle. A step with the gimbal in contact at
+its start, middle or end (by the contact-free solution) takes the RK4 sub-steps.
+``end_stops = false`` is a free gimbal. The ``"first_order"`` model is an ideal speed source
+and has no stops.
 
 Model ``"dc"`` (thesis eqs 4.3-4.4 plus gearbox and the ESCON speed loop), on the motor
 shaft, with motor speed ``omega = N alpha'``::
@@ -60,10 +68,15 @@ from .params import (
     MODELS,
     OUTPUT_NAMES,
     STATE_NAMES,
+    STOP_DAMPING_RAMP,
+    STOP_STEP_LIMIT,
     MotorParams,
     effective_inertia,
     max_output_torque,
+    output_inertia,
     speed_pi_gains,
+    stop_coefficients,
+    stop_torque,
     transfer_function,
 )
 from .regimes import (
@@ -91,6 +104,9 @@ __all__ = [
     "step",
     "stepper",
     "effective_inertia",
+    "output_inertia",
+    "stop_coefficients",
+    "stop_torque",
     "max_output_torque",
     "speed_pi_gains",
     "transfer_function",
@@ -102,6 +118,8 @@ __all__ = [
     "window_over_runs",
     "voltage_over_runs",
     "MODELS",
+    "STOP_DAMPING_RAMP",
+    "STOP_STEP_LIMIT",
     "STATE_NAMES",
     "INPUT_NAMES",
     "OUTPUT_NAMES",
@@ -123,6 +141,8 @@ def _dc_rates(x0, x1, x2, x3, rate_cmd, load, p):
     d3 = error if v == v_star else error + (v - v_star) * tracking_gain(p)
     j_eff = effective_inertia(p)
     d0 = x1 / p.gear_ratio
+    if p.end_stops and not -p.stop_angle <= x0 <= p.stop_angle:  # on an end stop
+        load = load + stop_torque(x0, d0, p)
     d1 = (
         p.torque_constant * x2
         - p.viscous_friction * x1
@@ -282,8 +302,10 @@ def _rk4_dc_values(x0: float, x1: float, x2: float, x3: float, rate_cmd: float, 
     inv_l = 1.0 / p.inductance
     inv_n = 1.0 / ratio
     g = tracking_gain(p)
+    stop_angle, _, _ = stop_coefficients(p)
+    stop_j = inv_j / (ratio * p.gear_efficiency)
 
-    def rates(x1: float, x2: float, x3: float) -> tuple[float, float, float, float]:
+    def rates(x0: float, x1: float, x2: float, x3: float) -> tuple[float, float, float, float]:
         error = speed_ref - x1
         v_star = kp * error + ki * x3
         emf = kb * x1
@@ -297,14 +319,17 @@ def _rk4_dc_values(x0: float, x1: float, x2: float, x3: float, rate_cmd: float, 
         if v > hi:
             v = hi
             d3 = error + (v - v_star) * g
-        return x1 * inv_n, kt_j * x2 - b_j * x1 + load_j, (v - res * x2 - emf) * inv_l, d3
+        d1 = kt_j * x2 - b_j * x1 + load_j
+        if not -stop_angle <= x0 <= stop_angle:  # on an end stop (motor.stop_torque)
+            d1 += stop_torque(x0, x1 * inv_n, p) * stop_j
+        return x1 * inv_n, d1, (v - res * x2 - emf) * inv_l, d3
 
     sixth = dt / 6.0
     for _ in range(n_sub):
-        a0, a1, a2, a3 = rates(x1, x2, x3)
-        b0, b1, b2, b3 = rates(x1 + half * a1, x2 + half * a2, x3 + half * a3)
-        c0, c1, c2, c3 = rates(x1 + half * b1, x2 + half * b2, x3 + half * b3)
-        d0, d1, d2, d3 = rates(x1 + dt * c1, x2 + dt * c2, x3 + dt * c3)
+        a0, a1, a2, a3 = rates(x0, x1, x2, x3)
+        b0, b1, b2, b3 = rates(x0 + half * a0, x1 + half * a1, x2 + half * a2, x3 + half * a3)
+        c0, c1, c2, c3 = rates(x0 + half * b0, x1 + half * b1, x2 + half * b2, x3 + half * b3)
+        d0, d1, d2, d3 = rates(x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x3 + dt * c3)
         x0 += sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
         x1 += sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
         x2 += sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
@@ -314,19 +339,23 @@ def _rk4_dc_values(x0: float, x1: float, x2: float, x3: float, rate_cmd: float, 
 
 def _regime_step(x0: float, x1: float, x2: float, x3: float, rate_cmd: float, load: float,
                  p: MotorParams, h: float) -> list[float]:
-    """One ``"dc"`` step by regimes: exact if start, middle and end share one, else RK4."""
+    """One ``"dc"`` step by regimes: exact if start, middle and end share one and lie off the
+    end stops, else RK4."""
     regime = regime_at(x1, x3, rate_cmd, p)
-    if regime is not None:
+    limit = stop_coefficients(p)[0]
+    if regime is not None and -limit <= x0 <= limit:
         full, half = discretised(p, h, regime)
         row = affine_row
         speed = row(full[1], x0, x1, x2, x3, rate_cmd, load)
         integral = row(full[3], x0, x1, x2, x3, rate_cmd, load)
+        angle = row(full[0], x0, x1, x2, x3, rate_cmd, load)
         if (regime_at(speed, integral, rate_cmd, p) == regime
                 and regime_at(row(half[1], x0, x1, x2, x3, rate_cmd, load),
                             row(half[3], x0, x1, x2, x3, rate_cmd, load),
-                            rate_cmd, p) == regime):
-            return [row(full[0], x0, x1, x2, x3, rate_cmd, load), speed,
-                    row(full[2], x0, x1, x2, x3, rate_cmd, load), integral]
+                            rate_cmd, p) == regime
+                and -limit <= angle <= limit
+                and -limit <= row(half[0], x0, x1, x2, x3, rate_cmd, load) <= limit):
+            return [angle, speed, row(full[2], x0, x1, x2, x3, rate_cmd, load), integral]
     return _rk4_dc_values(x0, x1, x2, x3, rate_cmd, load, p, h)
 
 
@@ -369,10 +398,12 @@ def stepper(p: MotorParams, h: float) -> Advance:
     full, half = discretised(p, h, UNSATURATED)
     (c00, c01, c02, c03, c04, c05, c06), (c10, c11, c12, c13, c14, c15, c16), \
         (c20, c21, c22, c23, c24, c25, c26), (c30, c31, c32, c33, c34, c35, c36) = full
-    _, (m10, m11, m12, m13, m14, m15, m16), _, (m30, m31, m32, m33, m34, m35, m36) = half
-    structured = (c00 == 1.0 and c10 == c20 == c30 == m10 == m30 == 0.0
+    (m00, m01, m02, m03, m04, m05, m06), (m10, m11, m12, m13, m14, m15, m16), _, \
+        (m30, m31, m32, m33, m34, m35, m36) = half
+    structured = (c00 == 1.0 and m00 == 1.0 and c10 == c20 == c30 == m10 == m30 == 0.0
                   and all(v == 0.0 and math.copysign(1.0, v) > 0.0
-                          for v in (c06, c16, c26, c36, m16, m36)))
+                          for v in (c06, c16, c26, c36, m06, m16, m36)))
+    limit = stop_coefficients(p)[0]
     kp, ki, ratio = p.speed_kp, p.speed_ki, p.gear_ratio
     kb, reserve, v_max = p.back_emf_constant, p.resistance * p.current_limit, p.voltage_limit
     neg_v_max = -v_max
@@ -384,7 +415,7 @@ def stepper(p: MotorParams, h: float) -> Advance:
         if total - total != 0.0:  # NaN or inf (or an overflow): name the input if one is
             _bad_input(rate_cmd, load, t)
         x0, x1, x2, x3 = x
-        if structured:
+        if structured and -limit <= x0 <= limit:
             # the voltage window lo <= v* <= hi (regimes.voltage_at) at start, end, middle
             reference = ratio * rate_cmd
             v_star = kp * (reference - x1) + ki * x3
@@ -406,7 +437,10 @@ def stepper(p: MotorParams, h: float) -> Advance:
                         current = (c21 * x1 + c22 * x2 + c23 * x3 + c24 * rate_cmd
                                    + c25 * load + c26)
                         total = angle + speed + current + integral
-                        if total - total == 0.0:  # finite
+                        middle = x0 + m01 * x1 + m02 * x2 + m03 * x3 + m04 * rate_cmd \
+                            + m05 * load
+                        if total - total == 0.0 and -limit <= angle <= limit \
+                                and -limit <= middle <= limit:  # finite, off the stops
                             return ([angle, speed, current, integral],
                                     [angle, speed / ratio, current, voltage])
         new = _regime_step(x0, x1, x2, x3, rate_cmd, load, p, h)

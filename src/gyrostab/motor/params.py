@@ -20,6 +20,11 @@ __all__ = [
     "INPUT_NAMES",
     "OUTPUT_NAMES",
     "effective_inertia",
+    "output_inertia",
+    "stop_coefficients",
+    "stop_torque",
+    "STOP_DAMPING_RAMP",
+    "STOP_STEP_LIMIT",
     "max_output_torque",
     "speed_pi_gains",
     "transfer_function",
@@ -80,6 +85,19 @@ class MotorParams(BlockParams):
     max_substep : float
         Largest RK4 sub-step [s] used while a limit is active (suggested 5e-5: 0.27 of the
         electrical time constant).
+    end_stops : bool
+        Precession end stops at ``+-stop_angle`` (false: a free gimbal).
+    stop_angle : float
+        End-stop angle [rad]: contact begins at ``|alpha| = stop_angle`` (the rig: 70 deg).
+    stop_frequency : float
+        Natural frequency [rad/s] of the gimbal on an end stop: the contact stiffness is
+        ``output_inertia * stop_frequency**2`` (:func:`stop_coefficients`; 5.2e5 N.m/rad on
+        the rig's 0.130 kg.m2). Suggested 2000: an impact at the 5 rad/s rate limit goes
+        0.07 deg into the stop, the full motor torque 5e-4 deg. ``stop_frequency *
+        max_substep`` must stay <= 0.5 (RK4 resolves the contact).
+    stop_damping_ratio : float
+        Damping ratio of the gimbal on an end stop (suggested 0.7; the damping fades in over
+        :data:`STOP_DAMPING_RAMP` of penetration).
     """
 
     block = _NAME
@@ -122,7 +140,30 @@ class MotorParams(BlockParams):
                                       minimum=-0.5 * math.pi, maximum=0.5 * math.pi)
     max_substep: float = param("s", "largest RK4 sub-step while a limit is active",
                                minimum=0.0, exclusive_minimum=True)
+    end_stops: bool = param("", "precession end stops at +-stop_angle (false: a free gimbal)",
+                            kind="boolean")
+    stop_angle: float = param("rad", "end-stop angle: contact begins at |alpha| = stop_angle",
+                              minimum=0.0, exclusive_minimum=True, maximum=math.pi)
+    stop_frequency: float = param(
+        "rad/s", "natural frequency of the gimbal on an end stop (contact stiffness = output "
+        "inertia x frequency^2)", minimum=0.0, exclusive_minimum=True)
+    stop_damping_ratio: float = param("", "damping ratio of the gimbal on an end stop",
+                                      minimum=0.0)
 
+    def _check(self) -> None:
+        if self.end_stops and self.stop_frequency * self.max_substep > STOP_STEP_LIMIT:
+            raise self._fail("stop_frequency", self.stop_frequency,
+                             f"stop_frequency * max_substep must be <= {STOP_STEP_LIMIT} (the "
+                             "RK4 sub-steps resolve the contact)")
+
+
+#: Largest ``stop_frequency * max_substep`` (RK4's one-step error on the contact mode is
+#: then below 3e-3 relative).
+STOP_STEP_LIMIT = 0.5
+#: Penetration [rad] over which the end-stop damping fades in (1e-4 rad = 0.006 deg, a tenth
+#: of the penetration of a 5 rad/s impact at the suggested frequency): the contact torque is
+#: a continuous function of the state, zero at first contact whatever the impact speed.
+STOP_DAMPING_RAMP = 1e-4
 
 STATE_NAMES = ("precession", "motor_speed", "current", "speed_integral")
 INPUT_NAMES = ("rate_cmd", "load_torque")
@@ -136,6 +177,44 @@ def effective_inertia(p: MotorParams) -> float:
         + p.gearbox_inertia
         + p.enclosure_inertia / (p.gear_ratio * p.gear_ratio * p.gear_efficiency)
     )
+
+
+def output_inertia(p: MotorParams) -> float:
+    """Inertia of the drive at the gimbal (output shaft), ``J_eff N^2 eta`` [kg.m2]."""
+    return effective_inertia(p) * p.gear_ratio * p.gear_ratio * p.gear_efficiency
+
+
+def stop_coefficients(p: MotorParams) -> tuple[float, float, float]:
+    """``(stop angle [rad], stiffness [N.m/rad], damping [N.m.s/rad])`` of the end stops:
+    ``k = J_out w_s^2``, ``c = 2 zeta_s J_out w_s`` (:func:`output_inertia`); the angle is
+    ``inf`` without end stops."""
+    if not p.end_stops:
+        return math.inf, 0.0, 0.0
+    j_out = output_inertia(p)
+    w = p.stop_frequency
+    return p.stop_angle, j_out * w * w, 2.0 * p.stop_damping_ratio * j_out * w
+
+
+def stop_torque(precession: float, precession_rate: float, p: MotorParams) -> float:
+    """Torque of the end stops on the gimbal [N.m] (0 inside the free range).
+
+    A one-sided spring-damper beyond ``|alpha| = stop_angle`` (:func:`stop_coefficients`):
+    with penetration ``delta = |alpha| - stop_angle > 0`` and ``delta' = sign(alpha) alpha'``
+    the contact force is ``F = max(0, k delta + c min(1, delta / STOP_DAMPING_RAMP) delta')``
+    and the torque ``-sign(alpha) F``. It only pushes back and is continuous in the state.
+    """
+    angle, stiffness, damping = stop_coefficients(p)
+    penetration = abs(precession) - angle
+    if penetration <= 0.0:
+        return 0.0
+    side = 1.0 if precession > 0.0 else -1.0
+    fade = penetration / STOP_DAMPING_RAMP
+    if fade > 1.0:
+        fade = 1.0
+    force = stiffness * penetration + damping * fade * side * precession_rate
+    if force <= 0.0:
+        return 0.0
+    return -side * force
 
 
 def max_output_torque(p: MotorParams) -> float:

@@ -156,13 +156,16 @@ _FALLBACK_STIFF_STEP = 0.3
 def _fallback_substeps(motors: Sequence[Any], h: float) -> int:
     """RK4 sub-steps per fallback step of length ``h`` [s] for these motor parameter sets.
 
-    At least ``_FALLBACK_SUBSTEPS``; more when a DC motor's electrical pole R/L would make
-    |λ| h_sub exceed ``_FALLBACK_STIFF_STEP`` (why 20: docs/reference-model.md).
+    At least ``_FALLBACK_SUBSTEPS``; more when a DC motor's electrical pole R/L or its end
+    stop's natural frequency would make |λ| h_sub exceed ``_FALLBACK_STIFF_STEP`` (why 20:
+    docs/reference-model.md).
     """
     n = _FALLBACK_SUBSTEPS
     for pm in motors:
         if pm.model == "dc" and pm.inductance > 0.0:
             n = max(n, math.ceil(h * pm.resistance / pm.inductance / _FALLBACK_STIFF_STEP))
+        if pm.model == "dc" and pm.end_stops:
+            n = max(n, math.ceil(h * pm.stop_frequency / _FALLBACK_STIFF_STEP))
     return n
 def _clipped_step(run: _FastRun, u: list[float], i0: int, w: float, mom_mid: float,
                   inv_dkappa: float, c_g: float, limit: float,
@@ -317,7 +320,7 @@ def _simulate_fast_single(params: Any, stop_time: float, record_step: float | No
     inv_dkappa = 1.0 / run.dkappa
     ps, pg, pm, pse, pc = p.ship, p.gyro, p.motor, p.sensor, p.controller
     j_spin, c_g = pg.spin_inertia, pg.pendulum_stiffness
-    limit = pg.precession_limit
+    limit = run.motor_module.stop_coefficients(pm)[0]  # inf without end stops
     spin_target = pg.target_spin_speed
     gear = pm.gear_ratio
     dc = run.dc
@@ -588,7 +591,8 @@ class _StepOverRuns:
         self.inv_dkappa = column([1.0 / run.dkappa for run in runs])
         self.gear = column([p.motor.gear_ratio for p in params])
         self.pendulum = column([-p.gyro.pendulum_stiffness for p in params])
-        self.limit = column([p.gyro.precession_limit for p in params])
+        self.stop_angle = [motor.stop_coefficients(p.motor)[0] for p in params]
+        self.limit = column(self.stop_angle)
         self.dc = np.array([run.dc for run in runs])
         self.any_dc, self.all_dc = bool(self.dc.any()), bool(self.dc.all())
         self.inside_window = motor.window_over_runs([p.motor for p in params])
@@ -642,7 +646,8 @@ class _StepOverRuns:
         return i0, w
 
     def contact(self, alpha: np.ndarray) -> np.ndarray:
-        """Runs whose gimbal is in an end stop (``|α| > precession_limit``)."""
+        """Runs whose gimbal is in an end stop (``|α| > motor.stop_angle``; none without
+        end stops)."""
         return np.abs(alpha) > self.limit
 
     def uncovered(self, states: np.ndarray, rate_cmd: np.ndarray, contact_now: np.ndarray,
@@ -683,7 +688,7 @@ class _StepOverRuns:
         args = (self.runs[k], [*state[:, k].tolist(), rate_cmd, tw, slope, held], int(i0[k]),
                 float(w[k]), float(mom_mid if np.ndim(mom_mid) == 0 else mom_mid[k]),
                 float(self.inv_dkappa if np.ndim(self.inv_dkappa) == 0 else self.inv_dkappa[k]),
-                p.gyro.pendulum_stiffness, p.gyro.precession_limit)
+                p.gyro.pendulum_stiffness, self.stop_angle[k])
         if rigid is None or not self.rigid[k]:
             return _clipped_step(*args)
         start_roll, start_gimbal, spin_next, tw_next = rigid
