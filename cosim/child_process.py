@@ -1,9 +1,9 @@
 """The set-up of a child process a command starts to run simulations beside it.
 
-:func:`init_child` is the first thing such a child does (the ``run`` baseline, the report's
-process pool): signals sent to the whole process group are ignored (the parent stops its
-children itself, so a Ctrl-C reaches one handler), temporary files go under a directory the
-parent owns and removes, the parent's unpacked SSP and FMUs are reused
+:func:`init_child` is the first thing such a child does (the ``run`` baseline, the
+report's co-simulation processes): signals sent to the whole process group are ignored (the
+parent stops its children itself, so a Ctrl-C reaches one handler), temporary files go under
+a directory the parent owns and removes, the parent's unpacked SSP and FMUs are reused
 (:func:`cosim.ssp.archive.adopt_unpacked`, so the unpack limit bounds the command), and the
 child exits by itself when its parent is gone (a parent killed with SIGKILL leaves no child
 running).

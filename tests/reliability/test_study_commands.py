@@ -14,6 +14,7 @@ report kept nothing of the 4 co-simulations done; SIGHUP was not handled.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pathlib
 import re
@@ -67,17 +68,23 @@ def _start(args: list[str], tmp: pathlib.Path) -> subprocess.Popen:
 
 
 def _signal_when(proc: subprocess.Popen, ready, signum: int, timeout: float = 240) -> str:
-    """Send ``signum`` to the process group once ``ready()``; the stderr once it ended."""
+    """Send ``signum`` to the process group once ``ready()``; the stderr once it ended.
+
+    A command that does not get going within ``timeout`` s, or does not end within 120 s of
+    the signal, is killed with its process group (a failed trial leaves nothing running)."""
     deadline = time.monotonic() + timeout
-    while not ready():
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < deadline, "the command did not get going"
-        time.sleep(0.05)
-    os.killpg(proc.pid, signum)
     try:
+        while not ready():
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the command did not get going"
+            time.sleep(0.05)
+        os.killpg(proc.pid, signum)
         _stdout, stderr = proc.communicate(timeout=120)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
+    except BaseException:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        with contextlib.suppress(Exception):
+            proc.communicate(timeout=30)
         raise
     return stderr
 
@@ -253,3 +260,40 @@ def test_the_dashboard_listens_on_loopback_only():
     with dask_client(1, dashboard_address=":0") as client:
         link = client.dashboard_link
         assert link is not None and link.startswith("http://127.0.0.1:")
+
+
+# --------------------------------------------------------------------------- report's pool
+def _probe(*args: str) -> list[str]:
+    """Run ``report_stop_probe.py`` (in its own process group, killed if it hangs)."""
+    probe = pathlib.Path(__file__).with_name("report_stop_probe.py")
+    proc = subprocess.Popen([sys.executable, str(probe), *args], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=90)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise AssertionError("run_cases did not return within 90 s of the stop "
+                             "request") from None
+    assert proc.returncode == 0, stderr
+    return stdout.splitlines()
+
+
+def test_report_stop_while_a_worker_sends_its_run_returns():
+    # Before: a ProcessPoolExecutor's worker killed in the middle of sending a run left a
+    # partial message in the pipe all workers share; the executor's thread waited for its
+    # end for ever and shutdown() never returned (6 of 6 probes still hung after 30 s;
+    # the stopped report that did not end within 120 s). Now 2 runs kept, in ~4 s.
+    assert _probe("2") == ["2"]
+
+
+def test_report_worker_that_dies_fails_its_case_only():
+    # a worker process killed (the OOM killer, say) fails its own case; a new process
+    # takes the next ones (with a ProcessPoolExecutor this probe did not end within 90 s)
+    from cosim.studies.report.cases import build_cases
+
+    first = max(build_cases(False), key=lambda c: c.stop_time / (c.step_size or 1e-3))
+    lines = _probe("4", first.name)  # the stop once 4 cases ended, the first one failed
+    assert lines == ["4", f"{first.name}: its process ended without a result (exit status 9)"]
+

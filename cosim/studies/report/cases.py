@@ -8,7 +8,6 @@ back as a :class:`Run` with ``error`` set; nothing here raises for a failed simu
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import functools
 import math
@@ -259,14 +258,22 @@ def run_cases(ssp: Path, cases: Sequence[Case], jobs: int = 2, stream: Any = Non
     """Run the cases in ``jobs`` parallel spawn processes; return ``name -> Run``.
 
     Longest runs are submitted first (simple longest-processing-time scheduling). A failed
-    run comes back as a :class:`Run` with ``error`` set; ``done(run)`` is called as each one
+    run comes back as a :class:`Run` with ``error`` set (also when its process died: the case
+    is failed and a new process takes the next case); ``done(run)`` is called as each one
     ends (the report stores it at once). After a stop request (:mod:`cosim.interrupt`) the
-    runs not finished are dropped: the pool's processes, which ignore the signals sent to
-    the process group (:func:`cosim.child_process.init_child`), are killed and their
-    temporary files removed; the runs done so far are returned.
+    runs not finished are dropped: the processes, which ignore the signals sent to the
+    process group (:func:`cosim.child_process.init_child`), are killed and their temporary
+    files removed; the runs done so far are returned.
+
+    Each process has a pipe of its own each way (:class:`_CaseWorker`), shared with no other
+    process and guarded by no lock: killing a process at any moment, even while it sends a
+    run, only ends its own pipe (end of file here). A ``ProcessPoolExecutor`` shares one
+    result pipe among its workers; a worker killed in the middle of sending its run (several
+    MB) left a partial message that the executor's thread then waited to complete for ever,
+    so ``shutdown`` never returned and the stopped report hung.
     """
-    from ...interrupt import StopRequested, children_immune, requested
-    from ...ssp.archive import remove_temp_dir, shared_unpacked, temp_dir
+    from ...interrupt import StopRequested, requested
+    from ...ssp.archive import remove_temp_dir, temp_dir
 
     stream = stream if stream is not None else sys.stderr
     order = sorted(cases, key=lambda c: -c.stop_time / (c.step_size or 1e-3))
@@ -289,37 +296,132 @@ def run_cases(ssp: Path, cases: Sequence[Case], jobs: int = 2, stream: Any = Non
                 break
             finished(i, run)
         return runs
-    from ...child_process import init_child
+    from multiprocessing.connection import wait
 
-    context = multiprocessing.get_context("spawn")
     tmp = temp_dir("report")
-    # every worker (started at submit) and multiprocessing's resource tracker (started with
-    # the pool's queues) start with the signals blocked
-    with children_immune():
-        pool = concurrent.futures.ProcessPoolExecutor(
-            jobs, mp_context=context, initializer=init_child,
-            initargs=(str(tmp), os.getpid(), shared_unpacked(),
-                      (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)))
-        futures = {pool.submit(_run_case, str(ssp), c): c for c in order}
+    todo = list(order)
+    busy: dict[Any, tuple[_CaseWorker, Case]] = {}  # reply pipe -> (its process, its case)
+    workers: list[_CaseWorker] = []
     try:
-        pending = set(futures)
         i = 0
-        while pending and requested() is None:
-            ready, pending = concurrent.futures.wait(
-                pending, timeout=0.2, return_when=concurrent.futures.FIRST_COMPLETED)
-            for fut in ready:
-                i += 1
+        while (todo or busy) and requested() is None:
+            while todo and len(busy) < jobs and requested() is None:
+                worker = next((w for w in workers if w.idle and w.alive()), None)
+                if worker is None:
+                    worker = _CaseWorker(tmp, str(ssp))
+                    workers.append(worker)
+                case = todo.pop(0)
                 try:
-                    run = fut.result()
-                except Exception as exc:  # a worker process died
-                    run = Run(futures[fut], np.zeros(0), {}, 0.0, error=failure_text(exc))
+                    worker.send(case)
+                except OSError:  # it died before it took the case: another takes it
+                    todo.insert(0, case)
+                    worker.kill()
+                    workers.remove(worker)
+                    continue
+                busy[worker.replies] = (worker, case)
+            for pipe in wait(list(busy), timeout=0.2):
+                worker, case = busy.pop(pipe)
+                try:
+                    run = worker.receive()
+                except (EOFError, OSError):  # its process died (the only writer)
+                    code = worker.kill()
+                    workers.remove(worker)
+                    run = Run(case, np.zeros(0), {}, 0.0,
+                              error=f"its process ended without a result (exit status {code})")
+                i += 1
                 finished(i, run)
     finally:
-        if requested() is not None:
-            # ProcessPoolExecutor has no public way to end its workers (3.14 adds
-            # terminate_workers); they ignore SIGTERM, so they are killed
-            for process in list(getattr(pool, "_processes", {}).values()):
-                process.kill()
-        pool.shutdown(wait=True, cancel_futures=True)
+        for worker in workers:
+            if requested() is None:
+                worker.close()
+            else:  # they ignore the signals: killed, their runs not finished are dropped
+                worker.kill()
         remove_temp_dir(tmp)
     return runs
+
+
+class _CaseWorker:
+    """One spawn process of :func:`run_cases` that runs the cases it is sent, one at a time.
+
+    It starts with SIGINT, SIGTERM and SIGHUP blocked and then ignored
+    (:func:`cosim.interrupt.children_immune`, :func:`cosim.child_process.init_child`), puts
+    its temporary files under ``tmp`` and reuses the parent's unpacked SSP and FMUs. Cases
+    go down one pipe, runs come back up another; this process holds no write end of the
+    second, so the child's end is end of file here.
+    """
+
+    #: Seconds :meth:`close` waits for the child to end by itself before killing it.
+    CLOSE_GRACE = 5.0
+
+    def __init__(self, tmp: Path, ssp: str) -> None:
+        from ...interrupt import children_immune
+        from ...ssp.archive import shared_unpacked
+
+        context = multiprocessing.get_context("spawn")
+        self.replies, reply_end = context.Pipe(duplex=False)
+        request_end, self._requests = context.Pipe(duplex=False)
+        with children_immune():
+            self.process = context.Process(
+                target=_case_worker_main, name="cosim-report-case", daemon=True,
+                args=(request_end, reply_end, ssp,
+                      (str(tmp), os.getpid(), shared_unpacked(),
+                       (signal.SIGINT, signal.SIGTERM, signal.SIGHUP))))
+            try:
+                self.process.start()
+            finally:
+                reply_end.close()
+                request_end.close()
+        self.idle = True
+
+    def alive(self) -> bool:
+        """Whether the process still runs."""
+        return self.process.is_alive()
+
+    def send(self, case: Case) -> None:
+        """Give the process ``case`` to run (``OSError`` if it is gone)."""
+        self._requests.send(case)
+        self.idle = False
+
+    def receive(self) -> Run:
+        """The run of the case sent (``EOFError`` if the process ended without it)."""
+        run = self.replies.recv()
+        self.idle = True
+        return run
+
+    def kill(self) -> int | None:
+        """End the process now (SIGKILL); its exit status."""
+        self.process.kill()
+        self.process.join()
+        self._close_pipes()
+        return self.process.exitcode
+
+    def close(self) -> None:
+        """End the process: it exits at the end of its request pipe (killed if it does not)."""
+        self._close_pipes()
+        self.process.join(self.CLOSE_GRACE)
+        if self.process.is_alive():
+            self.kill()
+
+    def _close_pipes(self) -> None:
+        for pipe in (self._requests, self.replies):
+            try:
+                pipe.close()
+            except OSError:
+                pass
+
+
+def _case_worker_main(requests: Any, replies: Any, ssp: str, init_args: tuple) -> None:
+    """Body of a :class:`_CaseWorker` process: run each case received until end of file."""
+    from ...child_process import init_child
+
+    init_child(*init_args)
+    while True:
+        try:
+            case = requests.recv()
+        except EOFError:
+            return
+        try:
+            run = _run_case(ssp, case)
+        except Exception as exc:  # sent as the case's failure, never lost
+            run = Run(case, np.zeros(0), {}, 0.0, error=failure_text(exc))
+        replies.send(run)
