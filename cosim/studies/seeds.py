@@ -23,7 +23,7 @@ which put a thesis figure "âˆ’581 sd" away); :func:`sd_distance` is ``(thesis âˆ
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -145,6 +145,7 @@ def reference_seed_rows(
     baseline: bool = True,
     engine: str = "vectorised",
     processes: int = 1,
+    between_batches: Callable[[], None] | None = None,
 ) -> dict[str, list[dict[str, Any]]]:
     """Per-seed run summaries of several rows ``(label, thesis case, overrides)``.
 
@@ -173,6 +174,9 @@ def reference_seed_rows(
         :func:`gyrostab.reference.simulate_batch`'s engine.
     processes : int
         Worker processes of the ``"loop"`` engine.
+    between_batches : callable, optional
+        Called before each batch (the report passes :func:`cosim.interrupt.check`: a stop
+        request then ends the rows between two batches with ``StopRequested``).
 
     Returns
     -------
@@ -199,6 +203,8 @@ def reference_seed_rows(
     per_batch = max(1, max_batch_runs // 2 if baseline else max_batch_runs)
     for (stop, _), items in jobs.items():
         for start in range(0, len(items), per_batch):
+            if between_batches is not None:
+                between_batches()
             chunk = items[start:start + per_batch]
             params = [it[3] for it in chunk] + ([it[4] for it in chunk] if baseline else [])
             batch = reference.simulate_batch(params, stop, engine=engine,

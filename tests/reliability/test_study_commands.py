@@ -297,3 +297,36 @@ def test_report_worker_that_dies_fails_its_case_only():
     lines = _probe("4", first.name)  # the stop once 4 cases ended, the first one failed
     assert lines == ["4", f"{first.name}: its process ended without a result (exit status 9)"]
 
+
+def test_report_stop_during_its_own_simulations_leaves_sections_9_and_10_out(
+        tmp_path, monkeypatch):
+    # Before: a stop request after the co-simulations, while the seed statistics (section
+    # 9, 5 min in a full report) or the rigid-body section ran, was ignored until both
+    # were done, and the report then exited 0 with "wrote report.md" as if not stopped.
+    import cosim.studies.report as report
+    from cosim import interrupt
+
+    calls = []
+
+    def seed_statistics(rep, rows):
+        calls.append(9)
+        os.kill(os.getpid(), signal.SIGINT)  # arrives while the section simulates ...
+        interrupt.check()  # ... and its next batch sees it (between_batches)
+
+    monkeypatch.setattr(report, "section_ship", lambda rep, runs: (None, None))
+    for name in ("section_motor", "section_lqr", "section_free_decay", "section_root_locus",
+                 "section_sysid", "section_wave", "section_performance"):  # 20 s of work
+        monkeypatch.setattr(report, name, lambda *args: None)
+    monkeypatch.setattr(report, "section_seeds", seed_statistics)
+    monkeypatch.setattr(report, "section_rigid_body", lambda rep: calls.append(10))
+    try:
+        with interrupt.catch_signals():
+            path = report.write_report(tmp_path, {}, True, 1.0, pathlib.Path("x.ssp"), 2,
+                                       planned=6)
+            assert interrupt.requested() == signal.SIGINT  # main() then reports the stop
+    finally:
+        interrupt.reset()
+    text = path.read_text()
+    assert calls == [9], "section 10 is not started after the stop"
+    assert "**Interrupted by SIGINT:**" in text and "sections 9 and 10" in text
+    assert "This section failed" not in text

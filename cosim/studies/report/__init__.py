@@ -69,7 +69,11 @@ def write_report(out: Path, runs: Mapping[str, Run], quick: bool, wall: float,
 
     ``interrupted`` (the signal's name) marks a report of the runs done before a stop
     request, of ``planned``: it says so at the top, and the seed statistics and the
-    rigid-body section (which run simulations of their own) are left out."""
+    rigid-body section (which run simulations of their own) are left out. A stop request
+    while those two sections run (:func:`cosim.interrupt.requested`; their batches check
+    for it) leaves them out the same way; :func:`main` then reports the stop."""
+    from ...interrupt import StopRequested, requested, signal_name
+
     out.mkdir(parents=True, exist_ok=True)
     rep = Report(out, quick)
     theo, ident = section_ship(rep, runs)
@@ -84,13 +88,18 @@ def write_report(out: Path, runs: Mapping[str, Run], quick: bool, wall: float,
         ("9. Seed statistics", lambda: section_seeds(rep, PERF_ROWS)),
         ("10. Rigid-body gimbal", lambda: section_rigid_body(rep)),
     ]
-    if interrupted is not None:  # sections 9 and 10 run simulations of their own
-        del sections[-2:]
+    simulating = {"9. Seed statistics", "10. Rigid-body gimbal"}  # simulations of their own
     for title, make in sections:
+        if title in simulating and interrupted is None and (signum := requested()) is not None:
+            interrupted = signal_name(signum)
+        if title in simulating and interrupted is not None:
+            continue
         try:
             with warnings.catch_warnings():  # a figure whose runs failed has no curve to name
                 warnings.filterwarnings("ignore", message="No artists with labels found")
                 make()
+        except StopRequested as stop:  # during the section's own simulations
+            interrupted = signal_name(stop.signum)
         except Exception as exc:  # one broken section must not lose the others
             rep.add(f"## {title}\n\n**This section failed:** {failure_text(exc)}")
             rep.row(title, "section failed", "–", failure_text(exc)[:80])
@@ -112,7 +121,8 @@ def write_report(out: Path, runs: Mapping[str, Run], quick: bool, wall: float,
         head[1:1] = ["", f"**Interrupted by {interrupted}:** this report holds the {len(runs)} "
                      f"of {planned if planned is not None else '?'} co-simulations done before "
                      f"the stop request; sections that need the others say so, and the seed "
-                     f"statistics (section 9) were not computed. `--reuse` continues it."]
+                     f"statistics and the rigid-body gimbal (sections 9 and 10) were not "
+                     f"computed. `--reuse` continues it."]
     if failed:
         head += ["**Failed runs:** " + "; ".join(f"{r.case.name}: {r.error}" for r in failed),
                  ""]
@@ -197,6 +207,7 @@ def main(argv: Sequence[str] | None = None, *, default_ssp: DefaultSystem | None
         path = write_report(out, runs, args.quick, _time.perf_counter() - started, ssp,
                             args.jobs, interrupted=None if signum is None
                             else signal_name(signum), planned=len(cases))
+        signum = requested()  # also a stop while sections 9 and 10 ran
         if signum is not None:
             return interrupted(signum, f"{len(runs)} of {len(cases)} co-simulations kept in "
                                f"{store}, the report of them in {path}")

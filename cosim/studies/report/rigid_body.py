@@ -55,7 +55,10 @@ def rigid_body_rows(cases: Sequence[str], seeds: Sequence[int], *,
 
     rows = [(f"{case}/{model}", case, {**dict(extra or {}), "gyro.model": model})
             for case in cases for model in _MODELS]
-    return sd.reference_seed_rows(rows, seeds, stop_time=stop_time, window=window)
+    from ...interrupt import check
+
+    return sd.reference_seed_rows(rows, seeds, stop_time=stop_time, window=window,
+                                  between_batches=check)  # a stop ends the section
 
 
 def section_rigid_body(rep: Report) -> None:

@@ -148,7 +148,10 @@ def section_seeds(rep: Report, perf_rows: Sequence[tuple[str, str, str]]) -> Non
                 rows.append((f"{case}@{band:g}", case, {**extra, **ov}))
     if not quick:
         rows += [(label, "pvpi_1000", dict(ov)) for label, ov in PVPI_READINGS[1:]]
-    results = sd.reference_seed_rows(rows, seed_set, stop_time=stop, window=window)
+    from ...interrupt import check
+
+    results = sd.reference_seed_rows(rows, seed_set, stop_time=stop, window=window,
+                                     between_batches=check)  # a stop ends the section
     for label, case in same_as_default.items():
         results[label] = results[case]
     goal = metrics.GOAL_FFT_AREA_RATIO
