@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import warnings
 from collections.abc import Iterator
 from typing import Any
 
@@ -102,7 +103,10 @@ def dask_client(workers: int, scheduler: str | None = None, *,
                        **WORKER_ENVIRON}
             # the workers are spawned inside LocalCluster()
             with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}), \
-                    _environ(WORKER_ENVIRON), children_immune():
+                    _environ(WORKER_ENVIRON), children_immune(), warnings.catch_warnings():
+                # the scheduler's HTTP server takes another port when 8787 is in use (another
+                # cluster on the machine) and says so in a 4-line UserWarning on stderr
+                warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
                 cluster = LocalCluster(
                     n_workers=workers, threads_per_worker=1, processes=True,
                     dashboard_address=local_address(dashboard_address), silence_logs=40,

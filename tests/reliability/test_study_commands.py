@@ -22,6 +22,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
 import pytest
 from reliability_helpers import REPO, cosim, needs_build
@@ -247,16 +248,30 @@ def test_an_unreachable_scheduler_is_a_usage_error(tmp_path, monkeypatch, capsys
     assert str(err.value).startswith("--scheduler tcp://127.0.0.1:9: cannot connect")
 
 
-def test_the_dashboard_listens_on_loopback_only():
+def test_the_dashboard_listens_on_loopback_only(capfd):
+    import socket
+
     assert local_address(None) is None
     assert local_address(":0") == "127.0.0.1:0"
     assert local_address("0.0.0.0:8787") == "127.0.0.1:8787"
     assert local_address("localhost:8787") == "localhost:8787"
     from cosim.studies.dask_client import dask_client
 
-    with dask_client(1) as client:
-        assert client.cluster.scheduler_address.startswith("tcp://127.0.0.1:")
-        assert client.dashboard_link is None or "127.0.0.1" in client.dashboard_link
+    # the scheduler's HTTP server's default port taken (by another cluster, say): before,
+    # every study command printed a 4-line "Port 8787 is already in use" UserWarning
+    taken = socket.socket()
+    with contextlib.suppress(OSError):  # already taken by another process: the same case
+        taken.bind(("127.0.0.1", 8787))
+        taken.listen()
+    try:
+        with warnings.catch_warnings(record=True) as caught, dask_client(1) as client:
+            warnings.simplefilter("always")
+            assert client.cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+            assert client.dashboard_link is None or "127.0.0.1" in client.dashboard_link
+    finally:
+        taken.close()
+    assert not [w for w in caught if "already in use" in str(w.message)]
+    assert "already in use" not in capfd.readouterr().err
     with dask_client(1, dashboard_address=":0") as client:
         link = client.dashboard_link
         assert link is not None and link.startswith("http://127.0.0.1:")
