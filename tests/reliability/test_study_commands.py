@@ -31,7 +31,8 @@ from cosim.studies.dask_client import local_address
 
 pytestmark = needs_build
 
-#: A sweep on the fast reference model: 16 runs of 200 s, about a second each.
+#: A sweep on the fast reference model: 16 runs of 200 s with their baselines, ~11 s of CPU
+#: each (22 s for 2 at load 24); the rows appear as each task of a few points ends.
 GRID = """base_set = "lqr_1000"
 stop_time = 200.0
 seeds = 8
