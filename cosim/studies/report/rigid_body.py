@@ -53,12 +53,15 @@ def rigid_body_rows(cases: Sequence[str], seeds: Sequence[int], *,
     (the fast reference's vectorised batch: each run is its single fast run bit for bit)."""
     from cosim.studies import seeds as sd
 
-    rows = [(f"{case}/{model}", case, {**dict(extra or {}), "gyro.model": model})
-            for case in cases for model in _MODELS]
     from ...interrupt import check
 
-    return sd.reference_seed_rows(rows, seeds, stop_time=stop_time, window=window,
-                                  between_batches=check)  # a stop ends the section
+    results: dict[str, list[dict[str, Any]]] = {}
+    for model in _MODELS:  # one model per batch: the thesis's runs skip the held torques
+        rows = [(f"{case}/{model}", case, {**dict(extra or {}), "gyro.model": model})
+                for case in cases]
+        results.update(sd.reference_seed_rows(rows, seeds, stop_time=stop_time,
+                                              window=window, between_batches=check))
+    return results
 
 
 def section_rigid_body(rep: Report) -> None:
