@@ -333,6 +333,21 @@ def output_law(p: GyroParams) -> Callable[[float, float, float, float, float], l
     return rigid_outputs
 
 
+def _rigid_body_terms(minus_n: Any, delta: Any, two_delta: Any, n_delta: Any,
+                      signed_inertia: Any, sin_alpha: Any, cos_alpha: Any, omega_dot: Any,
+                      roll_rate: Any, precession_rate: Any, roll_acc: Any) -> list[Any]:
+    """The four terms of :func:`rigid_body_law`, on floats or on arrays over runs (the same
+    operations in the same order either way, so a batch run equals its single run bit for
+    bit); ``sin(2 alpha) = 2 sin(alpha) cos(alpha)``."""
+    return [
+        minus_n * (two_delta * sin_alpha * cos_alpha * precession_rate * roll_rate
+                   + signed_inertia * omega_dot * sin_alpha),
+        delta * roll_rate * roll_rate * sin_alpha * cos_alpha,
+        n_delta * sin_alpha * sin_alpha,
+        signed_inertia * (roll_acc * sin_alpha + roll_rate * precession_rate * cos_alpha),
+    ]
+
+
 def rigid_body_law(p: GyroParams) -> Callable[[float, float, float, float, float], list[float]]:
     """``(spin_speed, roll_rate, precession, precession_rate, roll_acc) -> [roll_torque,
     gimbal_torque, added_roll_inertia, spin_torque]``: the terms ``model = "rigid_body"`` adds
@@ -357,14 +372,8 @@ def rigid_body_law(p: GyroParams) -> Callable[[float, float, float, float, float
               precession_rate: float, roll_acc: float) -> list[float]:
         sin_alpha, cos_alpha = sin(precession), cos(precession)
         omega_dot = spin_rate(spin_speed, p) if ramp else 0.0
-        # sin(2 alpha) = 2 sin(alpha) cos(alpha)
-        return [
-            minus_n * (two_delta * sin_alpha * cos_alpha * precession_rate * roll_rate
-                       + signed_inertia * omega_dot * sin_alpha),
-            delta * roll_rate * roll_rate * sin_alpha * cos_alpha,
-            n_delta * sin_alpha * sin_alpha,
-            signed_inertia * (roll_acc * sin_alpha + roll_rate * precession_rate * cos_alpha),
-        ]
+        return _rigid_body_terms(minus_n, delta, two_delta, n_delta, signed_inertia, sin_alpha,
+                                 cos_alpha, omega_dot, roll_rate, precession_rate, roll_acc)
 
     return terms
 
@@ -406,13 +415,8 @@ def rigid_body_over_runs(runs: Sequence[GyroParams]) -> Callable[..., list[Any]]
               roll_acc: Any) -> list[Any]:
         sin_alpha, cos_alpha = np.sin(precession), np.cos(precession)
         omega_dot = np.where(ramping, rate_of(spin_speed), 0.0) if any_ramp else 0.0
-        return [
-            minus_n * (two_delta * sin_alpha * cos_alpha * precession_rate * roll_rate
-                       + signed_inertia * omega_dot * sin_alpha),
-            delta * roll_rate * roll_rate * sin_alpha * cos_alpha,
-            n_delta * sin_alpha * sin_alpha,
-            signed_inertia * (roll_acc * sin_alpha + roll_rate * precession_rate * cos_alpha),
-        ]
+        return _rigid_body_terms(minus_n, delta, two_delta, n_delta, signed_inertia, sin_alpha,
+                                 cos_alpha, omega_dot, roll_rate, precession_rate, roll_acc)
 
     return terms
 
