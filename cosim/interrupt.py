@@ -32,6 +32,7 @@ __all__ = [
     "HANDLED_SIGNALS",
     "StopRequested",
     "children_immune",
+    "signals_blocked",
     "catch_signals",
     "install",
     "running_as_cli",
@@ -134,29 +135,36 @@ def catch_signals(raising: bool = False) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def children_immune() -> Iterator[None]:
-    """Block SIGINT, SIGTERM and SIGHUP in this thread for the block: processes started in it
-    (``spawn`` keeps the mask across ``exec``) never receive them, so a Ctrl-C to the process
-    group stops only the parent, which ends them (SIGKILL, or their own close). A signal that
-    arrives meanwhile is delivered to this process when the block ends."""
+def signals_blocked() -> Iterator[None]:
+    """Block SIGINT, SIGTERM and SIGHUP in this thread for the block; a signal that arrives
+    meanwhile is delivered (its handler runs) when the block ends."""
     try:
         previous = signal.pthread_sigmask(signal.SIG_BLOCK, _HANDLED)
     except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
         yield
         return
     try:
-        # multiprocessing's resource tracker (a child too, started on first use) unblocks
-        # SIGINT and SIGTERM once it has spawned itself: start it now, then block again
-        from multiprocessing import resource_tracker
-
-        resource_tracker.ensure_running()
-    except (ImportError, OSError):  # pragma: no cover - not POSIX
-        pass
-    signal.pthread_sigmask(signal.SIG_BLOCK, _HANDLED)
-    try:
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+@contextlib.contextmanager
+def children_immune() -> Iterator[None]:
+    """:func:`signals_blocked` for starting processes: those started in the block (``spawn``
+    keeps the mask across ``exec``) never receive the signals, so a Ctrl-C to the process
+    group stops only the parent, which ends them (SIGKILL, or their own close)."""
+    with signals_blocked():
+        try:
+            # multiprocessing's resource tracker (a child too, started on first use) unblocks
+            # SIGINT and SIGTERM once it has spawned itself: start it now, then block again
+            from multiprocessing import resource_tracker
+
+            resource_tracker.ensure_running()
+        except (ImportError, OSError):  # pragma: no cover - not POSIX
+            pass
+        signal.pthread_sigmask(signal.SIG_BLOCK, _HANDLED)
+        yield
 
 
 def requested() -> int | None:

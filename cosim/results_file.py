@@ -29,7 +29,6 @@ from __future__ import annotations
 import contextlib
 import os
 import pathlib
-import signal
 from collections.abc import Iterator, Sequence
 from typing import IO
 
@@ -37,6 +36,7 @@ import numpy as np
 
 from .csv_format import write_rows
 from .errors import WRITE_ERRNOS, WriteError
+from .interrupt import signals_blocked
 
 __all__ = ["ResultsStream", "atomic_write_text", "atomic_target", "csv_header", "write_csv",
            "result_rows", "PARTIAL_SUFFIX", "DEFAULT_FLUSH_INTERVAL"]
@@ -210,7 +210,7 @@ class ResultsStream:
             raise self.error
         if self._file is None:
             return self.path
-        with _signals_deferred():
+        with signals_blocked():
             self.flush()
             with self._writing(self.partial):
                 os.fsync(self._file.fileno())
@@ -220,22 +220,6 @@ class ResultsStream:
                 os.replace(self.partial, self.path)
             _fsync_dir(self.path.parent)
         return self.path
-
-
-@contextlib.contextmanager
-def _signals_deferred() -> Iterator[None]:
-    """Block SIGINT/SIGTERM/SIGHUP delivery for the block (their flag handler runs
-    afterwards)."""
-    handled = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
-    try:
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, handled)
-    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def result_rows(path: str | os.PathLike[str]) -> int:
