@@ -7,12 +7,13 @@ Two paths, each the same tasks on a cluster of one worker and on a cluster of tw
   (``--stop-time`` s each);
 * **batch path** — ``run_sweep(..., fast=True)`` of ``--batch-runs`` seeds (``--batch-stop-time``
   s each, with their baselines): the sweep cuts them into tasks of one
-  ``gyrostab.reference.simulate_batch(..., engine="vectorised")`` each, at least two tasks
-  per worker.
+  ``gyrostab.reference.simulate_batch(..., engine="vectorised")`` each, of at most 64 points
+  (the same tasks for 1 and 2 workers when ``--batch-runs`` is a multiple of 128).
 
 Tasks are sized so that start-up does not dominate, and start-up is not timed: each cluster is
-started and warmed first (every worker imports the modules and, on the FMU path, runs a 0.1 s
-co-simulation, which unpacks the SSP and loads the FMUs once per process), then the tasks are
+started and warmed first (every worker imports the modules and, on the FMU path, runs one
+short task, a 2 s point with its baseline, which unpacks the SSP, loads the FMUs and imports
+the summary's numerics once per process), then the tasks are
 timed from submission to the last result. Workers are single-threaded and their BLAS too
 (``cosim.studies.dask_client`` sets ``OPENBLAS_NUM_THREADS`` = ``OMP_NUM_THREADS`` =
 ``MKL_NUM_THREADS`` = 1 before the workers start; each worker reports what it has).
@@ -21,11 +22,14 @@ Measurements alternate (1 worker, 2 workers, 1, 2, ... ``--repeats`` times) so t
 load hits both alike; each speed-up is the 1-worker time over the 2-worker time of one pair,
 the median is printed beside the goal with the load average at every measurement. Two workers
 can be twice as fast only with both cores free: on a machine shared with other work (load
-average above ~0.5) the figure is lower, and says so.
+average above ~0.5) the figure is lower, and says so. Last, the machine's own ceiling is
+measured the same way (:func:`machine_ceiling`: one interpreter-bound loop in one process
+against two at once in two), so the sweeps' speed-ups can be read against what two cores of
+this machine give at all.
 
 Usage::
 
-    .venv/bin/python bench/bench_sweep.py [--path fmu|batch|both] [--repeats 2]
+    .venv/bin/python bench/bench_sweep.py [--path fmu|batch|both] [--repeats 3]
         [--runs 8] [--stop-time 30] [--batch-runs 128] [--batch-stop-time 120]
 """
 
@@ -63,10 +67,19 @@ def _worker_report() -> dict[str, Any]:
 
 
 def _warm_fmu(ssp: str) -> int:
-    """In a worker: unpack the SSP and load the FMUs once (a 0.1 s run)."""
-    from cosim.run import simulate
+    """In a worker: one whole task of a short run (a 2 s point with its baseline, summarised):
+    the SSP unpacked, the FMUs loaded and the summary's numerics imported once per process.
 
-    simulate(ssp, parameter_set=PARAMETER_SET, stop_time=0.1, record=("ship.roll",))
+    A 0.1 s co-simulation alone left the first timed task ~1.5 s of CPU time dearer than the
+    others (the baseline's parameters, the summary's imports): paid once by one worker and
+    once by each of two, it took ~0.2 off the speed-up."""
+    from cosim.studies import sweep
+
+    grid = sweep.normalise_grid({"base_set": PARAMETER_SET, "stop_time": 2.0, "baseline": True,
+                                 "grid": {"seed": [0]}})
+    row = sweep.run_point(sweep.expand_grid(grid)[0], ssp, False)
+    if row.get("status") != "ok":
+        raise RuntimeError(f"warm-up run failed: {row.get('error')}")
     return os.getpid()
 
 
@@ -133,6 +146,38 @@ def measure(path: str, workers: int, args: argparse.Namespace, ssp: str | None) 
             "workers": reports}
 
 
+def _spin(n: int) -> float:
+    """In a process: an interpreter-bound loop of ``n`` additions; its wall time [s]."""
+    started = time.perf_counter()
+    total = 0
+    for i in range(n):
+        total += i
+    return time.perf_counter() - started
+
+
+def machine_ceiling(repeats: int, n: int = 20_000_000) -> float:
+    """The machine's own 2-process speed-up: the same interpreter-bound loop once in one
+    process, then twice at once in two (fresh ``multiprocessing`` processes, alternated
+    ``repeats`` times); the median of (2 x one loop's time) / (the slower of the pair's).
+
+    Two cores rarely give two single cores' speed (shared caches, a lower clock with both
+    busy): this is what two workers can reach at best, measured side by side."""
+    import multiprocessing
+
+    ratios = []
+    context = multiprocessing.get_context("spawn")
+    with context.Pool(2) as pool:
+        pool.map(_spin, [1000, 1000])  # both processes started
+        for _ in range(repeats):
+            one = pool.apply(_spin, (n,))
+            pair = max(pool.map(_spin, [n, n], chunksize=1))
+            ratios.append(2 * one / pair)
+    ceiling = statistics.median(ratios)
+    print(f"\nmachine ceiling: two interpreter-bound processes at once {ceiling:.2f}x one "
+          f"[{', '.join(f'{r:.2f}' for r in ratios)}] (load average now {_load():.2f})")
+    return ceiling
+
+
 def run_path(path: str, args: argparse.Namespace, ssp: str | None) -> float:
     """Alternate 1 and 2 workers ``--repeats`` times; print and return the median speed-up."""
     if path == "fmu":
@@ -167,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     """Print the 1-worker and 2-worker wall times and the speed-up of each path."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--path", choices=("fmu", "batch", "both"), default="both")
-    parser.add_argument("--repeats", type=int, default=2, help="alternations (default 2)")
+    parser.add_argument("--repeats", type=int, default=3, help="alternations (default 3)")
     parser.add_argument("--runs", type=int, default=8, help="FMU path: runs (default 8)")
     parser.add_argument("--stop-time", type=float, default=30.0,
                         help="FMU path: run length [s] (default 30)")
@@ -187,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
           f"CPUs, load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     for path in ("fmu", "batch") if args.path == "both" else (args.path,):
         run_path(path, args, ssp)
+    machine_ceiling(max(5, args.repeats))
     return 0
 
 

@@ -30,7 +30,10 @@ from .table import csv_cell, csv_header
 __all__ = ["FAST_TASK_POINTS", "run_point", "run_points_fast", "run_sweep"]
 
 #: Most grid points per task of a fast sweep (one batch of twice as many runs with their
-#: baselines); a short sweep is cut into smaller tasks so that every worker gets two.
+#: baselines); a shorter sweep is cut into one task per worker. A batch's step costs nearly
+#: as much for 64 runs as for 128 (numpy's per-call cost dominates), so cutting it finer than
+#: the workers need only adds work (128 points cut into 4 tasks for 2 workers ran 1.17x as
+#: fast as 2 tasks on 1 worker; docs/performance.md).
 FAST_TASK_POINTS = 64
 
 
@@ -207,8 +210,8 @@ def run_sweep(
     """Run the points as dask tasks; append each row to ``out_csv`` when its task completes.
 
     Through the FMUs each point is one task (:func:`run_point`); with ``fast`` a task holds
-    up to :data:`FAST_TASK_POINTS` points, at least two tasks per worker when the sweep allows
-    it (:func:`run_points_fast`).
+    up to :data:`FAST_TASK_POINTS` points, one task per worker when the sweep is shorter
+    (:func:`run_points_fast`).
 
     Parameters
     ----------
@@ -256,7 +259,7 @@ def run_sweep(
         tag = f"{os.getpid()}-{id(points)}"
         if fast:  # tasks of several points, each one vectorised batch
             workers_now = max(1, len(client.scheduler_info().get("workers", {})) or workers)
-            size = max(1, min(FAST_TASK_POINTS, math.ceil(len(points) / (2 * workers_now))))
+            size = max(1, min(FAST_TASK_POINTS, math.ceil(len(points) / workers_now)))
             tasks = [[dict(p) for p in points[i:i + size]]
                      for i in range(0, len(points), size)]
             futures = [client.submit(run_points_fast, task, pure=False,
