@@ -1,6 +1,6 @@
 """A 1,000-run batch of the fast reference against ONE single fast run (prints only).
 
-    python bench/bench_batch.py [--runs 1000] [--stop-time 180] [--repeat 3] [--threads N]
+    python bench/bench_batch.py [--runs 1000] [--stop-time 180] [--repeat 3] [--processes N]
         [--before SRC [--before-runs 200]]
 
 Goal (issue 20): ``reference.simulate_batch`` of 1,000 runs x 180 s of the default case, each
@@ -10,9 +10,10 @@ ONE ``reference.simulate(p, 180, engine="fast", record_step=0.01)`` of the same 
 in this process, on this machine, side by side; peak memory at most 4 GiB.
 
 Printed: the single run's wall and CPU time (best of ``--repeat``), the batch's wall and CPU
-time, the ratio beside its goal (PASS/FAIL only at the goal's 1,000 runs x 180 s), the CPU
-ratio (indicative: less sensitive to a loaded machine than the wall clock), the peak
-resident set of the process (``ru_maxrss``: the batch's chunks included) and the load average
+time (its forked worker processes included), the ratio beside its goal (PASS/FAIL only at the
+goal's 1,000 runs x 180 s), the CPU ratio (indicative: less sensitive to a loaded machine than
+the wall clock), the peak resident set of this process and of the largest child
+(``ru_maxrss``; with ``--before``, that child is the before-measurement's) and the load average
 before and after (the machine is shared: ratios are the figures to compare; absolute times
 only with the load beside them).
 
@@ -47,19 +48,27 @@ def load_average() -> str:
     return "load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def peak_rss_gib() -> float:
-    """Peak resident set of this process [GiB] (Linux reports ru_maxrss in KiB)."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+def peak_rss_gib() -> tuple[float, float]:
+    """Peak resident set [GiB] of this process and of its largest reaped child (the batch's
+    forked workers; Linux reports ru_maxrss in KiB)."""
+    return (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+            resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 2**20)
+
+
+def cpu_time() -> float:
+    """CPU time [s] of this process and of its reaped children (the batch's workers)."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
 
 
 def timed(fn: Callable[[], Any]) -> tuple[Any, float, float]:
-    """``(fn(), wall time [s], CPU time of this process [s])``."""
-    wall0, cpu0 = time.perf_counter(), time.process_time()
+    """``(fn(), wall time [s], CPU time of this process and its workers [s])``."""
+    wall0, cpu0 = time.perf_counter(), cpu_time()
     out = fn()
-    return out, time.perf_counter() - wall0, time.process_time() - cpu0
+    return out, time.perf_counter() - wall0, cpu_time() - cpu0
 
 
-def measure(n_runs: int, stop: float, repeat: int, threads: int | None
+def measure(n_runs: int, stop: float, repeat: int, processes: int | None
             ) -> tuple[float, float, float, float, dict[str, float]]:
     """``(single wall [s], single CPU [s], batch wall [s], batch CPU [s], batch stats)`` of
     this checkout (the single run's best of ``repeat`` of each)."""
@@ -76,8 +85,8 @@ def measure(n_runs: int, stop: float, repeat: int, threads: int | None
         single, single_cpu = min(single, wall), min(single_cpu, cpu)
     runs = [base.with_overrides({"wave.seed": s, "sensor.seed": s}) for s in range(1, n_runs + 1)]
     options: dict[str, Any] = {}
-    if threads is not None and "threads" in inspect.signature(reference.simulate_batch).parameters:
-        options["threads"] = threads
+    if processes is not None:
+        options["processes"] = processes
     res, wall, cpu = timed(lambda: reference.simulate_batch(
         runs, stop, record_step=RECORD_STEP, signals=SIGNALS, engine="vectorised", **options))
     return single, single_cpu, wall, cpu, dict(res.stats)
@@ -97,7 +106,7 @@ def report(label: str, single: float, single_cpu: float, wall: float, cpu: float
     print(f"{label}: RATIO batch / single = {ratio:.1f}  (goal <= {GOAL_RATIO:g}: {verdict})",
           flush=True)
     # CPU over CPU: less sensitive to a loaded machine than the wall clock; the batch's CPU
-    # is that of all its threads (the goal is on the wall time, with the cores it uses)
+    # is that of all its processes (the goal is on the wall time, with the cores it uses)
     print(f"{label}: CPU ratio batch / single = {cpu * scale / single_cpu:.1f} (indicative)",
           flush=True)
 
@@ -108,8 +117,8 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=1000)
     parser.add_argument("--stop-time", type=float, default=180.0)
     parser.add_argument("--repeat", type=int, default=3, help="single runs (best taken)")
-    parser.add_argument("--threads", type=int, default=None,
-                        help="threads of the batch (default: simulate_batch's)")
+    parser.add_argument("--processes", type=int, default=None,
+                        help="processes of the batch (default: simulate_batch's)")
     parser.add_argument("--before", default=None, help="another checkout's src/ directory")
     parser.add_argument("--before-runs", type=int, default=200,
                         help="runs of the --before batch (scaled linearly to --runs)")
@@ -130,13 +139,15 @@ def main() -> None:
     print(f"default case, {stop:g} s, recorded every {RECORD_STEP:g} s "
           f"({', '.join(SIGNALS)}); own wave and sensor seed per run", flush=True)
     label = "after" if args.before else args.label
-    single, single_cpu, wall, cpu, stats = measure(args.runs, stop, args.repeat, args.threads)
+    single, single_cpu, wall, cpu, stats = measure(args.runs, stop, args.repeat, args.processes)
     report(label, single, single_cpu, wall, cpu, args.scale_to or args.runs, args.runs, stop)
     extra = ", ".join(f"{k} {v:g}" for k, v in sorted(stats.items()) if k != "wall_time")
     if extra:
         print(f"{label}: batch stats: {extra}")
-    peak = peak_rss_gib()
-    print(f"{label}: peak resident set {peak:.2f} GiB "
+    own, worker = peak_rss_gib()
+    peak = own + worker  # at most: both peaks at once
+    print(f"{label}: peak resident set {own:.2f} GiB here + {worker:.2f} GiB in the largest "
+          f"worker = {peak:.2f} GiB at most "
           f"(goal <= {GOAL_PEAK_GIB:g}: {'PASS' if peak <= GOAL_PEAK_GIB else 'FAIL'})")
     print(f"{label}: end {load_average()}", flush=True)
 

@@ -144,7 +144,7 @@ def reference_seed_rows(
     max_batch_runs: int = MAX_BATCH_RUNS,
     baseline: bool = True,
     engine: str = "vectorised",
-    processes: int = 1,
+    processes: int | None = None,
     between_batches: Callable[[], None] | None = None,
 ) -> dict[str, list[dict[str, Any]]]:
     """Per-seed run summaries of several rows ``(label, thesis case, overrides)``.
@@ -172,8 +172,9 @@ def reference_seed_rows(
         Simulate the undamped twins (without them: no area ratios, no roll reduction).
     engine : {"vectorised", "loop"}
         :func:`gyrostab.reference.simulate_batch`'s engine.
-    processes : int
-        Worker processes of the ``"loop"`` engine.
+    processes : int, optional
+        :func:`gyrostab.reference.simulate_batch`'s processes (default its own: the vectorised
+        engine's chunks in up to 2 processes, the ``"loop"`` engine in this one).
     between_batches : callable, optional
         Called before each batch (the report passes :func:`cosim.interrupt.check`: a stop
         request then ends the rows between two batches with ``StopRequested``).

@@ -68,7 +68,7 @@ def test_batch_run_is_the_single_fast_run(family, libm_numpy):
     case, overrides = FAMILIES[family]
     runs = seeded(case, overrides)
     singles = [reference.simulate(p, STOP, engine="fast") for p in runs]
-    batch = reference.simulate_batch(runs, STOP, engine="vectorised", threads=1)
+    batch = reference.simulate_batch(runs, STOP, engine="vectorised", processes=1)
     assert_runs_equal(batch, singles, libm_numpy)
     for key in ("n_fallback_steps", "n_clipped_exact_steps"):
         assert batch.stats[key] == sum(s.stats[key] for s in singles)
@@ -83,10 +83,12 @@ def test_free_decay_family_covers_the_end_stops_and_the_clipped_motor():
     assert single.stats["n_fallback_steps"] > 10  # measured 57
 
 
-def test_mixed_batch_in_chunks_and_threads_is_each_single_run(monkeypatch, libm_numpy):
+def test_mixed_batch_in_chunks_and_processes_is_each_single_run(monkeypatch, libm_numpy):
     """Modes, motor models, pendulum, lever arm and a fallback during the spin ramp in one
-    batch; two chunks of runs stepped by two threads change nothing."""
+    batch; four chunks of runs stepped by this process and a forked worker change nothing
+    (the worker writes its rows into the shared record arrays)."""
     monkeypatch.setattr(batch_module, "CHUNK_RUNS", 3)
+    monkeypatch.setattr(batch_module, "PROCESS_RUNS", 1)
     base = parameters.thesis_case("default").params.with_overrides(QUICK)
     runs = [
         base,
@@ -105,15 +107,131 @@ def test_mixed_batch_in_chunks_and_threads_is_each_single_run(monkeypatch, libm_
     ]
     singles = [reference.simulate(p, 1.5, engine="fast") for p in runs]
     assert singles[6].stats["n_fallback_steps"] > 0
-    batch = reference.simulate_batch(runs, 1.5, engine="vectorised", threads=2)
-    assert batch.stats["n_chunks"] == 3
+    batch = reference.simulate_batch(runs, 1.5, engine="vectorised", processes=2)
+    assert batch.stats["n_chunks"] == 4  # 9 runs, at most 3 a chunk, 2 chunks a process
+    assert batch.stats["n_processes"] == 2
     assert_runs_equal(batch, singles, libm_numpy)
+    for key in ("n_fallback_steps", "n_clipped_exact_steps"):  # the worker's counts came back
+        assert batch.stats[key] == sum(single.stats[key] for single in singles)
+
+
+def _recording_forks(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """The pids the batch forks, recorded (this process may have other children)."""
+    import os
+
+    forked: list[int] = []
+    fork = os.fork
+
+    def recording_fork() -> int:
+        pid = fork()
+        if pid:
+            forked.append(pid)
+        return pid
+
+    monkeypatch.setattr(batch_module.os, "fork", recording_fork)
+    return forked
+
+
+def _reaped(pids: list[int]) -> bool:
+    """Whether every one of ``pids`` has ended and been reaped (no zombie, none running)."""
+    import os
+
+    for pid in pids:
+        try:
+            os.waitpid(pid, os.WNOHANG)
+        except ChildProcessError:
+            continue
+        return False
+    return bool(pids)
+
+
+def _forked_batch(monkeypatch: pytest.MonkeyPatch, in_worker: object) -> None:
+    """A batch of 4 runs in 2 processes whose worker calls ``in_worker()`` first."""
+    import os
+
+    monkeypatch.setattr(batch_module, "PROCESS_RUNS", 1)
+    parent = os.getpid()
+    step_chunk = batch_module._run_chunk
+
+    def chunk(*args: object, **kwargs: object) -> object:
+        if os.getpid() != parent:
+            in_worker()  # type: ignore[operator]
+        return step_chunk(*args, **kwargs)
+
+    monkeypatch.setattr(batch_module, "_run_chunk", chunk)
+    runs = seeded("lqr_1000", QUICK, seeds=(1, 2, 3, 4))
+    reference.simulate_batch(runs, 0.2, engine="vectorised", processes=2)
+
+
+def test_a_worker_error_is_the_batch_error(monkeypatch):
+    """A worker's ModelError (a non-finite state) reaches the caller as itself, with its
+    message; the worker is reaped."""
+    from gyrostab.errors import ModelError
+
+    def fail() -> None:
+        raise ModelError("reference: non-finite state in the fast method by t = 0.1 s")
+
+    forked = _recording_forks(monkeypatch)
+    with pytest.raises(ModelError, match="non-finite state"):
+        _forked_batch(monkeypatch, fail)
+    assert _reaped(forked)
+
+
+def test_a_killed_worker_is_an_error_naming_its_signal(monkeypatch):
+    import os
+    import signal
+
+    from gyrostab.errors import ModelError
+
+    forked = _recording_forks(monkeypatch)
+    with pytest.raises(ModelError, match=f"signal {int(signal.SIGKILL)}"):
+        _forked_batch(monkeypatch, lambda: os.kill(os.getpid(), signal.SIGKILL))
+    assert _reaped(forked)
+
+
+def test_a_stop_in_the_parent_kills_the_workers(monkeypatch):
+    """KeyboardInterrupt in this process's chunk: the worker (which ignores SIGINT) is killed
+    and reaped before the exception goes on."""
+    import os
+
+    monkeypatch.setattr(batch_module, "PROCESS_RUNS", 1)
+    forked = _recording_forks(monkeypatch)
+    parent = os.getpid()
+    step_chunk = batch_module._run_chunk
+
+    def chunk(*args: object, **kwargs: object) -> object:
+        if os.getpid() == parent:
+            raise KeyboardInterrupt
+        return step_chunk(*args, **kwargs)
+
+    monkeypatch.setattr(batch_module, "_run_chunk", chunk)
+    runs = seeded("lqr_1000", QUICK, seeds=(1, 2, 3, 4))
+    with pytest.raises(KeyboardInterrupt):
+        reference.simulate_batch(runs, 30.0, engine="vectorised", processes=2)
+    assert _reaped(forked)
+
+
+def test_no_fork_while_other_threads_run(monkeypatch):
+    """With another thread running, a batch steps in this process only."""
+    import threading
+
+    monkeypatch.setattr(batch_module, "PROCESS_RUNS", 1)
+    release = threading.Event()
+    other = threading.Thread(target=release.wait)
+    other.start()
+    try:
+        runs = seeded("lqr_1000", QUICK, seeds=(1, 2))
+        batch = reference.simulate_batch(runs, 0.1, engine="vectorised", processes=2)
+    finally:
+        release.set()
+        other.join()
+    assert batch.stats["n_processes"] == 1
 
 
 def test_batch_keeps_the_requested_signals_at_the_record_step(libm_numpy):
     runs = seeded("lqr_1000", QUICK, seeds=(4, 5, 6))
     batch = reference.simulate_batch(runs, 1.0, engine="vectorised", record_step=0.01,
-                                     signals=("ship.roll", "motor.current"), threads=1)
+                                     signals=("ship.roll", "motor.current"), processes=1)
     assert set(batch.signals) == {"ship.roll", "motor.current"}
     assert batch["ship.roll"].shape == (3, 101)
     single = reference.simulate(runs[1], 1.0, engine="fast", record_step=0.01)

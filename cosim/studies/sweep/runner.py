@@ -165,7 +165,7 @@ def run_points_fast(points: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]
         started = _time.perf_counter()
         try:
             batch = reference.simulate_batch(runs, stop, engine="vectorised", signals=_SIGNALS,
-                                             threads=1)
+                                             processes=1)
         except Exception:  # one failing run fails the batch: run the points one by one
             rows += [run_point(point, None, True) for point, _, _ in jobs]
             continue

@@ -213,7 +213,7 @@ def _verify_task(runs: list[Any], stop_time: float, window: tuple[float, float],
 
     # one dask task per sea: the worker's one thread (its cluster holds one per core)
     res = reference.simulate_batch(runs, stop_time, engine="vectorised", signals=_SIGNALS,
-                                   threads=1)
+                                   processes=1)
     t = res.time
     out = []
     for i in range(1, len(runs)):

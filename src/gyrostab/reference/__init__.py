@@ -169,8 +169,7 @@ def simulate_batch(
     record_step: float | None = None,
     signals: Sequence[str] | None = None,
     engine: str = "loop",
-    processes: int = 1,
-    threads: int | None = None,
+    processes: int | None = None,
 ) -> BatchResult:
     """The fast engine over a batch of parameter sets (sweeps, tuning).
 
@@ -192,12 +191,12 @@ def simulate_batch(
         regimes, end stops; tests/unit/test_batch.py). A step that needs a clipped regime's
         exact step or the RK4 fallback is taken run by run, for the runs that need it
         (docs/reference-model.md gives the measured costs).
-    processes : int
-        Worker processes for ``engine="loop"`` (2 on this machine's 2 cores).
-    threads : int, optional
-        ``engine="vectorised"``: threads stepping chunks of runs at once (numpy releases the
-        interpreter lock in its array loops); default the machine's cores, at most 2. A batch
-        of fewer than 512 runs is one chunk (one thread).
+    processes : int, optional
+        Processes stepping the runs. ``engine="loop"``: worker processes (default 1).
+        ``engine="vectorised"``: at most this many (default the machine's cores, at most 2),
+        this one and forked workers, each stepping its chunks of at least 128 runs (a batch
+        of fewer than 256 runs is one chunk in this process); 1 where forking is not safe
+        (other threads running here, or no ``os.fork``). Each run's bits do not depend on it.
 
     Returns
     -------
@@ -209,7 +208,7 @@ def simulate_batch(
         raise ParameterError(_NAME, "params_list", params_list, "must not be empty")
     if engine == "vectorised":
         return _simulate_fast(params_list, stop_time, record_step, signals, "same_instant",
-                              threads)
+                              processes)
     if engine != "loop":
         raise ParameterError(_NAME, "engine", engine, "must be 'loop' or 'vectorised'")
     wall0 = _time.perf_counter()
@@ -218,7 +217,7 @@ def simulate_batch(
         if name not in signal_names():
             raise ParameterError(_NAME, "signals", name, "unknown signal name")
     jobs = [(p, stop_time, record_step, tuple(names)) for p in params_list]
-    if processes > 1:
+    if processes is not None and processes > 1:
         import concurrent.futures
 
         with concurrent.futures.ProcessPoolExecutor(max_workers=processes) as pool:

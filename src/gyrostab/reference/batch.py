@@ -14,15 +14,26 @@ bit for bit the single run of its parameters (tests/unit/test_batch.py, every th
 family).
 
 The runs are stepped in chunks of at most :data:`CHUNK_RUNS` (memory: the wave and the noise
-of a chunk are made ahead in blocks of :data:`BLOCK_STEPS` steps), each chunk by its own
-thread when ``threads > 1`` (numpy releases the interpreter lock inside its array loops).
+of a chunk are made ahead in blocks of :data:`BLOCK_STEPS` steps). With ``processes > 1`` the
+chunks are shared among this process and ``processes - 1`` forked worker processes
+(:func:`_run_chunks_forked`), which write their runs' rows straight into the record arrays
+(anonymous shared memory) and send back a JSON line of counts or of the error; a worker
+ignores SIGINT / SIGTERM / SIGHUP (its parent decides), and the parent kills the workers it
+started when it stops before they end. Threads were tried first and gave nothing: a step's
+numpy calls are short, and the interpreter lock between them serialised two threads (1,000
+runs x 10 s: 6.2 s wall in two threads against 6.0 s in one; 3.2 s in two processes of 500).
 """
 
 from __future__ import annotations
 
-import concurrent.futures
+import contextlib
 import importlib
+import json
+import mmap
 import os
+import signal
+import sys
+import threading
 import time as _time
 from collections.abc import Sequence
 from typing import Any
@@ -38,9 +49,10 @@ from .result import _NAME, BatchResult, signal_names
 
 #: Largest number of runs stepped together (one chunk).
 CHUNK_RUNS = 1024
-#: Fewest runs per chunk when a batch is split across threads (smaller chunks pay the
-#: per-step cost of numpy's calls more than the threads gain).
-THREAD_RUNS = 256
+#: Fewest runs per chunk when a batch is split across processes. A step costs ~60 µs of numpy
+#: calls whatever the runs, plus ~0.6 µs per run (one process, default case: 10 s of 128 runs
+#: 1.35 s, of 256 runs 1.95 s, of 1,000 runs 5.6 s), so halving a smaller batch gains little.
+PROCESS_RUNS = 128
 #: Steps per block of the wave torque and sensor noise made ahead (the single run's noise
 #: chunk, so that every run draws its noise in the same chunks as a single run).
 BLOCK_STEPS = _DRAW_CHUNK
@@ -152,9 +164,21 @@ def _check_batch(params_list: list[Any], stop_time: float, record_step: float | 
     return g0
 
 
+def default_processes() -> int:
+    """The processes a vectorised batch uses by default: the machine's cores, at most 2."""
+    return max(1, min(os.cpu_count() or 1, 2))
+
+
+def _can_fork() -> bool:
+    """Whether forking workers is safe here: ``os.fork`` exists and no other thread runs in
+    this process (a fork copies only the calling thread; a lock another thread held would
+    stay locked in the child)."""
+    return hasattr(os, "fork") and threading.active_count() == 1
+
+
 def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float | None,
                    signals: Sequence[str] | None, discrete_chain: str,
-                   threads: int | None = None) -> BatchResult:
+                   processes: int | None = None) -> BatchResult:
     wall0 = _time.perf_counter()
     if not params_list:
         raise ParameterError(_NAME, "params_list", params_list, "must not be empty")
@@ -169,11 +193,15 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
     every = grid.record // grid.controller
     n_rec = n_steps // every + 1
     count = len(params_list)
-    if threads is None:
-        threads = min(os.cpu_count() or 1, 2)
-    n_chunks = max(-(-count // CHUNK_RUNS), min(int(threads), count // THREAD_RUNS), 1)
+    if processes is None:
+        processes = default_processes()
+    if int(processes) != processes or processes < 1:
+        raise ParameterError(_NAME, "processes", processes, "must be a whole number >= 1")
+    workers = max(1, min(int(processes), count // PROCESS_RUNS)) if _can_fork() else 1
+    # a whole number of chunks per process, each at most CHUNK_RUNS runs
+    n_chunks = workers * max(1, -(-count // (workers * CHUNK_RUNS)))
     bounds = np.linspace(0, count, n_chunks + 1).round().astype(int).tolist()
-    rec = {name: np.empty((count, n_rec)) for name in names}
+    rec = _record_arrays(names, count, n_rec, shared=workers > 1)
     # runs that share the continuous-part parameters share one κ-table (129 matrix
     # exponentials each)
     table_cache: dict[str, _FastRun] = {}
@@ -194,16 +222,114 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
                           discrete_chain == "same_instant")
 
     pieces = list(zip(bounds[:-1], bounds[1:], strict=True))
-    if threads > 1 and len(pieces) > 1:
-        with concurrent.futures.ThreadPoolExecutor(max_workers=int(threads)) as pool:
-            parts = list(pool.map(lambda b: chunk(*b), pieces))
+    if workers > 1:
+        parts = _run_chunks_forked(chunk, pieces, workers)
     else:
         parts = [chunk(*b) for b in pieces]
     stats = {"wall_time": _time.perf_counter() - wall0, "n_intervals": float(n_steps),
-             "n_chunks": float(len(pieces))}
+             "n_chunks": float(len(pieces)), "n_processes": float(workers)}
     for key in ("n_fallback_steps", "n_clipped_exact_steps"):
         stats[key] = float(sum(part[key] for part in parts))
     return BatchResult(time=np.arange(n_rec) * every * h, signals=rec, stats=stats)
+
+
+def _record_arrays(names: list[str], count: int, n_rec: int, shared: bool
+                   ) -> dict[str, np.ndarray]:
+    """Arrays (count, n_rec) of the recorded signals; in anonymous shared memory (``mmap``,
+    ``MAP_SHARED``) when forked workers write into them."""
+    if not shared:
+        return {name: np.empty((count, n_rec)) for name in names}
+    size = max(1, count * n_rec * 8)
+    return {name: np.frombuffer(mmap.mmap(-1, size), dtype=float, count=count * n_rec
+                                ).reshape(count, n_rec) for name in names}
+
+
+#: What a forked worker's error line may name (anything else is reported as a ModelError).
+_ERRORS: dict[str, type[Exception]] = {"ModelError": ModelError}
+
+
+def _run_chunks_forked(chunk: Any, pieces: list[tuple[int, int]], workers: int
+                       ) -> list[dict[str, float]]:
+    """``chunk(first, stop)`` of every piece: piece ``n`` by worker ``n % workers``, worker 0
+    being this process, the others forked children (see the module docstring).
+
+    Each child sends one JSON line on its pipe: ``{"parts": [counts, ...]}`` or ``{"error":
+    type name, "message": text}``. Raises the first child's error (``ModelError`` for a
+    non-finite state, or naming the signal that ended a child) after every child has ended;
+    an exception in this process (a stop request included) kills the children first.
+    """
+    assignments = [pieces[n::workers] for n in range(workers)]
+    sys.stdout.flush()
+    sys.stderr.flush()
+    children: list[tuple[int, int]] = []  # (pid, read end of its pipe)
+    try:
+        for own in assignments[1:]:
+            read, write = os.pipe()
+            pid = os.fork()
+            if pid == 0:  # the worker: its chunks, one JSON line, and out without clean-up
+                os.close(read)
+                _worker(chunk, own, write)
+            os.close(write)
+            children.append((pid, read))
+        parts = [chunk(*b) for b in assignments[0]]
+        replies = [_reply(pid, read) for pid, read in children]
+    except BaseException:
+        for pid, read in children:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+            with contextlib.suppress(OSError):
+                os.waitpid(pid, 0)
+            with contextlib.suppress(OSError):
+                os.close(read)
+        raise
+    for reply in replies:
+        if "error" in reply:
+            raise _ERRORS.get(reply["error"], ModelError)(reply["message"])
+    for reply in replies:
+        parts += reply["parts"]
+    return parts
+
+
+def _worker(chunk: Any, own: list[tuple[int, int]], write: int) -> None:
+    """In a forked child: step ``own``'s chunks, write the JSON line, ``os._exit`` (never
+    returns; the parent's atexit handlers, buffers and finalisers are not run twice)."""
+    status = 1
+    try:
+        for name in ("SIGINT", "SIGTERM", "SIGHUP"):
+            if hasattr(signal, name):
+                signal.signal(getattr(signal, name), signal.SIG_IGN)
+        try:
+            reply: dict[str, Any] = {"parts": [chunk(*b) for b in own]}
+        except Exception as exc:
+            reply = {"error": type(exc).__name__, "message": str(exc)}
+        data = (json.dumps(reply) + "\n").encode()
+        while data:
+            data = data[os.write(write, data):]
+        status = 0
+    finally:
+        os._exit(status)
+
+
+def _reply(pid: int, read: int) -> dict[str, Any]:
+    """A child's JSON line (parsed), once the child has ended."""
+    with os.fdopen(read, "rb") as stream:
+        data = stream.read(1 << 20)
+    _, status = os.waitpid(pid, 0)
+    try:
+        reply = json.loads(data.decode())
+        if not isinstance(reply, dict):
+            raise ValueError(reply)
+    except ValueError:
+        ended = (f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status)
+                 else f"exit status {os.WEXITSTATUS(status)}")
+        return {"error": "ModelError",
+                "message": f"reference: a batch worker process ended ({ended}) before it "
+                           f"sent its runs"}
+    if "error" not in reply and not (isinstance(reply.get("parts"), list) and all(
+            isinstance(part, dict) for part in reply["parts"])):
+        return {"error": "ModelError", "message": "reference: a batch worker's reply is not "
+                                                  "its counts"}
+    return reply
 
 
 def _run_chunk(params: list[Any], runs: list[_FastRun], spins: dict[str, list[float]], h: float,
