@@ -74,6 +74,21 @@ def test_batch_run_is_the_single_fast_run(family, libm_numpy):
         assert batch.stats[key] == sum(s.stats[key] for s in singles)
 
 
+def test_noise_blocks_draw_the_single_runs_normals():
+    """The batch draws each run's noise in blocks of BLOCK_STEPS samples, the single run in
+    chunks of 4,096: a generator's normals do not depend on how many are drawn per call (the
+    premise of the block size), checked over blocks that end inside the single run's chunk."""
+    from gyrostab.reference.fast import _DRAW_CHUNK
+
+    single = np.random.default_rng(7).standard_normal((2 * _DRAW_CHUNK, 3))
+    rng = np.random.default_rng(7)
+    block = batch_module.BLOCK_STEPS
+    blocks = [rng.standard_normal((n, 3))
+              for n in (block, 1000, 3, 2 * _DRAW_CHUNK - block - 1003)]
+    np.testing.assert_array_equal(np.concatenate(blocks), single)
+    assert STOP / 1e-3 > batch_module.BLOCK_STEPS  # the families above cross a block's end
+
+
 def test_free_decay_family_covers_the_end_stops_and_the_clipped_motor():
     """The family above that replays the nonlinear steps really takes them."""
     runs = seeded("free_decay_lqr", {})

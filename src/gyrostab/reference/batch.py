@@ -9,8 +9,8 @@ loop and no equation: every quantity comes from a block's law over runs
 or the fast method's step over runs (:class:`~gyrostab.reference.fast._StepOverRuns`: the
 exact step, its clipped-regime and RK4 fallbacks run by run). Each run's arithmetic is the
 single run's, in the same order, with the same wave and the same noise stream
-(``numpy.random.default_rng(sensor.seed)`` drawn in the same chunks), so a run of a batch is
-bit for bit the single run of its parameters (tests/unit/test_batch.py, every thesis-case
+(``numpy.random.default_rng(sensor.seed)``: the same normals in the same order), so a run of a
+batch is bit for bit the single run of its parameters (tests/unit/test_batch.py, every thesis-case
 family).
 
 The runs are stepped in chunks of at most :data:`CHUNK_RUNS` (memory: the wave and the noise
@@ -44,7 +44,7 @@ from ..block import column
 from ..errors import ModelError, ParameterError
 from ..wave.ahead import WaveAhead
 from .coupled_plant import TICK, _grid
-from .fast import _DRAW_CHUNK, _FastRun, _StepOverRuns
+from .fast import _FastRun, _StepOverRuns
 from .result import _NAME, BatchResult, signal_names
 
 #: Largest number of runs stepped together (one chunk).
@@ -53,9 +53,12 @@ CHUNK_RUNS = 1024
 #: calls whatever the runs, plus ~0.6 µs per run (one process, default case: 10 s of 128 runs
 #: 1.35 s, of 256 runs 1.95 s, of 1,000 runs 5.6 s), so halving a smaller batch gains little.
 PROCESS_RUNS = 128
-#: Steps per block of the wave torque and sensor noise made ahead (the single run's noise
-#: chunk, so that every run draws its noise in the same chunks as a single run).
-BLOCK_STEPS = _DRAW_CHUNK
+#: Steps per block of the wave torque and sensor noise made ahead. A generator's normals do
+#: not depend on how many are drawn per call, so a run's noise is its single run's (drawn
+#: 3 x 4096 at a time) whatever the block (tests/unit/test_batch.py). 1,024 steps keep a block's
+#: transposes within the caches: 500 runs, CPU ns per run and step, wave + transposes + draws
+#: 17 + 15 + 46 against 24 + 59 + 66 in blocks of 4,096.
+BLOCK_STEPS = 1024
 
 
 def _spin_trajectory(p_gyro: Any, h: float, n_steps: int) -> list[float]:
