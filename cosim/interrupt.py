@@ -43,6 +43,7 @@ __all__ = [
     "exit_status",
     "signal_name",
     "reset",
+    "forget_listeners",
 ]
 
 #: The signals that ask a command to stop.
@@ -196,3 +197,8 @@ def remove_listener(listener: Callable[[], None]) -> None:
 def reset() -> None:
     """Forget a received signal (tests; a new run in the same process)."""
     _state.update(signal=None, wall=None, count=0)
+
+
+def forget_listeners() -> None:
+    """Drop every listener (a forked child: its parent's listeners are not its own)."""
+    _listeners.clear()

@@ -70,6 +70,7 @@ class OwnedOutDir:
     def release(self) -> None:
         """Give the directory up (idempotent; the lock file stays, unlocked)."""
         if self._fd is not None:
+            _HELD.discard(self._fd)
             with contextlib.suppress(OSError):
                 os.close(self._fd)
             self._fd = None
@@ -84,6 +85,22 @@ class OwnedOutDir:
 
     def __exit__(self, *exc: object) -> None:
         self.release()
+
+
+#: The lock fds this process holds (a forked child closes its copies: see below).
+_HELD: set[int] = set()
+
+
+def _drop_inherited_locks() -> None:
+    """In a forked child: close the copies of the parent's lock fds, so that a directory is
+    free once its owner is gone, whatever its children still do."""
+    for fd in _HELD:
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _HELD.clear()
+
+
+os.register_at_fork(after_in_child=_drop_inherited_locks)
 
 
 def _holder_text(command: str) -> str:
@@ -108,6 +125,7 @@ def _lock(path: Path, option: str, command: str) -> int:
                          f"another {option}") from None
     os.ftruncate(fd, 0)
     os.pwrite(fd, (_holder_text(command) + "\n").encode(), 0)
+    _HELD.add(fd)
     return fd
 
 
@@ -191,10 +209,12 @@ def claim_out_dir(path: str | os.PathLike[str], outputs: Iterable[str], *,
                                  f"had written: {_rows(moved_to / entry.name)} whole rows, "
                                  f"kept as {moved_to / entry.name}")
     except OSError as exc:
+        _HELD.discard(fd)
         os.close(fd)
         raise UsageError(f"{option} {out}: cannot move the earlier run's files aside: "
                          f"{exc.strerror or exc}") from None
     except BaseException:
+        _HELD.discard(fd)
         os.close(fd)
         raise
     return OwnedOutDir(out, moved_to, [e.name for e in earlier], notes, fd)

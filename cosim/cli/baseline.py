@@ -39,8 +39,9 @@ def _baseline_worker_init(tmp: str, parent: int, unpacked: dict[str, Any] | None
     init_child(tmp, parent, unpacked)
 
 
-def _baseline_worker(ssp: str, events: list[Any], kwargs: dict[str, Any]) -> tuple:
-    """Child-process body of :class:`BaselineJob`: simulate, return plain picklable data."""
+def _baseline_worker(ssp: Any, events: list[Any], kwargs: dict[str, Any]) -> tuple:
+    """Child-process body of :class:`BaselineJob`: simulate ``ssp`` (a path, or the parent's
+    loaded :class:`cosim.System` in a forked child), return plain picklable data."""
     # Submodule imports: they work even where ``cosim`` resolves as a namespace package.
     from cosim.manipulators import Scenario
     from cosim.run import simulate
@@ -54,11 +55,13 @@ def _baseline_worker(ssp: str, events: list[Any], kwargs: dict[str, Any]) -> tup
 
 
 def _baseline_main(reply_to: Any, requests: Any, tmp: str, parent: int,
-                   unpacked: dict[str, Any], preload: Callable[[], None] | None, ssp: str,
-                   events: list[Any], kwargs: dict[str, Any]) -> None:
+                   unpacked: dict[str, Any], preload: Callable[[], None] | None, ssp: Any,
+                   events: list[Any], kwargs: dict[str, Any], forked: bool = False) -> None:
     """Child-process entry of :class:`BaselineJob`: set up, simulate, send the reply; then
     call ``preload`` (its imports, while the parent still steps), say ``("ready",)`` and
     serve the parent's call."""
+    if forked:
+        _forget_parent_signals()
     _baseline_worker_init(tmp, parent, unpacked)
     reply = _baseline_worker(ssp, events, kwargs)
     reply_to.send(reply)
@@ -73,6 +76,27 @@ def _baseline_main(reply_to: Any, requests: Any, tmp: str, parent: int,
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
+
+
+def _forget_parent_signals() -> None:
+    """In a forked child: SIGTERM kills it again (:meth:`BaselineJob.close` sends it; the
+    parent's flag handler was inherited) and no stop request or listener of the parent's is
+    kept (SIGINT and SIGHUP are ignored from the fork on, see :meth:`BaselineJob._start`)."""
+    from .. import interrupt
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    interrupt.reset()
+    interrupt.forget_listeners()
+
+
+def _can_fork() -> bool:
+    """Whether the baseline's child can be a fork of this process: POSIX ``fork`` and no
+    other thread (a thread's locks would stay held in the copy)."""
+    import multiprocessing
+    import threading
+
+    return ("fork" in multiprocessing.get_all_start_methods()
+            and threading.active_count() == 1)
 
 
 def _serve(reply_to: Any, requests: Any, baseline: Any,
@@ -103,20 +127,27 @@ class BaselineJob:
 
     On a machine with two or more cores the baseline runs in parallel with the damped
     run, so ``run`` costs about one simulation's wall time instead of two. A separate
-    interpreter also keeps the two runs' FMU instances (and pythonfmu's embedded-module
+    process also keeps the two runs' FMU instances (and pythonfmu's embedded-module
     state) apart. On a single core the child runs after the damped run.
 
-    The child is one ``spawn`` process that sends its reply through a one-way pipe; parent
+    The child is one process that sends its reply through a one-way pipe; parent
     and child share no lock, so killing the child at any moment (a signal to the process
     group) can neither hang :meth:`close` nor lose the reply silently: a child that ends
     without a reply is a :class:`BaselineError`. After its reply the child imports
     ``preload`` and waits for :meth:`call` requests on a second one-way pipe; :meth:`close`
     ends it.
 
+    The child is a ``fork`` of this process when it has no other thread (POSIX): it starts
+    in milliseconds with the modules and the loaded system of this one (``system``), ahead
+    of this process's own set-up; else a ``spawn`` process that imports and loads the system
+    itself (about a second of one core). Either way it instantiates FMUs of its own.
+
     Parameters
     ----------
     ssp : Path
-        The system file (the child loads it itself).
+        The system file (a spawned child loads it).
+    system : cosim.System, optional
+        ``ssp`` as this process loaded it, for a forked child (else it loads ``ssp``).
     events : list of Event
         Scenario events (the same as the damped run: the same sea).
     preload : callable, optional
@@ -133,16 +164,19 @@ class BaselineJob:
     CALL_TIMEOUT = 120.0
 
     def __init__(self, ssp: Path, *, events: Sequence[Any] = (),
-                 preload: Callable[[], None] | None = None, **kwargs: Any) -> None:
+                 preload: Callable[[], None] | None = None, system: Any = None,
+                 **kwargs: Any) -> None:
         import multiprocessing
 
         from ..ssp.archive import shared_unpacked, temp_dir
 
-        self._context = multiprocessing.get_context("spawn")
+        self._forked = _can_fork()
+        self._context: Any = multiprocessing.get_context("fork" if self._forked else "spawn")
         self._tmp = temp_dir("baseline")
+        source = system if self._forked and system is not None else str(ssp)
         # the child reuses this process's unpacked copies: the unpack limit bounds both
-        self._args = (str(self._tmp), os.getpid(), shared_unpacked(), preload, str(ssp),
-                      list(events), dict(kwargs))
+        self._args = (str(self._tmp), os.getpid(), shared_unpacked(), preload, source,
+                      list(events), dict(kwargs), self._forked)
         self._process: Any = None
         self._reply: Any = None
         self._requests: Any = None
@@ -153,7 +187,7 @@ class BaselineJob:
     def _start(self) -> None:
         receiver, sender = self._context.Pipe(duplex=False)
         requests_in, requests_out = self._context.Pipe(duplex=False)
-        # SIG_IGN survives exec: the child ignores a Ctrl-C or a hang-up sent to the whole
+        # SIG_IGN survives fork and exec: the child ignores a Ctrl-C or a hang-up sent to the whole
         # process group from its first instruction on (its Python then installs no
         # KeyboardInterrupt), and so does multiprocessing's resource tracker if it starts now.
         previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGHUP)}

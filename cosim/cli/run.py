@@ -327,9 +327,10 @@ def _start_baseline(plan: RunPlan, preload: Callable[[], None] | None = None
     events = [e for e in plan.events if e.target != "controller.mode"]
     record = tuple(n for n in (summary_mod.ROLL, summary_mod.PRECESSION)
                    if has_variable(plan.system, n))
-    # the child reuses this process's unpacked copies (plan_run made them)
+    # the child reuses this process's unpacked copies (plan_run made them); a forked child
+    # this process's loaded system (no FMU of it is instantiated yet)
     return BaselineJob(plan.ssp, params=params, events=events, record=record,
-                       preload=preload, **plan.simulate_options)
+                       preload=preload, system=plan.system, **plan.simulate_options)
 
 
 def _every_step(recorder: Any, result: Any) -> Any:

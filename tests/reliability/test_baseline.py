@@ -97,3 +97,27 @@ def test_call_runs_in_the_child_else_here_with_the_same_value_or_error():
             job.close()
     assert values["child"][0] != os.getpid() and values["killed"][0] == os.getpid()
     assert values["child"][1] == values["killed"][1] == 500 // 7 + 2  # the same rows
+
+
+def test_a_forked_and_a_spawned_child_give_the_same_baseline():
+    """The child is a fork of a single-threaded process, else spawned: the same run."""
+    import numpy as np
+
+    runs = {}
+    for how in ("fork", "spawn"):
+        release = threading.Event()
+        other = threading.Thread(target=release.wait, daemon=True)  # another thread: spawn
+        if how == "spawn":
+            other.start()
+        try:
+            job = BaselineJob(SSP, parameter_set="default", stop_time=0.5,
+                              params={"controller.mode": "off"}, record=("ship.roll",))
+            try:
+                assert job._forked == (how == "fork")
+                runs[how] = job.result()
+            finally:
+                job.close()
+        finally:
+            release.set()
+    assert np.array_equal(runs["fork"].time, runs["spawn"].time)
+    assert np.array_equal(runs["fork"].data, runs["spawn"].data)  # bit for bit
