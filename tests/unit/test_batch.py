@@ -123,11 +123,35 @@ def test_mixed_batch_in_chunks_and_processes_is_each_single_run(monkeypatch, lib
     singles = [reference.simulate(p, 1.5, engine="fast") for p in runs]
     assert singles[6].stats["n_fallback_steps"] > 0
     batch = reference.simulate_batch(runs, 1.5, engine="vectorised", processes=2)
-    assert batch.stats["n_chunks"] == 4  # 9 runs, at most 3 a chunk, 2 chunks a process
+    # 3 kinds of run: 7 thesis-gyro runs in 3 chunks of at most 3, the pendulum's and the
+    # rigid body's in one each; the rows come back in the caller's order
+    assert batch.stats["n_chunks"] == 5
     assert batch.stats["n_processes"] == 2
     assert_runs_equal(batch, singles, libm_numpy)
     for key in ("n_fallback_steps", "n_clipped_exact_steps"):  # the worker's counts came back
         assert batch.stats[key] == sum(single.stats[key] for single in singles)
+
+
+def test_chunk_plan_keeps_one_kind_per_chunk_and_balances_the_work(monkeypatch):
+    """Runs of several kinds (thesis gyro, rigid body) are ordered by kind and chunked
+    without mixing; the chunks go to the processes by their work (a rigid run counts 2)."""
+    monkeypatch.setattr(batch_module, "CHUNK_RUNS", 4)
+    base = parameters.thesis_case("lqr_1000").params
+    rigid = base.with_overrides({"gyro.model": "rigid_body"})
+    params = [base, rigid] * 5  # interleaved: 5 thesis, 5 rigid
+    order, assignments = batch_module._chunk_plan(params, 2)
+    assert order == [0, 2, 4, 6, 8, 1, 3, 5, 7, 9]
+    sorted_kinds = [batch_module._kind(params[i]) for i in order]
+    pieces = [piece for own in assignments for piece in own]
+    assert sorted(pieces) == [(0, 2), (2, 5), (5, 8), (8, 10)]  # 5 runs -> 2 + 3 a kind
+    for first, stop in pieces:
+        assert len(set(sorted_kinds[first:stop])) == 1
+    work = [sum((b - a) * (2 if sorted_kinds[a][0] else 1) for a, b in own)
+            for own in assignments]
+    assert sorted(work) == [7, 8]  # thesis 2, 3; rigid 2 x 3, 2 x 2: largest first
+    # one kind, or one process: the caller's order, contiguous chunks
+    assert batch_module._chunk_plan([base] * 10, 2)[0] is None
+    assert batch_module._chunk_plan(params, 1) == (None, [[(0, 3), (3, 7), (7, 10)]])
 
 
 def _recording_forks(monkeypatch: pytest.MonkeyPatch) -> list[int]:

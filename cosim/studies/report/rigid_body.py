@@ -55,13 +55,12 @@ def rigid_body_rows(cases: Sequence[str], seeds: Sequence[int], *,
 
     from ...interrupt import check
 
-    results: dict[str, list[dict[str, Any]]] = {}
-    for model in _MODELS:  # one model per batch: the thesis's runs skip the held torques
-        rows = [(f"{case}/{model}", case, {**dict(extra or {}), "gyro.model": model})
-                for case in cases]
-        results.update(sd.reference_seed_rows(rows, seeds, stop_time=stop_time,
-                                              window=window, between_batches=check))
-    return results
+    # both models in one batch: it steps each model's runs in chunks of their own (the
+    # thesis's runs skip the held torques), on two cores one process each
+    rows = [(f"{case}/{model}", case, {**dict(extra or {}), "gyro.model": model})
+            for model in _MODELS for case in cases]
+    return sd.reference_seed_rows(rows, seeds, stop_time=stop_time, window=window,
+                                  between_batches=check)
 
 
 def section_rigid_body(rep: Report) -> None:

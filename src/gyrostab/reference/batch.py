@@ -200,10 +200,10 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
         processes = default_processes()
     if int(processes) != processes or processes < 1:
         raise ParameterError(_NAME, "processes", processes, "must be a whole number >= 1")
-    workers = max(1, min(int(processes), count // PROCESS_RUNS)) if _can_fork() else 1
-    # a whole number of chunks per process, each at most CHUNK_RUNS runs
-    n_chunks = workers * max(1, -(-count // (workers * CHUNK_RUNS)))
-    bounds = np.linspace(0, count, n_chunks + 1).round().astype(int).tolist()
+    order, assignments = _chunk_plan(params_list, int(processes))
+    if order is not None:
+        params_list = [params_list[i] for i in order]
+    workers = len(assignments)
     rec = _record_arrays(names, count, n_rec, shared=workers > 1)
     # runs that share the continuous-part parameters share one κ-table (129 matrix
     # exponentials each)
@@ -224,16 +224,69 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
                           {name: values[first:stop] for name, values in rec.items()},
                           discrete_chain == "same_instant")
 
-    pieces = list(zip(bounds[:-1], bounds[1:], strict=True))
     if workers > 1:
-        parts = _run_chunks_forked(chunk, pieces, workers)
+        parts = _run_chunks_forked(chunk, assignments)
     else:
-        parts = [chunk(*b) for b in pieces]
+        parts = [chunk(*b) for b in assignments[0]]
+    if order is not None:  # the rows back in the caller's order
+        back = np.empty(count, dtype=np.intp)
+        back[order] = np.arange(count)
+        rec = {name: values[back] for name, values in rec.items()}
     stats = {"wall_time": _time.perf_counter() - wall0, "n_intervals": float(n_steps),
-             "n_chunks": float(len(pieces)), "n_processes": float(workers)}
+             "n_chunks": float(sum(len(own) for own in assignments)),
+             "n_processes": float(workers)}
     for key in ("n_fallback_steps", "n_clipped_exact_steps"):
         stats[key] = float(sum(part[key] for part in parts))
     return BatchResult(time=np.arange(n_rec) * every * h, signals=rec, stats=stats)
+
+
+def _kind(p: Any) -> tuple[bool, bool]:
+    """What sets a run's work per step besides the runs: the rigid-body gyro (its held torques,
+    two exact steps a step) and a held gimbal torque (one product column more)."""
+    rigid = p.gyro.model == "rigid_body"
+    return rigid, rigid or p.gyro.pendulum_stiffness != 0.0
+
+
+def _chunk_plan(params: list[Any], processes: int
+                ) -> tuple[list[int] | None, list[list[tuple[int, int]]]]:
+    """``(order, assignments)``: the chunks (``first, stop`` rows of the runs taken in
+    ``order``, None for the caller's) of each process, this one first.
+
+    One kind of run (:func:`_kind`): a whole number of chunks of at most :data:`CHUNK_RUNS`
+    runs per process, in up to ``processes`` processes of at least :data:`PROCESS_RUNS` runs
+    each. Several kinds, with more than one process allowed: the runs ordered by kind
+    (stably), a chunk never mixing two (a mixed chunk pays the dearer kind's step for all its
+    runs), the chunks shared among the processes by their work (the largest first, to the
+    least loaded; a rigid-body run counting twice).
+    """
+    count = len(params)
+    can_split = processes > 1 and _can_fork()
+    kinds = [_kind(p) for p in params]
+    distinct = sorted(set(kinds))
+    if len(distinct) == 1 or not can_split:
+        workers = max(1, min(processes, count // PROCESS_RUNS)) if can_split else 1
+        n_chunks = workers * max(1, -(-count // (workers * CHUNK_RUNS)))
+        bounds = np.linspace(0, count, n_chunks + 1).round().astype(int).tolist()
+        pieces = list(zip(bounds[:-1], bounds[1:], strict=True))
+        return None, [pieces[n::workers] for n in range(workers)]
+    order = sorted(range(count), key=lambda i: kinds[i])
+    chunks: list[tuple[float, int, int]] = []  # (work, first, stop)
+    first = 0
+    for kind in distinct:
+        size = kinds.count(kind)
+        n_chunks = -(-size // CHUNK_RUNS)
+        bounds = np.linspace(first, first + size, n_chunks + 1).round().astype(int).tolist()
+        chunks += [((b - a) * (2.0 if kind[0] else 1.0), a, b)
+                   for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        first += size
+    workers = min(processes, len(chunks))
+    load = [0.0] * workers
+    assignments: list[list[tuple[int, int]]] = [[] for _ in range(workers)]
+    for work, a, b in sorted(chunks, reverse=True):
+        least = load.index(min(load))
+        assignments[least].append((a, b))
+        load[least] += work
+    return order, assignments
 
 
 def _record_arrays(names: list[str], count: int, n_rec: int, shared: bool
@@ -251,17 +304,16 @@ def _record_arrays(names: list[str], count: int, n_rec: int, shared: bool
 _ERRORS: dict[str, type[Exception]] = {"ModelError": ModelError}
 
 
-def _run_chunks_forked(chunk: Any, pieces: list[tuple[int, int]], workers: int
+def _run_chunks_forked(chunk: Any, assignments: list[list[tuple[int, int]]]
                        ) -> list[dict[str, float]]:
-    """``chunk(first, stop)`` of every piece: piece ``n`` by worker ``n % workers``, worker 0
-    being this process, the others forked children (see the module docstring).
+    """``chunk(first, stop)`` of every piece of ``assignments``: the first list's by this
+    process, each other list's by a forked child (see the module docstring).
 
     Each child sends one JSON line on its pipe: ``{"parts": [counts, ...]}`` or ``{"error":
     type name, "message": text}``. Raises the first child's error (``ModelError`` for a
     non-finite state, or naming the signal that ended a child) after every child has ended;
     an exception in this process (a stop request included) kills the children first.
     """
-    assignments = [pieces[n::workers] for n in range(workers)]
     sys.stdout.flush()
     sys.stderr.flush()
     children: list[tuple[int, int]] = []  # (pid, read end of its pipe)
