@@ -23,9 +23,9 @@ load hits both alike; each speed-up is the 1-worker time over the 2-worker time 
 the median is printed beside the goal with the load average at every measurement. Two workers
 can be twice as fast only with both cores free: on a machine shared with other work (load
 average above ~0.5) the figure is lower, and says so. Last, the machine's own ceiling is
-measured the same way (:func:`machine_ceiling`: one interpreter-bound loop in one process
-against two at once in two), so the sweeps' speed-ups can be read against what two cores of
-this machine give at all.
+measured the same way outside dask (:func:`machine_ceiling`: an interpreter-bound loop, and
+one FMU-path co-simulation, in one process against two at once in two), so the sweeps'
+speed-ups can be read against what two cores of this machine give at all.
 
 Usage::
 
@@ -155,27 +155,44 @@ def _spin(n: int) -> float:
     return time.perf_counter() - started
 
 
-def machine_ceiling(repeats: int, n: int = 20_000_000) -> float:
-    """The machine's own 2-process speed-up: the same interpreter-bound loop once in one
-    process, then twice at once in two (fresh ``multiprocessing`` processes, alternated
-    ``repeats`` times); the median of (2 x one loop's time) / (the slower of the pair's).
+def _cosim(ssp: str, stop_time: float) -> float:
+    """In a process: one co-simulation of the FMU path's task (no baseline); its wall [s]."""
+    from cosim.run import simulate
+
+    started = time.perf_counter()
+    simulate(ssp, parameter_set=PARAMETER_SET, stop_time=stop_time, record=("ship.roll",))
+    return time.perf_counter() - started
+
+
+def machine_ceiling(repeats: int, ssp: str | None, stop_time: float,
+                    n: int = 20_000_000) -> None:
+    """The machine's own 2-process speed-ups, outside dask: the same work once in one process,
+    then twice at once in two (two fresh ``spawn`` processes, alternated ``repeats`` times);
+    each figure the median of (2 x one's time) / (the slower of the pair's). The work is an
+    interpreter-bound loop, and (with ``ssp``) one co-simulation of the FMU path's tasks.
 
     Two cores rarely give two single cores' speed (shared caches, a lower clock with both
     busy): this is what two workers can reach at best, measured side by side."""
     import multiprocessing
 
-    ratios = []
     context = multiprocessing.get_context("spawn")
+    works: list[tuple[str, Any, tuple[Any, ...]]] = [("an interpreter-bound loop", _spin, (n,))]
+    if ssp is not None:
+        works.append((f"a {stop_time:g} s co-simulation through the FMUs", _cosim,
+                      (ssp, stop_time)))
     with context.Pool(2) as pool:
         pool.map(_spin, [1000, 1000])  # both processes started
-        for _ in range(repeats):
-            one = pool.apply(_spin, (n,))
-            pair = max(pool.map(_spin, [n, n], chunksize=1))
-            ratios.append(2 * one / pair)
-    ceiling = statistics.median(ratios)
-    print(f"\nmachine ceiling: two interpreter-bound processes at once {ceiling:.2f}x one "
-          f"[{', '.join(f'{r:.2f}' for r in ratios)}] (load average now {_load():.2f})")
-    return ceiling
+        if ssp is not None:
+            pool.starmap(_cosim, [(ssp, 0.1), (ssp, 0.1)], chunksize=1)  # FMUs loaded in both
+        for label, fn, args in works:
+            ratios = []
+            for _ in range(repeats):
+                one = pool.apply(fn, args)
+                pair = max(pool.starmap(fn, [args, args], chunksize=1))
+                ratios.append(2 * one / pair)
+            print(f"\nmachine ceiling: {label}, two processes at once "
+                  f"{statistics.median(ratios):.2f}x one "
+                  f"[{', '.join(f'{r:.2f}' for r in ratios)}] (load average now {_load():.2f})")
 
 
 def run_path(path: str, args: argparse.Namespace, ssp: str | None) -> float:
@@ -232,7 +249,7 @@ def main(argv: list[str] | None = None) -> int:
           f"CPUs, load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     for path in ("fmu", "batch") if args.path == "both" else (args.path,):
         run_path(path, args, ssp)
-    machine_ceiling(max(5, args.repeats))
+    machine_ceiling(max(5, args.repeats), ssp, args.stop_time)
     return 0
 
 
