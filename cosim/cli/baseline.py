@@ -1,12 +1,13 @@
 """The undamped baseline run of ``python -m cosim run`` (``controller.mode = "off"``, the same
 sea), in a child process so that it runs beside the damped one; afterwards the same child
-makes what needs both runs (the summary's figures, the plots) while this process finishes.
+makes what needs both runs (the plots) while this process finishes (the summary).
 
 :meth:`BaselineJob.result` raises :class:`BaselineError` (exit status 1) naming the cause, and
 :class:`~cosim.interrupt.StopRequested` when a stop request ends the wait;
-:meth:`BaselineJob.call` runs a function of the baseline in the child, or here when the child
-cannot (the same result either way); :meth:`close` stops the child and removes its temporary
-files in every case.
+:meth:`BaselineJob.call` (or :meth:`~BaselineJob.submit`, :meth:`~BaselineJob.send` and
+:meth:`~BaselineJob.answer`) runs a function of the baseline in the child, or here when the
+child cannot (the same result either way); :meth:`close` stops the child and removes its
+temporary files in every case.
 """
 
 from __future__ import annotations
@@ -57,18 +58,23 @@ def _baseline_worker(ssp: Any, events: list[Any], kwargs: dict[str, Any]) -> tup
 def _baseline_main(reply_to: Any, requests: Any, tmp: str, parent: int,
                    unpacked: dict[str, Any], preload: Callable[[], None] | None, ssp: Any,
                    events: list[Any], kwargs: dict[str, Any], forked: bool = False) -> None:
-    """Child-process entry of :class:`BaselineJob`: set up, simulate, send the reply; then
-    call ``preload`` (its imports, while the parent still steps), say ``("ready",)`` and
-    serve the parent's call."""
+    """Child-process entry of :class:`BaselineJob`: set up, simulate, call ``preload`` (the
+    imports of the call to come, while the parent still steps: the reply waits for the
+    parent to read it anyway), send the reply, then serve the parent's call."""
     if forked:
         _forget_parent_signals()
     _baseline_worker_init(tmp, parent, unpacked)
     reply = _baseline_worker(ssp, events, kwargs)
+    if reply[0] == "ok" and preload is not None:
+        try:
+            preload()
+        except Exception:  # the call imports the same again and reports what fails
+            pass
     reply_to.send(reply)
     if reply[0] == "ok":
         from cosim.result import SimulationResult
 
-        _serve(reply_to, requests, SimulationResult(*reply[1:]), preload)
+        _serve(reply_to, requests, SimulationResult(*reply[1:]))
     reply_to.close()
     # Everything is sent and the FMUs are freed: end now, without the interpreter's
     # finalisation (tenths of a second with matplotlib and the FMUs' modules loaded), for
@@ -99,27 +105,27 @@ def _can_fork() -> bool:
             and threading.active_count() == 1)
 
 
-def _serve(reply_to: Any, requests: Any, baseline: Any,
-           preload: Callable[[], None] | None) -> None:
-    """Answer the ``(function, args)`` request with ``("ok", function(baseline, *args))`` or
-    ``("error", text)``; return without one at ``None`` or the end of the parent's pipe."""
-    if preload is not None:
-        try:
-            preload()
-        except Exception:  # the call imports the same again and reports what fails
-            pass
-    reply_to.send(("ready",))
+def _serve(reply_to: Any, requests: Any, baseline: Any) -> None:
+    """Answer the ``(function, args, follow_up)`` request with ``("ok", function(baseline,
+    *args))`` (with ``follow_up``: ``function(baseline, receive, *args)``, ``receive()`` the
+    parent's next message) or ``("error", text)``; return without one at ``None`` or the end
+    of the parent's pipe."""
     try:
         request = requests.recv()
     except (EOFError, OSError):
         return
-    if request is not None:
-        function, args = request
-        try:
-            answer: tuple = ("ok", function(baseline, *args))
-        except Exception as exc:
-            answer = ("error", one_line(exc))
+    if request is None:
+        return
+    function, args, follow_up = request
+    try:
+        front = (requests.recv,) if follow_up else ()
+        answer: tuple = ("ok", function(baseline, *front, *args))
+    except Exception as exc:  # also the end of the parent's pipe while receiving
+        answer = ("error", one_line(exc))
+    try:
         reply_to.send(answer)  # one call per job: the child ends here
+    except OSError:  # the parent is no longer listening
+        pass
 
 
 class BaselineJob:
@@ -133,9 +139,9 @@ class BaselineJob:
     The child is one process that sends its reply through a one-way pipe; parent
     and child share no lock, so killing the child at any moment (a signal to the process
     group) can neither hang :meth:`close` nor lose the reply silently: a child that ends
-    without a reply is a :class:`BaselineError`. After its reply the child imports
-    ``preload`` and waits for :meth:`call` requests on a second one-way pipe; :meth:`close`
-    ends it.
+    without a reply is a :class:`BaselineError`. Before its reply the child calls
+    ``preload``; after it, it waits for one :meth:`call` request on a second one-way pipe;
+    :meth:`close` ends it.
 
     The child is a ``fork`` of this process when it has no other thread (POSIX): it starts
     in milliseconds with the modules and the loaded system of this one (``system``), ahead
@@ -151,16 +157,15 @@ class BaselineJob:
     events : list of Event
         Scenario events (the same as the damped run: the same sea).
     preload : callable, optional
-        Called in the child after its run (importable by name): the imports of the function
-        :meth:`call` will send.
+        Called in the child after its run, before its reply (importable by name): the
+        imports of the function :meth:`call` will send.
     **kwargs
         Passed to :func:`cosim.simulate` (``parameter_set``, ``params``, ``stop_time``, ...).
     """
 
     #: Seconds :meth:`close` waits for the child after SIGTERM before it sends SIGKILL.
     TERMINATE_GRACE = 5.0
-    #: Seconds :meth:`call` waits for the child (to be ready, then to answer) before it does
-    #: the work here instead.
+    #: Seconds :meth:`call` waits for the child's answer before it does the work here instead.
     CALL_TIMEOUT = 120.0
 
     def __init__(self, ssp: Path, *, events: Sequence[Any] = (),
@@ -181,6 +186,9 @@ class BaselineJob:
         self._reply: Any = None
         self._requests: Any = None
         self._baseline: Any = None
+        self._call: tuple | None = None  # (function, args, follow_up, deadline) submitted
+        self._child_calls = False  # the call went to the child (it may still fail there)
+        self._follow_up: list[Any] = []  # what send() sent
         if (os.cpu_count() or 1) >= 2:
             self._start()
 
@@ -237,35 +245,78 @@ class BaselineJob:
 
     def call(self, function: Callable[..., Any], *args: Any) -> Any:
         """``function(baseline, *args)``, computed in the child (beside this process) when it
-        is ready within :data:`CALL_TIMEOUT` and answers, else here: the same value either
-        way (an error in the child is computed again here, so it is raised as it is).
+        answers within :data:`CALL_TIMEOUT`, else here: the same value either way (an error
+        in the child is computed again here, so it is raised as it is).
 
         One call per job (the child exits after its answer); ``function`` must be importable
         by name (the child unpickles it); call :meth:`result` first. Stop requests do not end
         the wait: the run is complete.
         """
-        if self._baseline is None:
-            raise RuntimeError("BaselineJob.call: result() first")
-        answer = self._call_in_child(function, args)
-        if answer is not None and answer[0] == "ok":
-            return answer[1]
-        return function(self._baseline, *args)
+        self.submit(function, *args)
+        return self.answer()
 
-    def _call_in_child(self, function: Callable[..., Any], args: tuple) -> tuple | None:
-        deadline = _time.monotonic() + self.CALL_TIMEOUT
-        try:
-            ready = self._receive(deadline)
-            if ready is None or ready[0] != "ready":
-                return None
-            self._requests.send((function, args))
-            return self._receive(deadline)
-        except (EOFError, OSError):  # the child ended: the work is done here
-            return None
+    def submit(self, function: Callable[..., Any], *args: Any, follow_up: bool = False
+               ) -> None:
+        """Start :meth:`call`'s work in the child and return; :meth:`answer` gives its value.
+
+        With ``follow_up`` the work is ``function(baseline, receive, *args)``: each
+        ``receive()`` returns the next value :meth:`send` sends (computed here meanwhile).
+        """
+        if self._baseline is None:
+            raise RuntimeError("BaselineJob.submit: result() first")
+        if self._call is not None:
+            raise RuntimeError("BaselineJob.submit: one call per job")
+        self._call = (function, args, follow_up, _time.monotonic() + self.CALL_TIMEOUT)
+        if self._process is None or not self._process.is_alive():
+            return
+        try:  # the child waits for it since its reply: the send does not block for long
+            self._requests.send((function, args, follow_up))
+            self._child_calls = True
+        except OSError:  # the child ended: the work is done here
+            pass
+
+    def send(self, value: Any) -> None:
+        """Give the submitted call's next ``receive()`` its value (see :meth:`submit`)."""
+        if self._call is None or not self._call[2]:
+            raise RuntimeError("BaselineJob.send: no call with follow_up submitted")
+        self._follow_up.append(value)
+        if self._child_calls:
+            try:
+                self._requests.send(value)
+            except OSError:  # the child ended: the work is done here
+                self._child_calls = False
+
+    def answer(self) -> Any:
+        """The submitted call's value: the child's answer, else computed here (see
+        :meth:`call`)."""
+        if self._call is None:
+            raise RuntimeError("BaselineJob.answer: nothing submitted")
+        function, args, follow_up, deadline = self._call
+        if self._child_calls:
+            try:
+                reply = self._receive(deadline)
+            except (EOFError, OSError):  # the child ended: the work is done here
+                reply = None
+            if reply is not None and reply[0] == "ok":
+                return reply[1]
+        if not follow_up:
+            return function(self._baseline, *args)
+        values = iter(list(self._follow_up))
+
+        def receive() -> Any:
+            try:
+                return next(values)
+            except StopIteration:
+                raise RuntimeError("BaselineJob: receive() beyond what send() sent") from None
+
+        return function(self._baseline, receive, *args)
 
     def _receive(self, deadline: float) -> tuple | None:
         """The child's next message, or None once it is gone or the deadline passed."""
         while not self._reply.poll(0.05):
-            if not self._process.is_alive() or _time.monotonic() > deadline:
+            if not self._process.is_alive():
+                return self._reply.recv() if self._reply.poll(0) else None
+            if _time.monotonic() > deadline:
                 return None
         return self._reply.recv()
 

@@ -485,34 +485,34 @@ def _summary_inputs(plan: RunPlan, result: Any) -> tuple[dict[str, Any], dict[st
     return options, extras
 
 
-def _figures_and_plots(baseline: Any, result: Any, options: dict[str, Any],
-                       extras: dict[str, Any], plot_dir: str | None,
-                       limits: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
-    """The summary (:func:`~cosim.studies.summary.summarize` of the two runs with
-    ``options``, then ``extras``) and, unless ``plot_dir`` is None, the PNG plots written
-    there; in the baseline's process when it can (:meth:`BaselineJob.call`), which has
-    imported the numerics and matplotlib while this one stepped."""
+def _figures(baseline: Any, result: Any, options: dict[str, Any],
+             extras: dict[str, Any]) -> dict[str, Any]:
+    """The summary: :func:`~cosim.studies.summary.summarize` of the two runs with
+    ``options``, then ``extras``."""
     from ..studies import summary as summary_mod
 
     summary = summary_mod.summarize(result, baseline=baseline, **options)
     summary.update(extras)
-    if plot_dir is None:
-        return summary, []
+    return summary
+
+
+def _plots(baseline: Any, figures: Callable[[], dict[str, Any]], result: Any,
+           plot_dir: str, enable_time: float | None, window: tuple[float, float],
+           context: str, limits: dict[str, Any]) -> list[str]:
+    """The PNG plots written into ``plot_dir``; ``figures()`` (the summary, for the spectra)
+    is asked for after the time series, so it can be computed meanwhile: in the baseline's
+    process when it can (:meth:`BaselineJob.submit`), which has imported matplotlib while this
+    one stepped, while this one computes the summary."""
     from ..studies.plots import plot_run
 
-    window = tuple(summary["window"]) if summary.get("window") else None
-    made = plot_run(result, plot_dir, baseline=baseline, enable_time=options["enable_time"],
-                    window=window, limits=limits, figures=summary)
-    return summary, [str(path) for path in made]
+    made = plot_run(result, plot_dir, baseline=baseline, enable_time=enable_time,
+                    window=window, context=context, limits=limits, figures=figures)
+    return [str(path) for path in made]
 
 
 def _preload_figures(plots: bool) -> None:
     """In the baseline's process after its run, while this one still steps: the imports of
-    :func:`_figures_and_plots` (the summary's numerics; matplotlib with ``plots``)."""
-    import scipy.signal  # noqa: F401 - power_area's Welch PSD
-
-    from ..studies import summary  # noqa: F401
-
+    :func:`_plots` (matplotlib, with ``plots``)."""
     if plots:
         from ..studies import plots as run_plots
 
@@ -537,20 +537,31 @@ def write_summary(summary: dict[str, Any], path: Path) -> Path:
 
 def _summary_and_plots(plan: RunPlan, result: Any, baseline: Any, job: BaselineJob | None,
                        no_plot: bool) -> tuple[dict[str, Any], list[Path]]:
-    """The summary and the plots (moved into the output directory, each whole or absent), made
-    by the baseline's process while this one finishes when there is one."""
+    """The summary (here) and the plots (moved into the output directory, each whole or
+    absent): the plots by the baseline's process, when there is one, while this one computes
+    the summary."""
     import tempfile
 
+    from ..studies import summary as summary_mod
+    from ..studies.plots import run_context
+
     options, extras = _summary_inputs(plan, result)
-    limits = {} if no_plot else _plot_limits(plan)
+    if no_plot:
+        return _figures(baseline, result, options, extras), []
+    # the summary's window and the plots' title, known before the summary's figures
+    window, _source = summary_mod.resolve_window(result, options["window"],
+                                                 options["thesis_case"])
+    context, limits = run_context(extras), _plot_limits(plan)
     with tempfile.TemporaryDirectory(dir=plan.out_dir, prefix=".plots-") as tmp:
-        plot_dir = None if no_plot else tmp
+        plot_args = (result, tmp, options["enable_time"], window, context, limits)
         if job is not None:
-            summary, made = job.call(_figures_and_plots, result, options, extras, plot_dir,
-                                     limits)
+            job.submit(_plots, *plot_args, follow_up=True)
+            summary = _figures(baseline, result, options, extras)
+            job.send(summary)
+            made = job.answer()
         else:
-            summary, made = _figures_and_plots(baseline, result, options, extras, plot_dir,
-                                               limits)
+            summary = _figures(baseline, result, options, extras)
+            made = _plots(baseline, lambda: summary, *plot_args)
         final = []
         for path in made:  # each plot appears complete or not at all
             os.replace(path, plan.out_dir / Path(path).name)

@@ -23,7 +23,7 @@ so :class:`cosim.SimulationResult` and simple test doubles both work.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -360,7 +360,7 @@ def plot_run(
     window: tuple[float, float] | None = None,
     context: str | None = None,
     limits: Mapping[str, float | None] | None = None,
-    figures: Mapping[str, Any] | None = None,
+    figures: Mapping[str, Any] | Callable[[], Mapping[str, Any]] | None = None,
 ) -> list[Path]:
     """Write ``roll.png``, ``precession.png``, ``current.png`` and ``spectra.png`` for one
     run.
@@ -378,8 +378,10 @@ def plot_run(
     limits : mapping, optional
         Keys of :data:`LIMIT_NAMES` (SI: ``braking`` and ``end_stop`` [rad], ``current``
         [A]); each one given is drawn.
-    figures : mapping, optional
-        The run summary, for the spectra (see :func:`plot_spectra`).
+    figures : mapping or callable, optional
+        The run summary, for the spectra (see :func:`plot_spectra`), or a function returning
+        it, called once after the time series are drawn (so the summary can be computed
+        meanwhile; give ``context`` then).
 
     Returns
     -------
@@ -391,6 +393,7 @@ def plot_run(
     written = []
     given = {k: float(v) for k, v in (limits or {}).items() if v is not None}
     if context is None and figures is not None:
+        figures = figures() if callable(figures) else figures
         context = run_context(figures)
     if _has(result, ROLL):
         written.append(plot_time_series(
@@ -413,6 +416,8 @@ def plot_run(
             result, CURRENT, out_dir / "current.png", baseline=None, enable_time=enable_time,
             window=window, ylabel="current [A]", title="Precession motor current "
             "(motor.current)", context=context, limits=marks, to_display=np.asarray))
+    if callable(figures):
+        figures = figures()
     if _has(result, ROLL) or _has(result, PRECESSION):
         written.append(plot_spectra(result, out_dir / "spectra.png", baseline=baseline,
                                     window=window, context=context, figures=figures))

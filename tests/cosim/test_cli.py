@@ -275,6 +275,33 @@ def test_plot_run_writes_four_annotated_pngs(tmp_path, monkeypatch):
             in texts["spectra.png"])
 
 
+
+def test_plot_run_asks_for_the_summary_after_the_time_series_and_draws_the_same(tmp_path):
+    from cosim.studies.plots import run_context
+
+    time = np.arange(0.0, 40.0, 0.05)  # coarse on purpose: rendering time, not accuracy
+    roll = np.radians(1.0) * np.sin(2 * np.pi * 0.4 * time)
+    damped = SimulationResult(time, ["ship.roll", "motor.precession", "motor.current"],
+                              np.column_stack([0.3 * roll, 10 * roll, 50 * roll]), {})
+    baseline = SimulationResult(time, ["ship.roll"], roll[:, None], {})
+    summary = {"system": "s.ssp", "parameter_set": "default", "params": {}, "events": [],
+               "fft_area_ratio": 0.1817, "psd_area_ratio": 0.0155, "fft_area_band_hz": 2.0,
+               "goal_fft_area_ratio": 0.15, "passed": False}
+    given = plot_run(damped, tmp_path / "given", baseline=baseline, enable_time=10.0,
+                     window=(20.0, 40.0), figures=summary)
+    drawn_before: list[list[str]] = []
+
+    def later():  # the time series are on disk when the summary is asked for
+        drawn_before.append(sorted(p.name for p in (tmp_path / "later").iterdir()))
+        return summary
+
+    asked = plot_run(damped, tmp_path / "later", baseline=baseline, enable_time=10.0,
+                     window=(20.0, 40.0), figures=later, context=run_context(summary))
+    assert drawn_before == [["current.png", "precession.png", "roll.png"]]
+    for a, b in zip(given, asked, strict=True):
+        assert a.name == b.name and a.read_bytes() == b.read_bytes()
+
+
 # ----------------------------------------------------------------------------- built system
 def _broken_copy(built_dir: Path, target: Path) -> Path:
     """Unpacked copy of the built SSP with four deliberate faults in its SSD."""

@@ -99,6 +99,35 @@ def test_call_runs_in_the_child_else_here_with_the_same_value_or_error():
     assert values["child"][1] == values["killed"][1] == 500 // 7 + 2  # the same rows
 
 
+
+def _with_follow_up(baseline, receive, every):
+    """Run by BaselineJob.submit(follow_up=True): rows, then what send() sent, and where."""
+    rows = len(baseline.decimated(every).time)
+    return os.getpid(), rows, receive(), receive()
+
+
+def test_a_submitted_call_gets_what_send_sends_in_the_child_else_here():
+    answers = {}
+    for case in ("child", "killed"):
+        job = BaselineJob(SSP, parameter_set="default", stop_time=0.5,
+                          params={"controller.mode": "off"}, record=("ship.roll",))
+        try:
+            job.result()
+            if case == "killed":  # gone before the call: the work is done here
+                os.kill(job._process.pid, signal.SIGKILL)
+                job._process.join(WAIT)
+            job.submit(_with_follow_up, 7, follow_up=True)
+            job.send({"first": 1})
+            job.send([2])
+            done, exc = _within(WAIT, lambda: answers.setdefault(
+                case, job.answer()))  # noqa: B023 - called at once
+            assert done and exc is None, f"{case}: answer() {exc!r}"
+        finally:
+            job.close()
+    assert answers["child"][0] != os.getpid() and answers["killed"][0] == os.getpid()
+    assert answers["child"][1:] == answers["killed"][1:] == (500 // 7 + 2, {"first": 1}, [2])
+
+
 def test_a_forked_and_a_spawned_child_give_the_same_baseline():
     """The child is a fork of a single-threaded process, else spawned: the same run."""
     import numpy as np
