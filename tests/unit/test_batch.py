@@ -104,6 +104,7 @@ def test_mixed_batch_in_chunks_and_processes_is_each_single_run(monkeypatch, lib
     (the worker writes its rows into the shared record arrays)."""
     monkeypatch.setattr(batch_module, "CHUNK_RUNS", 3)
     monkeypatch.setattr(batch_module, "PROCESS_RUNS", 1)
+    monkeypatch.setattr(batch_module, "FORK_RUN_STEPS", 0)
     base = parameters.thesis_case("default").params.with_overrides(QUICK)
     runs = [
         base,
@@ -189,6 +190,7 @@ def _forked_batch(monkeypatch: pytest.MonkeyPatch, in_worker: object) -> None:
     import os
 
     monkeypatch.setattr(batch_module, "PROCESS_RUNS", 1)
+    monkeypatch.setattr(batch_module, "FORK_RUN_STEPS", 0)
     parent = os.getpid()
     step_chunk = batch_module._run_chunk
 
@@ -234,6 +236,7 @@ def test_a_stop_in_the_parent_kills_the_workers(monkeypatch):
     import os
 
     monkeypatch.setattr(batch_module, "PROCESS_RUNS", 1)
+    monkeypatch.setattr(batch_module, "FORK_RUN_STEPS", 0)
     forked = _recording_forks(monkeypatch)
     parent = os.getpid()
     step_chunk = batch_module._run_chunk
@@ -250,11 +253,20 @@ def test_a_stop_in_the_parent_kills_the_workers(monkeypatch):
     assert _reaped(forked)
 
 
+def test_a_small_batch_stays_in_this_process():
+    """Fewer run-steps than FORK_RUN_STEPS (here 128 runs x 100 steps): no worker forked."""
+    runs = seeded("lqr_1000", QUICK, seeds=tuple(range(1, 129)))
+    batch = reference.simulate_batch(runs, 0.1, engine="vectorised", processes=2)
+    assert 128 * 100 < batch_module.FORK_RUN_STEPS
+    assert batch.stats["n_processes"] == 1
+
+
 def test_no_fork_while_other_threads_run(monkeypatch):
     """With another thread running, a batch steps in this process only."""
     import threading
 
     monkeypatch.setattr(batch_module, "PROCESS_RUNS", 1)
+    monkeypatch.setattr(batch_module, "FORK_RUN_STEPS", 0)
     release = threading.Event()
     other = threading.Thread(target=release.wait)
     other.start()

@@ -194,9 +194,10 @@ def simulate_batch(
     processes : int, optional
         Processes stepping the runs. ``engine="loop"``: worker processes (default 1).
         ``engine="vectorised"``: at most this many (default the machine's cores, at most 2),
-        this one and forked workers, each stepping its chunks of at least 128 runs (a batch
-        of fewer than 256 runs is one chunk in this process); 1 where forking is not safe
-        (other threads running here, or no ``os.fork``). Each run's bits do not depend on it.
+        this one and forked workers, each stepping its chunks of at least 64 runs, or of one
+        kind of run (thesis or rigid-body gyro) each; a batch of fewer than 10**6 run-steps
+        (runs x steps) stays in this process, as it does where forking is not safe (other
+        threads running here, or no ``os.fork``). Each run's bits do not depend on it.
 
     Returns
     -------

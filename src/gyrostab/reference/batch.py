@@ -51,8 +51,12 @@ from .result import _NAME, BatchResult, signal_names
 CHUNK_RUNS = 1024
 #: Fewest runs per chunk when a batch is split across processes. A step costs ~60 µs of numpy
 #: calls whatever the runs, plus ~0.6 µs per run (one process, default case: 10 s of 128 runs
-#: 1.35 s, of 256 runs 1.95 s, of 1,000 runs 5.6 s), so halving a smaller batch gains little.
-PROCESS_RUNS = 128
+#: 1.35 s, of 256 runs 1.95 s, of 1,000 runs 5.6 s): two chunks of 64 runs still take ~0.75
+#: of one of 128, smaller ones gain less.
+PROCESS_RUNS = 64
+#: Fewest run-steps (runs x steps) of a batch split across processes: ~0.5 s of work, against
+#: a few ms to fork a worker and to read its reply.
+FORK_RUN_STEPS = 1_000_000
 #: Steps per block of the wave torque and sensor noise made ahead. A generator's normals do
 #: not depend on how many are drawn per call, so a run's noise is its single run's (drawn
 #: 3 x 4096 at a time) whatever the block (tests/unit/test_batch.py). 1,024 steps keep a block's
@@ -200,7 +204,8 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
         processes = default_processes()
     if int(processes) != processes or processes < 1:
         raise ParameterError(_NAME, "processes", processes, "must be a whole number >= 1")
-    order, assignments = _chunk_plan(params_list, int(processes))
+    order, assignments = _chunk_plan(params_list, int(processes)
+                                     if count * n_steps >= FORK_RUN_STEPS else 1)
     if order is not None:
         params_list = [params_list[i] for i in order]
     workers = len(assignments)
@@ -254,10 +259,11 @@ def _chunk_plan(params: list[Any], processes: int
 
     One kind of run (:func:`_kind`): a whole number of chunks of at most :data:`CHUNK_RUNS`
     runs per process, in up to ``processes`` processes of at least :data:`PROCESS_RUNS` runs
-    each. Several kinds, with more than one process allowed: the runs ordered by kind
-    (stably), a chunk never mixing two (a mixed chunk pays the dearer kind's step for all its
-    runs), the chunks shared among the processes by their work (the largest first, to the
-    least loaded; a rigid-body run counting twice).
+    each (the caller passes 1 for a batch of fewer than :data:`FORK_RUN_STEPS` run-steps).
+    Several kinds, with more than one process allowed: the runs ordered by kind (stably), a
+    chunk never mixing two (a mixed chunk pays the dearer kind's step for all its runs), the
+    chunks shared among the processes by their work (the largest first, to the least loaded;
+    a rigid-body run counting twice).
     """
     count = len(params)
     can_split = processes > 1 and _can_fork()
