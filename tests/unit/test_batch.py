@@ -230,6 +230,21 @@ def test_a_killed_worker_is_an_error_naming_its_signal(monkeypatch):
     assert _reaped(forked)
 
 
+def test_a_worker_ignores_the_stop_signals(monkeypatch):
+    """SIGINT, SIGTERM and SIGHUP sent to a worker: it goes on and sends its runs (its
+    parent decides about a stop)."""
+    import os
+    import signal
+
+    def signalled() -> None:
+        for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            os.kill(os.getpid(), signum)
+
+    forked = _recording_forks(monkeypatch)
+    _forked_batch(monkeypatch, signalled)
+    assert _reaped(forked)
+
+
 def test_a_stop_in_the_parent_kills_the_workers(monkeypatch):
     """KeyboardInterrupt in this process's chunk: the worker (which ignores SIGINT) is killed
     and reaped before the exception goes on."""

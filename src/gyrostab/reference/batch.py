@@ -326,10 +326,16 @@ def _run_chunks_forked(chunk: Any, assignments: list[list[tuple[int, int]]]
     try:
         for own in assignments[1:]:
             read, write = os.pipe()
-            pid = os.fork()
-            if pid == 0:  # the worker: its chunks, one JSON line, and out without clean-up
-                os.close(read)
-                _worker(chunk, own, write)
+            # the stop signals held back across the fork: the child ignores them before one
+            # can reach it (a signal pending here stays this process's)
+            mask = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+            try:
+                pid = os.fork()
+                if pid == 0:  # the worker: its chunks, one JSON line, out without clean-up
+                    os.close(read)
+                    _worker(chunk, own, write, mask)
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
             os.close(write)
             children.append((pid, read))
         parts = [chunk(*b) for b in assignments[0]]
@@ -351,14 +357,20 @@ def _run_chunks_forked(chunk: Any, assignments: list[list[tuple[int, int]]]
     return parts
 
 
-def _worker(chunk: Any, own: list[tuple[int, int]], write: int) -> None:
-    """In a forked child: step ``own``'s chunks, write the JSON line, ``os._exit`` (never
-    returns; the parent's atexit handlers, buffers and finalisers are not run twice)."""
+#: The signals a worker ignores (its parent decides about a stop).
+_STOP_SIGNALS = frozenset(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
+                          if hasattr(signal, name))
+
+
+def _worker(chunk: Any, own: list[tuple[int, int]], write: int, mask: Any) -> None:
+    """In a forked child: ignore the stop signals, restore the signal ``mask`` the parent had
+    before the fork, step ``own``'s chunks, write the JSON line, ``os._exit`` (never returns;
+    the parent's atexit handlers, buffers and finalisers are not run twice)."""
     status = 1
     try:
-        for name in ("SIGINT", "SIGTERM", "SIGHUP"):
-            if hasattr(signal, name):
-                signal.signal(getattr(signal, name), signal.SIG_IGN)
+        for signum in _STOP_SIGNALS:
+            signal.signal(signum, signal.SIG_IGN)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         try:
             reply: dict[str, Any] = {"parts": [chunk(*b) for b in own]}
         except Exception as exc:
