@@ -256,7 +256,7 @@ def plot_spectra(
     window: tuple[float, float] | None = None,
     baseline_names: Sequence[str] = (ROLL,),
     context: str | None = None,
-    figures: Mapping[str, Any] | None = None,
+    figures: Mapping[str, Any] | Callable[[], Mapping[str, Any]] | None = None,
 ) -> Path:
     """Amplitude spectra [deg] in the operation window, damped against baseline, as PNG.
 
@@ -277,10 +277,11 @@ def plot_spectra(
         off the precession is zero).
     context : str, optional
         The run (system, set, overrides) as the figure's first title line.
-    figures : mapping, optional
+    figures : mapping or callable, optional
         A run summary (:func:`cosim.studies.summary.summarize`): its ``fft_area_ratio``,
         ``psd_area_ratio``, ``fft_area_band_hz``, ``goal_fft_area_ratio`` and ``passed`` are
-        written on the roll spectrum, and the band is shaded.
+        written on the roll spectrum, and the band is shaded. A function returning it is
+        called once the spectra are computed, before anything is drawn.
 
     Returns
     -------
@@ -289,18 +290,23 @@ def plot_spectra(
     """
     path = Path(path)
     present = [(n, label) for n, label in names if _has(result, n)]
+    spectra = [(_plotted(*amplitude_spectrum(_time(baseline), np.degrees(baseline[name]),
+                                             window))
+                if name in baseline_names and _has(baseline, name) else None,
+                _plotted(*amplitude_spectrum(_time(result), np.degrees(result[name]), window)))
+               for name, _label in present]
+    if callable(figures):
+        figures = figures()
     plt = _pyplot()
     fig, axes = plt.subplots(max(len(present), 1), 1, figsize=(10, 3.2 * max(len(present), 1)),
                              constrained_layout=True, squeeze=False)
     try:
         span = "" if window is None else f", {window[0]:g}-{window[1]:g} s"
-        for ax, (name, label) in zip(axes[:, 0], present, strict=False):
-            if name in baseline_names and _has(baseline, name):
-                f_b, a_b = _plotted(*amplitude_spectrum(_time(baseline),
-                                                        np.degrees(baseline[name]), window))
-                ax.plot(f_b, a_b, color=_BASELINE_COLOUR, linewidth=0.9,
+        for ax, (name, label), (undamped, (f, a)) in zip(axes[:, 0], present, spectra,
+                                                          strict=False):
+            if undamped is not None:
+                ax.plot(*undamped, color=_BASELINE_COLOUR, linewidth=0.9,
                         label="undamped (controller off)")
-            f, a = _plotted(*amplitude_spectrum(_time(result), np.degrees(result[name]), window))
             ax.plot(f, a, color=_DAMPED_COLOUR, linewidth=0.9, label="gyrostabilized")
             ax.set_xlim(0.0, _MAX_PLOTTED_FREQUENCY)
             ax.set_xlabel("frequency [Hz]")
@@ -380,8 +386,8 @@ def plot_run(
         [A]); each one given is drawn.
     figures : mapping or callable, optional
         The run summary, for the spectra (see :func:`plot_spectra`), or a function returning
-        it, called once after the time series are drawn (so the summary can be computed
-        meanwhile; give ``context`` then).
+        it, called once after the time series are drawn and the spectra computed (so the
+        summary can be computed meanwhile; give ``context`` then).
 
     Returns
     -------
@@ -416,9 +422,7 @@ def plot_run(
             result, CURRENT, out_dir / "current.png", baseline=None, enable_time=enable_time,
             window=window, ylabel="current [A]", title="Precession motor current "
             "(motor.current)", context=context, limits=marks, to_display=np.asarray))
-    if callable(figures):
-        figures = figures()
-    if _has(result, ROLL) or _has(result, PRECESSION):
+    if _has(result, ROLL) or _has(result, PRECESSION):  # a callable figures() is called there
         written.append(plot_spectra(result, out_dir / "spectra.png", baseline=baseline,
                                     window=window, context=context, figures=figures))
     return written
