@@ -24,10 +24,25 @@ def ssp_path(built_dir) -> pathlib.Path:
     return path
 
 
+#: The session's pools, closed after the last test of this directory.
+_POOLS: list[RunPool] = []
+
+
+def pytest_runtest_teardown(item, nextitem):
+    """After the last test here, close the pool: its two threads would otherwise live for the
+    rest of the session, and a process with another thread does not fork (the baseline's
+    child of ``run``, the batch's workers: the tests of those would see a spawn or threads)."""
+    here = pathlib.Path(__file__).parent
+    if nextitem is None or here not in pathlib.Path(nextitem.path).parents:
+        while _POOLS:
+            _POOLS.pop().close()
+
+
 @pytest.fixture(scope="session")
 def runs(ssp_path, tmp_path_factory):
     """The session's :class:`RunPool`, with every standard run already queued."""
     pool = RunPool(ssp_path, tmp_path_factory.mktemp("interop_runs"))
+    _POOLS.append(pool)
     # GYROSTAB_INTEROP_PREQUEUE=0 runs only what the selected tests ask for (e.g. with -k).
     if os.environ.get("GYROSTAB_INTEROP_PREQUEUE", "1") != "0":
         for set_name in SETS:

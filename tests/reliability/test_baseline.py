@@ -132,6 +132,8 @@ def test_a_forked_and_a_spawned_child_give_the_same_baseline():
     """The child is a fork of a single-threaded process, else spawned: the same run."""
     import numpy as np
 
+    if threading.active_count() > 1:
+        pytest.skip("another thread runs in this process: no fork to compare")
     runs = {}
     for how in ("fork", "spawn"):
         release = threading.Event()
