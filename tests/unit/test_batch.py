@@ -46,6 +46,18 @@ FAMILIES = {
 }
 
 
+@pytest.fixture
+def forking(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The batch may fork although other threads run in this process: the suite's process
+    keeps idle threads of other libraries (dask's offload thread, after the tuner's tests),
+    beside which the batch otherwise steps alone (test_no_fork_while_other_threads_run)."""
+    import os
+
+    if not hasattr(os, "fork"):
+        pytest.skip("no os.fork on this platform: the batch steps in one process")
+    monkeypatch.setattr(batch_module, "_can_fork", lambda: True)
+
+
 def seeded(case: str, overrides: dict, seeds=(1, 2)) -> list:
     base = parameters.thesis_case(case).params.with_overrides(dict(overrides))
     return [base.with_overrides({"wave.seed": s, "sensor.seed": s}) for s in seeds]
@@ -98,7 +110,7 @@ def test_free_decay_family_covers_the_end_stops_and_the_clipped_motor():
     assert single.stats["n_fallback_steps"] > 10  # measured 57
 
 
-def test_mixed_batch_in_chunks_and_processes_is_each_single_run(monkeypatch, libm_numpy):
+def test_mixed_batch_in_chunks_and_processes_is_each_single_run(forking, monkeypatch, libm_numpy):
     """Modes, motor models, pendulum, lever arm and a fallback during the spin ramp in one
     batch; four chunks of runs stepped by this process and a forked worker change nothing
     (the worker writes its rows into the shared record arrays)."""
@@ -133,7 +145,7 @@ def test_mixed_batch_in_chunks_and_processes_is_each_single_run(monkeypatch, lib
         assert batch.stats[key] == sum(single.stats[key] for single in singles)
 
 
-def test_chunk_plan_keeps_one_kind_per_chunk_and_balances_the_work(monkeypatch):
+def test_chunk_plan_keeps_one_kind_per_chunk_and_balances_the_work(forking, monkeypatch):
     """Runs of several kinds (thesis gyro, rigid body) are ordered by kind and chunked
     without mixing; the chunks go to the processes by their work (a rigid run counts 2)."""
     monkeypatch.setattr(batch_module, "CHUNK_RUNS", 4)
@@ -204,7 +216,7 @@ def _forked_batch(monkeypatch: pytest.MonkeyPatch, in_worker: object) -> None:
     reference.simulate_batch(runs, 0.2, engine="vectorised", processes=2)
 
 
-def test_a_worker_error_is_the_batch_error(monkeypatch):
+def test_a_worker_error_is_the_batch_error(forking, monkeypatch):
     """A worker's ModelError (a non-finite state) reaches the caller as itself, with its
     message; the worker is reaped."""
     from gyrostab.errors import ModelError
@@ -218,7 +230,7 @@ def test_a_worker_error_is_the_batch_error(monkeypatch):
     assert _reaped(forked)
 
 
-def test_a_killed_worker_is_an_error_naming_its_signal(monkeypatch):
+def test_a_killed_worker_is_an_error_naming_its_signal(forking, monkeypatch):
     import os
     import signal
 
@@ -230,7 +242,7 @@ def test_a_killed_worker_is_an_error_naming_its_signal(monkeypatch):
     assert _reaped(forked)
 
 
-def test_a_worker_ignores_the_stop_signals(monkeypatch):
+def test_a_worker_ignores_the_stop_signals(forking, monkeypatch):
     """SIGINT, SIGTERM and SIGHUP sent to a worker: it goes on and sends its runs (its
     parent decides about a stop)."""
     import os
@@ -245,7 +257,7 @@ def test_a_worker_ignores_the_stop_signals(monkeypatch):
     assert _reaped(forked)
 
 
-def test_a_stop_in_the_parent_kills_the_workers(monkeypatch):
+def test_a_stop_in_the_parent_kills_the_workers(forking, monkeypatch):
     """KeyboardInterrupt in this process's chunk: the worker (which ignores SIGINT) is killed
     and reaped before the exception goes on."""
     import os
@@ -268,7 +280,7 @@ def test_a_stop_in_the_parent_kills_the_workers(monkeypatch):
     assert _reaped(forked)
 
 
-def test_a_small_batch_stays_in_this_process():
+def test_a_small_batch_stays_in_this_process(forking):
     """Fewer run-steps than FORK_RUN_STEPS (here 128 runs x 100 steps): no worker forked."""
     runs = seeded("lqr_1000", QUICK, seeds=tuple(range(1, 129)))
     batch = reference.simulate_batch(runs, 0.1, engine="vectorised", processes=2)
