@@ -130,9 +130,11 @@ def reference_seed_summaries(
 
 
 #: Largest number of runs simulated in one vectorised batch (memory: the two signals the
-#: summaries need at every 1 ms step, 180 001 samples x 8 B x 2 = 2.9 MB per 180 s run, 0.74 GB
-#: for a full batch; the engine's own working set per run is a few kB).
-MAX_BATCH_RUNS = 256
+#: summaries need at every 1 ms step, 180 001 samples x 8 B x 2 = 2.9 MB per 180 s run, 1.5 GB
+#: for a full batch; the engine's own working set per run is a few kB). A batch's step costs
+#: ~60 µs whatever its runs (~330 µs with the rigid-body gyro) plus ~0.6 µs per run: fewer,
+#: larger batches, split across the cores by the batch itself, take less time.
+MAX_BATCH_RUNS = 512
 
 
 def reference_seed_rows(
@@ -203,18 +205,24 @@ def reference_seed_rows(
     out: dict[str, list[dict[str, Any]]] = {label: [] for label, _, _ in rows}
     per_batch = max(1, max_batch_runs // 2 if baseline else max_batch_runs)
     for (stop, _), items in jobs.items():
-        for start in range(0, len(items), per_batch):
+        # batches of equal size (a short last batch costs a step's fixed cost for few runs)
+        size = -(-len(items) // -(-len(items) // per_batch))
+        for start in range(0, len(items), size):
             if between_batches is not None:
                 between_batches()
-            chunk = items[start:start + per_batch]
-            params = [it[3] for it in chunk] + ([it[4] for it in chunk] if baseline else [])
-            batch = reference.simulate_batch(params, stop, engine=engine,
+            chunk = items[start:start + size]
+            runs = [it[3] for it in chunk] + ([it[4] for it in chunk] if baseline else [])
+            # the runs of one gyro model together: the batch chunks each model's runs on
+            # their own, without reordering its records
+            order = sorted(range(len(runs)), key=lambda k: runs[k].gyro.model == "rigid_body")
+            at = {k: position for position, k in enumerate(order)}
+            batch = reference.simulate_batch([runs[k] for k in order], stop, engine=engine,
                                              processes=processes,
                                              signals=(summary.ROLL, summary.PRECESSION))
             n = len(chunk)
             for i, (label, seed, thesis_case, _, _) in enumerate(chunk):
-                s = summary.summarize(batch.run(i),
-                                      baseline=batch.run(n + i) if baseline else None,
+                s = summary.summarize(batch.run(at[i]),
+                                      baseline=batch.run(at[n + i]) if baseline else None,
                                       window=window, thesis_case=thesis_case)
                 s["seed"] = seed
                 s["engine"] = ("reference-fast (vectorised batch)" if engine == "vectorised"

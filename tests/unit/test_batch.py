@@ -162,8 +162,9 @@ def test_chunk_plan_keeps_one_kind_per_chunk_and_balances_the_work(forking, monk
     work = [sum((b - a) * (2 if sorted_kinds[a][0] else 1) for a, b in own)
             for own in assignments]
     assert sorted(work) == [7, 8]  # thesis 2, 3; rigid 2 x 3, 2 x 2: largest first
-    # one kind, or one process: the caller's order, contiguous chunks
+    # one kind, runs already by kind, or one process: the caller's order, contiguous chunks
     assert batch_module._chunk_plan([base] * 10, 2)[0] is None
+    assert batch_module._chunk_plan([base] * 5 + [rigid] * 5, 2)[0] is None
     assert batch_module._chunk_plan(params, 1) == (None, [[(0, 3), (3, 7), (7, 10)]])
 
 

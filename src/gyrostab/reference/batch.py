@@ -275,7 +275,9 @@ def _chunk_plan(params: list[Any], processes: int
         bounds = np.linspace(0, count, n_chunks + 1).round().astype(int).tolist()
         pieces = list(zip(bounds[:-1], bounds[1:], strict=True))
         return None, [pieces[n::workers] for n in range(workers)]
-    order = sorted(range(count), key=lambda i: kinds[i])
+    order: list[int] | None = sorted(range(count), key=lambda i: kinds[i])
+    if order == list(range(count)):  # already by kind: no reordering of the records
+        order = None
     chunks: list[tuple[float, int, int]] = []  # (work, first, stop)
     first = 0
     for kind in distinct:
