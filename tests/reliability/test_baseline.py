@@ -128,18 +128,29 @@ def test_a_submitted_call_gets_what_send_sends_in_the_child_else_here():
     assert answers["child"][1:] == answers["killed"][1:] == (500 // 7 + 2, {"first": 1}, [2])
 
 
-def test_a_forked_and_a_spawned_child_give_the_same_baseline():
-    """The child is a fork of a single-threaded process, else spawned: the same run."""
+def test_a_forked_and_a_spawned_child_give_the_same_baseline(monkeypatch):
+    """The child is a fork of a single-threaded process, else spawned: the same run.
+
+    The fork is allowed beside the idle threads other libraries leave in the suite's process
+    (dask's offload thread after the tuner's tests); the spawn is the real decision beside a
+    thread of this test's own."""
     import numpy as np
 
-    if threading.active_count() > 1:
-        pytest.skip("another thread runs in this process: no fork to compare")
+    from cosim.cli import baseline as baseline_module
+
+    if "fork" not in multiprocessing.get_all_start_methods():
+        pytest.skip("no fork start method on this platform")
+    can_fork = baseline_module._can_fork
     runs = {}
     for how in ("fork", "spawn"):
         release = threading.Event()
         other = threading.Thread(target=release.wait, daemon=True)  # another thread: spawn
         if how == "spawn":
             other.start()
+            monkeypatch.setattr(baseline_module, "_can_fork", can_fork)
+            assert not can_fork()
+        else:
+            monkeypatch.setattr(baseline_module, "_can_fork", lambda: True)
         try:
             job = BaselineJob(SSP, parameter_set="default", stop_time=0.5,
                               params={"controller.mode": "off"}, record=("ship.roll",))
