@@ -211,18 +211,14 @@ def reference_seed_rows(
             if between_batches is not None:
                 between_batches()
             chunk = items[start:start + size]
-            runs = [it[3] for it in chunk] + ([it[4] for it in chunk] if baseline else [])
-            # the runs of one gyro model together: the batch chunks each model's runs on
-            # their own, without reordering its records
-            order = sorted(range(len(runs)), key=lambda k: runs[k].gyro.model == "rigid_body")
-            at = {k: position for position, k in enumerate(order)}
-            batch = reference.simulate_batch([runs[k] for k in order], stop, engine=engine,
+            params = [it[3] for it in chunk] + ([it[4] for it in chunk] if baseline else [])
+            batch = reference.simulate_batch(params, stop, engine=engine,
                                              processes=processes,
                                              signals=(summary.ROLL, summary.PRECESSION))
             n = len(chunk)
             for i, (label, seed, thesis_case, _, _) in enumerate(chunk):
-                s = summary.summarize(batch.run(at[i]),
-                                      baseline=batch.run(at[n + i]) if baseline else None,
+                s = summary.summarize(batch.run(i),
+                                      baseline=batch.run(n + i) if baseline else None,
                                       window=window, thesis_case=thesis_case)
                 s["seed"] = seed
                 s["engine"] = ("reference-fast (vectorised batch)" if engine == "vectorised"

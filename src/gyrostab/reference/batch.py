@@ -225,18 +225,21 @@ def _simulate_fast(params_list: list[Any], stop_time: float, record_step: float 
             spins[repr(p.gyro)] = _spin_trajectory(p.gyro, h, n_steps)
 
     def chunk(first: int, stop: int) -> dict[str, float]:
-        return _run_chunk(params_list[first:stop], runs[first:stop], spins, h, n_steps, every,
-                          {name: values[first:stop] for name, values in rec.items()},
-                          discrete_chain == "same_instant")
+        if order is None:  # the chunk's rows of the records, written in place
+            rows = {name: values[first:stop] for name, values in rec.items()}
+        else:  # runs taken by kind: the chunk's rows, then into the caller's rows
+            rows = {name: np.empty((stop - first, n_rec)) for name in rec}
+        counts = _run_chunk(params_list[first:stop], runs[first:stop], spins, h, n_steps,
+                            every, rows, discrete_chain == "same_instant")
+        if order is not None:
+            for name, values in rec.items():
+                values[order[first:stop]] = rows[name]
+        return counts
 
     if workers > 1:
         parts = _run_chunks_forked(chunk, assignments)
     else:
         parts = [chunk(*b) for b in assignments[0]]
-    if order is not None:  # the rows back in the caller's order
-        back = np.empty(count, dtype=np.intp)
-        back[order] = np.arange(count)
-        rec = {name: values[back] for name, values in rec.items()}
     stats = {"wall_time": _time.perf_counter() - wall0, "n_intervals": float(n_steps),
              "n_chunks": float(sum(len(own) for own in assignments)),
              "n_processes": float(workers)}
@@ -308,18 +311,14 @@ def _record_arrays(names: list[str], count: int, n_rec: int, shared: bool
                                 ).reshape(count, n_rec) for name in names}
 
 
-#: What a forked worker's error line may name (anything else is reported as a ModelError).
-_ERRORS: dict[str, type[Exception]] = {"ModelError": ModelError}
-
-
 def _run_chunks_forked(chunk: Any, assignments: list[list[tuple[int, int]]]
                        ) -> list[dict[str, float]]:
     """``chunk(first, stop)`` of every piece of ``assignments``: the first list's by this
     process, each other list's by a forked child (see the module docstring).
 
     Each child sends one JSON line on its pipe: ``{"parts": [counts, ...]}`` or ``{"error":
-    type name, "message": text}``. Raises the first child's error (``ModelError`` for a
-    non-finite state, or naming the signal that ended a child) after every child has ended;
+    type name, "message": text}``. Raises the first child's error as a ``ModelError`` with its
+    message (a non-finite state, or the signal that ended a child) after every child has ended;
     an exception in this process (a stop request included) kills the children first.
     """
     sys.stdout.flush()
@@ -353,7 +352,7 @@ def _run_chunks_forked(chunk: Any, assignments: list[list[tuple[int, int]]]
         raise
     for reply in replies:
         if "error" in reply:
-            raise _ERRORS.get(reply["error"], ModelError)(reply["message"])
+            raise ModelError(reply["message"])
     for reply in replies:
         parts += reply["parts"]
     return parts
